@@ -1,0 +1,7 @@
+"""``python -m pycontrol``: the same as the ``pycontrol`` console script."""
+
+import sys
+
+from pycontrol.cli import main
+
+sys.exit(main())

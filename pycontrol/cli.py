@@ -1,0 +1,71 @@
+"""Command line: ``pycontrol <command>`` (also ``python -m pycontrol``).
+
+Thin by design: each sub-command parses its arguments and calls the library; imports
+are lazy so ``--help`` is instant. Expected failures (bad input, refused FMU calls)
+print a clear message and exit 2, never a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from pycontrol.errors import ContourError
+
+
+def _build_fmu(args) -> int:
+    from pycontrol.fmu.build import build_fmu, is_stale
+
+    out = Path(args.out)
+    if args.if_stale and not is_stale(out):
+        return 0
+    path = build_fmu(out)
+    print(f"built {path}")
+    return 0
+
+
+def _check_plant(args) -> int:
+    from pycontrol.plant_validation import check_plant
+
+    report = check_plant(fmu=args.fmu, duration=args.duration)
+    print(report.text())
+    return 0 if report.ok else 1
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="pycontrol",
+        description="High-precision contour control of a two-link servo arm "
+                    "(Zhang & Nakamura): plant FMU, realizable trajectories, Gaussian network feedforward.")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    p = sub.add_parser("build-fmu", help="build the plant FMU from the Modelica source",
+                       description="Modelica (modelica/ContourArm) -> pymoca -> explicit ODE -> CasADi C code "
+                                   "-> FMI 3.0 FMU (Model Exchange + Co-Simulation).")
+    p.add_argument("--out", default="fmus/ServoArm.fmu", help="FMU path to write (default: %(default)s)")
+    p.add_argument("--if-stale", action="store_true",
+                   help="do nothing when the FMU is newer than every source it is built from")
+    p.set_defaults(run=_build_fmu)
+
+    p = sub.add_parser("check-plant", help="compare the FMU (ME and CS) with the reference simulation",
+                       description="Simulate sine commands through the FMU's Model Exchange and "
+                                   "Co-Simulation interfaces and through the CasADi reference, and print the errors.")
+    p.add_argument("--fmu", default=None, help="FMU to check (default: fmus/ServoArm.fmu, built if missing)")
+    p.add_argument("--duration", type=float, default=2.0, help="simulated time [s] (default: %(default)s)")
+    p.set_defaults(run=_check_plant)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the ``pycontrol`` console script; returns the exit code."""
+    args = _parser().parse_args(argv)
+    try:
+        return args.run(args)
+    except ContourError as exc:
+        print(f"pycontrol {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

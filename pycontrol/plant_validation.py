@@ -1,0 +1,68 @@
+"""Validation of the plant FMU against the Modelica model's own reference simulation.
+
+The same held sine commands go through the FMU's Model Exchange interface (the project's
+CVODE driver), its Co-Simulation interface (the embedded integrator, one step per hold)
+and the CasADi reference (IDAS at rtol 1e-12); the report gives max |q error| [rad] per
+path and parameter set. ``pycontrol check-plant`` prints it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+#: Parameter sets the FMU is validated on: the paper's, big friction, changed masses.
+PARAMETER_SETS = {
+    "paper": {},
+    "big friction (D=8, mu=0.32)": {"D1": 8.0, "D2": 8.0, "mu1": 0.32, "mu2": 0.32},
+    "changed masses (m1=3.5, m2=1.5)": {"m1": 3.5, "m2": 1.5},
+}
+#: Acceptance bound on max |q_fmu - q_reference| [rad] (issue 2).
+Q_TOLERANCE = 2e-7
+
+
+def sine_commands(duration: float = 2.0, dt: float = 1e-3) -> tuple[np.ndarray, np.ndarray]:
+    """Sample times (N,) [s] and sine joint commands (N, 2) [rad] held over dt."""
+    t = np.arange(0.0, duration + dt / 2, dt)
+    u = np.column_stack([0.10 * np.sin(2 * np.pi * 0.5 * t),
+                         0.08 * np.sin(2 * np.pi * 0.7 * t + 0.3)])
+    return t, u
+
+
+@dataclass
+class PlantCheck:
+    """Max |q error| [rad] against the reference, per (parameter set, simulator)."""
+
+    errors: dict[tuple[str, str], float] = field(default_factory=dict)
+    tolerance: float = Q_TOLERANCE
+
+    @property
+    def ok(self) -> bool:
+        return all(e <= self.tolerance for e in self.errors.values())
+
+    def text(self) -> str:
+        sims = sorted({s for _, s in self.errors})
+        sets = list(dict.fromkeys(p for p, _ in self.errors))
+        width = max(len(p) for p in sets)
+        lines = [f"max |q - q_reference| [rad], bound {self.tolerance:g}",
+                 " " * width + "  " + "  ".join(f"{s:>16}" for s in sims)]
+        for p in sets:
+            lines.append(f"{p:<{width}}  " + "  ".join(f"{self.errors[p, s]:16.3e}" for s in sims))
+        lines.append("plant: " + ("ok" if self.ok else "FAILED"))
+        return "\n".join(lines)
+
+
+def check_plant(*, fmu=None, duration: float = 2.0) -> PlantCheck:
+    """Run every parameter set through ME, CS and the reference; see :class:`PlantCheck`."""
+    from pycontrol.plant import Fmu, reference_simulate, simulate
+
+    t, u = sine_commands(duration)
+    report = PlantCheck()
+    with Fmu(fmu) as f:
+        for name, params in PARAMETER_SETS.items():
+            ref = reference_simulate(u, t=t, params=params)
+            for interface in ("ModelExchange", "CoSimulation"):
+                res = simulate(u, t=t, params=params, interface=interface, fmu=f)
+                report.errors[name, interface] = float(np.abs(res.q - ref.q).max())
+    return report

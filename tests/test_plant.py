@@ -1,0 +1,78 @@
+"""The plant FMU against the Modelica model's reference simulation and an independent
+NumPy implementation of eqs. 3-7, all under the same held commands (issue 2)."""
+
+import zipfile
+from xml.etree import ElementTree
+
+import fmpy
+import numpy as np
+import pytest
+from fmpy.validation import validate_fmu
+
+import arm_oracle
+from pycontrol.plant import reference_simulate, simulate
+from pycontrol.plant_validation import PARAMETER_SETS, Q_TOLERANCE, sine_commands
+
+
+def test_fmpy_validation_reports_no_problem(fmu_path):
+    assert validate_fmu(str(fmu_path)) == []
+
+
+def test_model_description_has_units_descriptions_and_default_experiment(fmu_path):
+    md = fmpy.read_model_description(str(fmu_path))
+    assert md.fmiVersion == "3.0"
+    assert md.modelExchange is not None and md.coSimulation is not None
+    # fmpy 0.3.32 reads FMI 2's attribute name; check the FMI 3.0 one in the XML itself
+    with zipfile.ZipFile(fmu_path) as z:
+        root = ElementTree.fromstring(z.read("modelDescription.xml"))
+    for kind in ("ModelExchange", "CoSimulation"):
+        assert root.find(kind).get("providesDirectionalDerivatives") == "true", kind
+    exp = md.defaultExperiment
+    assert float(exp.tolerance) > 0 and float(exp.stepSize) == pytest.approx(1e-3)
+    for v in md.modelVariables:
+        assert v.description, v.name
+        unit = v.unit or (v.declaredType.unit if v.declaredType else None)
+        if v.name not in ("k1", "k2"):  # gear ratios are dimensionless
+            assert unit, v.name
+    params = {v.name for v in md.modelVariables if v.causality == "parameter"}
+    assert set("Kp1 Kp2 Kv1 Kv2 Kt1 Kt2 k1 k2 JM1 JM2 m1 m2 l1 l2 lg1 lg2 D1 D2 mu1 mu2 "
+               "tau_max1 tau_max2 v_fric q1_0 q2_0 qd1_0 qd2_0".split()) <= params
+
+
+@pytest.fixture(scope="module")
+def commands():
+    return sine_commands(2.0)
+
+
+@pytest.mark.parametrize("set_name", list(PARAMETER_SETS))
+def test_fmu_matches_reference_and_numpy_oracle(fmu, fmu_path, commands, set_name):
+    t, u = commands
+    params = PARAMETER_SETS[set_name]
+    ref = reference_simulate(u, t=t, params=params)
+    oracle = arm_oracle.simulate(arm_oracle.params(**params), t, u)
+    # the two independent references agree far below the bound
+    assert np.abs(ref.q - oracle).max() < Q_TOLERANCE / 10
+    me = simulate(u, t=t, params=params, interface="ModelExchange", fmu=fmu)
+    cs = simulate(u, t=t, params=params, interface="CoSimulation", fmu=fmu)
+    signal = np.zeros(t.size, dtype=[("time", float), ("u1", float), ("u2", float)])
+    signal["time"], signal["u1"], signal["u2"] = t, u[:, 0], u[:, 1]
+    start = {k: v for k, v in params.items()}
+    # fmpy's own Co-Simulation loop, default settings but for the 1 ms output interval
+    # that fmpy would otherwise double to keep 1000 points over 2 s
+    via_fmpy = fmpy.simulate_fmu(str(fmu_path), input=signal, start_values=start,
+                                 stop_time=t[-1], output_interval=1e-3)
+    q_fmpy = np.column_stack([via_fmpy["q1"], via_fmpy["q2"]])
+    assert q_fmpy.shape == ref.q.shape
+    for name, q in (("ME", me.q), ("CS", cs.q), ("fmpy CS", q_fmpy)):
+        assert np.abs(q - ref.q).max() <= Q_TOLERANCE, name
+        assert np.abs(q - oracle).max() <= Q_TOLERANCE, name
+
+
+def test_large_step_saturates_at_tau_max_never_above(fmu):
+    t = np.arange(0, 0.5005, 1e-3)
+    u = np.tile([0.5, -0.5], (t.size, 1))
+    for interface in ("ModelExchange", "CoSimulation"):
+        r = simulate(u, t=t, interface=interface, fmu=fmu)
+        tau_max = np.array([2.0, 1.0])
+        assert np.all(np.abs(r.tau) <= tau_max), interface
+        np.testing.assert_allclose(np.abs(r.tau[1:50]), np.tile(tau_max, (49, 1)), rtol=0, atol=0)
