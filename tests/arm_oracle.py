@@ -38,17 +38,24 @@ def friction(p, qd):
         for j in (1, 2)])
 
 
-def accelerations(p, q, qd, u):
-    """qdd (2,) from eqs. 3, 5, 6 solved for the accelerations."""
+def mass_matrix(p, q):
+    """M(q) (2, 2) [kg.m2] of eqs. 3, 5, 6: own inertias on the diagonal plus the
+    acceleration-coupling interference terms."""
     m1, m2, l1, l2, lg1, lg2 = (p[k] for k in ("m1", "m2", "l1", "l2", "lg1", "lg2"))
     M1 = p["k1"] ** 2 * p["JM1"] + m1 * lg1 ** 2 + m2 * (l1 ** 2 + lg2 ** 2) + m1 * l1 ** 2 / 3 + m2 * l2 ** 2 / 3
     M2 = p["k2"] ** 2 * p["JM2"] + m2 * lg2 ** 2 + m2 * l2 ** 2 / 3
     a = m2 * l1 * lg2
     b = m2 * lg2 ** 2 + m2 * l2 ** 2 / 3
-    c2, s2 = np.cos(q[1]), np.sin(q[1])
-    mass = np.array([[M1 + 2 * a * c2, b + a * c2], [b + a * c2, M2]])
+    c2 = np.cos(q[1])
+    return np.array([[M1 + 2 * a * c2, b + a * c2], [b + a * c2, M2]])
+
+
+def accelerations(p, q, qd, u):
+    """qdd (2,) from eqs. 3, 5, 6 solved for the accelerations."""
+    a = p["m2"] * p["l1"] * p["lg2"]
+    s2 = np.sin(q[1])
     velocity_terms = np.array([-2 * a * qd[0] * qd[1] * s2 - a * qd[1] ** 2 * s2, a * qd[0] ** 2 * s2])
-    return np.linalg.solve(mass, torque(p, q, qd, u) - velocity_terms - friction(p, qd))
+    return np.linalg.solve(mass_matrix(p, q), torque(p, q, qd, u) - velocity_terms - friction(p, qd))
 
 
 def tool_point(p, q):

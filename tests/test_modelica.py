@@ -1,12 +1,16 @@
-"""The explicit ODE pymoca + pycontrol.modelica make of the Modelica source, against an
-independent NumPy implementation of eqs. 3-7 (tests/arm_oracle.py)."""
+"""The Modelica source: the explicit ODE pymoca + pycontrol.modelica make of it, against an
+independent NumPy implementation of eqs. 3-7 (tests/arm_oracle.py); and the closed models
+of ContourArm.Tests simulated by a second Modelica compiler (rumoca), against analytic
+solutions, the NumPy oracle and the plant FMU."""
+
+from dataclasses import dataclass
 
 import numpy as np
 import pytest
 
 import arm_oracle
 from pycontrol.errors import ModelError
-from pycontrol.modelica import load_model
+from pycontrol.modelica import MODELICA_DIR, load_model
 
 
 @pytest.fixture(scope="module")
@@ -67,3 +71,210 @@ def test_unknown_parameter_is_refused(model):
 def test_missing_model_is_a_clear_error(tmp_path):
     with pytest.raises(ModelError, match="no Modelica files"):
         load_model(str(tmp_path), "ContourArm.ServoArm")
+
+
+# ---- the closed models of ContourArm.Tests, simulated by a second compiler (rumoca) ----------
+#
+# rumoca (PyPI) parses, flattens and simulates the Modelica source on its own; pymoca plays no
+# part in it. Its "rk-like" solver at rtol 1e-10 agrees with CasADi IDAS at rtol 1e-12 within
+# ~1e-11 rad on the step models (measured), so the tolerances below are set by what is
+# compared against it (analytic solutions, NumPy models, the FMU), each stated where used.
+
+TESTS_DIR = MODELICA_DIR / "ContourArm" / "Tests"
+RUMOCA_CONFIG = dict(solver="rk-like", rtol=1e-10, atol=1e-12)
+
+
+def _test_models() -> list[str]:
+    return (TESTS_DIR / "package.order").read_text().split()
+
+
+@pytest.fixture(scope="module")
+def rumoca_session():
+    import rumoca
+
+    return rumoca.Session(roots=[str(MODELICA_DIR)])
+
+
+@dataclass
+class RumocaRun:
+    """One rumoca simulation over the model's experiment, sampled on its output grid.
+
+    ``t`` (N,) [s] is the experiment's grid; ``values(name)`` (N,) the variable there.
+    At an event instant rumoca emits two rows; the later (post-event) row is used.
+    """
+
+    time: np.ndarray
+    result: object
+    t: np.ndarray
+
+    def values(self, name: str) -> np.ndarray:
+        idx = np.searchsorted(self.time, self.t + 1e-12, side="right") - 1
+        assert np.abs(self.time[idx] - self.t).max() < 1e-12, "rumoca's output misses grid points"
+        return np.asarray(self.result[name])[idx]
+
+
+def _experiment_of(name: str):
+    from pycontrol.modelica import _class, _experiment, _parse_tree
+
+    return _experiment(_class(_parse_tree(MODELICA_DIR), f"ContourArm.Tests.{name}"))
+
+
+def _simulate_rumoca(session, name: str) -> RumocaRun:
+    import rumoca
+
+    exp = _experiment_of(name)
+    model = session.load(str(TESTS_DIR / f"{name}.mo"), model=f"ContourArm.Tests.{name}")
+    result = model.simulate(t=(exp.start_time, exp.stop_time), dt=exp.interval,
+                            config=rumoca.SimConfig(**RUMOCA_CONFIG))
+    n = round((exp.stop_time - exp.start_time) / exp.interval)
+    return RumocaRun(np.asarray(result.time), result, exp.start_time + exp.interval * np.arange(n + 1))
+
+
+def test_tests_package_is_complete_and_closed():
+    """package.order lists exactly the files; every file has `within`; every model an experiment."""
+    files = sorted(p.stem for p in TESTS_DIR.glob("*.mo") if p.stem != "package")
+    assert sorted(_test_models()) == files
+    for path in TESTS_DIR.glob("*.mo"):
+        assert path.read_text().startswith("within ContourArm"), path.name
+    for name in files:
+        exp = _experiment_of(name)
+        assert exp.stop_time > exp.start_time and 0 < exp.tolerance < 1e-6 and exp.interval > 0, name
+    import rumoca
+
+    for name in files:
+        assert not [d for d in rumoca.validate(str(TESTS_DIR / f"{name}.mo")) if d.level == "error"], name
+
+
+@pytest.mark.parametrize("name", _test_models())
+def test_rumoca_simulates_every_test_model(rumoca_session, name):
+    run = _simulate_rumoca(rumoca_session, name)
+    assert run.time[-1] == pytest.approx(_experiment_of(name).stop_time)
+    for var in run.result.names:
+        assert np.all(np.isfinite(np.asarray(run.result[var]))), var
+
+
+def test_servo_axis_saturates_then_settles(rumoca_session):
+    """ServoAxisSaturation: while saturated, tau is exactly tau_max and the inertia accelerates
+    uniformly (analytic); the whole response matches a NumPy model of the same equations."""
+    from scipy.integrate import solve_ivp
+
+    run = _simulate_rumoca(rumoca_session, "ServoAxisSaturation")
+    J, u_step, t_step, Kp, Kv, Kt, tau_max = 0.3, 0.5, 0.1, 25.0, 150.0, 0.104, 2.0
+    t, phi, tau = run.t, run.values("phi"), run.values("axis.tau")
+    assert np.all(np.abs(tau) <= tau_max)  # never above the limit, not even by rounding
+    saturated = (t >= t_step) & (t < t_step + 0.25)  # the first 0.3 s of the step: analytic
+    assert np.all(tau[saturated] == tau_max)
+    np.testing.assert_allclose(phi[saturated], 0.5 * tau_max / J * (t[saturated] - t_step) ** 2, rtol=0, atol=1e-10)
+
+    def rhs(_t, s, u):
+        demand = Kt * Kv * (Kp * (u - s[0]) - s[1])
+        return [s[1], np.clip(demand, -tau_max, tau_max) / J]
+
+    before = t <= t_step
+    after = solve_ivp(rhs, (t_step, t[-1]), [0.0, 0.0], args=(u_step,), method="DOP853", rtol=1e-12,
+                      atol=1e-14, t_eval=t[~before])
+    np.testing.assert_allclose(phi[before], 0.0, atol=0)
+    np.testing.assert_allclose(phi[~before], after.y[0], rtol=0, atol=1e-8)
+    assert tau[-1] == pytest.approx(0.0, abs=1e-3) and phi[-1] == pytest.approx(u_step, abs=1e-4)
+
+
+def test_friction_coast_down_is_exponential_minus_coulomb(rumoca_session):
+    """FrictionCoastDown: J dw/dt = -(D w + mu tanh(w/v_reg)); for w >> v_reg, tanh = 1 and
+    w(t) = (w0 + mu/D) exp(-D t / J) - mu/D (tanh(20) = 1 - 8e-18)."""
+    run = _simulate_rumoca(rumoca_session, "FrictionCoastDown")
+    J, w0, D, mu, v_reg = 0.01, 1.0, 0.05, 0.02, 1e-3
+    w = run.values("w")
+    analytic = (w0 + mu / D) * np.exp(-D * run.t / J) - mu / D
+    fast = w > 20 * v_reg
+    assert fast.sum() > 200
+    np.testing.assert_allclose(w[fast], analytic[fast], rtol=0, atol=1e-9)
+    t_stop = J / D * np.log((w0 + mu / D) / (mu / D))  # where the analytic w reaches 0
+    late = run.t > t_stop + 0.01
+    assert late.any() and np.all(np.abs(w[late]) < v_reg)
+
+
+def test_friction_curve_matches_its_formula(rumoca_session):
+    """FrictionCurve: tau_f over a velocity sweep equals D v + (mu + mu_s exp(-(v/v_st)^2)) tanh(v/v_reg)."""
+    run = _simulate_rumoca(rumoca_session, "FrictionCurve")
+    D, mu, mu_s, v_st, v_reg, v_max = 8.0, 0.32, 0.1, 0.01, 1e-3, 0.05
+    v = v_max * (2 * run.t - 1)
+    np.testing.assert_allclose(run.values("friction.qd"), v, rtol=0, atol=1e-15)
+    expected = D * v + (mu + mu_s * np.exp(-(v / v_st) ** 2)) * np.tanh(v / v_reg)
+    np.testing.assert_allclose(run.values("friction.tau_f"), expected, rtol=1e-12, atol=1e-14)
+    np.testing.assert_allclose(run.values("phi"), v_max * (run.t ** 2 - run.t), rtol=0, atol=1e-10)
+    # the Stribeck peak sits near |v| = 2 v_reg and exceeds mu by almost mu_s
+    assert expected.max() > mu + 0.9 * mu_s
+
+
+def test_two_link_mechanics_conserve_energy(rumoca_session):
+    """TwoLinkFreeMotion: no torque, no friction: 1/2 qd' M(q) qd (M from the tests' own NumPy
+    oracle, eqs. 3, 5) is constant while the links swing through a range of q2."""
+    run = _simulate_rumoca(rumoca_session, "TwoLinkFreeMotion")
+    p = arm_oracle.params()
+    q = np.column_stack([run.values("arm.q1"), run.values("arm.q2")])
+    qd = np.column_stack([run.values("arm.qd1"), run.values("arm.qd2")])
+    energy = np.array([0.5 * qd[k] @ arm_oracle.mass_matrix(p, q[k]) @ qd[k] for k in range(len(q))])
+    assert np.ptp(q[:, 1]) > 1.0  # the coupling terms are exercised
+    assert np.abs(energy / energy[0] - 1).max() < 1e-9
+
+
+def _step_commands(t, t_step, amplitude):
+    return np.where(t[:, None] < t_step, 0.0, np.asarray(amplitude, dtype=float)[None, :])
+
+
+#: rumoca vs the FMU on commands that are piecewise constant on the FMU's 1 ms hold grid, so
+#: both simulate exactly the same problem. The bound is the FMU's own accuracy at its default
+#: tolerance (measured <= 2e-8 rad against the IDAS reference for ME, ~1e-9 for CS) with margin;
+#: rumoca itself is ~1e-11 off. Torques: the servo gain Kt Kv Kp = 390 N.m/rad times that.
+Q_AGREEMENT = 5e-8
+TAU_AGREEMENT = 2e-5
+
+
+@pytest.mark.parametrize("name, amplitude, saturates", [("ServoArmStep", (0.003, -0.002), False),
+                                                      ("ServoArmSaturatingStep", (0.2, -0.2), True)])
+def test_rumoca_matches_the_fmu_on_step_commands(rumoca_session, fmu, name, amplitude, saturates):
+    from pycontrol.plant import simulate
+
+    run = _simulate_rumoca(rumoca_session, name)
+    u = _step_commands(run.t, 0.1, amplitude)
+    np.testing.assert_array_equal(np.column_stack([run.values("arm.u1"), run.values("arm.u2")]), u)
+    q_rumoca = np.column_stack([run.values("arm.q1"), run.values("arm.q2")])
+    tau_rumoca = np.column_stack([run.values("arm.tau1"), run.values("arm.tau2")])
+    tau_max = np.array([2.0, 1.0])
+    for interface in ("CoSimulation", "ModelExchange"):
+        r = simulate(u, t=run.t, interface=interface, fmu=fmu)
+        assert np.abs(r.q - q_rumoca).max() <= Q_AGREEMENT, interface
+        assert np.abs(r.tau - tau_rumoca).max() <= TAU_AGREEMENT, interface
+    assert np.all(np.abs(tau_rumoca) <= tau_max)
+    reached = np.isclose(np.abs(tau_rumoca), tau_max, rtol=0, atol=0).any(axis=0)
+    assert list(reached) == [saturates, saturates]
+
+
+def test_rumoca_continuous_sine_matches_the_fmu_under_fine_midpoint_holds(rumoca_session, fmu):
+    """ServoArmSine drives the arm with continuous sines; the FMU only knows held commands.
+    Holding u(t_k + dt/2) over [t_k, t_k + dt) differs from the continuous signal by a
+    zero-mean sawtooth, whose effect on q is O(dt^2): halving dt must quarter the difference
+    (if the two compilers disagreed, an O(1) rest would remain), and the Richardson
+    extrapolation (4 q(dt/2) - q(dt)) / 3 must agree with rumoca far below either."""
+    from pycontrol.plant import simulate
+
+    run = _simulate_rumoca(rumoca_session, "ServoArmSine")
+    q_rumoca = np.column_stack([run.values("arm.q1"), run.values("arm.q2")])
+
+    def command(t):
+        return np.column_stack([0.10 * np.sin(2 * np.pi * 0.5 * t), 0.08 * np.sin(2 * np.pi * 0.7 * t + 0.3)])
+
+    np.testing.assert_allclose(np.column_stack([run.values("arm.u1"), run.values("arm.u2")]),
+                               command(run.t), rtol=0, atol=1e-15)
+    params = {"D1": 8.0, "D2": 8.0, "mu1": 0.32, "mu2": 0.32}
+    q_held, errors = {}, {}
+    for sub in (4, 8):  # holds of 0.25 ms and 0.125 ms
+        dt = run.t[1] / sub
+        t = np.arange(run.t.size * sub - sub + 1) * dt
+        q_held[sub] = simulate(command(t + dt / 2), t=t, params=params, interface="CoSimulation",
+                               fmu=fmu).q[::sub]
+        errors[sub] = np.abs(q_held[sub] - q_rumoca).max()
+    assert 3.5 < errors[4] / errors[8] < 4.5, errors
+    assert errors[8] < 2e-7, errors
+    extrapolated = (4 * q_held[8] - q_held[4]) / 3
+    assert np.abs(extrapolated - q_rumoca).max() < 2e-8
