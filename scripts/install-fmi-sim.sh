@@ -4,7 +4,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 FMI_SIM_VERSION=0.7.0
-if [ -x .tools/bin/fmi-sim ] && .tools/bin/fmi-sim --version 2>/dev/null | grep -q "$FMI_SIM_VERSION"; then
+if [ -x .tools/bin/fmi-sim ] && .tools/bin/fmi-sim --version 2>&1 | grep -q "fmi-sim $FMI_SIM_VERSION"; then
   exit 0
 fi
 if ! ls /usr/lib/llvm-*/lib/libclang*.so* >/dev/null 2>&1; then

@@ -243,6 +243,8 @@ def test_rumoca_matches_the_fmu_on_step_commands(rumoca_session, fmu, name, ampl
     tau_max = np.array([2.0, 1.0])
     for interface in ("CoSimulation", "ModelExchange"):
         r = simulate(u, t=run.t, interface=interface, fmu=fmu)
+        print(f"rumoca vs FMU {interface} [{name}]: max|dq| = {np.abs(r.q - q_rumoca).max():.2e} rad, "
+              f"max|dtau| = {np.abs(r.tau - tau_rumoca).max():.2e} N.m")
         assert np.abs(r.q - q_rumoca).max() <= Q_AGREEMENT, interface
         assert np.abs(r.tau - tau_rumoca).max() <= TAU_AGREEMENT, interface
     assert np.all(np.abs(tau_rumoca) <= tau_max)
@@ -274,7 +276,9 @@ def test_rumoca_continuous_sine_matches_the_fmu_under_fine_midpoint_holds(rumoca
         q_held[sub] = simulate(command(t + dt / 2), t=t, params=params, interface="CoSimulation",
                                fmu=fmu).q[::sub]
         errors[sub] = np.abs(q_held[sub] - q_rumoca).max()
+    extrapolated = (4 * q_held[8] - q_held[4]) / 3
+    print(f"rumoca sine vs FMU CS midpoint holds: 0.25 ms {errors[4]:.2e}, 0.125 ms {errors[8]:.2e}, "
+          f"Richardson {np.abs(extrapolated - q_rumoca).max():.2e} rad")
     assert 3.5 < errors[4] / errors[8] < 4.5, errors
     assert errors[8] < 2e-7, errors
-    extrapolated = (4 * q_held[8] - q_held[4]) / 3
     assert np.abs(extrapolated - q_rumoca).max() < 2e-8

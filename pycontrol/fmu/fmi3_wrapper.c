@@ -170,7 +170,8 @@ static fmi3Status integrate(Instance* c, double h_total) {
         double err = 0, factor;
         int last = 0;
         if (c->s.time + h >= t_end - 1e-12 * fabs(t_end)) { h = t_end - c->s.time; last = 1; }
-        if (h <= 1e-14 * (1 + fabs(c->s.time)) || ++steps > 1000000)
+        /* a tiny remainder (an importer's rounding of communication points) is one tiny step */
+        if ((!last && h <= 1e-14 * (1 + fabs(c->s.time))) || ++steps > 1000000)
             return ERROR(c, "integrator step size underflow at t = %.17g s (h = %g s)", c->s.time, h);
         for (st = 1; st < 7; st++) {
             for (i = 0; i < NX; i++) {
@@ -195,8 +196,10 @@ static fmi3Status integrate(Instance* c, double h_total) {
         c->s.time = last ? t_end : c->s.time + h;
         memcpy(c->s.x, xn, sizeof xn);
         memcpy(k[0], k[6], sizeof k[0]);
-        /* remember the proposal for the next step, unless this one was cut short */
-        if (!last || h * factor < c->s.h_last) c->s.h_last = h * factor;
+        /* remember the proposal for the next step; a step cut short to end on t_end (maybe
+           tiny) proposes nothing, unless its error asks for a smaller step */
+        if (!last) c->s.h_last = h * factor;
+        else if (factor < 1 && h * factor < c->s.h_last) c->s.h_last = h * factor;
         h *= factor;
     }
     invalidate(c);
