@@ -9,7 +9,8 @@
  *
  * Input semantics: the inputs u are held constant between the instants at which the
  * importer sets them (sample and hold). Co-Simulation integrates each step under the
- * held inputs with an embedded adaptive Dormand-Prince 5(4) method whose relative
+ * held inputs with an embedded adaptive Dormand-Prince 5(4) method that switches to a
+ * Rosenbrock method while the problem is stiff (see "embedded integrator" below); its
  * tolerance is the one given to fmi3EnterInitializationMode (else the default
  * experiment's).
  *
@@ -47,6 +48,8 @@ typedef struct {
     double u[NU];
     double p[NP];
     double h_last; /* last accepted internal step of the embedded integrator [s] */
+    int stiff;     /* 1 while the embedded integrator uses its Rosenbrock method */
+    int stiff_count, nonstiff_count;
 } State;
 
 typedef struct {
@@ -142,9 +145,18 @@ static fmi3Status check_all_parameters(Instance* c) {
     return status;
 }
 
-/* ---- embedded integrator: Dormand-Prince 5(4), adaptive, inputs held ------------------- */
+/* ---- embedded integrator, inputs held ------------------------------------------------
+ *
+ * Dormand-Prince 5(4) with Hairer's stiffness detection (DOPRI5: h*lambda estimated from
+ * the last two stages). When 15 accepted steps were stability-limited (h*lambda > 3.25),
+ * the integrator switches to the L-stable Rosenbrock 2(3) method of MATLAB's ode23s
+ * (Shampine & Reichelt 1997) with the model's exact Jacobian; it switches back after 15
+ * Rosenbrock steps whose step size would be stable for Dormand-Prince (h*||J||_inf < 3).
+ * Stiffness comes from the Coulomb smoothing (slope mu/v_fric at rest): a joint held in
+ * stiction with a small v_fric made the explicit method crawl at h ~ 2 v_fric M/mu.
+ * Error control, both methods: RMS over the states of err_i / (tol + tol*|x_i|) <= 1.
+ */
 
-static const double DP_C[7] = {0, 1.0/5, 3.0/10, 4.0/5, 8.0/9, 1, 1};
 static const double DP_A[7][6] = {
     {0},
     {1.0/5},
@@ -156,46 +168,143 @@ static const double DP_A[7][6] = {
 /* 5th-order weights are DP_A[6]; error = 5th - 4th order */
 static const double DP_E[7] = {71.0/57600, 0, -71.0/16695, 71.0/1920, -17253.0/339200, 22.0/525, -1.0/40};
 
-/* Integrate c->s.x over [t, t + h] under the held inputs. Returns fmi3OK or fmi3Error. */
+static double error_norm(const Instance* c, const double* e, const double* xa, const double* xb) {
+    double sum = 0;
+    int i;
+    for (i = 0; i < NX; i++) {
+        double sc = c->tolerance + c->tolerance * fmax(fabs(xa[i]), fabs(xb[i]));
+        sum += (e[i] / sc) * (e[i] / sc);
+    }
+    return sqrt(sum / NX);
+}
+
+/* One Dormand-Prince step of size h from c->s.x; k[0] = f(x) on entry, k[6] = f(xn) on exit.
+   Returns the error norm; *hlamb is the stiffness estimate h*|k7 - k6| / |xn - x6|. */
+static double dp_step(Instance* c, double h, double k[7][NX], double* xn, double* hlamb) {
+    double xs[NX], x6[NX], e[NX], num = 0, den = 0;
+    int i, j, st;
+    for (st = 1; st < 7; st++) {
+        for (i = 0; i < NX; i++) {
+            double acc = c->s.x[i];
+            for (j = 0; j < st; j++) acc += h * DP_A[st][j] * k[j][i];
+            xs[i] = acc;
+        }
+        if (st == 5) memcpy(x6, xs, sizeof x6);
+        eval_ode(c, xs, k[st]);
+    }
+    memcpy(xn, xs, sizeof xs); /* stage 7 point is the 5th-order solution (FSAL) */
+    for (i = 0; i < NX; i++) {
+        e[i] = 0;
+        for (st = 0; st < 7; st++) e[i] += h * DP_E[st] * k[st][i];
+        num += (k[6][i] - k[5][i]) * (k[6][i] - k[5][i]);
+        den += (xn[i] - x6[i]) * (xn[i] - x6[i]);
+    }
+    *hlamb = den > 0 ? h * sqrt(num / den) : 0;
+    return error_norm(c, e, c->s.x, xn);
+}
+
+/* LU factorization with partial pivoting of the NX x NX row-major matrix a; 0 if singular. */
+static int lu_factor(double a[NX][NX], int piv[NX]) {
+    int i, j, k;
+    for (k = 0; k < NX; k++) {
+        int p = k;
+        for (i = k + 1; i < NX; i++) if (fabs(a[i][k]) > fabs(a[p][k])) p = i;
+        if (a[p][k] == 0) return 0;
+        piv[k] = p;
+        if (p != k) for (j = 0; j < NX; j++) { double t = a[k][j]; a[k][j] = a[p][j]; a[p][j] = t; }
+        for (i = k + 1; i < NX; i++) {
+            a[i][k] /= a[k][k];
+            for (j = k + 1; j < NX; j++) a[i][j] -= a[i][k] * a[k][j];
+        }
+    }
+    return 1;
+}
+
+static void lu_solve(double a[NX][NX], const int piv[NX], double* b) {
+    int i, j;
+    for (i = 0; i < NX; i++) { double t = b[piv[i]]; b[piv[i]] = b[i]; b[i] = t; }
+    for (i = 0; i < NX; i++) for (j = 0; j < i; j++) b[i] -= a[i][j] * b[j];
+    for (i = NX - 1; i >= 0; i--) {
+        for (j = i + 1; j < NX; j++) b[i] -= a[i][j] * b[j];
+        b[i] /= a[i][i];
+    }
+}
+
+/* One ode23s step of size h from c->s.x; f0 = f(x) on entry, f_new = f(xn) on exit.
+   Returns the error norm (negative if W = I - h d J is singular); *hjac = h*||J||_inf. */
+static double rosenbrock_step(Instance* c, double h, const double* f0, double* xn, double* f_new, double* hjac) {
+    const double d = 1.0 / (2.0 + sqrt(2.0)), e32 = 6.0 + sqrt(2.0);
+    double jac[(NX + NY) * (NX + NU)], w[NX][NX], k1[NX], k2[NX], k3[NX], f1[NX], xs[NX], e[NX];
+    double norm = 0;
+    int piv[NX], i, j;
+    jacobian(c, jac);
+    for (i = 0; i < NX; i++) {
+        double row = 0;
+        for (j = 0; j < NX; j++) {
+            const double jij = jac[j * (NX + NY) + i]; /* column-major */
+            w[i][j] = (i == j) - h * d * jij;
+            row += fabs(jij);
+        }
+        norm = fmax(norm, row);
+    }
+    *hjac = h * norm;
+    if (!lu_factor(w, piv)) return -1;
+    memcpy(k1, f0, sizeof k1);
+    lu_solve(w, piv, k1);
+    for (i = 0; i < NX; i++) xs[i] = c->s.x[i] + 0.5 * h * k1[i];
+    eval_ode(c, xs, f1);
+    for (i = 0; i < NX; i++) k2[i] = f1[i] - k1[i];
+    lu_solve(w, piv, k2);
+    for (i = 0; i < NX; i++) { k2[i] += k1[i]; xn[i] = c->s.x[i] + h * k2[i]; }
+    eval_ode(c, xn, f_new);
+    for (i = 0; i < NX; i++) k3[i] = f_new[i] - e32 * (k2[i] - f1[i]) - 2.0 * (k1[i] - f0[i]);
+    lu_solve(w, piv, k3);
+    for (i = 0; i < NX; i++) e[i] = h / 6.0 * (k1[i] - 2.0 * k2[i] + k3[i]);
+    return error_norm(c, e, c->s.x, xn);
+}
+
+/* Integrate c->s.x over [t, t + h_total] under the held inputs. Returns fmi3OK or fmi3Error. */
 static fmi3Status integrate(Instance* c, double h_total) {
-    const double rtol = c->tolerance, atol = c->tolerance;
     const double t_end = c->s.time + h_total;
-    double k[7][NX], xs[NX], xn[NX];
+    double k[7][NX], xn[NX];
     double h = c->s.h_last > 0 ? c->s.h_last : h_total;
     long steps = 0;
-    int i, j, st;
 
     eval_ode(c, c->s.x, k[0]);
     while (c->s.time < t_end) {
-        double err = 0, factor;
+        double err, factor, measure;
         int last = 0;
         if (c->s.time + h >= t_end - 1e-12 * fabs(t_end)) { h = t_end - c->s.time; last = 1; }
         /* a tiny remainder (an importer's rounding of communication points) is one tiny step */
         if ((!last && h <= 1e-14 * (1 + fabs(c->s.time))) || ++steps > 1000000)
             return ERROR(c, "integrator step size underflow at t = %.17g s (h = %g s)", c->s.time, h);
-        for (st = 1; st < 7; st++) {
-            for (i = 0; i < NX; i++) {
-                double acc = c->s.x[i];
-                for (j = 0; j < st; j++) acc += h * DP_A[st][j] * k[j][i];
-                xs[i] = acc;
-            }
-            eval_ode(c, xs, k[st]);
+        if (c->s.stiff) {
+            err = rosenbrock_step(c, h, k[0], xn, k[6], &measure);
+            if (err < 0) { h *= 0.25; continue; } /* W singular: retry smaller */
+            factor = err == 0 ? 5.0 : fmin(5.0, fmax(0.2, 0.9 * pow(err, -1.0 / 3.0)));
+        } else {
+            err = dp_step(c, h, k, xn, &measure);
+            factor = err == 0 ? 5.0 : fmin(5.0, fmax(0.2, 0.9 * pow(err, -0.2)));
         }
-        memcpy(xn, xs, sizeof xn); /* stage 7 point is the 5th-order solution (FSAL) */
-        for (i = 0; i < NX; i++) {
-            double e = 0, sc;
-            for (st = 0; st < 7; st++) e += h * DP_E[st] * k[st][i];
-            sc = atol + rtol * fmax(fabs(c->s.x[i]), fabs(xn[i]));
-            err += (e / sc) * (e / sc);
-        }
-        err = sqrt(err / NX);
         if (!isfinite(err))
             return ERROR(c, "the state became non-finite at t = %.17g s", c->s.time);
-        factor = err == 0 ? 5.0 : fmin(5.0, fmax(0.2, 0.9 * pow(err, -0.2)));
         if (err > 1.0) { h *= factor; continue; } /* rejected: retry smaller */
         c->s.time = last ? t_end : c->s.time + h;
         memcpy(c->s.x, xn, sizeof xn);
         memcpy(k[0], k[6], sizeof k[0]);
+        /* switch methods on stiffness (counts carried in the FMU state) */
+        if (!c->s.stiff) {
+            if (measure > 3.25) {
+                c->s.nonstiff_count = 0;
+                if (++c->s.stiff_count >= 15) { c->s.stiff = 1; c->s.stiff_count = 0; }
+            } else if (++c->s.nonstiff_count >= 6) {
+                c->s.stiff_count = 0;
+            }
+        } else if (measure < 3.0) {
+            if (++c->s.nonstiff_count >= 15) { c->s.stiff = 0; c->s.nonstiff_count = 0; }
+        } else {
+            c->s.nonstiff_count = 0;
+        }
         /* remember the proposal for the next step; a step cut short to end on t_end (maybe
            tiny) proposes nothing, unless its error asks for a smaller step */
         if (!last) c->s.h_last = h * factor;
@@ -361,6 +470,7 @@ fmi3Status fmi3ExitInitializationMode(fmi3Instance instance) {
     for (i = 0; i < NX; i++)
         if (!isfinite(c->s.x[i])) return ERROR(c, "initial state %s is not finite", STATE_NAMES[i]);
     c->s.h_last = 0;
+    c->s.stiff = c->s.stiff_count = c->s.nonstiff_count = 0;
     c->mode = c->kind == KIND_ME ? MODE_EVENT : MODE_STEP;
     return fmi3OK;
 }
