@@ -73,5 +73,5 @@ equation
   tau2 = axis2.tau;
   x = l1*sin(q1) + l2*sin(q1 + q2);
   y = l1*cos(q1) + l2*cos(q1 + q2);
-  annotation(experiment(StartTime=0, StopTime=2, Tolerance=1e-10, Interval=0.001));
+  annotation(experiment(StartTime=0, StopTime=2, Tolerance=1e-11, Interval=0.001));
 end ServoArm;
