@@ -15,7 +15,7 @@ Three simulators honour that contract exactly:
 * ``simulate(..., interface="CoSimulation")``: the FMU's own embedded integrator, one
   ``fmi3DoStep`` per hold period.
 * :func:`reference_simulate`: the same Modelica model in its CasADi form, CasADi's
-  CVODES with piecewise-constant controls, tight tolerance; no FMU involved.
+  IDAS with piecewise-constant controls, tight tolerance; no FMU involved.
 """
 
 from __future__ import annotations
@@ -273,7 +273,7 @@ def simulate(u, *, t, params: dict[str, float] | None = None,
     t : (N,) [s], strictly increasing sample times; the first is the start time.
     params : FMU parameter overrides (names of the FMU contract), SI units.
     interface : ``"ModelExchange"`` (CVODE driver, exact holds) or ``"CoSimulation"``
-        (the FMU's embedded integrator).
+        (the FMU's embedded integrator: Dormand-Prince 5(4), Rosenbrock 2(3) while stiff).
     tolerance : relative tolerance; default the FMU's default experiment tolerance.
     fmu : an open :class:`Fmu`, or a path; default ``fmus/ServoArm.fmu`` (built if missing).
     """
@@ -450,7 +450,8 @@ def reference_simulate(u, *, t, params: dict[str, float] | None = None,
                        rtol: float = 1e-12, atol: float = 1e-14) -> PlantResult:
     """Simulate the Modelica model in its CasADi form (no FMU): CasADi IDAS with the
     commands as piecewise-constant controls on the grid ``t``. Same contract as
-    :func:`simulate`."""
+    :func:`simulate`. IDAS's initial-condition solve fails for ``v_fric`` <= 1e-6 rad/s
+    with big friction (a :class:`PlantError` says so); both FMU solvers cope there."""
     from pycontrol.modelica import ModelError, load_model
 
     u, t = _check_grid(u, t)
@@ -461,7 +462,12 @@ def reference_simulate(u, *, t, params: dict[str, float] | None = None,
         raise PlantError(str(exc)) from None
     x0 = np.asarray(model.init(p)).ravel()
     integ = _reference_integrator(t.size, tuple(t), rtol, atol)
-    sol = integ(x0=x0, u=u[:-1].T, p=p)
+    try:
+        sol = integ(x0=x0, u=u[:-1].T, p=p)
+    except RuntimeError as exc:  # IDAS gave up (seen for v_fric <= 1e-6 rad/s at rest)
+        detail = str(exc).strip().splitlines()[-1]
+        raise PlantError(f"reference integrator (CasADi IDAS, rtol {rtol:g}) failed: {detail}; "
+                         "very small v_fric makes the problem stiff, simulate() copes") from None
     xs = np.column_stack([x0, np.asarray(sol["xf"])])  # (nx, N)
     rows = np.asarray(model.out.map(t.size)(xs, u.T, np.repeat(p[:, None], t.size, axis=1))).T
     return _result(t, u, rows, "casadi:idas", params)

@@ -3,7 +3,8 @@
 The same held sine commands go through the FMU's Model Exchange interface (the project's
 CVODE driver), its Co-Simulation interface (the embedded integrator, one step per hold)
 and the CasADi reference (IDAS at rtol 1e-12); the report gives max |q error| [rad] per
-path and parameter set. ``pycontrol check-plant`` prints it.
+path and parameter set, and max |q_CS - q_ME| (Co-Simulation measured against Model
+Exchange). ``pycontrol check-plant`` prints it.
 """
 
 from __future__ import annotations
@@ -32,23 +33,26 @@ def sine_commands(duration: float = 2.0, dt: float = 1e-3) -> tuple[np.ndarray, 
 
 @dataclass
 class PlantCheck:
-    """Max |q error| [rad] against the reference, per (parameter set, simulator)."""
+    """Max |q error| [rad] against the reference, per (parameter set, simulator), and
+    max |q_CS - q_ME| [rad] per parameter set."""
 
     errors: dict[tuple[str, str], float] = field(default_factory=dict)
+    cs_vs_me: dict[str, float] = field(default_factory=dict)
     tolerance: float = Q_TOLERANCE
 
     @property
     def ok(self) -> bool:
-        return all(e <= self.tolerance for e in self.errors.values())
+        return all(e <= self.tolerance for e in (*self.errors.values(), *self.cs_vs_me.values()))
 
     def text(self) -> str:
         sims = sorted({s for _, s in self.errors})
         sets = list(dict.fromkeys(p for p, _ in self.errors))
         width = max(len(p) for p in sets)
-        lines = [f"max |q - q_reference| [rad], bound {self.tolerance:g}",
-                 " " * width + "  " + "  ".join(f"{s:>16}" for s in sims)]
+        lines = [f"max |q - q_reference| [rad] and max |q_CS - q_ME| [rad], bound {self.tolerance:g}",
+                 " " * width + "  " + "  ".join(f"{s:>16}" for s in sims) + f"  {'CS - ME':>16}"]
         for p in sets:
-            lines.append(f"{p:<{width}}  " + "  ".join(f"{self.errors[p, s]:16.3e}" for s in sims))
+            lines.append(f"{p:<{width}}  " + "  ".join(f"{self.errors[p, s]:16.3e}" for s in sims)
+                         + f"  {self.cs_vs_me.get(p, float('nan')):16.3e}")
         lines.append("plant: " + ("ok" if self.ok else "FAILED"))
         return "\n".join(lines)
 
@@ -62,7 +66,9 @@ def check_plant(*, fmu=None, duration: float = 2.0) -> PlantCheck:
     with Fmu(fmu) as f:
         for name, params in PARAMETER_SETS.items():
             ref = reference_simulate(u, t=t, params=params)
+            q = {}
             for interface in ("ModelExchange", "CoSimulation"):
-                res = simulate(u, t=t, params=params, interface=interface, fmu=f)
-                report.errors[name, interface] = float(np.abs(res.q - ref.q).max())
+                q[interface] = simulate(u, t=t, params=params, interface=interface, fmu=f).q
+                report.errors[name, interface] = float(np.abs(q[interface] - ref.q).max())
+            report.cs_vs_me[name] = float(np.abs(q["CoSimulation"] - q["ModelExchange"]).max())
     return report

@@ -64,8 +64,14 @@ def test_fmu_matches_reference_and_numpy_oracle(fmu, fmu_path, commands, set_nam
     q_fmpy = np.column_stack([via_fmpy["q1"], via_fmpy["q2"]])
     assert q_fmpy.shape == ref.q.shape
     for name, q in (("ME", me.q), ("CS", cs.q), ("fmpy CS", q_fmpy)):
+        print(f"[{set_name}] {name}: max|q - reference| = {np.abs(q - ref.q).max():.2e}, "
+              f"max|q - NumPy oracle| = {np.abs(q - oracle).max():.2e} rad")
         assert np.abs(q - ref.q).max() <= Q_TOLERANCE, name
         assert np.abs(q - oracle).max() <= Q_TOLERANCE, name
+    # Co-Simulation measured against Model Exchange: two different integrators (embedded
+    # Dormand-Prince/Rosenbrock vs CVODE BDF) at the default tolerance 1e-11 (measured ~1e-10)
+    print(f"[{set_name}] max|q_CS - q_ME| = {np.abs(cs.q - me.q).max():.2e} rad")
+    assert np.abs(cs.q - me.q).max() <= 1e-8
 
 
 def test_large_step_saturates_at_tau_max_never_above(fmu):

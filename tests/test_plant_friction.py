@@ -86,3 +86,14 @@ def test_stiction_holds_the_joints_short_of_the_command(runs):
     assert abs(r.q[-1, 1]) < 1e-7
     assert 1e-4 < r.q[-1, 0] < 1e-3 - 5e-4
     assert abs(runs["stick", 1e-3, "CoSimulation"].q[-1, 1]) > 1e-4
+
+
+def test_reference_simulation_fails_cleanly_where_idas_gives_up():
+    """IDAS (the CasADi reference) cannot start at rest with v_fric = 1e-7 and big friction:
+    a PlantError that says why, not a CasADi traceback."""
+    from pycontrol.errors import PlantError
+    from pycontrol.plant import reference_simulate
+
+    t, u = CASES["sine"]
+    with pytest.raises(PlantError, match=r"reference integrator \(CasADi IDAS.*failed.*v_fric"):
+        reference_simulate(u, t=t, params={**BIG, "v_fric": V_LIMIT})
