@@ -200,7 +200,8 @@ def _eliminate(equations: list[ca.SX], unknowns: list[ca.SX]) -> dict[str, ca.SX
 
 
 def _substitute_parameters(model) -> tuple[list, ca.MX, ca.MX]:
-    """Free parameters (top level, numeric defaults) and the substitution of the bound ones.
+    """Free parameters (top level, numeric defaults) and the substitution of the bound ones
+    and of the constants.
 
     Returns (free parameter pymoca variables, bound symbols, their expressions in free ones).
     """
@@ -211,6 +212,9 @@ def _substitute_parameters(model) -> tuple[list, ca.MX, ca.MX]:
             values.append(var.value)
         else:
             free.append(var)
+    for var in model.constants:
+        bound.append(var.symbol)
+        values.append(ca.MX(var.value))
     if not bound:
         return free, ca.MX(), ca.MX()
     b, v = ca.vertcat(*bound), ca.vertcat(*values)
@@ -249,6 +253,12 @@ def load_model(model_dir: str | os.PathLike = MODELICA_DIR, model: str = TOP_MOD
         value = var.value
         if not isinstance(value, (int, float)) or math.isnan(value):
             value = var.start
+        if isinstance(value, ca.MX) and not value.is_constant():  # bound, e.g. w(start=w0)
+            if bound_syms.numel():
+                value = ca.substitute(value, bound_syms, bound_vals)
+            defaults = [ca.MX(float(ca.evalf(v.value)) if isinstance(v.value, ca.MX) else float(v.value))
+                        for v in free]
+            value = ca.substitute(value, ca.vertcat(*[v.symbol for v in free]), ca.vertcat(*defaults))
         if isinstance(value, ca.MX):
             value = float(ca.evalf(value))
         return Variable(
@@ -257,9 +267,12 @@ def load_model(model_dir: str | os.PathLike = MODELICA_DIR, model: str = TOP_MOD
             positive=positive_ok and "(> 0)" in desc)
 
     free, bound_syms, bound_vals = _substitute_parameters(flat)
+    # A closed model (ContourArm.Tests) may use `time`: it becomes its last input.
+    uses_time = any(ca.depends_on(eq, flat.time) for eq in flat.equations)
     # Work in SX from here: exact symbolic substitution and linear solves, C-friendly.
     groups = {
-        "x": [v.symbol for v in flat.states], "u": [v.symbol for v in flat.inputs],
+        "x": [v.symbol for v in flat.states],
+        "u": [v.symbol for v in flat.inputs] + ([flat.time] if uses_time else []),
         "p": [v.symbol for v in free], "xdot": [v.symbol for v in flat.der_states],
         "z": [v.symbol for v in flat.alg_states]}
     mx_all = [s for group in groups.values() for s in group]
@@ -279,14 +292,17 @@ def load_model(model_dir: str | os.PathLike = MODELICA_DIR, model: str = TOP_MOD
     solved = _eliminate(to_sx(list(flat.equations)), sx["xdot"] + sx["z"])
     xdot = ca.vertcat(*[solved[s.name()] for s in sx["xdot"]])
     out_names = list(flat.outputs)
-    y = ca.vertcat(*[solved[n] for n in out_names])
+    y = ca.vertcat(*[solved[n] for n in out_names]) if out_names else ca.SX(0, 1)
     free_syms = ca.vertcat(x, u, p)
     for label, expr in (("der(x)", xdot), ("y", y)):
         extra = [s.name() for s in ca.symvar(expr) if not ca.depends_on(free_syms, s)]
         if extra:
             raise ModelError(f"{label} depends on unresolved symbols {extra}")
 
-    init_solved = _eliminate(to_sx(list(flat.initial_equations)), sx["x"])
+    initial = list(flat.initial_equations)
+    if not initial:  # no initial equations: the states start from their (fixed) start values
+        initial = [v.symbol - v.start for v in flat.states]
+    init_solved = _eliminate(to_sx(initial), sx["x"])
     x0 = ca.vertcat(*[init_solved[s.name()] for s in sx["x"]])
 
     ode = ca.Function("ode", [x, u, p], [xdot], ["x", "u", "p"], ["xdot"])
@@ -298,7 +314,8 @@ def load_model(model_dir: str | os.PathLike = MODELICA_DIR, model: str = TOP_MOD
         name=model,
         states=tuple(described(v.symbol.name(), v, positive_ok=False) for v in flat.states),
         derivatives=tuple(s.name() for s in sx["xdot"]),
-        inputs=tuple(described(v.symbol.name(), v, positive_ok=False) for v in flat.inputs),
+        inputs=tuple(described(v.symbol.name(), v, positive_ok=False) for v in flat.inputs)
+        + ((Variable("time", "s", "Simulation time (closed test models)", 0.0),) if uses_time else ()),
         outputs=tuple(described(n, out_vars[n], positive_ok=False) for n in out_names),
         parameters=tuple(described(v.symbol.name(), v) for v in free),
         ode=ode, out=out, init=init,

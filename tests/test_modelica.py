@@ -282,3 +282,45 @@ def test_rumoca_continuous_sine_matches_the_fmu_under_fine_midpoint_holds(rumoca
     assert 3.5 < errors[4] / errors[8] < 4.5, errors
     assert errors[8] < 2e-7, errors
     assert np.abs(extrapolated - q_rumoca).max() < 2e-8
+
+
+def _simulate_pymoca(name: str, t: np.ndarray, breaks=(0.1,)) -> dict[str, np.ndarray]:
+    """The closed model through this project's own compiler path (pymoca ->
+    pycontrol.modelica), integrated by CasADi IDAS (rtol 1e-10) with time as an extra state,
+    restarted at the step instants ``breaks`` (t = 0.1 s in every step model). Returns state
+    name -> (N,) values on ``t``."""
+    import casadi as ca
+
+    model = load_model(str(MODELICA_DIR), f"ContourArm.Tests.{name}")
+    p = model.parameter_vector()
+    x = ca.SX.sym("x", len(model.states))
+    clock = ca.SX.sym("time")
+    u = clock if [v.name for v in model.inputs] == ["time"] else ca.SX(0, 1)
+    assert model.ode.size1_in(1) == u.numel(), [v.name for v in model.inputs]
+    dae = {"x": ca.vertcat(x, clock), "ode": ca.vertcat(model.ode(x, u, p), 1)}
+    state = np.r_[np.asarray(model.init(p)).ravel(), t[0]]
+    rows = [state[:-1]]
+    edges = [0] + [int(np.searchsorted(t, b)) for b in breaks if t[0] < b < t[-1]] + [t.size - 1]
+    for a, b in zip(edges[:-1], edges[1:]):
+        integ = ca.integrator("segment", "idas", dae, float(t[a]), list(t[a + 1:b + 1]),
+                              {"reltol": 1e-10, "abstol": 1e-12, "max_num_steps": 100000})
+        xf = np.asarray(integ(x0=state)["xf"])
+        rows += list(xf[:-1].T)
+        state = xf[:, -1]
+    values = np.array(rows)
+    return {v.name: values[:, i] for i, v in enumerate(model.states)}
+
+
+@pytest.mark.parametrize("name", _test_models())
+def test_pymoca_and_rumoca_flatten_the_same_equations(rumoca_session, name):
+    """The two Modelica compilers, each with its own flattening, on the same closed model with
+    its inline (here continuous) inputs: every state [rad, rad/s] agrees within 5e-8. No FMU
+    and no hold are involved. The bound is set by IDAS, which has no event handling: at the
+    bang-bang torque switches of the saturating models it loses accuracy (at rtol 1e-12 it
+    fails there outright); measured 1.3e-8 on ServoAxisSaturation, <= 4e-9 elsewhere."""
+    run = _simulate_rumoca(rumoca_session, name)
+    ours = _simulate_pymoca(name, run.t)
+    assert ours
+    worst = max(np.abs(values - run.values(state)).max() for state, values in ours.items())
+    print(f"pymoca vs rumoca [{name}]: max |state difference| = {worst:.2e}")
+    assert worst < 5e-8
