@@ -77,7 +77,8 @@ def circle_commands(l1: float = 0.25, l2: float = 0.215) -> tuple[np.ndarray, np
 def numpy_rhs(p: dict):
     """f(t, x, u) of eqs. 3-7 in NumPy, x = (q1, q2, qd1, qd2); paper's model, tanh Coulomb."""
     m1, m2, l1, l2, lg1, lg2 = (p[k] for k in ("m1", "m2", "l1", "l2", "lg1", "lg2"))
-    M1 = p["k1"] ** 2 * p["JM1"] + m1 * lg1 ** 2 + m2 * (l1 ** 2 + lg2 ** 2) + m1 * l1 ** 2 / 3 + m2 * l2 ** 2 / 3
+    M1 = (p["k1"] ** 2 * p["JM1"] + m1 * lg1 ** 2 + m2 * (l1 ** 2 + lg2 ** 2)
+          + m1 * l1 ** 2 / 3 + m2 * l2 ** 2 / 3)
     M2 = p["k2"] ** 2 * p["JM2"] + m2 * lg2 ** 2 + m2 * l2 ** 2 / 3
     a, b = m2 * l1 * lg2, m2 * lg2 ** 2 + m2 * l2 ** 2 / 3
     gain = np.array([p["Kt1"] * p["Kv1"], p["Kt2"] * p["Kv2"]])
@@ -197,8 +198,8 @@ def main(argv: list[str] | None = None) -> int:
     for r in results:
         print(f"{r.name:<40}{r.wall:>10.3f}{r.error:>14.2e}")
     fmu, casadi, scipy = results[0], results[2], results[3]
-    print(f"fmu (tol/10) vs casadi: {casadi.wall / fmu.wall:.1f}x faster; equal or better accuracy than scipy: "
-          f"{'yes' if fmu.error <= scipy.error else 'NO'}")
+    print(f"fmu (tol/10) vs casadi: {casadi.wall / fmu.wall:.1f}x faster; "
+          f"equal or better accuracy than scipy: {'yes' if fmu.error <= scipy.error else 'NO'}")
     print(f"plant: fmu_speedup_vs_scipy={scipy.wall / fmu.wall:.1f} fmu_err_rad={fmu.error:.2e} "
           f"scipy_err_rad={scipy.error:.2e}")
     return 0

@@ -163,8 +163,9 @@ class Fmu:
         self.vr = {v.name: v.valueReference for v in self.description.modelVariables}
         self.parameters = {v.name: float(v.start) for v in self.description.modelVariables
                            if v.causality == "parameter"}
-        self.states = [v.name for v in self.description.modelVariables
-                       if v.derivative is None and any(d.derivative is v for d in self.description.modelVariables)]
+        variables = self.description.modelVariables
+        self.states = [v.name for v in variables
+                       if v.derivative is None and any(d.derivative is v for d in variables)]
         self.derivatives = [d.name for d in self.description.modelVariables if d.derivative is not None]
         self.outputs = [v.name for v in self.description.modelVariables if v.causality == "output"]
 
@@ -224,9 +225,9 @@ class Fmu:
                 if params:
                     fmu.setFloat64([self.vr[k] for k in params], list(params.values()))
                 fmu.setFloat64([self.vr[n] for n in INPUTS], [float(v) for v in u0])
+                default_tolerance = float(self.description.defaultExperiment.tolerance)
                 fmu.enterInitializationMode(
-                    tolerance=tolerance if tolerance is not None else float(self.description.defaultExperiment.tolerance),
-                    startTime=start_time)
+                    tolerance=tolerance if tolerance is not None else default_tolerance, startTime=start_time)
                 fmu.exitInitializationMode()
                 yield _Session(fmu, self, messages)
             except FMICallException as exc:

@@ -34,7 +34,8 @@ def torque(p, q, qd, u):
 def friction(p, qd):
     return np.array([
         p[f"D{j}"] * qd[j - 1]
-        + (p[f"mu{j}"] + p[f"mu_s{j}"] * np.exp(-(qd[j - 1] / p["v_st"]) ** 2)) * np.tanh(qd[j - 1] / p["v_fric"])
+        + (p[f"mu{j}"] + p[f"mu_s{j}"] * np.exp(-(qd[j - 1] / p["v_st"]) ** 2))
+        * np.tanh(qd[j - 1] / p["v_fric"])
         for j in (1, 2)])
 
 
@@ -42,7 +43,8 @@ def mass_matrix(p, q):
     """M(q) (2, 2) [kg.m2] of eqs. 3, 5, 6: own inertias on the diagonal plus the
     acceleration-coupling interference terms."""
     m1, m2, l1, l2, lg1, lg2 = (p[k] for k in ("m1", "m2", "l1", "l2", "lg1", "lg2"))
-    M1 = p["k1"] ** 2 * p["JM1"] + m1 * lg1 ** 2 + m2 * (l1 ** 2 + lg2 ** 2) + m1 * l1 ** 2 / 3 + m2 * l2 ** 2 / 3
+    M1 = (p["k1"] ** 2 * p["JM1"] + m1 * lg1 ** 2 + m2 * (l1 ** 2 + lg2 ** 2)
+          + m1 * l1 ** 2 / 3 + m2 * l2 ** 2 / 3)
     M2 = p["k2"] ** 2 * p["JM2"] + m2 * lg2 ** 2 + m2 * l2 ** 2 / 3
     a = m2 * l1 * lg2
     b = m2 * lg2 ** 2 + m2 * l2 ** 2 / 3

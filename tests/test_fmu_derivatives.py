@@ -77,7 +77,8 @@ def test_directional_and_adjoint_derivatives_match_finite_differences(fmu, model
         adjoint_seed = rng.standard_normal(len(unknowns)) / scale[:, 0]
         # fmpy 0.3.32 sizes the adjoint result by the unknowns unless told (the FMU refuses that)
         backward = np.array(model.getAdjointDerivative(uvr, kvr, list(adjoint_seed), nSensitivity=len(kvr)))
-        np.testing.assert_allclose(backward, fd.T @ adjoint_seed, rtol=1e-6, atol=1e-6 * np.abs(backward).max())
+        np.testing.assert_allclose(backward, fd.T @ adjoint_seed, rtol=1e-6,
+                                   atol=1e-6 * np.abs(backward).max())
     # one column at a time is the whole Jacobian
     full = np.column_stack([model.getDirectionalDerivative(uvr, kvr, list(e)) for e in np.eye(len(knowns))])
     np.testing.assert_allclose(full / scale, fd / scale, rtol=0, atol=1e-6)

@@ -36,7 +36,8 @@ CASES = ["paper", "big friction (D=8, mu=0.32)"]
 
 def _fmi_sim() -> str:
     """fmi-sim from $FMI_SIM, PATH or .tools/bin; in CI a missing fmi-sim fails the test."""
-    candidates = [os.environ.get("FMI_SIM"), shutil.which("fmi-sim"), str(ROOT / ".tools" / "bin" / "fmi-sim")]
+    candidates = [os.environ.get("FMI_SIM"), shutil.which("fmi-sim"),
+                  str(ROOT / ".tools" / "bin" / "fmi-sim")]
     for path in candidates:
         if path and os.access(path, os.X_OK):
             return path
@@ -90,8 +91,9 @@ def test_fmi_sim_co_simulation_matches_fmpy(fmu, fmu_path, tmp_path, case):
     np.testing.assert_allclose(at(data, t, ["q1", "q2"]), np.column_stack([via_fmpy["q1"], via_fmpy["q2"]]),
                                rtol=0, atol=1e-12)
     ref = reference_simulate(u, t=t, params=params)
-    print(f"fmi-sim CS [{case}]: max|q - pycontrol CS| = {np.abs(at(data, t, ['q1', 'q2']) - ours.q).max():.2e} rad, "
-          f"max|q - reference| = {np.abs(at(data, t, ['q1', 'q2']) - ref.q).max():.2e} rad")
+    q_fmi_sim = at(data, t, ["q1", "q2"])
+    print(f"fmi-sim CS [{case}]: max|q - pycontrol CS| = {np.abs(q_fmi_sim - ours.q).max():.2e} rad, "
+          f"max|q - reference| = {np.abs(q_fmi_sim - ref.q).max():.2e} rad")
     assert np.abs(at(data, t, ["q1", "q2"]) - ref.q).max() <= 2e-7
 
 
@@ -107,13 +109,13 @@ def test_fmi_sim_model_exchange_converges_to_the_cvode_driver(fmu, fmu_path, tmp
     ours = simulate(u, t=t, params=params, interface="ModelExchange", fmu=fmu)
     q = {}
     for h in (2e-5, 1e-5):
-        data = run_fmi_sim(fmu_path, "model-exchange", csv, tmp_path / f"me{h}.csv", interval=h, stop_time=2.0,
-                           params=params)
+        data = run_fmi_sim(fmu_path, "model-exchange", csv, tmp_path / f"me{h}.csv", interval=h,
+                           stop_time=2.0, params=params)
         q[h] = at(data, t, ["q1", "q2"])
     err = {h: np.abs(q[h] - ours.q).max() for h in q}
     extrapolated = 2 * q[1e-5] - q[2e-5]
-    print(f"fmi-sim ME Euler [{case}]: max|q - pycontrol ME| = {err[2e-5]:.2e} (h=20us), {err[1e-5]:.2e} (h=10us),"
-          f" Richardson {np.abs(extrapolated - ours.q).max():.2e} rad")
+    print(f"fmi-sim ME Euler [{case}]: max|q - pycontrol ME| = {err[2e-5]:.2e} (h=20us), "
+          f"{err[1e-5]:.2e} (h=10us), Richardson {np.abs(extrapolated - ours.q).max():.2e} rad")
     assert 1.8 < err[2e-5] / err[1e-5] < 2.2, err
     assert np.abs(extrapolated - ours.q).max() < min(1e-7, err[1e-5] / 20), err
 

@@ -117,7 +117,8 @@ def test_non_physical_parameter_is_refused_at_initialization_raw(fmu, name, valu
                                          ("v_fric", 0.0), ("mu1", -0.1), ("Kt2", math.nan)])
 def test_non_physical_parameter_raises_plant_error(fmu, interface, name, value):
     t = np.arange(0, 0.0105, 1e-3)
-    expected = "is not finite" if math.isnan(value) else ("is below its minimum" if name == "mu1" else "must be > 0")
+    expected = ("is not finite" if math.isnan(value)
+                else "is below its minimum" if name == "mu1" else "must be > 0")
     with pytest.raises(PlantError, match=rf"parameter {name} = {value:g} {expected}"):
         simulate(np.zeros((t.size, 2)), t=t, params={name: value}, interface=interface, fmu=fmu)
 
@@ -213,10 +214,15 @@ int main(int argc, char** argv) {
             fmi3Boolean event, terminate, early;
             fmi3Float64 last;
             fmi3FMUState state = NULL;
-            fmi3Instance cs = InstantiateCoSimulation("cs", token, NULL, 0, 0, 0, 0, NULL, 0, NULL, logger, NULL);
+            fmi3Instance cs = InstantiateCoSimulation("cs", token, NULL, 0, 0, 0, 0, NULL, 0, NULL,
+                                                      logger, NULL);
             fmi3Instance me = InstantiateModelExchange("me", token, NULL, 0, 0, NULL, logger);
-            fmi3Instance refused = InstantiateCoSimulation("bad", token, NULL, 0, 0, 0, 0, NULL, 0, NULL, logger, NULL);
-            if (cs == NULL || me == NULL || refused == NULL) { fprintf(stderr, "instantiate failed\n"); return 1; }
+            fmi3Instance refused = InstantiateCoSimulation("bad", token, NULL, 0, 0, 0, 0, NULL, 0, NULL,
+                                                           logger, NULL);
+            if (cs == NULL || me == NULL || refused == NULL) {
+                fprintf(stderr, "instantiate failed\n");
+                return 1;
+            }
             if (InstantiateModelExchange("token", "{wrong}", NULL, 0, 0, NULL, logger) != NULL) return 1;
             expected_errors++;
             /* a good Co-Simulation run, with a saved and freed FMU state */
@@ -280,8 +286,9 @@ def test_1000_instantiate_free_cycles_leak_nothing_under_valgrind(fmu, tmp_path)
     assert proc.returncode == 0, report[-3000:]
     assert "cycles 1000 errors 3000 expected 3000" in proc.stdout
     assert "ERROR SUMMARY: 0 errors" in report
-    assert ("All heap blocks were freed" in report
-            or ("definitely lost: 0 bytes" in report and "indirectly lost: 0 bytes" in report)), report[-3000:]
+    no_leak = ("All heap blocks were freed" in report
+               or ("definitely lost: 0 bytes" in report and "indirectly lost: 0 bytes" in report))
+    assert no_leak, report[-3000:]
 
 
 def _rss_bytes() -> int:

@@ -164,7 +164,8 @@ def test_servo_axis_saturates_then_settles(rumoca_session):
     assert np.all(np.abs(tau) <= tau_max)  # never above the limit, not even by rounding
     saturated = (t >= t_step) & (t < t_step + 0.25)  # the first 0.3 s of the step: analytic
     assert np.all(tau[saturated] == tau_max)
-    np.testing.assert_allclose(phi[saturated], 0.5 * tau_max / J * (t[saturated] - t_step) ** 2, rtol=0, atol=1e-10)
+    np.testing.assert_allclose(phi[saturated], 0.5 * tau_max / J * (t[saturated] - t_step) ** 2,
+                               rtol=0, atol=1e-10)
 
     def rhs(_t, s, u):
         demand = Kt * Kv * (Kp * (u - s[0]) - s[1])
