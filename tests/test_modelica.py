@@ -225,10 +225,11 @@ def _step_commands(t, t_step, amplitude):
 
 #: rumoca vs the FMU on commands that are piecewise constant on the FMU's 1 ms hold grid, so
 #: both simulate exactly the same problem. The bound is the FMU's own accuracy at its default
-#: tolerance (measured <= 2e-8 rad against the IDAS reference for ME, ~1e-9 for CS) with margin;
-#: rumoca itself is ~1e-11 off. Torques: the servo gain Kt Kv Kp = 390 N.m/rad times that.
-Q_AGREEMENT = 5e-8
-TAU_AGREEMENT = 2e-5
+#: tolerance 1e-11 (measured against rumoca: <= 1.7e-9 rad for ME, whose CVODE restarts at
+#: every hold, 1.7e-10 for CS) with margin; rumoca itself is ~1e-11 off the IDAS reference.
+#: Torques: the servo gain Kt Kv Kp = 390 N.m/rad times that (measured <= 4.3e-7 N.m).
+Q_AGREEMENT = 1e-8
+TAU_AGREEMENT = 5e-6
 
 
 @pytest.mark.parametrize("name, amplitude, saturates", [("ServoArmStep", (0.003, -0.002), False),
