@@ -32,10 +32,7 @@ def model(fmu):
 def _evaluate(inst, vr, x, u, unknowns):
     states = (ctypes.c_double * len(x))(*x)
     inst.setContinuousStates(states, len(x))
-    inst.enterEventMode()  # the commands are discrete inputs: they change in event mode
     inst.setFloat64([vr["u1"], vr["u2"]], list(u))
-    inst.updateDiscreteStates()
-    inst.enterContinuousTimeMode()
     return np.array(inst.getFloat64([vr[n] for n in unknowns]))
 
 
