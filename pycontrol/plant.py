@@ -10,9 +10,8 @@ Three simulators honour that contract exactly:
 
 * ``simulate(..., interface="ModelExchange")``: the FMU's Model Exchange interface
   driven by CVODE (BDF, the FMU's directional derivatives as Jacobian), restarted at
-  every hold boundary with a stop time there, so no step crosses a command change; each
-  new command is set in event mode (the FMU declares u1, u2 discrete, so importers such as
-  fmpy's own ME loop and fmi-sim also hold them and restart at every change).
+  every hold boundary with a stop time there, so no step crosses a command change.
+  (fmpy's own ME loop does not: it lets CVODE run past the points where inputs change.)
 * ``simulate(..., interface="CoSimulation")``: the FMU's own embedded integrator, one
   ``fmi3DoStep`` per hold period.
 * :func:`reference_simulate`: the same Modelica model in its CasADi form, CasADi's
@@ -122,13 +121,14 @@ def _check_grid(u, t) -> tuple[np.ndarray, np.ndarray]:
     return u, t
 
 
-def write_input_csv(path: str | Path, u, *, t) -> Path:
-    """Write commands as an input CSV (``time,u1,u2``, one row per hold) for CSV-driven FMI
-    importers such as fmi-sim.
+def write_held_input_csv(path: str | Path, u, *, t) -> Path:
+    """Write commands as an input CSV (``time,u1,u2``) that CSV-driven FMI importers
+    interpolating linearly between rows (fmi-sim does) read as the same sample and hold.
 
-    The FMU declares u1, u2 discrete, so such importers hold each row's values until the
-    next row's time and restart their integrators there: the same sample and hold as
-    :func:`simulate`.
+    Every hold boundary ``t[k]`` gets two rows, ``(t[k], u[k-1])`` then ``(t[k], u[k])``:
+    between rows of equal value linear interpolation is constant, and a repeated time is
+    an input event where the value switches. The last command ``u[-1]`` acts at ``t[-1]``
+    only, so it is not written (the file ends on ``(t[-1], u[-2])``).
 
     Parameters
     ----------
@@ -137,8 +137,10 @@ def write_input_csv(path: str | Path, u, *, t) -> Path:
     t : (N,) [s], strictly increasing.
     """
     u, t = _check_grid(u, t)
+    times = np.repeat(t, 2)[1:-1]
+    values = np.repeat(u[:-1], 2, axis=0)
     path = Path(path)
-    np.savetxt(path, np.column_stack([t, u]), delimiter=",", header="time," + ",".join(INPUTS),
+    np.savetxt(path, np.column_stack([times, values]), delimiter=",", header="time," + ",".join(INPUTS),
                comments="", fmt="%.17g")
     return path
 
@@ -310,12 +312,8 @@ def _run_me(s: _Session, u: np.ndarray, t: np.ndarray, rtol: float) -> np.ndarra
     rows = np.empty((t.size, len(_SIGNALS)))
     try:
         for k in range(t.size):
+            s.set(INPUTS, u[k])
             fmu.setTime(t[k])
-            if k > 0:  # a new command is an event: the discrete inputs change in event mode
-                fmu.enterEventMode()
-                s.set(INPUTS, u[k])
-                fmu.updateDiscreteStates()
-                fmu.enterContinuousTimeMode()
             rows[k] = s.get(_SIGNALS)
             if k + 1 < t.size:
                 solver.advance(t[k], t[k + 1])

@@ -3,17 +3,16 @@ Model Exchange and Co-Simulation, against fmpy and pycontrol.plant.
 
 What fmi-sim 0.7.0 does (read from its source, src/sim/{me,interpolation,io}.rs):
 
-* It reads the input CSV as breakpoints. Continuous inputs it interpolates linearly at every
-  point it stops at; discrete inputs (u1, u2 are declared discrete: held commands) it holds
-  at the last row's value, and every change is an input event where it stops. So a CSV with
-  one row per hold (``pycontrol.plant.write_input_csv``) is exactly our sample and hold.
+* It reads the input CSV as breakpoints and sets *continuous* inputs (ours are) by linear
+  interpolation at every point it stops at; a time given twice is an input event where the
+  value switches. ``pycontrol.plant.write_held_input_csv`` writes each hold as two rows of
+  equal value, so its interpolation reproduces our sample and hold exactly.
 * Co-Simulation: one ``fmi3DoStep`` per output interval (and per input event), inputs set
   before each step: with the 1 ms grid that is exactly pycontrol.plant's loop, so the two
   must agree to rounding. Outputs are recorded before the inputs of the next step are set:
   the feedthrough outputs (qdd, tau) are left limits there, so only states are compared.
 * Model Exchange: explicit (forward) Euler with the step equal to ``--output-interval``
-  (the ``--step`` option is parsed but not used in 0.7.0), stopping at every input event,
-  where it sets the discrete inputs in event mode.
+  (the ``--step`` option is parsed but not used in 0.7.0), stopping at every input event.
   Its global error is first order in the step: it is checked by convergence (halving the
   step halves the difference to pycontrol.plant's CVODE driver) and by the Richardson
   extrapolation ``2 q(h/2) - q(h)``, which removes the O(h) term.
@@ -28,7 +27,7 @@ import fmpy
 import numpy as np
 import pytest
 
-from pycontrol.plant import reference_simulate, simulate, write_input_csv
+from pycontrol.plant import reference_simulate, simulate, write_held_input_csv
 from pycontrol.plant_validation import PARAMETER_SETS, sine_commands
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -79,7 +78,7 @@ def test_fmi_sim_co_simulation_matches_fmpy(fmu, fmu_path, tmp_path, case):
     of the CasADi reference."""
     t, u = sine_commands(2.0)
     params = PARAMETER_SETS[case]
-    csv = write_input_csv(tmp_path / "u.csv", u, t=t)
+    csv = write_held_input_csv(tmp_path / "u.csv", u, t=t)
     data = run_fmi_sim(fmu_path, "co-simulation", csv, tmp_path / "cs.csv", interval=1e-3, stop_time=2.0,
                        params=params)
     ours = simulate(u, t=t, params=params, interface="CoSimulation", fmu=fmu)
@@ -106,7 +105,7 @@ def test_fmi_sim_model_exchange_converges_to_the_cvode_driver(fmu, fmu_path, tmp
     (measured ~3e-6 rad at 10 us)."""
     t, u = sine_commands(2.0)
     params = PARAMETER_SETS[case]
-    csv = write_input_csv(tmp_path / "u.csv", u, t=t)
+    csv = write_held_input_csv(tmp_path / "u.csv", u, t=t)
     ours = simulate(u, t=t, params=params, interface="ModelExchange", fmu=fmu)
     q = {}
     for h in (2e-5, 1e-5):
@@ -119,3 +118,21 @@ def test_fmi_sim_model_exchange_converges_to_the_cvode_driver(fmu, fmu_path, tmp
           f"{err[1e-5]:.2e} (h=10us), Richardson {np.abs(extrapolated - ours.q).max():.2e} rad")
     assert 1.8 < err[2e-5] / err[1e-5] < 2.2, err
     assert np.abs(extrapolated - ours.q).max() < min(1e-7, err[1e-5] / 20), err
+
+
+def test_fmi_sim_interpolates_plain_csv_inputs(fmu_path, tmp_path):
+    """Why the held CSV: one row per sample makes fmi-sim ramp the command between samples
+    (linear interpolation), a different input from the hold, off by ~1e-4 rad here."""
+    t, u = sine_commands(0.5)
+    plain = tmp_path / "plain.csv"
+    np.savetxt(plain, np.column_stack([t, u]), delimiter=",", header="time,u1,u2", comments="", fmt="%.17g")
+    held = write_held_input_csv(tmp_path / "held.csv", u, t=t)
+    runs = {}
+    for name, csv in (("plain", plain), ("held", held)):
+        data = run_fmi_sim(fmu_path, "model-exchange", csv, tmp_path / f"{name}.out.csv", interval=1e-5,
+                           stop_time=0.5, params={})
+        runs[name] = at(data, t, ["q1", "q2"])
+    ref = reference_simulate(u, t=t).q
+    print(f"fmi-sim ME h=10us: held CSV {np.abs(runs['held'] - ref).max():.2e} rad, "
+          f"plain CSV {np.abs(runs['plain'] - ref).max():.2e} rad off the held reference")
+    assert np.abs(runs["held"] - ref).max() < np.abs(runs["plain"] - ref).max() / 10

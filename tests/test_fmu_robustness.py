@@ -77,27 +77,6 @@ def test_non_finite_input_is_refused_with_a_logged_message_raw(fmu, interface, v
         raw.free()
 
 
-def test_commands_change_in_event_mode_only_in_model_exchange(fmu):
-    """u1, u2 are discrete (held) inputs: FMI 3.0 lets them change in event mode only, so an
-    importer that sets them in continuous-time mode, i.e. without restarting its integrator,
-    is told so."""
-    raw = RawFmu(fmu, "ModelExchange")
-    try:
-        raw.fmu.enterInitializationMode()
-        raw.fmu.exitInitializationMode()
-        raw.fmu.enterContinuousTimeMode()
-        with pytest.raises(FMICallException):
-            raw.set(u1=0.1)
-        assert "input u1 is a held (discrete) command: set it in event mode" in raw.errors()[-1]
-        raw.fmu.enterEventMode()
-        raw.set(u1=0.1)
-        raw.fmu.updateDiscreteStates()
-        raw.fmu.enterContinuousTimeMode()
-        assert raw.fmu.getFloat64([raw.vr["u1"]])[0] == 0.1
-    finally:
-        raw.free()
-
-
 @pytest.mark.parametrize("interface", ["ModelExchange", "CoSimulation"])
 def test_non_finite_input_raises_plant_error(fmu, interface):
     t = np.arange(0, 0.0105, 1e-3)

@@ -191,10 +191,8 @@ def model_description(model: ExplicitModel, token: str, tool: str) -> str:
         variability = "fixed" if v.name in FIXED_PARAMETERS else "tunable"
         mn = _fmt(v.min) if v.min > float("-inf") else None
         out.append(f'    <Float64 {_attr(name=v.name, valueReference=vr[v.name], causality="parameter", variability=variability, description=v.description, declaredType=_type(v.unit), min=mn, start=_fmt(v.start))}/>')
-    # The commands are sample-and-hold: discrete inputs, which FMI importers (fmpy, fmi-sim)
-    # then hold between the instants they set them, restarting their integrators there.
     for v in model.inputs:
-        out.append(f'    <Float64 {_attr(name=v.name, valueReference=vr[v.name], causality="input", variability="discrete", description=v.description, declaredType=_type(v.unit), start=_fmt(v.start))}/>')
+        out.append(f'    <Float64 {_attr(name=v.name, valueReference=vr[v.name], causality="input", variability="continuous", description=v.description, declaredType=_type(v.unit), start=_fmt(v.start))}/>')
     for v in model.outputs:
         out.append(f'    <Float64 {_attr(name=v.name, valueReference=vr[v.name], causality="output", variability="continuous", initial="calculated", description=v.description, declaredType=_type(v.unit))}/>')
     for v in model.states:

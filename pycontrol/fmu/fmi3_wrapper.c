@@ -8,8 +8,7 @@
  *                      model_init(p)->x0, model_jac(x,u,p)->d[xdot;y]/d[x;u] (dense)
  *
  * Input semantics: the inputs u are held constant between the instants at which the
- * importer sets them (sample and hold). They are declared discrete: in Model Exchange they
- * change in event mode only, so an importer restarts its integrator at every change. Co-Simulation integrates each step under the
+ * importer sets them (sample and hold). Co-Simulation integrates each step under the
  * held inputs with an embedded adaptive Dormand-Prince 5(4) method that switches to a
  * Rosenbrock method while the problem is stiff (see "embedded integrator" below); its
  * tolerance is the one given to fmi3EnterInitializationMode (else the default
@@ -332,9 +331,6 @@ static fmi3Status set_real(Instance* c, fmi3ValueReference vr, double value) {
     if (vr >= VR_U0 && vr < VR_U0 + NU) {
         if (!isfinite(value))
             return ERROR(c, "input %s = %g is not finite at t = %g s", INPUT_NAMES[vr - VR_U0], value, c->s.time);
-        if (c->mode == MODE_CONTINUOUS_TIME) /* FMI 3.0: discrete variables change in event mode only */
-            return ERROR(c, "input %s is a held (discrete) command: set it in event mode, not in "
-                         "continuous-time mode (t = %g s)", INPUT_NAMES[vr - VR_U0], c->s.time);
         c->s.u[vr - VR_U0] = value;
         invalidate(c);
         return fmi3OK;
