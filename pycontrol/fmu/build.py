@@ -191,6 +191,11 @@ def model_description(model: ExplicitModel, token: str, tool: str) -> str:
         variability = "fixed" if v.name in FIXED_PARAMETERS else "tunable"
         mn = _fmt(v.min) if v.min > float("-inf") else None
         out.append(f'    <Float64 {_attr(name=v.name, valueReference=vr[v.name], causality="parameter", variability=variability, description=v.description, declaredType=_type(v.unit), min=mn, start=_fmt(v.start))}/>')
+    # The commands are held, yet declared continuous: declared discrete, fmpy's own ME loop
+    # held them exactly (3e-10 rad instead of ~1e-5), but fmpy 0.3.32 then scans all input
+    # events at every step (O(N^2): 7.5 s instead of 0.5 s for 10 s at 1 ms through
+    # fmpy.simulate_fmu, CS). Co-Simulation importers set them at communication points and
+    # pycontrol.plant restarts at every hold, so both hold them exactly as they are.
     for v in model.inputs:
         out.append(f'    <Float64 {_attr(name=v.name, valueReference=vr[v.name], causality="input", variability="continuous", description=v.description, declaredType=_type(v.unit), start=_fmt(v.start))}/>')
     for v in model.outputs:
