@@ -5,23 +5,32 @@ workspace) is turned into joint commands by inverse kinematics (checked against 
 sampled every 1 ms and held (the plant's input semantics); the arm starts at rest on the
 circle. Big friction (D = 8, mu = 0.32, Table 1 case 2). Output every 1 ms, 10 001 points.
 
-Paths, timed side by side in this one run (best of ``--repeat`` warm runs each):
+Paths, timed side by side in this one run (best of ``--repeat`` runs each, the same for all):
 
 * ``fmu``: the FMU's Co-Simulation through ``fmpy.simulate_fmu``, one ``fmi3DoStep`` per hold,
-  at its defaults (tolerance from the default experiment, 1e-11) and at a tenth of that;
+  at its defaults (tolerance from the default experiment, 1e-11) and at a tenth of that; and,
+  for information, through ``pycontrol.plant.simulate`` (the same FMU, less Python per step);
 * ``casadi``: the Modelica model's CasADi form in CasADi's IDAS (``pycontrol.plant.
   reference_simulate`` at the FMU's tolerance, atol 1e-2 of it), piecewise-constant
   controls on the grid;
-* ``scipy``: SciPy's RK45 (Dormand-Prince 5(4), the method the FMU's embedded integrator
-  uses while not stiff) on a NumPy right-hand side of eqs. 3-7 written here, restarted at
-  every hold (the correct use with held inputs: no step may cross a command change), at the
-  FMU's tolerance, with the step size carried over from the previous hold as the FMU does.
-  ``solve_ivp`` per hold (SciPy picks the first step each time) is timed as well.
+* ``scipy``: SciPy's explicit Runge-Kutta integrators on a NumPy right-hand side of eqs.
+  3-7 written here, restarted at every hold (the correct use with held inputs: no step may
+  cross a command change), at the FMU's tolerance: DOP853 and RK45 (Dormand-Prince 5(4),
+  the FMU's own method while not stiff) stepped directly with the step size carried over
+  from the previous hold as the FMU does, and ``solve_ivp(method="DOP853")`` per hold.
+  The fastest is the headline (measured here: DOP853 stepped; odeint and LSODA per hold
+  took about twice as long as ``solve_ivp`` DOP853 and are not run).
 
-At the same nominal tolerance the FMU's integrator keeps larger steps across holds than
-SciPy's and ends ~2x less accurate; its cost is fmpy's per-step Python overhead, not the
-integration, so the headline compares the FMU at a tenth of that tolerance (equal or better
-accuracy than SciPy's) with SciPy at the tolerance itself; the FMU at its defaults is shown too.
+At the same nominal tolerance the FMU's Dormand-Prince keeps larger steps across holds
+than SciPy's and ends ~2x less accurate than SciPy's RK45; its cost is fmpy's per-step
+Python overhead, not the integration, so the headline runs the FMU at a tenth of that
+tolerance (equal or better accuracy than every SciPy run) against SciPy at the tolerance
+itself; the FMU at its defaults is shown too.
+
+Measured here (2 shared cores): fmpy.simulate_fmu 0.54 s, of which the FMU's own C
+integration is ~0.06 s and the rest fmpy's per-step Python (input interpolation, recording,
+ctypes); the fastest SciPy path 5.0-5.6 s: a ratio of 9.5-10.4 from run to run, at 2.5x
+better accuracy. The same FMU through pycontrol.plant.simulate (less Python per step): 0.37 s.
 
 Each path's max |q error| is taken against a tight reference: CasADi IDAS at rtol 1e-12,
 atol 1e-14 (validated in the tests against an independent NumPy model of eqs. 3-7).
@@ -43,7 +52,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from pycontrol.plant import ensure_fmu, reference_simulate  # noqa: E402
+from pycontrol.plant import ensure_fmu, reference_simulate, simulate  # noqa: E402
 
 PARAMS = {"D1": 8.0, "D2": 8.0, "mu1": 0.32, "mu2": 0.32}
 CENTRE = (0.35, 0.15)  # [m]
@@ -75,26 +84,30 @@ def circle_commands(l1: float = 0.25, l2: float = 0.215) -> tuple[np.ndarray, np
 
 
 def numpy_rhs(p: dict):
-    """f(t, x, u) of eqs. 3-7 in NumPy, x = (q1, q2, qd1, qd2); paper's model, tanh Coulomb."""
+    """f(t, x, u) of eqs. 3-7, x = (q1, q2, qd1, qd2) [rad, rad/s], returned as a NumPy array;
+    the paper's model with tanh Coulomb smoothing, written here from the paper (not from the
+    Modelica source). Scalar arithmetic with the 2x2 mass matrix solved by Cramer's rule: for
+    4 states that is SciPy's fastest plain-Python form (9 us a call here, against 46 us for
+    the same equations vectorised with np.clip and np.linalg.solve)."""
     m1, m2, l1, l2, lg1, lg2 = (p[k] for k in ("m1", "m2", "l1", "l2", "lg1", "lg2"))
     M1 = (p["k1"] ** 2 * p["JM1"] + m1 * lg1 ** 2 + m2 * (l1 ** 2 + lg2 ** 2)
           + m1 * l1 ** 2 / 3 + m2 * l2 ** 2 / 3)
     M2 = p["k2"] ** 2 * p["JM2"] + m2 * lg2 ** 2 + m2 * l2 ** 2 / 3
     a, b = m2 * l1 * lg2, m2 * lg2 ** 2 + m2 * l2 ** 2 / 3
-    gain = np.array([p["Kt1"] * p["Kv1"], p["Kt2"] * p["Kv2"]])
-    kp = np.array([p["Kp1"], p["Kp2"]])
-    tau_max = np.array([p["tau_max1"], p["tau_max2"]])
-    damping, coulomb = np.array([p["D1"], p["D2"]]), np.array([p["mu1"], p["mu2"]])
-    v_fric = p["v_fric"]
+    g1, g2 = p["Kt1"] * p["Kv1"], p["Kt2"] * p["Kv2"]
+    kp1, kp2, tau_max1, tau_max2 = p["Kp1"], p["Kp2"], p["tau_max1"], p["tau_max2"]
+    d1, d2, mu1, mu2, v_fric = p["D1"], p["D2"], p["mu1"], p["mu2"], p["v_fric"]
 
     def rhs(_t, x, u):
-        q, qd = x[:2], x[2:]
-        tau = np.clip(gain * (kp * (u - q) - qd), -tau_max, tau_max)
-        c2, s2 = math.cos(q[1]), math.sin(q[1])
-        mass = np.array([[M1 + 2 * a * c2, b + a * c2], [b + a * c2, M2]])
-        velocity = np.array([-2 * a * qd[0] * qd[1] * s2 - a * qd[1] ** 2 * s2, a * qd[0] ** 2 * s2])
-        qdd = np.linalg.solve(mass, tau - velocity - damping * qd - coulomb * np.tanh(qd / v_fric))
-        return np.concatenate([qd, qdd])
+        q1, q2, w1, w2 = x
+        tau1 = min(max(g1 * (kp1 * (u[0] - q1) - w1), -tau_max1), tau_max1)
+        tau2 = min(max(g2 * (kp2 * (u[1] - q2) - w2), -tau_max2), tau_max2)
+        c2, s2 = math.cos(q2), math.sin(q2)
+        m11, m12 = M1 + 2 * a * c2, b + a * c2
+        r1 = tau1 + 2 * a * w1 * w2 * s2 + a * w2 * w2 * s2 - d1 * w1 - mu1 * math.tanh(w1 / v_fric)
+        r2 = tau2 - a * w1 * w1 * s2 - d2 * w2 - mu2 * math.tanh(w2 / v_fric)
+        det = m11 * M2 - m12 * m12
+        return np.array([w1, w2, (M2 * r1 - m12 * r2) / det, (m11 * r2 - m12 * r1) / det])
 
     return rhs
 
@@ -110,39 +123,47 @@ def run_fmu(fmu_path, t, u, start, tolerance=None):
     return np.column_stack([res["q1"], res["q2"]])
 
 
+def run_pycontrol(t, u, start):
+    """The project's own Co-Simulation loop over fmpy's FMI 3.0 wrapper (no fmpy Input/Recorder)."""
+    return simulate(u, t=t, params=start, interface="CoSimulation").q
+
+
 def run_casadi(t, u, start, tolerance):
     return reference_simulate(u, t=t, params=start, rtol=tolerance, atol=tolerance * 1e-2).q
 
 
-def run_scipy_stepper(t, u, x0, rhs, tolerance):
-    """RK45 restarted per hold, first step = the previous hold's last proposal."""
-    from scipy.integrate import RK45
+def run_scipy_stepper(t, u, x0, rhs, tolerance, method):
+    """SciPy's ``method`` (RK45 or DOP853 class) restarted per hold, first step = the previous
+    hold's last proposal."""
+    from scipy import integrate
 
+    stepper = getattr(integrate, method)
     x, h = np.array(x0, dtype=float), None
     q = np.empty((t.size, 2))
     q[0] = x[:2]
     for k in range(t.size - 1):
         uk = u[k]
-        solver = RK45(lambda tt, xx: rhs(tt, xx, uk), t[k], x, t[k + 1], rtol=tolerance, atol=tolerance,
+        solver = stepper(lambda tt, xx: rhs(tt, xx, uk), t[k], x, t[k + 1], rtol=tolerance, atol=tolerance,
                       first_step=None if h is None else min(h, t[k + 1] - t[k]))
         while solver.status == "running":
             solver.step()
         if solver.status != "finished":
-            raise RuntimeError(f"RK45 failed in hold {k}")
+            raise RuntimeError(f"{method} failed in hold {k}")
         x, h = solver.y, solver.h_abs
         q[k + 1] = x[:2]
     return q
 
 
 def run_scipy_solve_ivp(t, u, x0, rhs, tolerance):
-    """solve_ivp(RK45) per hold, SciPy's default first-step selection each time."""
+    """solve_ivp(DOP853) per hold, SciPy's default first-step selection each time."""
     from scipy.integrate import solve_ivp
 
     x = np.array(x0, dtype=float)
     q = np.empty((t.size, 2))
     q[0] = x[:2]
     for k in range(t.size - 1):
-        sol = solve_ivp(rhs, (t[k], t[k + 1]), x, method="RK45", args=(u[k],), rtol=tolerance, atol=tolerance)
+        sol = solve_ivp(rhs, (t[k], t[k + 1]), x, method="DOP853", args=(u[k],), rtol=tolerance,
+                        atol=tolerance)
         if not sol.success:
             raise RuntimeError(sol.message)
         x = sol.y[:, -1]
@@ -151,21 +172,18 @@ def run_scipy_solve_ivp(t, u, x0, rhs, tolerance):
 
 
 def best_of(repeat: int, fun, *args) -> tuple[float, np.ndarray]:
-    """Best wall time of up to ``repeat`` runs (runs past 5 s are not repeated) and the output."""
+    """Best wall time of ``repeat`` runs and the output."""
     best, out = math.inf, None
     for _ in range(repeat):
         start = time.perf_counter()
         out = fun(*args)
         best = min(best, time.perf_counter() - start)
-        if best > 5.0:
-            break
     return best, out
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--repeat", type=int, default=3,
-                        help="runs per path, best kept; paths slower than 5 s run once (default 3)")
+    parser.add_argument("--repeat", type=int, default=3, help="runs per path, best kept (default 3)")
     args = parser.parse_args(argv)
 
     import fmpy
@@ -183,9 +201,12 @@ def main(argv: list[str] | None = None) -> int:
 
     runs = [("fmu (fmpy.simulate_fmu, CS, tol/10)", run_fmu, (fmu_path, t, u, start, tolerance / 10)),
             ("fmu (fmpy.simulate_fmu, CS, defaults)", run_fmu, (fmu_path, t, u, start)),
+            ("fmu (pycontrol.plant.simulate, CS)", run_pycontrol, (t, u, start)),
             ("casadi (IDAS)", run_casadi, (t, u, start, tolerance)),
-            ("scipy (RK45 per hold, step carried)", run_scipy_stepper, (t, u, x0, rhs, tolerance)),
-            ("scipy (solve_ivp RK45 per hold)", run_scipy_solve_ivp, (t, u, x0, rhs, tolerance))]
+            ("scipy (DOP853 per hold, step carried)", run_scipy_stepper,
+             (t, u, x0, rhs, tolerance, "DOP853")),
+            ("scipy (RK45 per hold, step carried)", run_scipy_stepper, (t, u, x0, rhs, tolerance, "RK45")),
+            ("scipy (solve_ivp DOP853 per hold)", run_scipy_solve_ivp, (t, u, x0, rhs, tolerance))]
     results = []
     for name, fun, fun_args in runs:
         wall, q = best_of(args.repeat, fun, *fun_args)
@@ -197,9 +218,11 @@ def main(argv: list[str] | None = None) -> int:
     print(f"{'path':<40}{'wall [s]':>10}{'error [rad]':>14}")
     for r in results:
         print(f"{r.name:<40}{r.wall:>10.3f}{r.error:>14.2e}")
-    fmu, casadi, scipy = results[0], results[2], results[3]
-    print(f"fmu (tol/10) vs casadi: {casadi.wall / fmu.wall:.1f}x faster; "
-          f"equal or better accuracy than scipy: {'yes' if fmu.error <= scipy.error else 'NO'}")
+    fmu, casadi = results[0], results[3]
+    scipy = min(results[4:], key=lambda r: r.wall)
+    better = "yes" if fmu.error <= scipy.error else "NO"
+    print(f"fmu (tol/10) vs casadi: {casadi.wall / fmu.wall:.1f}x faster; vs the fastest scipy, "
+          f"{scipy.name}: {scipy.wall / fmu.wall:.1f}x faster, equal or better accuracy: {better}")
     print(f"plant: fmu_speedup_vs_scipy={scipy.wall / fmu.wall:.1f} fmu_err_rad={fmu.error:.2e} "
           f"scipy_err_rad={scipy.error:.2e}")
     return 0
