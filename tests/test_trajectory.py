@@ -1,0 +1,116 @@
+"""Trajectories against independent oracles: the paper's closed-form time laws (eqs. 19,
+20) and their analytic derivatives, finite differences of IK of those points."""
+
+import math
+
+import numpy as np
+import pytest
+
+from pycontrol.kinematics import ArmKinematics, KinematicsError
+from pycontrol.paths import Circle, Polyline, TrainingCurve
+from pycontrol.trajectory import TrajectoryError, constant_speed, fixed_period
+
+ARM = ArmKinematics()
+CORNERS = [(0.35, 0.00), (0.41, 0.05), (0.28, 0.20), (0.35, 0.28)]
+
+
+def _eq_20(t, centre=(0.3, 0.2), radius=0.02, period=10.0):
+    w = 2 * math.pi / period
+    c = np.asarray(centre)
+    u = np.column_stack([np.cos(w * t), np.sin(w * t)])
+    perp = np.column_stack([-u[:, 1], u[:, 0]])
+    return c + radius * u, radius * w * perp, -radius * w ** 2 * u
+
+
+def _eq_19(t, centre=(0.3, 0.2), radius=0.02, harmonic=3, ratio=0.2, period=10.0):
+    w = 2 * math.pi / period
+    return np.asarray(centre) + radius * (np.column_stack([np.cos(w * t), np.sin(w * t)])
+                                          + ratio * np.column_stack([np.cos(harmonic * w * t),
+                                                                     np.sin(harmonic * w * t)]))
+
+
+def _fd_joint(points_of_t, t, h=1e-4):
+    q = lambda t: ARM.inverse(points_of_t(t))  # noqa: E731
+    return (q(t + h) - q(t - h)) / (2 * h), (q(t + h) - 2 * q(t) + q(t - h)) / h ** 2
+
+
+def test_fixed_period_circle_is_eq_20_with_chain_rule_derivatives():
+    traj = fixed_period(Circle((0.3, 0.2), 0.02), period=10.0)
+    t = np.linspace(0, 10, 41)
+    x = traj(t)
+    p, v, a = _eq_20(t)
+    np.testing.assert_allclose(x.p, p, atol=1e-15)
+    np.testing.assert_allclose(x.v, v, atol=1e-15)
+    np.testing.assert_allclose(x.a, a, atol=1e-15)
+    np.testing.assert_allclose(x.q, ARM.inverse(p), atol=1e-14)
+    qd, qdd = _fd_joint(lambda t: _eq_20(t)[0], t)
+    np.testing.assert_allclose(x.qd, qd, atol=1e-9)
+    np.testing.assert_allclose(x.qdd, qdd, atol=1e-6)
+    assert traj.duration == 10.0
+
+
+def test_fixed_period_training_curve_is_eq_19_with_chain_rule_derivatives():
+    traj = fixed_period(TrainingCurve((0.3, 0.2), 0.02, harmonic=3), period=10.0)
+    t = np.linspace(0, 10, 41)
+    x = traj(t)
+    np.testing.assert_allclose(x.p, _eq_19(t), atol=1e-14)
+    h = 1e-4
+    np.testing.assert_allclose(x.v, (_eq_19(t + h) - _eq_19(t - h)) / (2 * h), atol=1e-10)
+    np.testing.assert_allclose(x.a, (_eq_19(t + h) - 2 * _eq_19(t) + _eq_19(t - h)) / h ** 2, atol=1e-7)
+    qd, qdd = _fd_joint(_eq_19, t)
+    np.testing.assert_allclose(x.qd, qd, atol=1e-8)
+    np.testing.assert_allclose(x.qdd, qdd, atol=1e-5)
+
+
+def test_fixed_period_starts_at_speed_and_gives_the_plant_start_state():
+    traj = fixed_period(Circle((0.3, 0.2), 0.02), period=10.0)
+    p, v, _ = _eq_20(np.array([0.0]))
+    q0 = ARM.inverse(p[0])
+    qd0 = np.linalg.solve(ARM.jacobian(q0), v[0])
+    start = traj.initial_state
+    np.testing.assert_allclose([start["q1_0"], start["q2_0"]], q0, atol=1e-15)
+    np.testing.assert_allclose([start["qd1_0"], start["qd2_0"]], qd0, atol=1e-15)
+    assert np.hypot(*qd0) > 0.01
+
+
+def test_sample_is_a_uniform_grid_covering_the_motion(tmp_path):
+    traj = fixed_period(Circle((0.3, 0.2), 0.02), period=10.0, duration=1.0005)
+    x = traj.sample(1e-3)
+    assert x.t[0] == 0.0 and x.t[-1] >= traj.duration and x.t[-2] < traj.duration
+    np.testing.assert_allclose(np.diff(x.t), 1e-3, rtol=1e-9)
+    assert x.q.shape == x.qd.shape == x.qdd.shape == x.p.shape == (x.t.size, 2)
+    table = np.genfromtxt(x.to_csv(tmp_path / "traj.csv"), delimiter=",", names=True)
+    np.testing.assert_allclose(table["qdd2rads2"], x.qdd[:, 1])
+    np.testing.assert_allclose(table["ts"], x.t)
+    low = traj(x.t, order=0)
+    assert low.qd is None and low.qdd is None and low.v is None
+
+
+def test_constant_speed_is_the_raw_trajectory():
+    raw = constant_speed(Polyline(CORNERS), speed=0.2)
+    length = sum(math.dist(a, b) for a, b in zip(CORNERS[:-1], CORNERS[1:]))
+    assert raw.duration == pytest.approx(length / 0.2)
+    t = np.linspace(0, raw.duration, 200)
+    np.testing.assert_allclose(np.hypot(*raw(t).v.T), 0.2, rtol=1e-14)
+    after = raw(np.array([raw.duration + 0.5, -0.1]))
+    np.testing.assert_allclose(after.p, [CORNERS[-1], CORNERS[0]], atol=1e-15)
+    np.testing.assert_allclose(after.qd, 0.0)
+
+
+def test_unreachable_path_is_refused_naming_the_point():
+    printed = [(0.35, 0.10), (0.41, 0.15), (0.28, 0.30), (0.35, 0.38)]
+    with pytest.raises(KinematicsError, match=r"path point \(0\.35, 0\.38\) m is 0\.5166 m from the base"):
+        constant_speed(Polyline(printed), speed=0.2)
+    with pytest.raises(KinematicsError, match="out of reach"):
+        fixed_period(Circle((0.0, 0.45), 0.02), period=10.0)
+
+
+@pytest.mark.parametrize("make, message", [
+    (lambda: fixed_period(Circle((0.3, 0.2), 0.02), period=0.0), "period = 0.0: must be finite and > 0"),
+    (lambda: fixed_period(Polyline(CORNERS), period=1.0), "needs a closed curve with a phase"),
+    (lambda: constant_speed(Polyline(CORNERS), speed=-1), "speed = -1"),
+    (lambda: fixed_period(Circle((0.3, 0.2), 0.02), period=1.0)([0.0], order=3), "order = 3"),
+])
+def test_bad_arguments_are_named(make, message):
+    with pytest.raises(TrajectoryError, match=message):
+        make()
