@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, replace
-from functools import cached_property
+from functools import cached_property, lru_cache
 
 import casadi as ca
 import numpy as np
@@ -197,3 +197,52 @@ class NominalModel:
             kp, kvkt = p[f"Kp{j}"], p[f"Kv{j}"] * p[f"Kt{j}"]
             rows.append([1.0, 1.0 / kp, m / (kp * kvkt), 1.0 / (kp * kvkt), 1.0 / (kp * kvkt)])
         return np.array(rows)
+
+
+@lru_cache(maxsize=8)
+def _path_coefficient_function(p: tuple[float, ...]) -> ca.Function:
+    """CasADi ``(q, dq, ddq) -> (A, B, V, C, M)`` of :func:`path_torque_coefficients` for
+    the parameter vector ``p`` (embedded: fewer operations per point)."""
+    model = NominalModel()
+    a, w = ca.SX.sym("sddot"), ca.SX.sym("sdot")
+    q, dq, ddq = (ca.SX.sym(n, 2) for n in ("q", "dq", "ddq"))
+    torque = model.symbolic(q, dq * w, dq * a + ddq * w ** 2, ca.DM(p))[1]
+    at_rest = lambda e: ca.substitute(e, ca.vertcat(a, w), ca.DM.zeros(2))  # noqa: E731
+    coef_a = at_rest(ca.jacobian(torque, a))
+    coef_b = at_rest(ca.vertcat(*[ca.hessian(torque[j], w)[0] / 2 for j in range(2)]))
+    coef_v = at_rest(ca.jacobian(torque, w))
+    coulomb = ca.substitute(torque, ca.vertcat(a, w), ca.DM([0.0, 1.0])) - coef_b - coef_v
+    mass = ca.vec(model.mass_matrix_function(q, ca.DM(p)))
+    outputs = [ca.simplify(e) for e in (coef_a, coef_b, coef_v, coulomb, mass)]
+    return ca.Function("path_torque_coefficients", [q, dq, ddq], outputs,
+                       ["q", "dq", "ddq"], ["A", "B", "V", "C", "M"])
+
+
+def path_torque_coefficients(model: NominalModel, q, dq, ddq) -> dict[str, np.ndarray]:
+    """The motor torque along a path, split by its dependence on the path speed.
+
+    Along a path ``q(s)`` with ``q' = dq``, ``q'' = ddq``, moving forward (``sdot > 0``)::
+
+        torque = A sddot + B sdot^2 + V sdot + C
+
+    with ``A = M q'``, ``B = M q'' + (Coriolis/centrifugal in q')``, ``V = D q'`` (viscous
+    friction) and ``C = mu sgn(q')`` (Coulomb friction, exact sign whatever the model's
+    ``sign_smoothing``: ``sgn(qd) = sgn(q')``). Derived from :attr:`NominalModel.symbolic`
+    itself (derivatives in ``sddot`` and ``sdot``), so it always agrees with
+    :meth:`NominalModel.inverse`.
+
+    Parameters
+    ----------
+    q, dq, ddq : (N, 2) [rad], [rad/m], [rad/m^2] (or per unit of any path parameter)
+
+    Returns
+    -------
+    dict of (N, 2) arrays ``A, B, V, C`` [N.m per unit of sddot, sdot^2, sdot, 1], and
+    ``M`` (N, 2, 2), the mass matrix [kg m^2].
+    """
+    q, dq, ddq = (np.atleast_2d(np.asarray(x, dtype=float)) for x in (q, dq, ddq))
+    n = q.shape[0]
+    out = _path_coefficient_function(tuple(model.p)).map(n)(q.T, dq.T, ddq.T)
+    coefficients = {k: np.asarray(v).T for k, v in zip("ABVC", out[:4])}
+    coefficients["M"] = np.asarray(out[4]).T.reshape(n, 2, 2).transpose(0, 2, 1)  # vec is column-major
+    return coefficients

@@ -21,15 +21,19 @@ Units: t [s], s [m], q [rad], p [m]; arrays (N,) and (N, 2).
 from __future__ import annotations
 
 import math
+import time
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
 from pathlib import Path as FilePath
 
 import numpy as np
 
+from pycontrol.dynamics import NominalModel
 from pycontrol.errors import ContourError
 from pycontrol.kinematics import ArmKinematics
-from pycontrol.paths import Path, PhasedCurve
+from pycontrol.paths import Arc, Circle, Path, PhasedCurve, RoundedPolyline, SegmentPath
+from pycontrol.phase_plane import (Limits, LimitError, PathProblem, constant_speed_limit,
+                                   max_acceleration_profile)
 
 
 class TrajectoryError(ContourError):
@@ -112,6 +116,71 @@ class ConstantSpeedLaw(TimeLaw):
         moving = (t >= 0) & (t <= self.duration)
         return PathMotion(s=np.clip(self.speed * t, 0.0, self.length), sd=np.where(moving, self.speed, 0.0),
                           sdd=np.zeros_like(t))
+
+
+@dataclass(frozen=True)
+class PhasePlaneLaw(TimeLaw):
+    """A time law from a squared path speed ``b = sdot^2`` on a grid ``s`` (N+1,): constant
+    path acceleration ``a_i = (b_{i+1} - b_i) / (2 ds_i)`` on each interval, so ``s(t)`` is
+    piecewise quadratic and exact; at rest before ``t = 0`` and after :attr:`duration`.
+
+    Attributes
+    ----------
+    s : (N+1,) grid [m]; b : (N+1,) [m^2/s^2]
+    label : which law made it; solve_time : [s] it took (NaN if not measured)
+    """
+
+    s: np.ndarray
+    b: np.ndarray
+    label: str = ""
+    solve_time: float = float("nan")
+
+    def __post_init__(self):
+        s, b = np.asarray(self.s, dtype=float), np.asarray(self.b, dtype=float)
+        if s.ndim != 1 or b.shape != s.shape or s.size < 2 or np.any(np.diff(s) <= 0):
+            raise TrajectoryError("a phase-plane law needs an increasing grid s and b of the same shape")
+        if np.any(b < 0) or not np.all(np.isfinite(b)):
+            raise TrajectoryError("b = sdot^2 must be finite and >= 0")
+        root = np.sqrt(b)
+        pair = root[:-1] + root[1:]
+        if np.any(pair <= 0):
+            i = int(np.flatnonzero(pair <= 0)[0])
+            raise TrajectoryError(f"the speed is zero over the whole interval s = [{s[i]:.6g}, {s[i + 1]:.6g}] m: "
+                                  "the path is never traversed")
+        object.__setattr__(self, "s", s)
+        object.__setattr__(self, "b", b)
+        object.__setattr__(self, "_nodes", np.concatenate([[0.0], np.cumsum(2 * np.diff(s) / pair)]))
+
+    @property
+    def a(self) -> np.ndarray:
+        """Path acceleration (N,) [m/s^2] on each interval."""
+        return np.diff(self.b) / (2 * np.diff(self.s))
+
+    @property
+    def node_times(self) -> np.ndarray:
+        """Times (N+1,) [s] at which the grid nodes are passed."""
+        return self._nodes.copy()
+
+    @property
+    def duration(self) -> float:
+        return float(self._nodes[-1])
+
+    @property
+    def switch_times(self) -> np.ndarray:
+        a = self.a
+        return self._nodes[1:-1][np.diff(a) != 0]
+
+    def __call__(self, t):
+        t = _times(t)
+        nodes = self._nodes
+        k = np.clip(np.searchsorted(nodes, t, side="right") - 1, 0, len(nodes) - 2)
+        tau = np.clip(t - nodes[k], 0.0, nodes[k + 1] - nodes[k])
+        v0, a = np.sqrt(self.b[k]), self.a[k]
+        s = np.minimum(self.s[k] + v0 * tau + a * tau ** 2 / 2, self.s[k + 1])
+        sd = np.maximum(v0 + a * tau, 0.0)
+        moving = (t >= 0) & (t <= nodes[-1])
+        return PathMotion(s=np.where(t < 0, self.s[0], s), sd=np.where(moving, sd, 0.0),
+                          sdd=np.where(moving, a, 0.0))
 
 
 # --- trajectory ------------------------------------------------------------------------------------
@@ -260,3 +329,223 @@ def constant_speed(path: Path, *, speed: float, kinematics: ArmKinematics | None
     speed = _positive(speed, "speed")
     return Trajectory(path, ConstantSpeedLaw(speed, path.length), kinematics or ArmKinematics(),
                       name="raw")
+
+
+# --- limit-honouring laws ---------------------------------------------------------------------------
+
+def optimal(path: Path, limits: Limits | None = None, *, model: NominalModel | None = None,
+            kinematics: ArmKinematics | None = None, ds: float = 5e-4, angle: float = 0.01,
+            objective: str = "lp") -> Trajectory:
+    """Minimum-time trajectory along ``path``, rest to rest, within ``limits``.
+
+    The convex time-optimal path-following problem in ``b = sdot^2``
+    (:mod:`pycontrol.time_optimal`, CasADi: HiGHS LP, or Ipopt for ``objective="time"``),
+    every limit imposed at both ends of every grid interval.
+
+    Parameters
+    ----------
+    path : a smooth path (no sharp corner): Circle, RoundedPolyline, TrainingCurve ...
+    limits : torque, speed and optional limits (default :class:`Limits` ()).
+    model : nominal dynamics giving the torque, friction included (default paper's case 1).
+    kinematics : default the model's link lengths.
+    ds, angle : grid spacing [m] and maximum tangent turn per interval [rad]
+        (:func:`pycontrol.phase_plane.path_grid`); the time converges linearly in ds.
+    """
+    from pycontrol.time_optimal import solve
+
+    start = time.perf_counter()
+    model = model or NominalModel()
+    kinematics = kinematics or ArmKinematics.of(model)
+    problem = PathProblem.build(path, limits or Limits(), model=model, kinematics=kinematics, ds=ds, angle=angle)
+    solution = solve(problem, objective=objective)
+    law = PhasePlaneLaw(solution.s, solution.b, label=f"optimal ({solution.solver})",
+                        solve_time=time.perf_counter() - start)
+    return Trajectory(path, law, kinematics, name="optimal")
+
+
+@dataclass(frozen=True)
+class ArcSpeed:
+    """Speed of the paper's law on one arc: where, radius [m], v_t [m/s], and the largest
+    constant speed the torque limits allow there [m/s]."""
+
+    name: str
+    s_start: float
+    s_end: float
+    radius: float
+    speed: float
+    feasible_speed: float
+
+
+def _arcs(path: Path) -> list[tuple[str, float, float, float]]:
+    if isinstance(path, RoundedPolyline):
+        return [(f"corner {c.index} ({c.vertex[0]:.6g}, {c.vertex[1]:.6g}) m", c.s_start, c.s_end, c.radius)
+                for c in path.corners]
+    if isinstance(path, SegmentPath):
+        out, start = [], 0.0
+        for k, seg in enumerate(path.segments):
+            if isinstance(seg, Arc):
+                out.append((f"arc {k} (radius {seg.radius:.6g} m)", start, start + seg.length, seg.radius))
+            start += seg.length
+        return out
+    raise LimitError(f"the paper's law times straight lines and circular arcs; {type(path).__name__} has neither")
+
+
+def paper(path: Path, limits: Limits | None = None, *, a_c_max: float | None = None,
+          model: NominalModel | None = None, kinematics: ArmKinematics | None = None,
+          ds: float = 5e-4, angle: float = 0.01) -> Trajectory:
+    """The paper's realizable trajectory (section III.2), rest to rest, within ``limits``.
+
+    * arcs (the rounded corners, eq. 8, or a circle) at the uniform speed
+      ``v_t = sqrt(a_c_max r)`` of eqs. 9-10 (at most v_s);
+    * straight lines by the "maximum joint acceleration strategy" forward from the
+      segment's start and backward from its end, switching at P1 / P2 to the "assigned
+      Cartesian velocity" v_s where it is reached (Fig. 4), joined at the arcs' v_t. The
+      maximum joint acceleration is read as the largest path acceleration the joint
+      torques allow (one joint at its limit): joints cannot accelerate independently at
+      their limits and stay on the line. Where a path starts or ends on an arc (a circle),
+      the arc is entered from rest the same way.
+
+    Parameters
+    ----------
+    a_c_max : maximum Cartesian (centripetal) acceleration on arcs [m/s^2]. Default: the
+        path's own (a :class:`RoundedPolyline` built by the a_c_max / v_t_min rule), else
+        the largest value at which every arc at its v_t stays within the torque limits.
+        A value some arc cannot honour raises :class:`LimitError` naming the arc.
+    Other parameters as :func:`optimal`.
+    """
+    start = time.perf_counter()
+    model = model or NominalModel()
+    kinematics = kinematics or ArmKinematics.of(model)
+    limits = limits or Limits()
+    problem = PathProblem.build(path, limits, model=model, kinematics=kinematics, ds=ds, angle=angle)
+    arcs = [(name, a, b, r, math.sqrt(constant_speed_limit(problem, a, b))) for name, a, b, r in _arcs(path)]
+    if a_c_max is None:
+        a_c_max = getattr(path, "a_c_max", None)
+    if a_c_max is None:
+        a_c_max = min((v ** 2 / r for *_, r, v in arcs), default=math.inf)
+        if a_c_max == 0:
+            raise LimitError("the torque limits admit no constant speed on some arc: no motion possible")
+    elif not (math.isfinite(a_c_max) and a_c_max > 0):
+        raise LimitError(f"a_c_max = {a_c_max!r}: must be finite and > 0 [m/s^2]")
+    cap = problem.speed_cap.copy()
+    speeds = []
+    for name, a, b, r, feasible in arcs:
+        v_t = min(math.sqrt(a_c_max * r), limits.speed)
+        if v_t > feasible * (1 + 1e-9):
+            raise LimitError(f"a_c_max = {a_c_max:.6g} m/s^2 asks v_t = {v_t:.6g} m/s on {name}, radius "
+                             f"{r * 1e3:.4g} mm, but the torque limits allow at most {feasible:.6g} m/s there")
+        on_arc = (problem.s >= a - 1e-12) & (problem.s <= b + 1e-12)
+        cap[on_arc] = np.minimum(cap[on_arc], v_t ** 2)
+        speeds.append(ArcSpeed(name=name, s_start=a, s_end=b, radius=r, speed=v_t, feasible_speed=feasible))
+    b = max_acceleration_profile(problem, cap)
+    law = PaperLaw(problem.s, b, label="paper", solve_time=time.perf_counter() - start,
+                   a_c_max=float(a_c_max), arcs=tuple(speeds))
+    return Trajectory(path, law, kinematics, name="paper")
+
+
+@dataclass(frozen=True)
+class PaperLaw(PhasePlaneLaw):
+    """:class:`PhasePlaneLaw` of :func:`paper`, with the corner acceleration it used and
+    the speed on every arc."""
+
+    a_c_max: float = float("nan")
+    arcs: tuple = ()
+
+
+# --- checks and the feedforward command ------------------------------------------------------------
+
+@dataclass(frozen=True)
+class LimitUsage:
+    """How much of each limit a trajectory uses, on a fine time grid.
+
+    Attributes
+    ----------
+    torque_ratio : (2,) max |tau_j| / tau_max_j (nominal model, exact Coulomb sign)
+    speed_ratio : max |v_ee| / v_s
+    acceleration_ratio : max |a_ee| / a_max (NaN without an acceleration limit)
+    worst_time : time [s] of the largest torque ratio
+    dt : grid spacing used [s]
+    """
+
+    torque_ratio: np.ndarray
+    speed_ratio: float
+    acceleration_ratio: float
+    worst_time: float
+    dt: float
+
+    @property
+    def max_torque_ratio(self) -> float:
+        return float(np.max(self.torque_ratio))
+
+
+def limit_usage(traj: Trajectory, limits: Limits, *, model: NominalModel | None = None,
+                dt: float = 1e-4) -> LimitUsage:
+    """Evaluate ``traj`` on a grid of spacing ``dt`` plus both sides of every switch time
+    (where the torque jumps) and report the largest use of every limit."""
+    model = NominalModel(model.parameters) if model is not None else NominalModel()
+    grid = traj.grid(dt)
+    jumps = traj.law.switch_times
+    eps = 1e-9
+    t = np.unique(np.concatenate([grid, jumps - eps, jumps + eps]))
+    t = t[(t >= 0) & (t <= traj.duration)]
+    x = traj(t)
+    tau = model.inverse(x.q, x.qd, x.qdd)["torque"]
+    ratio = np.abs(tau) / np.array(limits.tau_max)
+    k = int(np.argmax(np.max(ratio, axis=1)))
+    acc = (float(np.max(np.hypot(*x.a.T)) / limits.acceleration) if limits.acceleration is not None
+           else float("nan"))
+    return LimitUsage(torque_ratio=ratio.max(axis=0), speed_ratio=float(np.max(np.hypot(*x.v.T)) / limits.speed),
+                      acceleration_ratio=acc, worst_time=float(t[k]), dt=dt)
+
+
+@dataclass(frozen=True)
+class HeldCommand:
+    """Position commands for a servo that holds each over one period.
+
+    Attributes
+    ----------
+    t : (N,) [s], hold instants ``k dt``; ``u[k]`` is held over ``[t[k], t[k+1])``
+    u : (N, 2) [rad]
+    """
+
+    t: np.ndarray
+    u: np.ndarray
+
+
+def nominal_command(traj: Trajectory, *, dt: float, model: NominalModel | None = None,
+                    nodes: int = 4) -> HeldCommand:
+    """The nominal inverse-dynamics feedforward (eq. 12) for a command held over ``dt``.
+
+    ``u[k]`` is the *average* of ``u(t) = q + (Kv Kt qd + tau) / (Kp Kv Kt)`` over its hold
+    ``[t_k, t_k + dt]`` (Gauss-Legendre with ``nodes`` points on each smooth piece, split
+    at the time law's switch times). The servo is linear in ``u``, so the held value then
+    delivers the continuous command's impulse over every hold: no half-period lag, and a
+    torque jump inside a hold is shared in proportion instead of being advanced or delayed.
+    (Evaluating at ``t_k`` leaves an error floor near 0.004 mm on the paper's circle; at
+    ``t_k + dt/2`` it is removed where ``u`` is smooth but not across a jump.)
+
+    Parameters
+    ----------
+    dt : command (hold) period [s], e.g. 1e-3.
+    model : nominal model; use ``sign_smoothing`` equal to the plant's ``v_fric`` to match it.
+    """
+    model = model or NominalModel()
+    dt = _positive(dt, "dt")
+    t = traj.grid(dt)
+    x_nodes, w_nodes = np.polynomial.legendre.leggauss(nodes)
+    jumps = traj.law.switch_times
+    starts, ends = t, t + dt
+    cut = np.sort(np.concatenate([jumps, starts, ends]))
+    cut = np.unique(cut)
+    hold = np.clip(np.searchsorted(starts, cut[:-1], side="right") - 1, 0, len(t) - 1)
+    lo, hi = cut[:-1], cut[1:]
+    keep = hi > lo
+    lo, hi, hold = lo[keep], hi[keep], hold[keep]
+    mid, half = (lo + hi) / 2, (hi - lo) / 2
+    times = (mid[:, None] + half[:, None] * x_nodes[None]).ravel()
+    x = traj(times)
+    u = model.inverse(x.q, x.qd, x.qdd)["u"].reshape(len(lo), nodes, 2)
+    pieces = np.einsum("n,pnj->pj", w_nodes, u) * half[:, None]
+    command = np.zeros((len(t), 2))
+    np.add.at(command, hold, pieces)
+    return HeldCommand(t=t, u=command / dt)

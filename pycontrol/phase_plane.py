@@ -1,0 +1,429 @@
+"""The path-following problem in the phase plane: limits, grid, constraints, time law.
+
+Along a path ``q(s)`` (arc length ``s``) a time law is the squared path speed
+``b(s) = sdot^2``; its derivative ``b' = 2 sddot``. On a grid ``s_0 < ... < s_N`` the
+path acceleration ``a_i = (b_{i+1} - b_i) / (2 ds_i)`` is constant on each interval, so
+the time law is exact and closed-form there (constant ``sddot``), ``dt_i = 2 ds_i /
+(sqrt(b_i) + sqrt(b_{i+1}))``, and every limit is imposed at *both ends* of every interval
+(with the one-sided path derivatives where the curvature jumps), not only at the nodes:
+
+* motor torque (nominal model, friction included), ``|tau_j| <= tau_max_j``, with
+  ``tau = A a + B b + V sqrt(b) + C`` (:func:`pycontrol.dynamics.path_torque_coefficients`);
+* tool speed ``|v_ee| = sdot <= v_s`` (eq. 2), i.e. ``b <= v_s^2``;
+* optionally the tool's acceleration ``|p' a + p'' b| <= a_max`` and, for a servo that
+  holds each command over ``command_period``, the torque ripple that hold adds (below).
+
+Constraints are linear in ``b`` except the viscous term ``V sqrt(b)`` and the ripple's
+``sqrt(b)``; those are replaced by the tangent ``sqrt(b) <= (b + c^2) / (2 c)`` at a
+linearization speed ``c`` per node (exact at ``b = c^2``; the solvers iterate ``c``).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from pycontrol.dynamics import NominalModel, path_torque_coefficients
+from pycontrol.errors import ContourError
+from pycontrol.kinematics import ArmKinematics
+from pycontrol.paths import Path
+
+#: smallest linearization speed [m/s] (b = 0 at rest has no tangent)
+MIN_LINEARIZATION_SPEED = 1e-4
+#: sides of the polygon inscribed in the acceleration disk |a_ee| <= a_max on curved parts
+ACCELERATION_POLYGON = 64
+
+
+class LimitError(ContourError):
+    """Limits are malformed or admit no motion along the path."""
+
+
+@dataclass(frozen=True)
+class Limits:
+    """What the motion must honour.
+
+    Parameters
+    ----------
+    tau_max : (2,) motor torque limits [N.m] (eq. 1; the plant FMU's defaults 2.0, 1.0).
+    speed : assigned Cartesian speed v_s [m/s] (eq. 2).
+    acceleration : optional bound on the tool's Cartesian acceleration [m/s^2].
+    torque_rate : optional bound on ``|d tau / dt|`` [N.m/s] (``optimal`` only).
+    command_period : optional hold period [s] of the servo's position commands. A command
+        held over ``dt`` makes the servo torque ``Kt Kv (Kp (u - q) - qd)`` drift by
+        ``Kt Kv (Kp qd + qdd) dt`` across each hold; with the feedforward averaged over the
+        hold that is ``+-(dt/2) Kt Kv |Kp qd + qdd|`` around the planned torque. Given a
+        period, that ripple is added to ``|tau|`` in the torque limit, so the plant's own
+        torque stays within ``tau_max`` at every instant, not only on average.
+    """
+
+    tau_max: tuple[float, float] = (2.0, 1.0)
+    speed: float = 0.2
+    acceleration: float | None = None
+    torque_rate: float | None = None
+    command_period: float | None = None
+
+    def __post_init__(self):
+        tau = np.asarray(self.tau_max, dtype=float)
+        if tau.shape != (2,) or not np.all(np.isfinite(tau)) or np.any(tau <= 0):
+            raise LimitError(f"tau_max = {self.tau_max!r}: expected two finite torques > 0 [N.m]")
+        object.__setattr__(self, "tau_max", (float(tau[0]), float(tau[1])))
+        for name in ("speed", "acceleration", "torque_rate", "command_period"):
+            value = getattr(self, name)
+            if value is None and name != "speed":
+                continue
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+                raise LimitError(f"{name} = {value!r}: must be a finite number > 0")
+
+
+def _left(s: np.ndarray) -> np.ndarray:
+    """Arc lengths just below ``s``: the path's left limits at breakpoints."""
+    return np.nextafter(s, -np.inf)
+
+
+def path_grid(path: Path, *, ds: float = 5e-4, angle: float = 0.01) -> np.ndarray:
+    """Grid of arc lengths [m] over ``path``: every breakpoint, spacing at most ``ds`` [m]
+    and at most ``angle`` [rad] of tangent turn (dense on tight curves)."""
+    if not (ds > 0 and angle > 0):
+        raise LimitError(f"grid spacing ds = {ds!r} m and angle = {angle!r} rad must be > 0")
+    pieces = []
+    for a, b in zip(path.breakpoints[:-1], path.breakpoints[1:]):
+        probe = path.evaluate(np.linspace(a, _left(np.array(b)), 65))
+        curvature = float(np.max(np.hypot(*probe.ddp.T)))
+        step = min(ds, angle / curvature) if curvature > 0 else ds
+        pieces.append(np.linspace(a, b, max(3, math.ceil((b - a) / step) + 1)))
+    return np.unique(np.concatenate(pieces))
+
+
+def check_smooth(path: Path) -> None:
+    """A limit-honouring time law needs a tangent that never jumps (no sharp corner)."""
+    inner = path.breakpoints[1:-1]
+    if inner.size == 0:
+        return
+    before, after = path.evaluate(_left(inner)), path.evaluate(inner)
+    kinks = np.flatnonzero(np.hypot(*(before.dp - after.dp).T) > 1e-6)
+    if kinks.size:
+        x, y = after.p[kinks[0]]
+        raise LimitError(f"the path has a sharp corner at s = {inner[kinks[0]]:.6g} m ({x:.6g}, {y:.6g}) m, "
+                         "which no finite torque takes at speed; round it (paths.RoundedPolyline)")
+
+
+@dataclass(frozen=True)
+class EndData:
+    """Path and dynamics at one end of every interval, arrays (N, ...)."""
+
+    s: np.ndarray
+    dp: np.ndarray
+    ddp: np.ndarray
+    dq: np.ndarray
+    ddq: np.ndarray
+    A: np.ndarray
+    B: np.ndarray
+    V: np.ndarray
+    C_up: np.ndarray   # Coulomb term, worst case for the upper torque limit
+    C_lo: np.ndarray   # ... for the lower one
+    Minv: np.ndarray   # (N, 2, 2) inverse mass matrix
+
+
+@dataclass(frozen=True)
+class Rows:
+    """Linear constraints ``lower <= alpha b_i + beta b_{i+1} <= upper`` per interval ``i``:
+    arrays (N, R) for N intervals, R rows each."""
+
+    alpha: np.ndarray
+    beta: np.ndarray
+    lower: np.ndarray
+    upper: np.ndarray
+
+
+@dataclass
+class PathProblem:
+    """The discretized path-following problem: grid, dynamics at interval ends, limits.
+
+    Build with :meth:`build`; :meth:`rows` gives the linear constraints for given
+    linearization speeds, :meth:`check` evaluates a profile against the exact limits.
+    """
+
+    path: Path
+    s: np.ndarray
+    left: EndData
+    right: EndData
+    limits: Limits
+    model: NominalModel
+    gains: dict = field(default_factory=dict)
+    middle: EndData | None = None
+
+    @classmethod
+    def build(cls, path: Path, limits: Limits, *, model: NominalModel | None = None,
+              kinematics: ArmKinematics | None = None, ds: float = 5e-4, angle: float = 0.01) -> "PathProblem":
+        """Discretize ``path`` (grid :func:`path_grid`) under ``limits``."""
+        model = model or NominalModel()
+        kinematics = kinematics or ArmKinematics.of(model)
+        check_smooth(path)
+        kinematics.check_reachable(path.extreme_points(), what="path point")
+        s = path_grid(path, ds=ds, angle=angle)
+        mu = np.array([model.parameters["mu1"], model.parameters["mu2"]])
+        where = np.concatenate([s[:-1], _left(s[1:]), (s[:-1] + s[1:]) / 2])  # left, right, middle ends
+        ps = path.evaluate(where)
+        q, dq, ddq = kinematics.joint_derivatives(ps.p, ps.dp, ps.ddp)
+        c = path_torque_coefficients(model, q, dq, ddq)
+        minv = np.linalg.inv(c["M"])
+        n = s.size - 1
+        ends = [dict(s=where[k * n:(k + 1) * n], dp=ps.dp[k * n:(k + 1) * n], ddp=ps.ddp[k * n:(k + 1) * n],
+                     dq=dq[k * n:(k + 1) * n], ddq=ddq[k * n:(k + 1) * n], A=c["A"][k * n:(k + 1) * n],
+                     B=c["B"][k * n:(k + 1) * n], V=c["V"][k * n:(k + 1) * n], Minv=minv[k * n:(k + 1) * n])
+                for k in range(3)]
+        # Coulomb sign: sgn(qd) = sgn(q'); where q'_j changes sign within an interval (or is
+        # zero at an end) either sign may act there, so both limits take the worse one
+        sign_l, sign_r = np.sign(ends[0]["dq"]), np.sign(ends[1]["dq"])
+        same = (sign_l == sign_r) & (sign_l != 0)
+        for e in ends:
+            sign = np.sign(e["dq"])
+            e["C_up"] = np.where(same, mu * sign, mu)
+            e["C_lo"] = np.where(same, mu * sign, -mu)
+        p = model.parameters
+        gains = {"K": np.array([p["Kp1"] * p["Kv1"] * p["Kt1"], p["Kp2"] * p["Kv2"] * p["Kt2"]]),
+                 "KvKt": np.array([p["Kv1"] * p["Kt1"], p["Kv2"] * p["Kt2"]])}
+        problem = cls(path=path, s=s, left=EndData(**ends[0]), right=EndData(**ends[1]), limits=limits,
+                      model=model, gains=gains, middle=EndData(**ends[2]))
+        problem._check_motion_possible(mu)
+        return problem
+
+    @property
+    def ds(self) -> np.ndarray:
+        """Interval lengths (N,) [m]."""
+        return np.diff(self.s)
+
+    @property
+    def has_sqrt_terms(self) -> bool:
+        """Whether some row depends on ``sqrt(b)`` (viscous friction, hold ripple)."""
+        return self.limits.command_period is not None or bool(np.any(self.left.V != 0))
+
+    @property
+    def speed_cap(self) -> np.ndarray:
+        """Upper bound of ``b`` at every node (N+1,) [m^2/s^2] from the speed limit."""
+        return np.full(self.s.size, self.limits.speed ** 2)
+
+    def _check_motion_possible(self, mu: np.ndarray) -> None:
+        tau = np.array(self.limits.tau_max)
+        for j in range(2):
+            moving = np.abs(self.left.dq[:, j]) > 1e-9
+            if np.any(moving) and mu[j] >= tau[j]:
+                raise LimitError(f"tau_max{j + 1} = {tau[j]:g} N.m does not exceed the Coulomb (static) "
+                                 f"friction mu{j + 1} = {mu[j]:g} N.m: joint {j + 1} cannot move, "
+                                 "these limits admit no motion along the path")
+
+    def rows(self, speed: np.ndarray, margin: np.ndarray | None = None) -> Rows:
+        """Linear constraints for linearization speeds ``speed`` (N+1,) [m/s] per node.
+
+        ``margin`` (N, 2) [N.m], from :meth:`rate_margin` of the previous iterate, tightens
+        both torque limits of each interval (the hold ripple due to the torque's own rate).
+        """
+        c = np.maximum(speed, MIN_LINEARIZATION_SPEED)
+        ds = self.ds[:, None]
+        tau = np.array(self.limits.tau_max) - (0.0 if margin is None else margin)
+        rows = []
+        for end, c_end, at_left in ((self.left, c[:-1, None], True), (self.right, c[1:, None], False)):
+            # tau = A (b_{i+1} - b_i) / (2 ds) + B b_e + V (b_e + c^2) / (2 c) + C at this end
+            own = end.B + end.V / (2 * c_end)
+            const = end.V * c_end / 2
+            alpha = -end.A / (2 * ds) + (own if at_left else 0.0)
+            beta = end.A / (2 * ds) + (0.0 if at_left else own)
+            if self.limits.command_period is None:
+                rows.append((alpha, beta, -tau - end.C_lo - const, tau - end.C_up - const))
+            else:
+                rows.extend(self._ripple_rows(end, alpha, beta, const, c_end, tau, at_left))
+        if self.limits.acceleration is not None:
+            rows.extend(self._acceleration_rows())
+        return Rows(*(np.concatenate([np.asarray(r[k], dtype=float) for r in rows], axis=1) for k in range(4)))
+
+    def ripple_gain(self, end: EndData) -> np.ndarray:
+        """(N, 2, 2) gain ``G`` of the hold ripple: the torque's deviation at a hold's ends
+        is ``E = (dt/2) G (K |qd| + KvKt |qdd| + |tau_dot|)``, per joint.
+
+        Within a hold the servo torque drifts at ``-(K qd + KvKt qdd)`` while the velocity
+        loop feeds the drift back through ``qdd``: ``Lambda = diag(KvKt) |M^-1|``. With the
+        hold's mean torque on plan, its value at the hold's start is amplified by
+        ``(I - (dt/6) Lambda)^-1`` (first-order exact for a first-order loop).
+        """
+        lam = self.gains["KvKt"][None, :, None] * np.abs(end.Minv)
+        eye = np.eye(2)[None]
+        return np.linalg.inv(eye - self.limits.command_period / 6 * lam)
+
+    def _ripple_rows(self, end, alpha, beta, const, c_end, tau, at_left):
+        """``|tau_j| + E_j <= tau_max_j`` as linear rows: every sign of the two ``qdd``
+        terms, ``sdot`` by its tangent (an over-estimate: conservative)."""
+        half = self.limits.command_period / 2
+        gain = half * self.ripple_gain(end)                       # (N, j, i)
+        k, kvkt = self.gains["K"], self.gains["KvKt"]
+        speed_part = np.einsum("nji,i,ni->nj", gain, k, np.abs(end.dq))
+        ripple_own, ripple_const = speed_part / (2 * c_end), speed_part * c_end / 2
+        ds = self.ds[:, None]
+        rows = []
+        inf = np.full_like(alpha, np.inf)
+        for signs in ((1, 1), (1, -1), (-1, 1), (-1, -1)):
+            sig = np.array(signs, dtype=float)
+            on_a = np.einsum("nji,i,ni->nj", gain, kvkt * sig, end.dq)
+            on_b = np.einsum("nji,i,ni->nj", gain, kvkt * sig, end.ddq)
+            al = alpha - on_a / (2 * ds) + (on_b if at_left else 0.0)
+            be = beta + on_a / (2 * ds) + (0.0 if at_left else on_b)
+            grow_al, grow_be = (ripple_own, 0.0) if at_left else (0.0, ripple_own)
+            # upper: tau + E <= tau_max; lower: tau - E >= -tau_max (E with these signs)
+            rows.append((al + grow_al, be + grow_be, -inf, tau - end.C_up - const - ripple_const))
+            rows.append((2 * alpha - al - grow_al, 2 * beta - be - grow_be,
+                         -tau - end.C_lo - const + ripple_const, inf))
+        return rows
+
+    def rate_margin(self, b: np.ndarray) -> np.ndarray | None:
+        """(N, 2) [N.m] hold-ripple share of the planned torque's own rate for profile ``b``:
+        ``(dt/2) G |tau_dot|`` with ``tau_dot`` the mean rate over each interval (no jump
+        inside one); ``None`` without a command period."""
+        if self.limits.command_period is None:
+            return None
+        left, right = self.torques(b)
+        root = np.sqrt(np.maximum(b, 0.0))
+        pair = root[:-1] + root[1:]
+        dt_interval = 2 * self.ds / np.where(pair > 0, pair, np.inf)
+        rate = np.abs(right - left) / np.where(dt_interval > 0, dt_interval, np.inf)[:, None]
+        gain = self.limits.command_period / 2 * np.maximum(self.ripple_gain(self.left), self.ripple_gain(self.right))
+        return np.einsum("nji,ni->nj", gain, rate)
+
+    def _acceleration_rows(self):
+        """``|p' a + p'' b_e| <= a_max`` at both ends. With ``p'`` orthogonal to ``p''`` (arc
+        length) that is the disk ``a^2 + (kappa b_e)^2 <= a_max^2``: ``|a| <= a_max`` exactly,
+        and on curved ends an inscribed regular polygon (conservative by at most
+        ``1 - cos(pi / ACCELERATION_POLYGON)``, 0.12 %)."""
+        bound = self.limits.acceleration
+        n = len(self.ds)
+        ds = self.ds[:, None]
+        rows = [(-1 / (2 * ds), 1 / (2 * ds), np.full((n, 1), -bound), np.full((n, 1), bound))]
+        angles = (np.arange(ACCELERATION_POLYGON) + 0.5) * 2 * math.pi / ACCELERATION_POLYGON
+        n_a, n_b = np.cos(angles)[None], np.sin(angles)[None]
+        for end, at_left in ((self.left, True), (self.right, False)):
+            kappa = np.hypot(*end.ddp.T)[:, None]
+            if not np.any(kappa > 0):
+                continue
+            alpha = -n_a / (2 * ds) + (n_b * kappa if at_left else 0.0)
+            beta = n_a / (2 * ds) + (0.0 if at_left else n_b * kappa)
+            upper = np.where(kappa > 0, bound * math.cos(math.pi / ACCELERATION_POLYGON), np.inf)
+            rows.append((alpha, beta, np.full_like(alpha, -np.inf), np.broadcast_to(upper, alpha.shape)))
+        return rows
+
+    # --- exact evaluation ---------------------------------------------------------------------------
+    def torques(self, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Exact torques (no linearization) at both ends of every interval for profile ``b``
+        (N+1,): two (N, 2) arrays, using the sign of ``q'`` at each end."""
+        return self._torque(self.left, b, b[:-1]), self._torque(self.right, b, b[1:])
+
+    def _torque(self, end: EndData, b: np.ndarray, b_end: np.ndarray) -> np.ndarray:
+        a = np.diff(b) / (2 * self.ds)
+        mu = np.array([self.model.parameters["mu1"], self.model.parameters["mu2"]])
+        return (end.A * a[:, None] + end.B * b_end[:, None] + end.V * np.sqrt(np.maximum(b_end, 0))[:, None]
+                + mu * np.sign(end.dq))
+
+    def margin(self, b: np.ndarray) -> np.ndarray:
+        """(N, 2) [N.m] by which to tighten each interval's torque limits, for a profile
+        ``b`` near the solution: the torque's excess over its chord inside the interval
+        (measured at the midpoint; for a quadratic it bounds the excess over the ends) and,
+        with a command period, the hold ripple of its rate (:meth:`rate_margin`)."""
+        left, right = self.torques(b)
+        mid = self._torque(self.middle, b, (b[:-1] + b[1:]) / 2)
+        bulge = np.abs(mid - (left + right) / 2)
+        rate = self.rate_margin(b)
+        return bulge if rate is None else bulge + rate
+
+
+# --- the paper's law (section III.2) in the phase plane -----------------------------------------------
+
+def _max_first(rows: Rows, i: int, x_cap: float, y_cap: float) -> float:
+    """Largest ``x = b_i`` in ``[0, x_cap]`` with some ``y = b_{i+1}`` in ``[0, y_cap]``
+    satisfying interval ``i``'s rows (a two-variable LP, by its vertices); -1 if none."""
+    al, be, lo, up = rows.alpha[i], rows.beta[i], rows.lower[i], rows.upper[i]
+    fin_up, fin_lo = np.isfinite(up), np.isfinite(lo)
+    normals = np.concatenate([np.column_stack([al, be])[fin_up], -np.column_stack([al, be])[fin_lo],
+                              [[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]]])
+    bounds = np.concatenate([up[fin_up], -lo[fin_lo], [x_cap, 0.0, y_cap, 0.0]])
+    scale = np.maximum(np.hypot(*normals.T), 1e-300)
+    normals, bounds = normals / scale[:, None], bounds / scale
+    i1, i2 = np.triu_indices(len(bounds), 1)
+    det = normals[i1, 0] * normals[i2, 1] - normals[i1, 1] * normals[i2, 0]
+    ok = np.abs(det) > 1e-14
+    i1, i2, det = i1[ok], i2[ok], det[ok]
+    x = (bounds[i1] * normals[i2, 1] - bounds[i2] * normals[i1, 1]) / det
+    y = (normals[i1, 0] * bounds[i2] - normals[i2, 0] * bounds[i1]) / det
+    slack = 1e-12 * (1 + np.abs(bounds[:, None]))
+    feasible = np.all(normals @ np.vstack([x, y]) <= bounds[:, None] + slack, axis=0)
+    return float(np.max(x[feasible])) if np.any(feasible) else -1.0
+
+
+def _max_second(rows: Rows, i: int, x: float, y_cap: float) -> float:
+    """Largest ``y = b_{i+1}`` in ``[0, y_cap]`` satisfying interval ``i``'s rows with
+    ``b_i = x`` fixed; -1 if none."""
+    al, be, lo, up = rows.alpha[i], rows.beta[i], rows.lower[i], rows.upper[i]
+    rest_lo, rest_up = lo - al * x, up - al * x
+    pos, neg, zero = be > 1e-300, be < -1e-300, np.abs(be) <= 1e-300
+    if np.any(zero & ((rest_lo > 1e-12) | (rest_up < -1e-12))):
+        return -1.0
+    top = min([y_cap, *(rest_up[pos] / be[pos]), *(rest_lo[neg] / be[neg])])
+    bottom = max([0.0, *(rest_lo[pos] / be[pos]), *(rest_up[neg] / be[neg])])
+    return top if top >= bottom - 1e-12 * (1 + abs(top)) else -1.0
+
+
+def max_acceleration_profile(problem: PathProblem, cap: np.ndarray, *, passes: int = 6) -> np.ndarray:
+    """The fastest ``b`` under ``cap`` (N+1,) built by the paper's two strategies.
+
+    Reverse pass from the end at rest ("reverse path", maximum deceleration) gives the
+    largest speeds from which the rest of the path can still be followed; the forward pass
+    from the start at rest accelerates as hard as the joint torques allow ("maximum joint
+    acceleration strategy") and rides the cap where it reaches it (the assigned speed v_s
+    between the switch points P1 and P2 of Fig. 4, the corner speed v_t on arcs). The
+    ``sqrt(b)`` terms are re-linearized, and the margins of :meth:`PathProblem.margin`
+    re-evaluated, at the previous pass's profile.
+    """
+    n = problem.s.size
+    speed = np.sqrt(cap)
+    b = None
+    margin = None
+    for _ in range(passes):
+        rows = problem.rows(speed, margin)
+        reach = np.empty(n)
+        reach[-1] = 0.0
+        for i in range(n - 2, -1, -1):
+            reach[i] = _max_first(rows, i, cap[i] if i > 0 else 0.0, reach[i + 1])
+            if reach[i] < 0:
+                raise LimitError(f"no timing reaches the end of the path from s = {problem.s[i]:.6g} m "
+                                 "under these limits")
+        b = np.empty(n)
+        b[0] = 0.0
+        for i in range(n - 1):
+            b[i + 1] = _max_second(rows, i, b[i], min(cap[i + 1], reach[i + 1]))
+            if b[i + 1] < 0:
+                raise LimitError(f"the forward pass stalls at s = {problem.s[i + 1]:.6g} m under these limits")
+        b[-1] = 0.0
+        new_speed = np.sqrt(b)
+        if margin is not None and np.max(np.abs(new_speed - speed)) < 1e-7:
+            break
+        speed, margin = new_speed, problem.margin(b)
+    return b
+
+
+def constant_speed_limit(problem: PathProblem, start: float, end: float) -> float:
+    """Largest ``b`` [m^2/s^2] at which the stretch ``[start, end]`` of the path can be
+    followed at constant speed (``a = 0``) within the torque limits (and v_s)."""
+    inside = (problem.s[:-1] >= start - 1e-12) & (problem.s[1:] <= end + 1e-12)
+    best = problem.limits.speed ** 2
+    for _ in range(6):
+        flat = np.full(problem.s.size, best)
+        rows = problem.rows(np.sqrt(flat), problem.margin(flat))
+        gain = (rows.alpha + rows.beta)[inside]  # b_i = b_{i+1} = b
+        up, lo = rows.upper[inside], rows.lower[inside]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            caps = np.concatenate([(up / gain)[gain > 0], (lo / gain)[gain < 0]])
+        if np.any((gain == 0) & ((lo > 0) | (up < 0))) or np.any(caps < 0):
+            return 0.0
+        new = float(min(problem.limits.speed ** 2, caps.min())) if caps.size else problem.limits.speed ** 2
+        if abs(new - best) < 1e-15:
+            break
+        best = new
+    return best

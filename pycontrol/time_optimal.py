@@ -1,0 +1,145 @@
+"""Minimum-time path following as a convex problem, solved with CasADi.
+
+Given a :class:`~pycontrol.phase_plane.PathProblem`, find the squared path speed
+``b = sdot^2`` on its grid that traverses the path in minimum time, at rest at both ends::
+
+    minimize    T(b) = sum_i 2 ds_i / (sqrt(b_i) + sqrt(b_{i+1}))
+    subject to  lower <= alpha_i b_i + beta_i b_{i+1} <= upper   (torque, speed, ... rows)
+                0 <= b <= v_s^2,  b_0 = b_N = 0
+
+(Verscheure et al., IEEE TAC 2009, with ``a`` eliminated). ``T`` is convex and decreasing
+in every ``b_i``, the constraints linear. For this structure the feasible set has a
+greatest element (the pointwise maximum of two feasible profiles is feasible, as in
+Pham & Pham's reachability analysis, IEEE T-RO 2018), which is the minimum-time profile;
+so the default solver maximizes the linear ``sum ds_i (b_i + b_{i+1})`` with an LP
+(HiGHS through ``casadi.qpsol``) and is exact. ``objective="time"`` solves the convex NLP
+in ``T`` itself with Ipopt (``casadi.nlpsol``), to check that claim, and is needed for the
+non-convex torque-rate limit.
+
+The viscous and hold-ripple terms in ``sqrt(b)`` are linearized at the previous
+iterate's speed; a few LPs converge (each LP is conservative where it matters).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from pycontrol.phase_plane import LimitError, PathProblem
+
+
+@dataclass(frozen=True)
+class OptimalSolution:
+    """Result of :func:`solve`.
+
+    Attributes
+    ----------
+    b : (N+1,) squared path speed [m^2/s^2] on ``s``
+    s : (N+1,) grid [m]
+    duration : minimum traversal time [s]
+    solve_time : wall time of :func:`solve` [s] (setup, all LPs/NLPs)
+    iterations : LPs (or NLPs) solved for the sqrt(b) linearization
+    solver : name of the CasADi plugin used
+    """
+
+    b: np.ndarray
+    s: np.ndarray
+    duration: float
+    solve_time: float
+    iterations: int
+    solver: str
+
+
+def traversal_time(s: np.ndarray, b: np.ndarray) -> float:
+    """``sum 2 ds / (sqrt(b_i) + sqrt(b_{i+1}))`` [s]; ``inf`` when two neighbours are 0."""
+    root = np.sqrt(np.maximum(b, 0.0))
+    pair = root[:-1] + root[1:]
+    if np.any(pair <= 0):
+        return float("inf")
+    return float(np.sum(2 * np.diff(s) / pair))
+
+
+def _sparsity(n_intervals: int, rows_per_interval: int) -> tuple[ca.Sparsity, np.ndarray, np.ndarray]:
+    i = np.repeat(np.arange(n_intervals), rows_per_interval)
+    row = np.arange(n_intervals * rows_per_interval)
+    rows = np.concatenate([row, row])
+    cols = np.concatenate([i, i + 1])
+    order = np.lexsort((rows, cols))  # CasADi's column-major order
+    sp = ca.Sparsity.triplet(n_intervals * rows_per_interval, n_intervals + 1, rows[order].tolist(),
+                             cols[order].tolist())
+    return sp, order, rows[order]
+
+
+def solve(problem: PathProblem, *, objective: str = "lp", max_iterations: int = 8,
+          tolerance: float = 1e-6) -> OptimalSolution:
+    """Minimum-time profile ``b`` for ``problem``.
+
+    Parameters
+    ----------
+    objective : ``"lp"`` (default: maximize sum of b with HiGHS, exact here) or ``"time"``
+        (minimize T with Ipopt).
+    max_iterations : linearizations of the ``sqrt(b)`` terms at most.
+    tolerance : stop when the linearization speeds move less than this [m/s] (and the
+        margins of :meth:`PathProblem.margin` grow by less than 1e-7 tau_max).
+    """
+    if objective not in ("lp", "time"):
+        raise LimitError(f"objective = {objective!r}: expected 'lp' or 'time'")
+    start = time.perf_counter()
+    n = problem.s.size
+    ds = problem.ds
+    cap = problem.speed_cap
+    lbx, ubx = np.zeros(n), cap.copy()
+    ubx[0] = ubx[-1] = 0.0
+    speed = np.sqrt(cap)  # first tangent at the speed limit
+    rows = problem.rows(speed)
+    n_int, per = rows.alpha.shape
+    sp, order, _ = _sparsity(n_int, per)
+    weights = np.zeros(n)
+    weights[:-1] += ds
+    weights[1:] += ds
+    if objective == "lp":
+        solver = ca.conic("time_optimal_lp", "highs", {"a": sp, "h": ca.Sparsity(n, n)},
+                          {"highs": {"output_flag": False, "presolve": "off"}, "error_on_fail": False})
+        name = "highs"
+    else:
+        x = ca.MX.sym("b", n)
+        nonzeros = ca.MX.sym("G", sp.nnz())
+        root = ca.sqrt(x + 1e-12)  # smooth at rest; shifts T by < 1e-6 relative here
+        nlp = {"x": x, "p": nonzeros, "f": ca.sum1(2 * ca.DM(ds) / (root[:-1] + root[1:])),
+               "g": ca.mtimes(ca.MX(sp, nonzeros), x)}
+        solver = ca.nlpsol("time_optimal_nlp", "ipopt", nlp,
+                           {"print_time": False, "ipopt": {"print_level": 0, "tol": 1e-12, "sb": "yes"}})
+        name = "ipopt"
+    b = margin = None
+    margin_tolerance = 1e-7 * max(problem.limits.tau_max)
+    iterations = 0
+    for iterations in range(1, max_iterations + 1):
+        values = np.concatenate([rows.alpha.ravel(), rows.beta.ravel()])[order]
+        a_dm = ca.DM(sp, values)
+        lba, uba = rows.lower.ravel(), rows.upper.ravel()
+        if objective == "lp":
+            sol = solver(g=-weights, a=a_dm, lba=lba, uba=uba, lbx=lbx, ubx=ubx)
+            status = solver.stats()["return_status"]
+            if not solver.stats()["success"]:
+                raise LimitError(f"no feasible timing along the path under these limits (HiGHS: {status})")
+        else:
+            x0 = b if b is not None else np.minimum(cap, 1e-4)
+            sol = solver(x0=x0, p=values, lbg=lba, ubg=uba, lbx=lbx, ubx=ubx)
+            if not solver.stats()["success"]:
+                raise LimitError(f"no feasible timing along the path (Ipopt: {solver.stats()['return_status']})")
+        b = np.clip(np.asarray(sol["x"]).ravel(), 0.0, cap)
+        b[0] = b[-1] = 0.0
+        new_speed, new_margin = np.sqrt(b), problem.margin(b)
+        moved = np.max(np.abs(new_speed - speed)) if problem.has_sqrt_terms else 0.0
+        if margin is not None and moved < tolerance and np.max(new_margin - margin) < margin_tolerance:
+            break  # rows built at this b would be the ones just solved: b honours the exact limits
+        speed, margin = new_speed, new_margin
+        rows = problem.rows(speed, margin)
+    duration = traversal_time(problem.s, b)
+    if not np.isfinite(duration):
+        raise LimitError("the limits admit no motion along the path: the speed is zero over a whole interval")
+    return OptimalSolution(b=b, s=problem.s.copy(), duration=duration, solve_time=time.perf_counter() - start,
+                           iterations=iterations, solver=name)
