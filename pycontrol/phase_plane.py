@@ -31,7 +31,7 @@ from pycontrol.kinematics import ArmKinematics
 from pycontrol.paths import Path
 
 #: smallest linearization speed [m/s] (b = 0 at rest has no tangent)
-MIN_LINEARIZATION_SPEED = 1e-4
+MIN_LINEARIZATION_SPEED = 1e-6
 #: sides of the polygon inscribed in the acceleration disk |a_ee| <= a_max on curved parts
 ACCELERATION_POLYGON = 64
 
@@ -214,26 +214,31 @@ class PathProblem:
                                  f"friction mu{j + 1} = {mu[j]:g} N.m: joint {j + 1} cannot move, "
                                  "these limits admit no motion along the path")
 
-    def rows(self, speed: np.ndarray, margin: np.ndarray | None = None) -> Rows:
+    def rows(self, speed: np.ndarray, margin: tuple[np.ndarray, np.ndarray] | None = None) -> Rows:
         """Linear constraints for linearization speeds ``speed`` (N+1,) [m/s] per node.
 
-        ``margin`` (N, 2) [N.m], from :meth:`rate_margin` of the previous iterate, tightens
-        both torque limits of each interval (the hold ripple due to the torque's own rate).
+        ``margin``, (upper, lower) from :meth:`margin` at the previous iterate, tightens the
+        torque limits of each interval.
         """
         c = np.maximum(speed, MIN_LINEARIZATION_SPEED)
         ds = self.ds[:, None]
-        tau = np.array(self.limits.tau_max) - (0.0 if margin is None else margin)
+        up_margin, lo_margin = (0.0, 0.0) if margin is None else margin
+        tau_up = np.array(self.limits.tau_max) - up_margin
+        tau_lo = np.array(self.limits.tau_max) - lo_margin
         rows = []
-        for end, c_end, at_left in ((self.left, c[:-1, None], True), (self.right, c[1:, None], False)):
+        at_rest = np.zeros(c.size, bool)
+        at_rest[[0, -1]] = True  # b = 0 is imposed at the ends, where sqrt(b) = 0 exactly
+        for end, c_end, rest, at_left in ((self.left, c[:-1, None], at_rest[:-1, None], True),
+                                          (self.right, c[1:, None], at_rest[1:, None], False)):
             # tau = A (b_{i+1} - b_i) / (2 ds) + B b_e + V (b_e + c^2) / (2 c) + C at this end
             own = end.B + end.V / (2 * c_end)
-            const = end.V * c_end / 2
+            const = np.where(rest, 0.0, end.V * c_end / 2)
             alpha = -end.A / (2 * ds) + (own if at_left else 0.0)
             beta = end.A / (2 * ds) + (0.0 if at_left else own)
             if self.limits.command_period is None:
-                rows.append((alpha, beta, -tau - end.C_lo - const, tau - end.C_up - const))
+                rows.append((alpha, beta, -tau_lo - end.C_lo - const, tau_up - end.C_up - const))
             else:
-                rows.extend(self._ripple_rows(end, alpha, beta, const, c_end, tau, at_left))
+                rows.extend(self._ripple_rows(end, alpha, beta, const, c_end, tau_up, tau_lo, at_left))
         if self.limits.acceleration is not None:
             rows.extend(self._acceleration_rows())
         return Rows(*(np.concatenate([np.asarray(r[k], dtype=float) for r in rows], axis=1) for k in range(4)))
@@ -251,7 +256,7 @@ class PathProblem:
         eye = np.eye(2)[None]
         return np.linalg.inv(eye - self.limits.command_period / 6 * lam)
 
-    def _ripple_rows(self, end, alpha, beta, const, c_end, tau, at_left):
+    def _ripple_rows(self, end, alpha, beta, const, c_end, tau_up, tau_lo, at_left):
         """``|tau_j| + E_j <= tau_max_j`` as linear rows: every sign of the two ``qdd``
         terms, ``sdot`` by its tangent (an over-estimate: conservative)."""
         half = self.limits.command_period / 2
@@ -270,9 +275,9 @@ class PathProblem:
             be = beta + on_a / (2 * ds) + (0.0 if at_left else on_b)
             grow_al, grow_be = (ripple_own, 0.0) if at_left else (0.0, ripple_own)
             # upper: tau + E <= tau_max; lower: tau - E >= -tau_max (E with these signs)
-            rows.append((al + grow_al, be + grow_be, -inf, tau - end.C_up - const - ripple_const))
+            rows.append((al + grow_al, be + grow_be, -inf, tau_up - end.C_up - const - ripple_const))
             rows.append((2 * alpha - al - grow_al, 2 * beta - be - grow_be,
-                         -tau - end.C_lo - const + ripple_const, inf))
+                         -tau_lo - end.C_lo - const + ripple_const, inf))
         return rows
 
     def rate_margin(self, b: np.ndarray) -> np.ndarray | None:
@@ -322,17 +327,40 @@ class PathProblem:
         return (end.A * a[:, None] + end.B * b_end[:, None] + end.V * np.sqrt(np.maximum(b_end, 0))[:, None]
                 + mu * np.sign(end.dq))
 
-    def margin(self, b: np.ndarray) -> np.ndarray:
-        """(N, 2) [N.m] by which to tighten each interval's torque limits, for a profile
-        ``b`` near the solution: the torque's excess over its chord inside the interval
-        (measured at the midpoint; for a quadratic it bounds the excess over the ends) and,
-        with a command period, the hold ripple of its rate (:meth:`rate_margin`)."""
-        left, right = self.torques(b)
-        mid = self._torque(self.middle, b, (b[:-1] + b[1:]) / 2)
-        bulge = np.abs(mid - (left + right) / 2)
-        rate = self.rate_margin(b)
-        return bulge if rate is None else bulge + rate
+    def margin(self, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(upper, lower), each (N, 2) [N.m]: by how much to tighten each interval's upper and
+        lower torque limit, for a profile ``b`` near the solution.
 
+        * the torque's excursion inside the interval beyond its values at the ends, by the
+          quadratic through the ends and the midpoint, plus the full concave rise of the
+          viscous ``V sqrt(b)`` (steep at rest; the Coulomb term is constant, its sign
+          already taken at its worst where it may change);
+        * with a command period, the hold ripple of the torque's own rate (:meth:`rate_margin`).
+        """
+        left, right = self._smooth_torque(self.left, b[:-1], b), self._smooth_torque(self.right, b[1:], b)
+        mid = self._smooth_torque(self.middle, (b[:-1] + b[1:]) / 2, b)
+        lin, quad = -3 * left + 4 * mid - right, 2 * left - 4 * mid + 2 * right
+        with np.errstate(divide="ignore", invalid="ignore"):
+            vertex = np.where(quad != 0, -lin / (2 * quad), -1.0)
+        inside = (vertex > 0) & (vertex < 1)
+        extreme = np.where(inside, left + lin * vertex + quad * vertex ** 2, left)
+        upper = np.maximum(extreme - np.maximum(left, right), 0.0)
+        lower = np.maximum(np.minimum(left, right) - extreme, 0.0)
+        # the quadratic misses the steep start of V sqrt(b) at rest: add the whole rise of the
+        # concave sqrt of a linear b over its chord, (sqrt b1 - sqrt b0)^2 / (4 (sqrt b0 + sqrt b1))
+        root = np.sqrt(np.maximum(b, 0.0))
+        pair = root[:-1] + root[1:]
+        rise = np.where(pair > 0, (root[1:] - root[:-1]) ** 2 / (4 * np.where(pair > 0, pair, 1.0)), 0.0)[:, None]
+        v = np.stack([self.left.V, self.middle.V, self.right.V])
+        upper = upper + np.max(np.maximum(v, 0.0), axis=0) * rise
+        lower = lower + np.max(np.maximum(-v, 0.0), axis=0) * rise
+        rate = self.rate_margin(b)
+        return (upper, lower) if rate is None else (upper + rate, lower + rate)
+
+    def _smooth_torque(self, end: EndData, b_end: np.ndarray, b: np.ndarray) -> np.ndarray:
+        """Torque (N, 2) at an end but the Coulomb term: ``A a + B b + V sqrt(b)``."""
+        a = np.diff(b) / (2 * self.ds)
+        return end.A * a[:, None] + end.B * b_end[:, None] + end.V * np.sqrt(np.maximum(b_end, 0.0))[:, None]
 
 # --- the paper's law (section III.2) in the phase plane -----------------------------------------------
 
@@ -402,9 +430,13 @@ def max_acceleration_profile(problem: PathProblem, cap: np.ndarray, *, passes: i
                 raise LimitError(f"the forward pass stalls at s = {problem.s[i + 1]:.6g} m under these limits")
         b[-1] = 0.0
         new_speed = np.sqrt(b)
-        if margin is not None and np.max(np.abs(new_speed - speed)) < 1e-7:
-            break
-        speed, margin = new_speed, problem.margin(b)
+        new_margin = problem.margin(b)
+        if margin is not None:
+            if np.max(np.abs(new_speed - speed)) < 1e-6 and max(np.max(n - m) for n, m in zip(new_margin, margin)) \
+                    < 1e-7 * max(problem.limits.tau_max):
+                break
+            new_margin = tuple(np.maximum(n, m) for n, m in zip(new_margin, margin))  # only grow
+        speed, margin = new_speed, new_margin
     return b
 
 
@@ -412,18 +444,20 @@ def constant_speed_limit(problem: PathProblem, start: float, end: float) -> floa
     """Largest ``b`` [m^2/s^2] at which the stretch ``[start, end]`` of the path can be
     followed at constant speed (``a = 0``) within the torque limits (and v_s)."""
     inside = (problem.s[:-1] >= start - 1e-12) & (problem.s[1:] <= end + 1e-12)
-    best = problem.limits.speed ** 2
-    for _ in range(6):
-        flat = np.full(problem.s.size, best)
-        rows = problem.rows(np.sqrt(flat), problem.margin(flat))
+    top = problem.limits.speed ** 2
+    best, margin = top, None
+    for _ in range(8):
+        rows = problem.rows(np.full(problem.s.size, math.sqrt(best)), margin)
         gain = (rows.alpha + rows.beta)[inside]  # b_i = b_{i+1} = b
         up, lo = rows.upper[inside], rows.lower[inside]
+        if np.any((gain == 0) & ((lo > 0) | (up < 0))):
+            return 0.0
         with np.errstate(divide="ignore", invalid="ignore"):
             caps = np.concatenate([(up / gain)[gain > 0], (lo / gain)[gain < 0]])
-        if np.any((gain == 0) & ((lo > 0) | (up < 0))) or np.any(caps < 0):
-            return 0.0
-        new = float(min(problem.limits.speed ** 2, caps.min())) if caps.size else problem.limits.speed ** 2
-        if abs(new - best) < 1e-15:
-            break
+        new = float(np.clip(caps.min(), 0.0, top)) if caps.size else top
+        if margin is not None and abs(new - best) < 1e-12:
+            return new
+        fresh = problem.margin(np.full(problem.s.size, new))
+        margin = fresh if margin is None else tuple(np.maximum(f, m) for f, m in zip(fresh, margin))
         best = new
     return best

@@ -83,7 +83,7 @@ def solve(problem: PathProblem, *, objective: str = "lp", max_iterations: int = 
         (minimize T with Ipopt).
     max_iterations : linearizations of the ``sqrt(b)`` terms at most.
     tolerance : stop when the linearization speeds move less than this [m/s] (and the
-        margins of :meth:`PathProblem.margin` grow by less than 1e-7 tau_max).
+        margins of :meth:`PathProblem.margin` grow by less than 1e-6 tau_max).
     """
     if objective not in ("lp", "time"):
         raise LimitError(f"objective = {objective!r}: expected 'lp' or 'time'")
@@ -114,7 +114,7 @@ def solve(problem: PathProblem, *, objective: str = "lp", max_iterations: int = 
                            {"print_time": False, "ipopt": {"print_level": 0, "tol": 1e-12, "sb": "yes"}})
         name = "ipopt"
     b = margin = None
-    margin_tolerance = 1e-7 * max(problem.limits.tau_max)
+    margin_tolerance = 1e-6 * max(problem.limits.tau_max)
     iterations = 0
     for iterations in range(1, max_iterations + 1):
         values = np.concatenate([rows.alpha.ravel(), rows.beta.ravel()])[order]
@@ -134,8 +134,10 @@ def solve(problem: PathProblem, *, objective: str = "lp", max_iterations: int = 
         b[0] = b[-1] = 0.0
         new_speed, new_margin = np.sqrt(b), problem.margin(b)
         moved = np.max(np.abs(new_speed - speed)) if problem.has_sqrt_terms else 0.0
-        if margin is not None and moved < tolerance and np.max(new_margin - margin) < margin_tolerance:
+        if margin is not None and moved < tolerance and max(np.max(n - m) for n, m in zip(new_margin, margin)) < margin_tolerance:
             break  # rows built at this b would be the ones just solved: b honours the exact limits
+        if margin is not None:  # margins only grow: iterates cannot cycle between active sets
+            new_margin = tuple(np.maximum(n, m) for n, m in zip(new_margin, margin))
         speed, margin = new_speed, new_margin
         rows = problem.rows(speed, margin)
     duration = traversal_time(problem.s, b)

@@ -549,3 +549,63 @@ def nominal_command(traj: Trajectory, *, dt: float, model: NominalModel | None =
     command = np.zeros((len(t), 2))
     np.add.at(command, hold, pieces)
     return HeldCommand(t=t, u=command / dt)
+
+
+@dataclass(frozen=True)
+class PlantRun:
+    """A trajectory driven through the plant FMU by the nominal feedforward.
+
+    Attributes
+    ----------
+    trajectory : what was asked
+    result : the FMU's :class:`~pycontrol.plant.PlantResult`, sampled ``substeps`` times per hold
+    torque_ratio : (2,) max |tau_j| / tau_max_j of the FMU's own torque output, over every
+        sample (the hold instants and inside the holds)
+    saturated : whether the FMU's torque reached its limit (within 1e-9 relative)
+    contour_error : (N,) [m] distance of the FMU's tool point from ``objective`` (default the
+        trajectory's path)
+    tracking_error : (N,) [m] distance of the FMU's tool point from the trajectory's own path
+    """
+
+    trajectory: Trajectory
+    result: object
+    torque_ratio: np.ndarray
+    saturated: bool
+    contour_error: np.ndarray
+    tracking_error: np.ndarray
+
+
+def run_on_plant(traj: Trajectory, *, dt: float = 1e-3, substeps: int = 4, tau_max=(2.0, 1.0),
+                 objective: Path | None = None, params: dict | None = None, model: NominalModel | None = None,
+                 fmu=None, settle: float = 0.05) -> PlantRun:
+    """Drive the plant FMU (Co-Simulation) with :func:`nominal_command` held over ``dt`` and
+    measure its own torque output and the contour error.
+
+    Every hold is sampled ``substeps`` times (the command repeated), so the FMU's torque is
+    seen at the hold instants, where a held command's torque ripple peaks, and inside the
+    holds. The plant starts on the trajectory (:attr:`Trajectory.initial_state`) with
+    ``tau_max`` as its limits and runs ``settle`` [s] past the end.
+
+    Parameters
+    ----------
+    model : nominal model of the feedforward; default the paper's with the plant's sign
+        smoothing ``v_fric = 1e-3`` rad/s.
+    params : further FMU parameters (e.g. friction of the actual plant).
+    """
+    from pycontrol import plant
+
+    model = model or NominalModel(sign_smoothing=1e-3)
+    command = nominal_command(traj, dt=dt, model=model)
+    extra = math.ceil(settle / dt)
+    t_hold = np.concatenate([command.t, command.t[-1] + dt * np.arange(1, extra + 1)])
+    u_hold = np.vstack([command.u, np.repeat(command.u[-1:], extra, axis=0)])
+    t = (t_hold[:, None] + dt * np.arange(substeps)[None] / substeps).ravel()
+    u = np.repeat(u_hold, substeps, axis=0)
+    fmu_params = {**traj.initial_state, "tau_max1": float(tau_max[0]), "tau_max2": float(tau_max[1]),
+                  **(params or {})}
+    result = plant.simulate(u, t=t, params=fmu_params, interface="CoSimulation", fmu=fmu)
+    ratio = np.max(np.abs(result.tau), axis=0) / np.asarray(tau_max, dtype=float)
+    tracking = traj.path.distance(result.xy)
+    contour = tracking if objective is None else objective.distance(result.xy)
+    return PlantRun(trajectory=traj, result=result, torque_ratio=ratio, saturated=bool(np.any(ratio >= 1 - 1e-9)),
+                    contour_error=contour, tracking_error=tracking)

@@ -1,0 +1,152 @@
+"""The limit-honouring time laws (paper, optimal) against independent oracles: the
+independent minimum time of the corner case, Ipopt on the exact time objective, toppra,
+finite differences, and the exact nominal torque on a fine time grid."""
+
+import math
+
+import numpy as np
+import pytest
+
+import toppra_oracle
+from pycontrol.dynamics import NominalModel
+from pycontrol.kinematics import KinematicsError
+from pycontrol.paths import Circle, Polyline, RoundedPolyline, TrainingCurve
+from pycontrol import time_optimal
+from pycontrol.phase_plane import LimitError, Limits, PathProblem
+from pycontrol.trajectory import Trajectory, PhasePlaneLaw, limit_usage, optimal, paper
+
+CORNERS = [(0.35, 0.00), (0.41, 0.05), (0.28, 0.20), (0.35, 0.28)]  # Fig. 7 shifted (DESIGN.md)
+PRINTED = [(0.35, 0.10), (0.41, 0.15), (0.28, 0.30), (0.35, 0.38)]  # Fig. 7 as printed
+COULOMB_ONLY = NominalModel({"D1": 0.0, "D2": 0.0})  # toppra cannot take viscous friction
+
+CASES = {
+    "corner-2mm": (RoundedPolyline(CORNERS, eps_max=2e-3), Limits()),
+    "corner-0.5mm": (RoundedPolyline(CORNERS, eps_max=5e-4), Limits()),
+    "corner-2mm-tight": (RoundedPolyline(CORNERS, eps_max=2e-3), Limits(tau_max=(1.0, 0.5))),
+    "corner-ac-rule": (RoundedPolyline(CORNERS, a_c_max=1.0, v_t_min=0.08), Limits()),
+    "circle": (Circle((0.23, 0.20), 0.02), Limits()),
+    "circle-cw-large": (Circle((0.25, 0.10), 0.05, direction="cw", start_angle=1.0), Limits(speed=0.3)),
+}
+
+
+def test_optimal_lands_on_the_independent_minimum_time():
+    """eps 2 mm, tau_max (2, 1) N.m, v_s 0.2 m/s, Coulomb friction: T = 2.0675 s."""
+    traj = optimal(RoundedPolyline(CORNERS, eps_max=2e-3), Limits(tau_max=(2.0, 1.0), speed=0.2))
+    assert traj.duration == pytest.approx(2.0675, rel=1e-3)
+
+
+def test_the_lp_solution_is_the_minimum_of_the_time_itself():
+    """On the same constraints, Ipopt minimizing T = sum 2 ds / (sqrt b_i + sqrt b_i+1)
+    reaches the profile of the LP that maximizes sum b (one iteration each)."""
+    problem = PathProblem.build(RoundedPolyline(CORNERS, eps_max=2e-3), Limits(), ds=2e-3, angle=0.04)
+    lp = time_optimal.solve(problem, max_iterations=1)
+    nlp = time_optimal.solve(problem, objective="time", max_iterations=1)
+    assert lp.duration == pytest.approx(nlp.duration, rel=1e-8)
+    np.testing.assert_allclose(lp.b, nlp.b, atol=1e-8)
+
+
+@pytest.fixture(scope="module", params=list(CASES))
+def case(request):
+    path, limits = CASES[request.param]
+    opt = optimal(path, limits, model=COULOMB_ONLY)
+    return request.param, path, limits, opt
+
+
+def test_optimal_is_no_slower_than_paper(case):
+    name, path, limits, opt = case
+    assert opt.duration <= paper(path, limits, model=COULOMB_ONLY).duration * (1 + 1e-9)
+
+
+def test_optimal_is_within_1_percent_of_toppra_and_honours_limits_where_toppra_may_not(case):
+    name, path, limits, opt = case
+    ref = toppra_oracle.solve(path, opt.law.s, tau_max=limits.tau_max, speed=limits.speed, model=COULOMB_ONLY)
+    assert opt.duration <= 1.01 * ref.duration
+    ours = limit_usage(opt, limits, model=COULOMB_ONLY, dt=2e-5)
+    theirs = limit_usage(Trajectory(path, PhasePlaneLaw(ref.s, ref.b)), limits, model=COULOMB_ONLY, dt=2e-5)
+    print(f"{name}: T_opt/T_toppra = {opt.duration / ref.duration:.5f}; toppra between its grid points: "
+          f"max |tau|/tau_max = {theirs.torque_ratio.round(6)}, ours {ours.torque_ratio.round(6)}")
+    assert ours.max_torque_ratio <= 1 + 1e-6 and ours.speed_ratio <= 1 + 1e-9
+
+
+@pytest.mark.parametrize("law", [optimal, paper])
+def test_full_model_limits_hold_on_a_fine_time_grid_and_motion_is_rest_to_rest(law):
+    path, limits = CASES["corner-2mm"]
+    traj = law(path, limits)  # viscous and Coulomb friction
+    usage = limit_usage(traj, limits, dt=2e-5)
+    assert usage.max_torque_ratio <= 1 + 1e-6
+    assert usage.max_torque_ratio >= 0.999  # the torque limits are what bounds the time
+    assert usage.speed_ratio <= 1 + 1e-9
+    ends = traj(np.array([0.0, traj.duration]))
+    np.testing.assert_allclose(ends.qd, 0.0, atol=1e-12)
+    np.testing.assert_allclose(ends.p, np.array(CORNERS)[[0, -1]], atol=1e-12)
+
+
+def test_phase_plane_trajectory_derivatives_match_finite_differences():
+    traj = optimal(*CASES["corner-2mm"])
+    nodes = traj.law.node_times
+    h = 1e-6
+    rng = np.random.default_rng(11)
+    t = rng.uniform(0, traj.duration, 400)
+    t = t[np.min(np.abs(t[:, None] - nodes[None]), axis=1) > 3 * h]  # sddot is constant between nodes
+    x, xp, xm = traj(t), traj(t + h), traj(t - h)
+    np.testing.assert_allclose(x.qd, (xp.q - xm.q) / (2 * h), atol=1e-7)
+    np.testing.assert_allclose(x.qdd, (xp.qd - xm.qd) / (2 * h), atol=1e-5)
+    np.testing.assert_allclose(x.v, (xp.p - xm.p) / (2 * h), atol=1e-9)
+    np.testing.assert_allclose(x.a, (xp.v - xm.v) / (2 * h), atol=1e-6)
+
+
+def test_paper_law_has_the_papers_shape():
+    path, limits = CASES["corner-2mm"]
+    traj = paper(path, limits)
+    law = traj.law
+    for arc in law.arcs:  # uniform circular motion at v_t = sqrt(A_c,max r), eqs. 9-10
+        assert arc.speed == pytest.approx(min(math.sqrt(law.a_c_max * arc.radius), limits.speed), rel=1e-12)
+        inside = (law.s >= arc.s_start) & (law.s <= arc.s_end)
+        np.testing.assert_allclose(np.sqrt(law.b[inside]), arc.speed, rtol=1e-12)
+    # straight lines: at the assigned speed between P1 and P2; elsewhere each grid interval
+    # accelerates as hard as the torques allow, one joint at its limit at one of its ends
+    problem = PathProblem.build(path, limits)
+    np.testing.assert_array_equal(problem.s, law.s)
+    left, right = problem.torques(law.b)
+    use = np.maximum(np.abs(left), np.abs(right)) / np.array(limits.tau_max)
+    on_line = np.ones(law.s.size - 1, bool)
+    for arc in law.arcs:
+        on_line &= (law.s[1:] <= arc.s_start + 1e-12) | (law.s[:-1] >= arc.s_end - 1e-12)
+    cruising = (law.b[:-1] >= limits.speed ** 2 * (1 - 1e-9)) & (law.b[1:] >= limits.speed ** 2 * (1 - 1e-9))
+    joining = np.zeros_like(cruising)  # intervals where the law reaches v_s or an arc's v_t
+    cap = np.concatenate([[limits.speed ** 2], [a.speed ** 2 for a in law.arcs]])
+    for value in cap:
+        at = np.isclose(law.b, value, rtol=1e-9)
+        joining |= at[:-1] ^ at[1:]
+    assert np.any(on_line & cruising)  # v_s is reached on the long segment (P1 .. P2)
+    pushing = on_line & ~cruising & ~joining
+    assert np.all(np.max(use[pushing], axis=1) > 1 - 1e-3)
+
+
+def test_acceleration_limit_is_honoured():
+    path, _ = CASES["corner-2mm"]
+    limits = Limits(acceleration=0.5)
+    traj = optimal(path, limits)
+    usage = limit_usage(traj, limits, dt=2e-5)
+    assert usage.acceleration_ratio <= 1 + 1e-6 and usage.acceleration_ratio > 0.99
+    assert traj.duration > optimal(path, Limits()).duration
+
+
+@pytest.mark.parametrize("make, error, message", [
+    (lambda: optimal(RoundedPolyline(CORNERS, eps_max=2e-3), model=NominalModel({"mu1": 2.5})), LimitError,
+     r"tau_max1 = 2 N.m does not exceed the Coulomb \(static\) friction mu1 = 2.5 N.m"),
+    (lambda: paper(RoundedPolyline(CORNERS, eps_max=2e-3), Limits(tau_max=(2.0, 1e-4))), LimitError,
+     "tau_max2 = 0.0001 N.m does not exceed"),
+    (lambda: optimal(Polyline(CORNERS)), LimitError, r"sharp corner at s = 0\.0781\d* m \(0\.41, 0\.05\) m"),
+    (lambda: optimal(RoundedPolyline(PRINTED, eps_max=2e-3)), KinematicsError,
+     r"\(0\.35, 0\.38\) m is 0\.5166 m from the base"),
+    (lambda: paper(RoundedPolyline(CORNERS, eps_max=2e-3), a_c_max=5.0), LimitError,
+     r"a_c_max = 5 m/s\^2 asks v_t = .* on corner 1 \(0\.41, 0\.05\) m, radius 4\.672 mm, but the torque"),
+    (lambda: paper(TrainingCurve((0.3, 0.2))), LimitError, "straight lines and circular arcs"),
+    (lambda: Limits(tau_max=(2.0, -1.0)), LimitError, r"tau_max = \(2\.0, -1\.0\)"),
+    (lambda: Limits(speed=0.0), LimitError, "speed = 0.0: must be a finite number > 0"),
+    (lambda: Limits(command_period=float("nan")), LimitError, "command_period = nan"),
+])
+def test_impossible_requests_are_named(make, error, message):
+    with pytest.raises(error, match=message):
+        make()
