@@ -32,6 +32,10 @@ from pycontrol.paths import Path
 
 #: smallest linearization speed [m/s] (b = 0 at rest has no tangent)
 MIN_LINEARIZATION_SPEED = 1e-6
+#: the margins a solver applies exceed the ones measured at its last iterate by this
+#: fraction (plus MARGIN_FLOOR tau_max), so that one more iterate rarely needs more
+MARGIN_SLACK = 0.25
+MARGIN_FLOOR = 1e-6
 #: sides of the polygon inscribed in the acceleration disk |a_ee| <= a_max on curved parts
 ACCELERATION_POLYGON = 64
 
@@ -214,34 +218,82 @@ class PathProblem:
                                  f"friction mu{j + 1} = {mu[j]:g} N.m: joint {j + 1} cannot move, "
                                  "these limits admit no motion along the path")
 
+    # --- linear constraints ---------------------------------------------------------------------------
     def rows(self, speed: np.ndarray, margin: tuple[np.ndarray, np.ndarray] | None = None) -> Rows:
         """Linear constraints for linearization speeds ``speed`` (N+1,) [m/s] per node.
 
-        ``margin``, (upper, lower) from :meth:`margin` at the previous iterate, tightens the
-        torque limits of each interval.
+        Torque rows at both ends of every interval, and for its inside two rows on the
+        quadratic through the ends and the midpoint (value q_L, q_M, q_R): its maximum over
+        the interval is at most ``max(q_L, q_R) + max(d, 0)``, ``d = q_M - (q_L + q_R) / 2``,
+        so ``q_M + (q_L - q_R) / 2`` and ``q_M + (q_R - q_L) / 2`` within the limits (and the
+        ends) bound the torque inside, and are linear in ``b``. ``margin`` (upper, lower),
+        each (N, 2) [N.m], from :func:`next_margin`, tightens every torque limit.
         """
         c = np.maximum(speed, MIN_LINEARIZATION_SPEED)
-        ds = self.ds[:, None]
         up_margin, lo_margin = (0.0, 0.0) if margin is None else margin
-        tau_up = np.array(self.limits.tau_max) - up_margin
-        tau_lo = np.array(self.limits.tau_max) - lo_margin
-        rows = []
+        tau = np.array(self.limits.tau_max)
         at_rest = np.zeros(c.size, bool)
         at_rest[[0, -1]] = True  # b = 0 is imposed at the ends, where sqrt(b) = 0 exactly
-        for end, c_end, rest, at_left in ((self.left, c[:-1, None], at_rest[:-1, None], True),
-                                          (self.right, c[1:, None], at_rest[1:, None], False)):
-            # tau = A (b_{i+1} - b_i) / (2 ds) + B b_e + V (b_e + c^2) / (2 c) + C at this end
-            own = end.B + end.V / (2 * c_end)
-            const = np.where(rest, 0.0, end.V * c_end / 2)
-            alpha = -end.A / (2 * ds) + (own if at_left else 0.0)
-            beta = end.A / (2 * ds) + (0.0 if at_left else own)
-            if self.limits.command_period is None:
-                rows.append((alpha, beta, -tau_lo - end.C_lo - const, tau_up - end.C_up - const))
-            else:
-                rows.extend(self._ripple_rows(end, alpha, beta, const, c_end, tau_up, tau_lo, at_left))
+        mid_speed = np.sqrt((c[:-1] ** 2 + c[1:] ** 2) / 2)[:, None]
+        ends = {"L": self._expressions(self.left, c[:-1, None], at_rest[:-1, None], (1.0, 0.0)),
+                "R": self._expressions(self.right, c[1:, None], at_rest[1:, None], (0.0, 1.0)),
+                "M": self._expressions(self.middle, mid_speed, np.zeros_like(mid_speed, bool), (0.5, 0.5))}
+        c_up = {k: e.C_up for k, e in (("L", self.left), ("R", self.right), ("M", self.middle))}
+        c_lo = {k: e.C_lo for k, e in (("L", self.left), ("R", self.right), ("M", self.middle))}
+        c_up["LR"] = np.maximum(c_up["L"], c_up["R"])
+        c_lo["LR"] = np.minimum(c_lo["L"], c_lo["R"])
+        rows = []
+
+        def add(expr, upper_c, lower_c):
+            alpha, beta, gamma, side = expr
+            upper = tau - up_margin - upper_c - gamma if side in ("both", "up") else np.full_like(gamma, np.inf)
+            lower = -tau + lo_margin - lower_c - gamma if side in ("both", "lo") else np.full_like(gamma, -np.inf)
+            rows.append((alpha, beta, lower, upper))
+
+        for k in ("L", "R"):
+            for expr in ends[k]:
+                add(expr, c_up[k], c_lo[k])
+        for left, right, mid in zip(ends["L"], ends["R"], ends["M"]):
+            for sign in (1.0, -1.0):
+                combined = tuple(m + sign * (l - r) / 2 for l, r, m in zip(left[:3], right[:3], mid[:3]))
+                add((*combined, mid[3]), c_up["LR"], c_lo["LR"])
         if self.limits.acceleration is not None:
             rows.extend(self._acceleration_rows())
         return Rows(*(np.concatenate([np.asarray(r[k], dtype=float) for r in rows], axis=1) for k in range(4)))
+
+    def _expressions(self, end: EndData, c_end: np.ndarray, rest: np.ndarray, weights) -> list:
+        """Torque at one point of every interval (Coulomb term aside) as linear expressions
+        ``alpha b_i + beta b_{i+1} + gamma`` (each (N, 2)) with the side they bound: the torque
+        itself ("both"), or with a command period ``tau + E`` ("up") and ``tau - E`` ("lo")
+        for every sign of the ripple's ``qdd`` terms. ``b`` at the point is
+        ``weights[0] b_i + weights[1] b_{i+1}``; ``sqrt(b)`` by its tangent at ``c_end``."""
+        ds = self.ds[:, None]
+        w_left, w_right = weights
+        # tau = A (b_{i+1} - b_i) / (2 ds) + B b_e + V (b_e + c^2) / (2 c)
+        own = end.B + np.where(rest, 0.0, end.V / (2 * c_end))
+        gamma = np.where(rest, 0.0, end.V * c_end / 2)
+        alpha = -end.A / (2 * ds) + w_left * own
+        beta = end.A / (2 * ds) + w_right * own
+        if self.limits.command_period is None:
+            return [(alpha, beta, gamma, "both")]
+        # hold ripple E = (dt/2) G (K |q'| sdot + KvKt |q' a + q'' b|): sdot by its tangent, which
+        # over-estimates it (conservative), and every sign of the two qdd terms
+        half = self.limits.command_period / 2
+        gain = half * self.ripple_gain(end)                                  # (N, j, i)
+        k, kvkt = self.gains["K"], self.gains["KvKt"]
+        speed_part = np.einsum("nji,i,ni->nj", gain, k, np.abs(end.dq))
+        ripple_own = np.where(rest, 0.0, speed_part / (2 * c_end))          # sdot = 0 exactly at rest
+        ripple_gamma = np.where(rest, 0.0, speed_part * c_end / 2)
+        out = []
+        for signs in ((1, 1), (1, -1), (-1, 1), (-1, -1)):
+            sig = np.array(signs, dtype=float)
+            on_a = np.einsum("nji,i,ni->nj", gain, kvkt * sig, end.dq)
+            on_b = np.einsum("nji,i,ni->nj", gain, kvkt * sig, end.ddq)
+            e_alpha = -on_a / (2 * ds) + w_left * (on_b + ripple_own)       # E = e_alpha b_i + e_beta b_i+1
+            e_beta = on_a / (2 * ds) + w_right * (on_b + ripple_own)        #     + ripple_gamma
+            out.append((alpha + e_alpha, beta + e_beta, gamma + ripple_gamma, "up"))
+            out.append((alpha - e_alpha, beta - e_beta, gamma - ripple_gamma, "lo"))
+        return out
 
     def ripple_gain(self, end: EndData) -> np.ndarray:
         """(N, 2, 2) gain ``G`` of the hold ripple: the torque's deviation at a hold's ends
@@ -253,46 +305,7 @@ class PathProblem:
         ``(I - (dt/6) Lambda)^-1`` (first-order exact for a first-order loop).
         """
         lam = self.gains["KvKt"][None, :, None] * np.abs(end.Minv)
-        eye = np.eye(2)[None]
-        return np.linalg.inv(eye - self.limits.command_period / 6 * lam)
-
-    def _ripple_rows(self, end, alpha, beta, const, c_end, tau_up, tau_lo, at_left):
-        """``|tau_j| + E_j <= tau_max_j`` as linear rows: every sign of the two ``qdd``
-        terms, ``sdot`` by its tangent (an over-estimate: conservative)."""
-        half = self.limits.command_period / 2
-        gain = half * self.ripple_gain(end)                       # (N, j, i)
-        k, kvkt = self.gains["K"], self.gains["KvKt"]
-        speed_part = np.einsum("nji,i,ni->nj", gain, k, np.abs(end.dq))
-        ripple_own, ripple_const = speed_part / (2 * c_end), speed_part * c_end / 2
-        ds = self.ds[:, None]
-        rows = []
-        inf = np.full_like(alpha, np.inf)
-        for signs in ((1, 1), (1, -1), (-1, 1), (-1, -1)):
-            sig = np.array(signs, dtype=float)
-            on_a = np.einsum("nji,i,ni->nj", gain, kvkt * sig, end.dq)
-            on_b = np.einsum("nji,i,ni->nj", gain, kvkt * sig, end.ddq)
-            al = alpha - on_a / (2 * ds) + (on_b if at_left else 0.0)
-            be = beta + on_a / (2 * ds) + (0.0 if at_left else on_b)
-            grow_al, grow_be = (ripple_own, 0.0) if at_left else (0.0, ripple_own)
-            # upper: tau + E <= tau_max; lower: tau - E >= -tau_max (E with these signs)
-            rows.append((al + grow_al, be + grow_be, -inf, tau_up - end.C_up - const - ripple_const))
-            rows.append((2 * alpha - al - grow_al, 2 * beta - be - grow_be,
-                         -tau_lo - end.C_lo - const + ripple_const, inf))
-        return rows
-
-    def rate_margin(self, b: np.ndarray) -> np.ndarray | None:
-        """(N, 2) [N.m] hold-ripple share of the planned torque's own rate for profile ``b``:
-        ``(dt/2) G |tau_dot|`` with ``tau_dot`` the mean rate over each interval (no jump
-        inside one); ``None`` without a command period."""
-        if self.limits.command_period is None:
-            return None
-        left, right = self.torques(b)
-        root = np.sqrt(np.maximum(b, 0.0))
-        pair = root[:-1] + root[1:]
-        dt_interval = 2 * self.ds / np.where(pair > 0, pair, np.inf)
-        rate = np.abs(right - left) / np.where(dt_interval > 0, dt_interval, np.inf)[:, None]
-        gain = self.limits.command_period / 2 * np.maximum(self.ripple_gain(self.left), self.ripple_gain(self.right))
-        return np.einsum("nji,ni->nj", gain, rate)
+        return np.linalg.inv(np.eye(2)[None] - self.limits.command_period / 6 * lam)
 
     def _acceleration_rows(self):
         """``|p' a + p'' b_e| <= a_max`` at both ends. With ``p'`` orthogonal to ``p''`` (arc
@@ -315,52 +328,70 @@ class PathProblem:
             rows.append((alpha, beta, np.full_like(alpha, -np.inf), np.broadcast_to(upper, alpha.shape)))
         return rows
 
-    # --- exact evaluation ---------------------------------------------------------------------------
+    # --- exact evaluation and margins -----------------------------------------------------------------
     def torques(self, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Exact torques (no linearization) at both ends of every interval for profile ``b``
         (N+1,): two (N, 2) arrays, using the sign of ``q'`` at each end."""
-        return self._torque(self.left, b, b[:-1]), self._torque(self.right, b, b[1:])
-
-    def _torque(self, end: EndData, b: np.ndarray, b_end: np.ndarray) -> np.ndarray:
-        a = np.diff(b) / (2 * self.ds)
         mu = np.array([self.model.parameters["mu1"], self.model.parameters["mu2"]])
-        return (end.A * a[:, None] + end.B * b_end[:, None] + end.V * np.sqrt(np.maximum(b_end, 0))[:, None]
-                + mu * np.sign(end.dq))
-
-    def margin(self, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(upper, lower), each (N, 2) [N.m]: by how much to tighten each interval's upper and
-        lower torque limit, for a profile ``b`` near the solution.
-
-        * the torque's excursion inside the interval beyond its values at the ends, by the
-          quadratic through the ends and the midpoint, plus the full concave rise of the
-          viscous ``V sqrt(b)`` (steep at rest; the Coulomb term is constant, its sign
-          already taken at its worst where it may change);
-        * with a command period, the hold ripple of the torque's own rate (:meth:`rate_margin`).
-        """
-        left, right = self._smooth_torque(self.left, b[:-1], b), self._smooth_torque(self.right, b[1:], b)
-        mid = self._smooth_torque(self.middle, (b[:-1] + b[1:]) / 2, b)
-        lin, quad = -3 * left + 4 * mid - right, 2 * left - 4 * mid + 2 * right
-        with np.errstate(divide="ignore", invalid="ignore"):
-            vertex = np.where(quad != 0, -lin / (2 * quad), -1.0)
-        inside = (vertex > 0) & (vertex < 1)
-        extreme = np.where(inside, left + lin * vertex + quad * vertex ** 2, left)
-        upper = np.maximum(extreme - np.maximum(left, right), 0.0)
-        lower = np.maximum(np.minimum(left, right) - extreme, 0.0)
-        # the quadratic misses the steep start of V sqrt(b) at rest: add the whole rise of the
-        # concave sqrt of a linear b over its chord, (sqrt b1 - sqrt b0)^2 / (4 (sqrt b0 + sqrt b1))
-        root = np.sqrt(np.maximum(b, 0.0))
-        pair = root[:-1] + root[1:]
-        rise = np.where(pair > 0, (root[1:] - root[:-1]) ** 2 / (4 * np.where(pair > 0, pair, 1.0)), 0.0)[:, None]
-        v = np.stack([self.left.V, self.middle.V, self.right.V])
-        upper = upper + np.max(np.maximum(v, 0.0), axis=0) * rise
-        lower = lower + np.max(np.maximum(-v, 0.0), axis=0) * rise
-        rate = self.rate_margin(b)
-        return (upper, lower) if rate is None else (upper + rate, lower + rate)
+        return tuple(self._smooth_torque(end, bb, b) + mu * np.sign(end.dq)
+                     for end, bb in ((self.left, b[:-1]), (self.right, b[1:])))
 
     def _smooth_torque(self, end: EndData, b_end: np.ndarray, b: np.ndarray) -> np.ndarray:
         """Torque (N, 2) at an end but the Coulomb term: ``A a + B b + V sqrt(b)``."""
         a = np.diff(b) / (2 * self.ds)
         return end.A * a[:, None] + end.B * b_end[:, None] + end.V * np.sqrt(np.maximum(b_end, 0.0))[:, None]
+
+    def margin(self, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(upper, lower), each (N, 2) [N.m]: what the rows of :meth:`rows` leave out, for a
+        profile ``b`` near the solution, by which the solvers tighten the limits:
+
+        * the steep start of the viscous ``V sqrt(b)`` at rest, which the quadratic misses:
+          the whole rise of the concave sqrt of a linear b over its chord,
+          ``(sqrt b1 - sqrt b0)^2 / (4 (sqrt b0 + sqrt b1))`` (V > 0 lifts the torque);
+        * with a command period, the hold ripple of the torque's own rate (:meth:`rate_margin`).
+        """
+        root = np.sqrt(np.maximum(b, 0.0))
+        pair = root[:-1] + root[1:]
+        rise = np.where(pair > 0, (root[1:] - root[:-1]) ** 2 / (4 * np.where(pair > 0, pair, 1.0)), 0.0)[:, None]
+        v = np.stack([self.left.V, self.middle.V, self.right.V])
+        upper = np.max(np.maximum(v, 0.0), axis=0) * rise
+        lower = np.max(np.maximum(-v, 0.0), axis=0) * rise
+        rate = self.rate_margin(b)
+        return (upper, lower) if rate is None else (upper + rate, lower + rate)
+
+    def rate_margin(self, b: np.ndarray) -> np.ndarray | None:
+        """(N, 2) [N.m] hold-ripple share of the planned torque's own rate for profile ``b``:
+        ``(dt/2) G |tau_dot|`` with ``tau_dot`` the mean rate over each interval (no jump
+        inside one); ``None`` without a command period."""
+        if self.limits.command_period is None:
+            return None
+        left, right = self.torques(b)
+        root = np.sqrt(np.maximum(b, 0.0))
+        pair = root[:-1] + root[1:]
+        dt_interval = 2 * self.ds / np.where(pair > 0, pair, np.inf)
+        rate = np.abs(right - left) / np.where(dt_interval > 0, dt_interval, np.inf)[:, None]
+        gain = self.limits.command_period / 2 * np.maximum(self.ripple_gain(self.left), self.ripple_gain(self.right))
+        return np.einsum("nji,ni->nj", gain, rate)
+
+
+def next_margin(problem: PathProblem, b: np.ndarray, used: tuple | None) -> tuple[tuple, bool]:
+    """Margins for the next iterate of a solver at profile ``b``, and whether ``b`` already
+    honours the exact limits, i.e. the margins measured at ``b`` are within ``used``.
+
+    The margins applied are the measured ones inflated by :data:`MARGIN_SLACK` and
+    :data:`MARGIN_FLOOR`, and never shrink from one iterate to the next (iterates cannot
+    cycle between active sets)."""
+    measured = problem.margin(b)
+    floor = MARGIN_FLOOR * max(problem.limits.tau_max)
+    if used is None and not any(np.any(m > 0) for m in measured):
+        return None, True
+    if used is not None and all(np.all(m <= u) for m, u in zip(measured, used)):
+        return used, True
+    wanted = tuple(m * (1 + MARGIN_SLACK) + floor for m in measured)
+    if used is not None:
+        wanted = tuple(np.maximum(w, u) for w, u in zip(wanted, used))
+    return wanted, False
+
 
 # --- the paper's law (section III.2) in the phase plane -----------------------------------------------
 
@@ -430,13 +461,11 @@ def max_acceleration_profile(problem: PathProblem, cap: np.ndarray, *, passes: i
                 raise LimitError(f"the forward pass stalls at s = {problem.s[i + 1]:.6g} m under these limits")
         b[-1] = 0.0
         new_speed = np.sqrt(b)
-        new_margin = problem.margin(b)
-        if margin is not None:
-            if np.max(np.abs(new_speed - speed)) < 1e-6 and max(np.max(n - m) for n, m in zip(new_margin, margin)) \
-                    < 1e-7 * max(problem.limits.tau_max):
-                break
-            new_margin = tuple(np.maximum(n, m) for n, m in zip(new_margin, margin))  # only grow
-        speed, margin = new_speed, new_margin
+        moved = np.max(np.abs(new_speed - speed)) if problem.has_sqrt_terms else 0.0
+        margin, honoured = next_margin(problem, b, margin)
+        if honoured and moved < 1e-6:
+            break
+        speed = new_speed
     return b
 
 
@@ -455,9 +484,9 @@ def constant_speed_limit(problem: PathProblem, start: float, end: float) -> floa
         with np.errstate(divide="ignore", invalid="ignore"):
             caps = np.concatenate([(up / gain)[gain > 0], (lo / gain)[gain < 0]])
         new = float(np.clip(caps.min(), 0.0, top)) if caps.size else top
-        if margin is not None and abs(new - best) < 1e-12:
-            return new
-        fresh = problem.margin(np.full(problem.s.size, new))
-        margin = fresh if margin is None else tuple(np.maximum(f, m) for f, m in zip(fresh, margin))
+        moved = abs(math.sqrt(new) - math.sqrt(best))
+        margin, honoured = next_margin(problem, np.full(problem.s.size, new), margin)
         best = new
+        if honoured and moved < 1e-6:
+            break
     return best

@@ -28,7 +28,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from pycontrol.phase_plane import LimitError, PathProblem
+from pycontrol.phase_plane import LimitError, PathProblem, next_margin
 
 
 @dataclass(frozen=True)
@@ -82,8 +82,9 @@ def solve(problem: PathProblem, *, objective: str = "lp", max_iterations: int = 
     objective : ``"lp"`` (default: maximize sum of b with HiGHS, exact here) or ``"time"``
         (minimize T with Ipopt).
     max_iterations : linearizations of the ``sqrt(b)`` terms at most.
-    tolerance : stop when the linearization speeds move less than this [m/s] (and the
-        margins of :meth:`PathProblem.margin` grow by less than 1e-6 tau_max).
+    tolerance : stop when the linearization speeds move less than this [m/s] and the
+        margins measured at the iterate are within those it was solved with
+        (:func:`pycontrol.phase_plane.next_margin`).
     """
     if objective not in ("lp", "time"):
         raise LimitError(f"objective = {objective!r}: expected 'lp' or 'time'")
@@ -114,7 +115,6 @@ def solve(problem: PathProblem, *, objective: str = "lp", max_iterations: int = 
                            {"print_time": False, "ipopt": {"print_level": 0, "tol": 1e-12, "sb": "yes"}})
         name = "ipopt"
     b = margin = None
-    margin_tolerance = 1e-6 * max(problem.limits.tau_max)
     iterations = 0
     for iterations in range(1, max_iterations + 1):
         values = np.concatenate([rows.alpha.ravel(), rows.beta.ravel()])[order]
@@ -132,13 +132,12 @@ def solve(problem: PathProblem, *, objective: str = "lp", max_iterations: int = 
                 raise LimitError(f"no feasible timing along the path (Ipopt: {solver.stats()['return_status']})")
         b = np.clip(np.asarray(sol["x"]).ravel(), 0.0, cap)
         b[0] = b[-1] = 0.0
-        new_speed, new_margin = np.sqrt(b), problem.margin(b)
+        new_speed = np.sqrt(b)
         moved = np.max(np.abs(new_speed - speed)) if problem.has_sqrt_terms else 0.0
-        if margin is not None and moved < tolerance and max(np.max(n - m) for n, m in zip(new_margin, margin)) < margin_tolerance:
-            break  # rows built at this b would be the ones just solved: b honours the exact limits
-        if margin is not None:  # margins only grow: iterates cannot cycle between active sets
-            new_margin = tuple(np.maximum(n, m) for n, m in zip(new_margin, margin))
-        speed, margin = new_speed, new_margin
+        margin, honoured = next_margin(problem, b, margin)
+        if honoured and moved < tolerance:
+            break  # b honours the limits with the margins measured at b itself
+        speed = new_speed
         rows = problem.rows(speed, margin)
     duration = traversal_time(problem.s, b)
     if not np.isfinite(duration):

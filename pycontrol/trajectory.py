@@ -409,7 +409,8 @@ def paper(path: Path, limits: Limits | None = None, *, a_c_max: float | None = N
     ----------
     a_c_max : maximum Cartesian (centripetal) acceleration on arcs [m/s^2]. Default: the
         path's own (a :class:`RoundedPolyline` built by the a_c_max / v_t_min rule), else
-        the largest value at which every arc at its v_t stays within the torque limits.
+        the largest value (less 1e-5) at which every arc at its v_t stays within the torque
+        limits.
         A value some arc cannot honour raises :class:`LimitError` naming the arc.
     Other parameters as :func:`optimal`.
     """
@@ -422,7 +423,8 @@ def paper(path: Path, limits: Limits | None = None, *, a_c_max: float | None = N
     if a_c_max is None:
         a_c_max = getattr(path, "a_c_max", None)
     if a_c_max is None:
-        a_c_max = min((v ** 2 / r for *_, r, v in arcs), default=math.inf)
+        # 1e-5 below the largest, so the joined profile's margins keep every arc at its v_t
+        a_c_max = (1 - 1e-5) * min((v ** 2 / r for *_, r, v in arcs), default=math.inf)
         if a_c_max == 0:
             raise LimitError("the torque limits admit no constant speed on some arc: no motion possible")
     elif not (math.isfinite(a_c_max) and a_c_max > 0):
