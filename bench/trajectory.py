@@ -148,13 +148,13 @@ def plot(runs: dict, objective, out: Path) -> Path:
     ax_xy.legend(loc="lower left", fontsize=8)
     ax_xy.set_title("tool point, Fig. 7 corner path (shifted)")
     for j, ax in enumerate(ax_tau):
-        for label, run in runs.items():
-            ax.plot(run.result.t, run.result.tau[:, j], color=colours[label], lw=0.6, label=label)
+        for label, run in runs.items():  # the FMU's output at the 1 ms hold instants (ripple peaks)
+            ax.plot(run.result.t[::4], run.result.tau[::4, j], color=colours[label], lw=0.7, label=label)
         limit = LIMITS.tau_max[j]
         ax.axhline(limit, color="k", ls=":", lw=0.8)
         ax.axhline(-limit, color="k", ls=":", lw=0.8)
         ax.set_xlabel("t [s]")
-        ax.set_ylabel(f"FMU tau{j + 1} [N.m]")
+        ax.set_ylabel(f"FMU tau{j + 1} [N.m] at the 1 ms hold instants")
         ax.legend(fontsize=8)
     fig.tight_layout()
     path = out / "trajectory_corner.png"

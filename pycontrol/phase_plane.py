@@ -346,13 +346,16 @@ class PathProblem:
         profile ``b`` near the solution, by which the solvers tighten the limits:
 
         * the steep start of the viscous ``V sqrt(b)`` at rest, which the quadratic misses:
-          the whole rise of the concave sqrt of a linear b over its chord,
-          ``(sqrt b1 - sqrt b0)^2 / (4 (sqrt b0 + sqrt b1))`` (V > 0 lifts the torque);
+          the largest rise of the concave sqrt of a linear b over its chord,
+          ``(sqrt b1 - sqrt b0)^2 / (4 (sqrt b0 + sqrt b1))``, less its rise at the midpoint
+          (which the quadratic rows see); V > 0 lifts the torque, V < 0 lowers it;
         * with a command period, the hold ripple of the torque's own rate (:meth:`rate_margin`).
         """
         root = np.sqrt(np.maximum(b, 0.0))
         pair = root[:-1] + root[1:]
-        rise = np.where(pair > 0, (root[1:] - root[:-1]) ** 2 / (4 * np.where(pair > 0, pair, 1.0)), 0.0)[:, None]
+        rise = np.where(pair > 0, (root[1:] - root[:-1]) ** 2 / (4 * np.where(pair > 0, pair, 1.0)), 0.0)
+        seen = np.sqrt((b[:-1] + b[1:]) / 2) - pair / 2  # the part the quadratic's midpoint sees
+        rise = np.maximum(rise - seen, 0.0)[:, None]
         v = np.stack([self.left.V, self.middle.V, self.right.V])
         upper = np.max(np.maximum(v, 0.0), axis=0) * rise
         lower = np.max(np.maximum(-v, 0.0), axis=0) * rise

@@ -139,8 +139,67 @@ def solve(problem: PathProblem, *, objective: str = "lp", max_iterations: int = 
             break  # b honours the limits with the margins measured at b itself
         speed = new_speed
         rows = problem.rows(speed, margin)
+    if problem.limits.torque_rate is not None:
+        b, extra = _with_torque_rate(problem, b, speed, margin, cap)
+        iterations += extra
+        name = "highs+ipopt"
     duration = traversal_time(problem.s, b)
     if not np.isfinite(duration):
         raise LimitError("the limits admit no motion along the path: the speed is zero over a whole interval")
     return OptimalSolution(b=b, s=problem.s.copy(), duration=duration, solve_time=time.perf_counter() - start,
                            iterations=iterations, solver=name)
+
+
+def _with_torque_rate(problem: PathProblem, b_start: np.ndarray, speed: np.ndarray, margin, cap: np.ndarray,
+                      max_iterations: int = 4) -> tuple[np.ndarray, int]:
+    """Minimum time with ``|tau(s_{i+1}) - tau(s_i)| <= tau_rate dt_i`` for every joint, the
+    torque taken at the start of each interval (so a jump of the path acceleration at a node
+    counts against the interval it starts), ``dt_i = 2 ds_i / (sqrt b_i + sqrt b_i+1)``.
+
+    Non-convex (a product of the torque change and the speeds): Ipopt from the LP's profile
+    without it, a local optimum; the other rows and margins as in :func:`solve`."""
+    n = problem.s.size
+    ds = problem.ds
+    x = ca.MX.sym("b", n)
+    root = ca.sqrt(x + 1e-12)
+    a = (x[1:] - x[:-1]) / (2 * ca.DM(ds))
+    end = problem.left
+    mu = np.array([problem.model.parameters["mu1"], problem.model.parameters["mu2"]])
+    limit = 2 * problem.limits.torque_rate * ds[:-1]
+    rate_rows, rate_bounds = [], []
+    for j in range(2):
+        tau = (ca.DM(end.A[:, j]) * a + ca.DM(end.B[:, j]) * x[:-1] + ca.DM(end.V[:, j]) * root[:-1]
+               + ca.DM(mu[j] * np.sign(end.dq[:, j])))
+        rate_rows.append((tau[1:] - tau[:-1]) * (root[:-2] + root[1:-1]))
+        rate_bounds.append(limit)
+    b, iterations = b_start, 0
+    for iterations in range(1, max_iterations + 1):
+        rows = problem.rows(speed, margin)
+        g_rows = ca.mtimes(ca.DM(_dense_rows(rows, n)), x)
+        nlp = {"x": x, "f": ca.sum1(2 * ca.DM(ds) / (root[:-1] + root[1:])),
+               "g": ca.vertcat(g_rows, *rate_rows)}
+        solver = ca.nlpsol("time_optimal_rate", "ipopt", nlp,
+                           {"print_time": False, "ipopt": {"print_level": 0, "tol": 1e-10, "sb": "yes",
+                                                           "max_iter": 3000}})
+        bound = np.concatenate(rate_bounds)
+        sol = solver(x0=b, lbg=np.concatenate([rows.lower.ravel(), -bound]),
+                     ubg=np.concatenate([rows.upper.ravel(), bound]), lbx=np.zeros(n),
+                     ubx=np.concatenate([[0.0], cap[1:-1], [0.0]]))
+        if not solver.stats()["success"]:
+            raise LimitError(f"no timing honours tau_rate = {problem.limits.torque_rate:g} N.m/s with the other "
+                             f"limits (Ipopt: {solver.stats()['return_status']})")
+        b = np.clip(np.asarray(sol["x"]).ravel(), 0.0, cap)
+        b[0] = b[-1] = 0.0
+        moved = np.max(np.abs(np.sqrt(b) - speed)) if problem.has_sqrt_terms else 0.0
+        margin, honoured = next_margin(problem, b, margin)
+        speed = np.sqrt(b)
+        if honoured and moved < 1e-6:
+            break
+    return b, iterations
+
+
+def _dense_rows(rows, n: int):
+    """The rows as a sparse (rows, n) CasADi matrix."""
+    n_int, per = rows.alpha.shape
+    sp, order, _ = _sparsity(n_int, per)
+    return ca.DM(sp, np.concatenate([rows.alpha.ravel(), rows.beta.ravel()])[order])

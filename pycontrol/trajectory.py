@@ -80,7 +80,8 @@ class TimeLaw(ABC):
 
     @property
     def switch_times(self) -> np.ndarray:
-        """Times [s] in ``(0, duration)`` where ``sddot`` jumps (none for smooth laws)."""
+        """Times [s] in ``(0, duration]`` where ``sddot`` (or for a sharp path ``sdot`` along the
+        tangent) jumps; none for smooth laws."""
         return np.empty(0)
 
 
@@ -110,6 +111,14 @@ class ConstantSpeedLaw(TimeLaw):
     @property
     def duration(self) -> float:
         return self.length / self.speed
+
+    corners: tuple = ()
+
+    @property
+    def switch_times(self) -> np.ndarray:
+        """The end of the motion and the passing of ``corners`` (arc lengths [m] where the
+        path's tangent jumps): the joint velocities jump there."""
+        return np.array([*(c / self.speed for c in self.corners), self.duration])
 
     def __call__(self, t):
         t = _times(t)
@@ -167,8 +176,9 @@ class PhasePlaneLaw(TimeLaw):
 
     @property
     def switch_times(self) -> np.ndarray:
+        """Nodes where ``a`` changes, and the end, where the motion stops."""
         a = self.a
-        return self._nodes[1:-1][np.diff(a) != 0]
+        return np.concatenate([self._nodes[1:-1][np.diff(a) != 0], self._nodes[-1:]])
 
     def __call__(self, t):
         t = _times(t)
@@ -327,7 +337,8 @@ def constant_speed(path: Path, *, speed: float, kinematics: ArmKinematics | None
     speed : the assigned Cartesian speed v_s [m/s].
     """
     speed = _positive(speed, "speed")
-    return Trajectory(path, ConstantSpeedLaw(speed, path.length), kinematics or ArmKinematics(),
+    corners = tuple(float(c) for c in path.breakpoints[1:-1])
+    return Trajectory(path, ConstantSpeedLaw(speed, path.length, corners), kinematics or ArmKinematics(),
                       name="raw")
 
 
@@ -441,17 +452,49 @@ def paper(path: Path, limits: Limits | None = None, *, a_c_max: float | None = N
         speeds.append(ArcSpeed(name=name, s_start=a, s_end=b, radius=r, speed=v_t, feasible_speed=feasible))
     b = max_acceleration_profile(problem, cap)
     law = PaperLaw(problem.s, b, label="paper", solve_time=time.perf_counter() - start,
-                   a_c_max=float(a_c_max), arcs=tuple(speeds))
+                   a_c_max=float(a_c_max), arcs=tuple(speeds), lines=_switch_points(path, problem.s, b, limits))
     return Trajectory(path, law, kinematics, name="paper")
 
 
 @dataclass(frozen=True)
+class LineTiming:
+    """One straight segment of the paper's law (Fig. 4): from ``s_start`` to ``s_end`` [m],
+    maximum joint acceleration up to ``p1``, the assigned speed v_s from ``p1`` to ``p2``,
+    maximum deceleration after ``p2`` (arc lengths [m]). Where v_s is not reached
+    (``reaches_speed`` False) ``p1 = p2`` is where acceleration turns into deceleration."""
+
+    s_start: float
+    s_end: float
+    p1: float
+    p2: float
+    reaches_speed: bool
+
+
+def _switch_points(path: Path, s: np.ndarray, b: np.ndarray, limits: Limits) -> tuple[LineTiming, ...]:
+    out, start = [], 0.0
+    for seg in getattr(path, "segments", []):
+        end = start + seg.length
+        if not isinstance(seg, Arc):
+            on = (s >= start - 1e-12) & (s <= end + 1e-12)
+            cruise = on & (b >= limits.speed ** 2 * (1 - 1e-9))
+            if np.any(cruise):
+                p1, p2 = float(s[cruise][0]), float(s[cruise][-1])
+            else:
+                p1 = p2 = float(s[on][np.argmax(b[on])])
+            out.append(LineTiming(s_start=start, s_end=end, p1=p1, p2=p2, reaches_speed=bool(np.any(cruise))))
+        start = end
+    return tuple(out)
+
+
+@dataclass(frozen=True)
 class PaperLaw(PhasePlaneLaw):
-    """:class:`PhasePlaneLaw` of :func:`paper`, with the corner acceleration it used and
-    the speed on every arc."""
+    """:class:`PhasePlaneLaw` of :func:`paper`, with the corner acceleration it used, the
+    speed on every arc (:class:`ArcSpeed`) and the switch points of every straight segment
+    (:class:`LineTiming`)."""
 
     a_c_max: float = float("nan")
     arcs: tuple = ()
+    lines: tuple = ()
 
 
 # --- checks and the feedforward command ------------------------------------------------------------
@@ -515,12 +558,14 @@ class HeldCommand:
 
 
 def nominal_command(traj: Trajectory, *, dt: float, model: NominalModel | None = None,
-                    nodes: int = 4) -> HeldCommand:
+                    nodes: int = 4, tolerance: float = 1e-13, depth: int = 12) -> HeldCommand:
     """The nominal inverse-dynamics feedforward (eq. 12) for a command held over ``dt``.
 
     ``u[k]`` is the *average* of ``u(t) = q + (Kv Kt qd + tau) / (Kp Kv Kt)`` over its hold
-    ``[t_k, t_k + dt]`` (Gauss-Legendre with ``nodes`` points on each smooth piece, split
-    at the time law's switch times). The servo is linear in ``u``, so the held value then
+    ``[t_k, t_k + dt]``: Gauss-Legendre with ``nodes`` and ``2 nodes`` points on each smooth
+    piece (split at the time law's switch times), bisected up to ``depth`` times where the
+    two differ by more than ``tolerance`` [rad] per unit of the hold (the smoothed Coulomb
+    sign switches within a fraction of a millisecond where a joint starts or reverses). The servo is linear in ``u``, so the held value then
     delivers the continuous command's impulse over every hold: no half-period lag, and a
     torque jump inside a hold is shared in proportion instead of being advanced or delayed.
     (Evaluating at ``t_k`` leaves an error floor near 0.004 mm on the paper's circle; at
@@ -543,13 +588,27 @@ def nominal_command(traj: Trajectory, *, dt: float, model: NominalModel | None =
     lo, hi = cut[:-1], cut[1:]
     keep = hi > lo
     lo, hi, hold = lo[keep], hi[keep], hold[keep]
-    mid, half = (lo + hi) / 2, (hi - lo) / 2
-    times = (mid[:, None] + half[:, None] * x_nodes[None]).ravel()
-    x = traj(times)
-    u = model.inverse(x.q, x.qd, x.qdd)["u"].reshape(len(lo), nodes, 2)
-    pieces = np.einsum("n,pnj->pj", w_nodes, u) * half[:, None]
     command = np.zeros((len(t), 2))
-    np.add.at(command, hold, pieces)
+
+    def integrate(lo, hi, rule):
+        x_rule, w_rule = rule
+        mid, half = (lo + hi) / 2, (hi - lo) / 2
+        x = traj((mid[:, None] + half[:, None] * x_rule[None]).ravel())
+        u = model.inverse(x.q, x.qd, x.qdd)["u"].reshape(len(lo), len(x_rule), 2)
+        return np.einsum("n,pnj->pj", w_rule, u) * half[:, None]
+
+    fine = np.polynomial.legendre.leggauss(2 * nodes)
+    for _ in range(depth):  # bisect the pieces where the rule and one twice as fine disagree
+        coarse, accurate = integrate(lo, hi, (x_nodes, w_nodes)), integrate(lo, hi, fine)
+        done = np.all(np.abs(accurate - coarse) <= tolerance * (hi - lo)[:, None], axis=1)
+        np.add.at(command, hold[done], accurate[done])
+        lo, hi, hold = lo[~done], hi[~done], hold[~done]
+        if lo.size == 0:
+            break
+        mid = (lo + hi) / 2
+        lo, hi, hold = np.concatenate([lo, mid]), np.concatenate([mid, hi]), np.concatenate([hold, hold])
+    else:
+        np.add.at(command, hold, integrate(lo, hi, fine))
     return HeldCommand(t=t, u=command / dt)
 
 

@@ -104,11 +104,12 @@ def test_paper_law_has_the_papers_shape():
         inside = (law.s >= arc.s_start) & (law.s <= arc.s_end)
         np.testing.assert_allclose(np.sqrt(law.b[inside]), arc.speed, rtol=1e-12)
     # straight lines: at the assigned speed between P1 and P2; elsewhere each grid interval
-    # accelerates as hard as the torques allow, one joint at its limit at one of its ends
-    problem = PathProblem.build(path, limits)
-    np.testing.assert_array_equal(problem.s, law.s)
-    left, right = problem.torques(law.b)
-    use = np.maximum(np.abs(left), np.abs(right)) / np.array(limits.tau_max)
+    # accelerates as hard as the torques allow, one joint at its limit in the interval
+    nodes = law.node_times
+    inside = nodes[:-1, None] + np.diff(nodes)[:, None] * np.linspace(0, 1 - 1e-9, 9)[None]  # in interval i
+    x = traj(inside.ravel())
+    tau = NominalModel().inverse(x.q, x.qd, x.qdd)["torque"].reshape(*inside.shape, 2)
+    use = np.max(np.abs(tau), axis=1) / np.array(limits.tau_max)
     on_line = np.ones(law.s.size - 1, bool)
     for arc in law.arcs:
         on_line &= (law.s[1:] <= arc.s_start + 1e-12) | (law.s[:-1] >= arc.s_end - 1e-12)
@@ -150,3 +151,29 @@ def test_acceleration_limit_is_honoured():
 def test_impossible_requests_are_named(make, error, message):
     with pytest.raises(error, match=message):
         make()
+
+
+def test_torque_rate_limit_is_honoured_between_nodes():
+    path, _ = CASES["corner-2mm"]
+    limits = Limits(torque_rate=100.0)
+    traj = optimal(path, limits, ds=2e-3, angle=0.04)
+    free = optimal(path, Limits(), ds=2e-3, angle=0.04)
+    nodes = traj.law.node_times[:-1]
+    x = traj(nodes + 1e-12)  # each interval's start, with that interval's path acceleration
+    tau = NominalModel().inverse(x.q, x.qd, x.qdd)["torque"]
+    rate = np.abs(np.diff(tau, axis=0)) / np.diff(nodes)[:, None]
+    assert np.max(rate) <= 100.0 * (1 + 1e-5)
+    assert traj.duration > free.duration
+    assert limit_usage(traj, limits, dt=2e-5).max_torque_ratio <= 1 + 1e-6
+
+
+def test_paper_law_switch_points_bracket_the_assigned_speed():
+    path, limits = CASES["corner-2mm"]
+    traj = paper(path, limits)
+    assert len(traj.law.lines) == 3
+    for line in traj.law.lines:
+        assert line.s_start < line.p1 < line.p2 < line.s_end and line.reaches_speed
+        inside = (traj.law.s >= line.p1) & (traj.law.s <= line.p2)
+        np.testing.assert_allclose(np.sqrt(traj.law.b[inside]), limits.speed, rtol=1e-9)
+        before = (traj.law.s > line.s_start) & (traj.law.s < line.p1)
+        assert np.all(np.sqrt(traj.law.b[before]) < limits.speed)

@@ -114,3 +114,35 @@ def test_unreachable_path_is_refused_naming_the_point():
 def test_bad_arguments_are_named(make, message):
     with pytest.raises(TrajectoryError, match=message):
         make()
+
+
+def test_nominal_command_is_the_average_of_the_continuous_command_over_each_hold():
+    """Against SciPy's adaptive quadrature of u(t) = eq. 12 over each hold, with the
+    trajectory's torque jumps given as break points."""
+    from scipy.integrate import quad
+
+    from pycontrol.dynamics import NominalModel
+    from pycontrol.paths import RoundedPolyline
+    from pycontrol.trajectory import nominal_command, optimal
+
+    traj = optimal(RoundedPolyline(CORNERS, eps_max=2e-3), ds=2e-3, angle=0.04)
+    model = NominalModel(sign_smoothing=1e-3)
+    dt = 1e-3
+    command = nominal_command(traj, dt=dt, model=model)
+    jumps = traj.law.switch_times
+    with_jump = [int(k) for k in np.unique(np.floor(jumps[:5] / dt))]
+    for k in [0, 1, 700, command.t.size - 2, *with_jump]:
+        t0 = command.t[k]
+        inside = [j for j in jumps if t0 < j < t0 + dt]
+        for joint in range(2):
+            def u(t):
+                x = traj(np.array([t]))
+                return model.inverse(x.q, x.qd, x.qdd)["u"][0, joint]
+            mean = quad(u, t0, t0 + dt, points=inside or None, epsabs=1e-13, epsrel=1e-12, limit=200)[0] / dt
+            assert command.u[k, joint] == pytest.approx(mean, abs=1e-11), (k, joint)
+
+
+def test_raw_trajectory_names_its_velocity_jumps():
+    raw = constant_speed(Polyline(CORNERS), speed=0.2)
+    corner_s = np.cumsum([math.dist(a, b) for a, b in zip(CORNERS[:-1], CORNERS[1:])])
+    np.testing.assert_allclose(raw.law.switch_times, corner_s / 0.2, rtol=1e-14)
