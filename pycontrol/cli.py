@@ -33,6 +33,23 @@ def _check_plant(args) -> int:
     return 0 if report.ok else 1
 
 
+def _validate(args) -> int:
+    from pycontrol.scenario import ScenarioError, load
+
+    problems = []
+    for path in args.files:
+        try:
+            scenario = load(path)
+        except ScenarioError as exc:
+            problems += exc.problems
+        else:
+            print(f"{path}: ok ({scenario.name}: {scenario.path.kind}, {scenario.timing.law})")
+    if problems:
+        print("\n".join(problems), file=sys.stderr)
+        return 2
+    return 0
+
+
 def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="pycontrol",
@@ -54,6 +71,11 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--fmu", default=None, help="FMU to check (default: fmus/ServoArm.fmu, built if missing)")
     p.add_argument("--duration", type=float, default=2.0, help="simulated time [s] (default: %(default)s)")
     p.set_defaults(run=_check_plant)
+
+    p = sub.add_parser("validate", help="check scenario files; every problem is reported",
+                       description="Load and validate scenario files without running them. Exit 2 if any is invalid.")
+    p.add_argument("files", nargs="+", metavar="FILE", help="scenario TOML files")
+    p.set_defaults(run=_validate)
     return parser
 
 

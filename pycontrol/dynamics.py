@@ -56,9 +56,12 @@ def check_parameters(values: dict[str, float], *, where: str = "parameters") -> 
 
     Every problem is reported at once, naming the key.
     """
-    problems = [f"{where}: unknown parameter {k!r}" for k in values if k not in PAPER_PARAMETERS]
+    problems = [f"{where}.{k}: unknown parameter; known: {', '.join(PARAMETER_NAMES)}"
+                for k in values if k not in PAPER_PARAMETERS]
     merged = {**PAPER_PARAMETERS, **{k: v for k, v in values.items() if k in PAPER_PARAMETERS}}
     for key, value in merged.items():
+        if key not in values:
+            continue
         try:
             value = float(value)
         except (TypeError, ValueError):

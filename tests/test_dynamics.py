@@ -45,7 +45,7 @@ def test_mass_matrix_is_symmetric_positive_definite():
 @pytest.mark.parametrize("bad, message", [({"m2": -1.0}, "m2 = -1.0: must be > 0"),
                                           ({"Kp1": 0.0}, "Kp1 = 0.0: must be > 0"),
                                           ({"D1": float("nan")}, "D1 = nan: expected a finite"),
-                                          ({"mass": 1.0}, "unknown parameter 'mass'")])
+                                          ({"mass": 1.0}, "parameters.mass: unknown parameter")])
 def test_bad_parameters_are_named(bad, message):
     with pytest.raises(ParameterError, match=message):
         NominalModel(bad)

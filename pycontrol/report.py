@@ -1,0 +1,103 @@
+"""Pictures a person can trust at a glance: contours with the error magnified, error over
+time, torque against its limit. Pure functions of arrays; they return matplotlib figures
+and never show them (the Agg backend is selected, so they work without a display).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+
+def magnified(objective: np.ndarray, actual: np.ndarray, factor: float) -> np.ndarray:
+    """Actual points with their deviation from the objective magnified ``factor`` times,
+    as in the paper's figures: ``objective + factor * (actual - objective)``, (N, 2) [m]."""
+    objective, actual = np.asarray(objective, float), np.asarray(actual, float)
+    return objective + factor * (actual - objective)
+
+
+def auto_magnification(objective: np.ndarray, runs: dict[str, np.ndarray], *, target: float = 0.1) -> float:
+    """A round magnification (1, 2, 5 x 10^k) that makes the largest deviation of any run
+    about ``target`` times the contour's size."""
+    size = float(np.ptp(objective, axis=0).max()) or 1.0
+    worst = max((float(np.linalg.norm(a - objective, axis=1).max()) for a in runs.values()), default=0.0)
+    if worst <= 0:
+        return 1.0
+    raw = target * size / worst
+    if raw <= 1:
+        return 1.0
+    exponent = np.floor(np.log10(raw))
+    mantissa = max(m for m in (1, 2, 5) if m * 10 ** exponent <= raw)
+    return float(mantissa * 10 ** exponent)
+
+
+def contour_figure(objective: np.ndarray, runs: dict[str, np.ndarray], *, title: str = "",
+                   factor: float | None = None):
+    """Objective contour and each run's actual contour, deviations magnified.
+
+    Parameters
+    ----------
+    objective : (N, 2) objective tool points [m] at the sample times.
+    runs : controller name -> (N, 2) actual tool points [m] at the same times.
+    factor : magnification; default :func:`auto_magnification`.
+    """
+    factor = auto_magnification(objective, runs) if factor is None else factor
+    fig, ax = plt.subplots(figsize=(6.4, 6.0))
+    ax.plot(objective[:, 0] * 1e3, objective[:, 1] * 1e3, "k-", lw=2.5, alpha=0.35, label="objective")
+    for name, actual in runs.items():
+        m = magnified(objective, actual, factor)
+        ax.plot(m[:, 0] * 1e3, m[:, 1] * 1e3, lw=1.2, label=name)
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_xlabel("x [mm]")
+    ax.set_ylabel("y [mm]")
+    ax.set_title(f"{title}  (error magnified x{factor:g})".strip())
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    return fig
+
+
+def error_figure(t: np.ndarray, errors: dict[str, np.ndarray], *, title: str = "",
+                 ylabel: str = "contour error [mm]"):
+    """Error over time per controller; ``errors`` name -> (N,) values (log scale)."""
+    fig, ax = plt.subplots(figsize=(7.0, 3.6))
+    for name, e in errors.items():
+        ax.semilogy(t, np.maximum(np.abs(e), 1e-9), lw=1, label=name)
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel(ylabel)
+    ax.set_title(title)
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    return fig
+
+
+def torque_figure(t: np.ndarray, torques: dict[str, np.ndarray], tau_max, *, title: str = ""):
+    """Motor torque (N, 2) [N.m] per controller against the limits ``tau_max`` (2,)."""
+    fig, axes = plt.subplots(2, 1, sharex=True, figsize=(7.0, 5.0))
+    for j, ax in enumerate(axes):
+        for name, tau in torques.items():
+            ax.plot(t, tau[:, j], lw=1, label=name)
+        for sign in (1, -1):
+            ax.axhline(sign * tau_max[j], color="r", ls="--", lw=1)
+        ax.set_ylabel(f"tau{j + 1} [N.m]")
+        ax.grid(alpha=0.3)
+    axes[0].set_title(title)
+    axes[0].legend(fontsize=8)
+    axes[1].set_xlabel("t [s]")
+    fig.tight_layout()
+    return fig
+
+
+def save(fig, path: str | Path) -> Path:
+    """Write ``fig`` as PNG and close it."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path

@@ -1,0 +1,303 @@
+"""Scenario files: one TOML file describes one experiment, in SI units.
+
+Loading validates everything and reports every problem at once, each with the file, the
+key, the value and what was expected (:class:`ScenarioError`). The schema is written
+with pydantic (types, ranges, unknown keys, one path kind per table); checks that need
+the model (parameter names and ranges of the plant FMU, reachable workspace) run after.
+Every key is documented in the README (generated from this schema by
+:func:`schema_markdown`; a test keeps the two in sync).
+"""
+
+from __future__ import annotations
+
+import difflib
+import math
+import tomllib
+from pathlib import Path
+from typing import Annotated, Literal, Union
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+
+from pycontrol.errors import ContourError
+
+Positive = Annotated[float, Field(gt=0, allow_inf_nan=False)]
+#: (x, y) [m]. TOML arrays are lists, so fixed-size lists rather than tuples (strict mode).
+Point = Annotated[list[float], Field(min_length=2, max_length=2)]
+Pair = Annotated[list[Positive], Field(min_length=2, max_length=2)]
+
+
+class ScenarioError(ContourError):
+    """A scenario file is invalid; ``problems`` lists each one as a line
+    ``file: key = value: expected ...``."""
+
+    def __init__(self, problems: list[str]):
+        self.problems = problems
+        super().__init__("\n".join(problems))
+
+
+class _Table(BaseModel):
+    model_config = ConfigDict(extra="forbid", strict=True, allow_inf_nan=False, frozen=True)
+
+
+class CornerRule(_Table):
+    """How polyline corners are rounded by tangent arcs (paper eq. 8, section III.2.1).
+    Give ``eps_max`` (rule 2), or ``a_c_max`` with ``v_t_min`` (rule 1)."""
+
+    eps_max: Positive | None = Field(None, description="largest corner error allowed [m] (rule 2)")
+    v_t_min: Positive | None = Field(None, description="lowest tangential speed on corner arcs [m/s] (rule 1)")
+
+    @model_validator(mode="after")
+    def _one_rule(self):
+        if (self.eps_max is None) == (self.v_t_min is None):
+            raise ValueError("give exactly one of eps_max (rule 2) or v_t_min (rule 1, with limits.a_c_max)")
+        return self
+
+
+class CirclePath(_Table):
+    """A circle (paper eq. 20)."""
+
+    kind: Literal["circle"] = Field(description="path kind")
+    centre: Point = Field(description="centre (x, y) [m]")
+    radius: Positive = Field(description="radius [m]")
+    direction: Literal["ccw", "cw"] = Field("ccw", description="direction of travel")
+    start_angle: float = Field(0.0, description="angle of the start point from the +x axis [rad]")
+
+
+class TrainingCurvePath(_Table):
+    """The paper's training curve (eq. 19, garbled in print): a circle of radius R with a
+    harmonic of amplitude R/5; the harmonic's order is a parameter."""
+
+    kind: Literal["training_curve"] = Field(description="path kind")
+    centre: Point = Field(description="centre (x, y) [m]")
+    radius: Positive = Field(description="radius R of the base circle [m]")
+    harmonic: Annotated[int, Field(ge=2, le=20)] = Field(
+        3, description="order n of the harmonic term R/5 cos(n theta)")
+
+
+class PolylinePath(_Table):
+    """Straight segments between points, every corner rounded by a tangent arc."""
+
+    kind: Literal["polyline"] = Field(description="path kind")
+    points: Annotated[list[Point], Field(min_length=2)] = Field(description="corner points [(x, y), ...] [m]")
+    corner: CornerRule = Field(description="corner rounding rule")
+
+
+class CsvPath(_Table):
+    """A polyline read from a CSV file of points (two columns x, y [m], optional header),
+    path relative to the scenario file; corners rounded as for ``polyline``."""
+
+    kind: Literal["csv"] = Field(description="path kind")
+    file: str = Field(description="CSV file with x, y columns [m], relative to the scenario file")
+    corner: CornerRule = Field(description="corner rounding rule")
+
+
+PathSpec = Annotated[Union[CirclePath, TrainingCurvePath, PolylinePath, CsvPath], Field(discriminator="kind")]
+
+
+class Timing(_Table):
+    """The time law along the path."""
+
+    law: Literal["fixed_period", "paper", "optimal", "raw"] = Field(
+        description="fixed_period: constant speed, one lap in `period` (closed paths); paper: the paper's "
+                    "corner arcs + maximum joint acceleration strategy; optimal: minimum time (CasADi); "
+                    "raw: sharp corners at the assigned speed v_s")
+    period: Positive | None = Field(None, description="lap time for fixed_period [s]")
+
+
+class Limits(_Table):
+    """Limits the realizable trajectory honours (paper eqs. 1, 2, 9)."""
+
+    tau_max: Pair = Field([2.0, 1.0], description="motor torque limits [N.m]")
+    v_s: Positive = Field(0.2, description="assigned Cartesian speed of the end effector [m/s]")
+    a_c_max: Positive | None = Field(None, description="maximum Cartesian acceleration on corner arcs [m/s2]")
+
+
+class Simulation(_Table):
+    """How the plant FMU is run."""
+
+    hold: Positive = Field(1e-3, description="command period: each command is held this long [s]")
+    interface: Literal["CoSimulation", "ModelExchange"] = Field("CoSimulation", description="FMU interface")
+
+
+CONTROLLERS = ("taught", "mtd", "nominal", "gnn_untrained", "gnn_nfc", "gnn_fc")
+
+
+class Controllers(_Table):
+    """Which feedforward controllers to compare."""
+
+    compare: Annotated[list[Literal[CONTROLLERS]], Field(min_length=1)] = Field(
+        list(CONTROLLERS), description="any of " + ", ".join(CONTROLLERS))
+
+
+class Training(_Table):
+    """How the Gaussian networks are trained (used when a gnn_* controller is compared)."""
+
+    path: PathSpec = Field(description="training path (a path table as [path])")
+    period: Positive = Field(10.0, description="lap time of the training path [s]")
+    method: Literal["lm", "backprop"] = Field("lm", description="batch Levenberg-Marquardt or the paper's backprop")
+    rounds: Annotated[int, Field(ge=1, le=10)] = Field(2, description="collect/refit rounds")
+    seed: Annotated[int, Field(ge=0)] = Field(0, description="random seed")
+
+
+class Nominal(_Table):
+    """The controller's model of the arm: a base plus overrides of the nominal parameters
+    (names as the FMU's: Kp1 ... mu2)."""
+
+    base: Literal["plant", "paper"] = Field("plant", description="start from the actual plant's values or the paper's")
+    parameters: dict[str, float] = Field(default_factory=dict, description="overrides, SI units")
+
+
+class Scenario(_Table):
+    """One experiment."""
+
+    name: str | None = Field(None, description="name used for the output folder (default: file name)")
+    description: str = Field("", description="what this scenario is and where it comes from")
+    path: PathSpec = Field(description="the objective contour")
+    timing: Timing = Field(description="time law")
+    limits: Limits = Field(default_factory=Limits, description="torque and speed limits")
+    plant: dict[str, float] = Field(default_factory=dict, description="the actual arm: FMU parameter overrides, SI units")
+    nominal: Nominal = Field(default_factory=Nominal, description="the controller's model of the arm")
+    simulation: Simulation = Field(default_factory=Simulation, description="plant simulation settings")
+    controllers: Controllers = Field(default_factory=Controllers, description="controllers to compare")
+    training: Training | None = Field(None, description="network training; required for gnn_* controllers")
+
+    @field_validator("plant")
+    @classmethod
+    def _finite(cls, value: dict[str, float]):
+        bad = [k for k, v in value.items() if not math.isfinite(v)]
+        if bad:
+            raise ValueError(f"non-finite value for {bad}")
+        return value
+
+
+def _key(loc: tuple) -> str:
+    parts = []
+    for item in loc:
+        if isinstance(item, int):
+            parts.append(f"[{item}]")
+        elif item in ("circle", "training_curve", "polyline", "csv"):
+            continue  # discriminated-union tag, not a key
+        else:
+            parts.append(("." if parts else "") + str(item))
+    return "".join(parts) or "(top level)"
+
+
+def _allowed_keys(loc: tuple) -> list[str]:
+    """Field names of the table at ``loc`` (for 'did you mean' hints)."""
+    model: type[BaseModel] | None = Scenario
+    for item in loc[:-1]:
+        if model is None:
+            return []
+        if item in ("circle", "training_curve", "polyline", "csv"):
+            model = {"circle": CirclePath, "training_curve": TrainingCurvePath,
+                     "polyline": PolylinePath, "csv": CsvPath}[item]
+            continue
+        field = model.model_fields.get(item) if isinstance(item, str) else None
+        if field is None:
+            return []
+        ann = field.annotation
+        model = next((a for a in getattr(ann, "__args__", (ann,))
+                      if isinstance(a, type) and issubclass(a, BaseModel)), None)
+    return list(model.model_fields) if model is not None else []
+
+
+def _problems_from(exc: ValidationError, source: str) -> list[str]:
+    out = []
+    for err in exc.errors(include_url=False):
+        loc = err["loc"]
+        key = _key(loc)
+        if err["type"] == "extra_forbidden":
+            hint = difflib.get_close_matches(str(loc[-1]), _allowed_keys(loc), n=1)
+            allowed = _allowed_keys(loc)
+            msg = "unknown key" + (f" (did you mean {hint[0]!r}?)" if hint else "")
+            if allowed:
+                msg += f"; allowed here: {', '.join(allowed)}"
+            out.append(f"{source}: {key}: {msg}")
+        elif err["type"] == "missing":
+            out.append(f"{source}: {key}: missing required key")
+        else:
+            value = err.get("input")
+            shown = repr(value) if not isinstance(value, dict) else "{...}"
+            if len(shown) > 60:
+                shown = shown[:57] + "..."
+            out.append(f"{source}: {key} = {shown}: {err['msg'].removeprefix('Value error, ')}")
+    return out
+
+
+def _model_checks(scenario: Scenario, source: str, base_dir: Path) -> list[str]:
+    """Checks that need more than the schema: parameter names and ranges, cross-key rules."""
+    from pycontrol.dynamics import ParameterError, check_parameters
+    from pycontrol.modelica import load_model
+
+    model = load_model()
+    plant_names = [v.name for v in model.parameters]
+    out = []
+    for name, value in scenario.plant.items():
+        var = next((v for v in model.parameters if v.name == name), None)
+        if var is None:
+            hint = difflib.get_close_matches(name, plant_names, n=1)
+            out.append(f"{source}: plant.{name}: unknown FMU parameter"
+                       + (f" (did you mean {hint[0]!r}?)" if hint else "")
+                       + f"; known: {', '.join(plant_names)}")
+        elif var.positive and not value > 0:
+            out.append(f"{source}: plant.{name} = {value!r}: expected a number > 0 ({var.description})")
+        elif value < var.min:
+            out.append(f"{source}: plant.{name} = {value!r}: expected a number >= {var.min:g} ({var.description})")
+    try:
+        check_parameters(scenario.nominal.parameters, where=f"{source}: nominal.parameters")
+    except ParameterError as exc:
+        out += str(exc).splitlines()
+    if scenario.timing.law == "fixed_period":
+        if scenario.timing.period is None:
+            out.append(f"{source}: timing.period: missing: timing.law = 'fixed_period' needs a lap time [s]")
+        if scenario.path.kind in ("polyline", "csv"):
+            out.append(f"{source}: timing.law = 'fixed_period': only for closed paths (circle, training_curve); "
+                       f"use paper, optimal or raw for path.kind = {scenario.path.kind!r}")
+    for key, spec in (("path", scenario.path), ("training.path", scenario.training and scenario.training.path)):
+        corner = getattr(spec, "corner", None)
+        if corner is not None and corner.v_t_min is not None and scenario.limits.a_c_max is None:
+            out.append(f"{source}: {key}.corner.v_t_min: rule 1 needs limits.a_c_max [m/s2]")
+        if getattr(spec, "kind", None) == "csv":
+            csv = base_dir / spec.file
+            if not csv.is_file():
+                out.append(f"{source}: {key}.file = {spec.file!r}: no such file ({csv})")
+    wants_training = any(c.startswith("gnn") for c in scenario.controllers.compare)
+    if wants_training and scenario.training is None:
+        out.append(f"{source}: training: missing: controllers.compare has "
+                   f"{[c for c in scenario.controllers.compare if c.startswith('gnn')]}, which need a [training] table")
+    return out
+
+
+def parse(document: dict, *, source: str = "<scenario>", base_dir: str | Path = ".") -> Scenario:
+    """Validate a scenario document (a parsed TOML table); raises :class:`ScenarioError`
+    listing every problem. ``base_dir`` resolves relative file names (CSV paths)."""
+    if not isinstance(document, dict):
+        raise ScenarioError([f"{source}: expected a table of keys, got {type(document).__name__}"])
+    try:
+        scenario = Scenario.model_validate(document)
+    except ValidationError as exc:
+        raise ScenarioError(_problems_from(exc, source)) from None
+    problems = _model_checks(scenario, source, Path(base_dir))
+    if problems:
+        raise ScenarioError(problems)
+    return scenario
+
+
+def load(path: str | Path) -> Scenario:
+    """Read and validate one scenario file; raises :class:`ScenarioError` listing every problem."""
+    path = Path(path)
+    source = str(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ScenarioError([f"{source}: cannot read: {exc.strerror or exc}"]) from None
+    except UnicodeDecodeError as exc:
+        raise ScenarioError([f"{source}: not UTF-8 text: {exc.reason}"]) from None
+    try:
+        document = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError([f"{source}: bad TOML: {exc}"]) from None
+    scenario = parse(document, source=source, base_dir=path.parent)
+    if scenario.name is None:
+        scenario = scenario.model_copy(update={"name": path.stem})
+    return scenario
