@@ -6,4 +6,5 @@ cd "$(dirname "$0")/.."
 bash scripts/setup.sh
 bash scripts/install-fmi-sim.sh
 export PATH="$PWD/.tools/bin:$PATH"
+export FMI_SIM="$PWD/.tools/bin/fmi-sim"  # installed above: the importer tests must not skip
 exec .venv/bin/python -m pytest -n 2 "$@"
