@@ -226,7 +226,9 @@ def _problems_from(exc: ValidationError, source: str) -> list[str]:
 
 def _model_checks(scenario: Scenario, source: str, base_dir: Path) -> list[str]:
     """Checks that need more than the schema: parameter names and ranges, cross-key rules."""
+    from pycontrol.builders import nominal_model, path_problems
     from pycontrol.dynamics import ParameterError, check_parameters
+    from pycontrol.kinematics import ArmKinematics
     from pycontrol.modelica import load_model
 
     model = load_model()
@@ -253,14 +255,24 @@ def _model_checks(scenario: Scenario, source: str, base_dir: Path) -> list[str]:
         if scenario.path.kind in ("polyline", "csv"):
             out.append(f"{source}: timing.law = 'fixed_period': only for closed paths (circle, training_curve); "
                        f"use paper, optimal or raw for path.kind = {scenario.path.kind!r}")
+    kinematics = None
+    try:
+        kinematics = ArmKinematics.of(nominal_model(scenario))
+    except ContourError as exc:
+        out.append(f"{source}: nominal: {exc}")
     for key, spec in (("path", scenario.path), ("training.path", scenario.training and scenario.training.path)):
+        if spec is None:
+            continue
         corner = getattr(spec, "corner", None)
         if corner is not None and corner.v_t_min is not None and scenario.limits.a_c_max is None:
             out.append(f"{source}: {key}.corner.v_t_min: rule 1 needs limits.a_c_max [m/s2]")
-        if getattr(spec, "kind", None) == "csv":
-            csv = base_dir / spec.file
-            if not csv.is_file():
-                out.append(f"{source}: {key}.file = {spec.file!r}: no such file ({csv})")
+            continue
+        if spec.kind == "csv" and not (base_dir / spec.file).is_file():
+            out.append(f"{source}: {key}.file = {spec.file!r}: no such file ({base_dir / spec.file})")
+            continue
+        if kinematics is not None:
+            out += path_problems(spec, key, source=source, base_dir=base_dir,
+                                 a_c_max=scenario.limits.a_c_max, kinematics=kinematics)
     wants_training = any(c.startswith("gnn") for c in scenario.controllers.compare)
     if wants_training and scenario.training is None:
         out.append(f"{source}: training: missing: controllers.compare has "

@@ -18,6 +18,8 @@ EXPECTED = {
     "negative_radius.toml": ["path.radius = -0.02", "greater than 0"],
     "unknown_key.toml": ["path.radus", "unknown key", "did you mean 'radius'"],
     "bad_toml.toml": ["bad TOML", "line 1"],
+    "unreachable_point.toml": ["path:", "(0.35, 0.38)", "beyond l1 + l2", "out of reach"],
+    "degenerate_polyline.toml": ["path:", "zero-length segment"],
 }
 
 
