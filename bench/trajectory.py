@@ -30,8 +30,8 @@ sys.path[:0] = [str(ROOT), str(ROOT / "tests")]  # the package, and toppra_oracl
 from pycontrol.dynamics import NominalModel  # noqa: E402
 from pycontrol.paths import Circle, Polyline, RoundedPolyline  # noqa: E402
 from pycontrol.phase_plane import Limits  # noqa: E402
-from pycontrol.trajectory import (PhasePlaneLaw, Trajectory, constant_speed, limit_usage, optimal,  # noqa: E402
-                                  paper, run_on_plant)
+from pycontrol.trajectory import (PhasePlaneLaw, Trajectory, constant_speed,  # noqa: E402
+                                  limit_usage, optimal, paper, run_on_plant)
 
 CORNERS = [(0.35, 0.00), (0.41, 0.05), (0.28, 0.20), (0.35, 0.28)]
 LIMITS = Limits(tau_max=(2.0, 1.0), speed=0.2)
@@ -74,9 +74,11 @@ def compare(name: str, path, repeats: int) -> dict:
               f"{u.torque_ratio[1]:>11.6f}{u.speed_ratio:>11.6f}{flag}")
     t = {k: v[0].duration for k, v in rows.items()}
     s = {k: v[1] for k, v in rows.items()}
-    print(f"  ratios: T_opt/T_toppra={t['optimal'] / t['toppra']:.5f} T_opt/T_paper={t['optimal'] / t['paper']:.5f} "
+    print(f"  ratios: T_opt/T_toppra={t['optimal'] / t['toppra']:.5f} "
+          f"T_opt/T_paper={t['optimal'] / t['paper']:.5f} "
           f"solve_opt/solve_toppra={s['optimal'] / s['toppra']:.3f} "
-          f"(vs toppra-colloc: T {t['optimal'] / t['toppra-colloc']:.5f}, solve {s['optimal'] / s['toppra-colloc']:.3f})")
+          f"(vs toppra-colloc: T {t['optimal'] / t['toppra-colloc']:.5f}, "
+          f"solve {s['optimal'] / s['toppra-colloc']:.3f})")
     return dict(T=t, solve=s, usage=usage, grid=grid)
 
 
@@ -96,28 +98,32 @@ def toppra_at_equal_accuracy(path, base_grid_points: int, repeats: int) -> None:
 
 
 def plant_runs(out: Path) -> None:
-    """Raw, paper and optimal trajectories on the plant FMU, 1 ms holds; plot."""
+    """Raw, paper and optimal trajectories on the plant FMU, 1 ms holds; plot of eps 2 mm."""
     from pycontrol import plant
 
     objective = Polyline(CORNERS)
-    rounded = RoundedPolyline(CORNERS, eps_max=2e-3)
-    held = Limits(tau_max=LIMITS.tau_max, speed=LIMITS.speed, command_period=1e-3)
-    runs = {}
     print("\nplant FMU (Co-Simulation), nominal feedforward held over 1 ms, 4 samples per hold; "
           "paper/optimal planned for the 1 ms hold (command_period)")
-    print(f"  {'trajectory':<10}{'T [s]':>8}{'FMU tau1':>10}{'FMU tau2':>10}{'saturated':>11}"
+    print(f"  {'case':<24}{'trajectory':<10}{'T [s]':>8}{'FMU tau1':>10}{'FMU tau2':>10}{'saturated':>11}"
           f"{'contour [mm]':>14}{'tracking [mm]':>15}")
+    plotted = {}
     with plant.Fmu() as fmu:
-        for label, traj in (("raw", constant_speed(objective, speed=LIMITS.speed)),
-                            ("paper", paper(rounded, held)), ("optimal", optimal(rounded, held))):
-            run = run_on_plant(traj, dt=1e-3, tau_max=LIMITS.tau_max, objective=objective, fmu=fmu)
-            runs[label] = run
-            print(f"  {label:<10}{traj.duration:>8.4f}{run.torque_ratio[0]:>10.5f}{run.torque_ratio[1]:>10.5f}"
-                  f"{str(run.saturated):>11}{run.contour_error.max() * 1e3:>14.4f}{run.tracking_error.max() * 1e3:>15.6f}")
-    print("  contour = distance from the objective (sharp) polyline, bound eps_max + 0.01 mm = 2.01 mm; "
+        for case, eps, tau_max in (("eps 2 mm", 2e-3, (2.0, 1.0)), ("eps 0.5 mm", 5e-4, (2.0, 1.0)),
+                                   ("eps 2 mm, tau (1, 0.5)", 2e-3, (1.0, 0.5))):
+            rounded = RoundedPolyline(CORNERS, eps_max=eps)
+            held = Limits(tau_max=tau_max, speed=LIMITS.speed, command_period=1e-3)
+            for label, traj in (("raw", constant_speed(objective, speed=LIMITS.speed)),
+                                ("paper", paper(rounded, held)), ("optimal", optimal(rounded, held))):
+                run = run_on_plant(traj, dt=1e-3, tau_max=tau_max, objective=objective, fmu=fmu)
+                if eps == 2e-3 and tau_max == LIMITS.tau_max:
+                    plotted[label] = run
+                print(f"  {case:<24}{label:<10}{traj.duration:>8.4f}"
+                      f"{run.torque_ratio[0]:>10.5f}{run.torque_ratio[1]:>10.5f}{str(run.saturated):>11}"
+                      f"{run.contour_error.max() * 1e3:>14.4f}"
+                      f"{run.tracking_error.max() * 1e3:>15.6f}")
+    print("  contour = distance from the objective (sharp) polyline, bound eps_max + 0.01 mm; "
           "tracking = distance from the trajectory's own (rounded) path")
-    path = plot(runs, objective, out)
-    print(f"  plot: {path}")
+    print(f"  plot: {plot(plotted, objective, out)}")
 
 
 def plot(runs: dict, objective, out: Path) -> Path:
@@ -165,7 +171,8 @@ def plot(runs: dict, objective, out: Path) -> Path:
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--out", default=str(ROOT / "results"), help="directory for the plot (default: results/)")
+    parser.add_argument("--out", default=str(ROOT / "results"),
+                        help="directory for the plot (default: results/)")
     parser.add_argument("--repeats", type=int, default=3, help="timed runs per solver, best kept (default 3)")
     args = parser.parse_args(argv)
 
@@ -180,7 +187,8 @@ def main(argv=None) -> int:
     compare("circle, centre (0.23, 0.20) m, radius 20 mm", Circle((0.23, 0.20), 0.02), args.repeats)
     plant_runs(Path(args.out))
     t, s = corner["T"], corner["solve"]
-    print(f"trajectory: T_opt/T_toppra={t['optimal'] / t['toppra']:.5f} T_opt/T_paper={t['optimal'] / t['paper']:.5f} "
+    print(f"trajectory: T_opt/T_toppra={t['optimal'] / t['toppra']:.5f} "
+          f"T_opt/T_paper={t['optimal'] / t['paper']:.5f} "
           f"solve_opt/solve_toppra={s['optimal'] / s['toppra']:.3f} "
           f"max_tau_ratio={corner['usage']['optimal'].max_torque_ratio:.7f}")
     return 0

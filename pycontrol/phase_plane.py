@@ -5,7 +5,9 @@ Along a path ``q(s)`` (arc length ``s``) a time law is the squared path speed
 path acceleration ``a_i = (b_{i+1} - b_i) / (2 ds_i)`` is constant on each interval, so
 the time law is exact and closed-form there (constant ``sddot``), ``dt_i = 2 ds_i /
 (sqrt(b_i) + sqrt(b_{i+1}))``, and every limit is imposed at *both ends* of every interval
-(with the one-sided path derivatives where the curvature jumps), not only at the nodes:
+(with the one-sided path derivatives where the curvature jumps) and, for the torque, on
+the quadratic through its ends and midpoint (a linear bound of the torque *inside* each
+interval, see :meth:`PathProblem.rows`), not only at the nodes:
 
 * motor torque (nominal model, friction included), ``|tau_j| <= tau_max_j``, with
   ``tau = A a + B b + V sqrt(b) + C`` (:func:`pycontrol.dynamics.path_torque_coefficients`);
@@ -15,13 +17,19 @@ the time law is exact and closed-form there (constant ``sddot``), ``dt_i = 2 ds_
 
 Constraints are linear in ``b`` except the viscous term ``V sqrt(b)`` and the ripple's
 ``sqrt(b)``; those are replaced by the tangent ``sqrt(b) <= (b + c^2) / (2 c)`` at a
-linearization speed ``c`` per node (exact at ``b = c^2``; the solvers iterate ``c``).
+linearization speed ``c`` per node (exact at ``b = c^2``; the solvers iterate ``c``), and
+what the rows leave out (the steep viscous term at rest, the ripple of the torque's own
+rate) is measured at the previous iterate and taken off the limits (:meth:`PathProblem.margin`).
+Without viscous friction and command period a single LP is exact.
+
+The paper's law lives here too (:func:`max_acceleration_profile`): its forward and
+reverse maximum-acceleration passes are two-variable LPs per interval on the same rows.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -53,7 +61,8 @@ class Limits:
     tau_max : (2,) motor torque limits [N.m] (eq. 1; the plant FMU's defaults 2.0, 1.0).
     speed : assigned Cartesian speed v_s [m/s] (eq. 2).
     acceleration : optional bound on the tool's Cartesian acceleration [m/s^2].
-    torque_rate : optional bound on ``|d tau / dt|`` [N.m/s] (``optimal`` only).
+    torque_rate : optional bound [N.m/s] on the torque's change from one grid interval's
+        start to the next over the time between them (``optimal`` only; non-convex, Ipopt).
     command_period : optional hold period [s] of the servo's position commands. A command
         held over ``dt`` makes the servo torque ``Kt Kv (Kp (u - q) - qd)`` drift by
         ``Kt Kv (Kp qd + qdd) dt`` across each hold; with the feedforward averaged over the
@@ -143,24 +152,26 @@ class Rows:
 
 @dataclass
 class PathProblem:
-    """The discretized path-following problem: grid, dynamics at interval ends, limits.
+    """The discretized path-following problem: grid, dynamics at the ends and middle of
+    every interval, limits, servo gains.
 
     Build with :meth:`build`; :meth:`rows` gives the linear constraints for given
-    linearization speeds, :meth:`check` evaluates a profile against the exact limits.
+    linearization speeds and margins, :meth:`torques` the exact torques of a profile.
     """
 
     path: Path
     s: np.ndarray
     left: EndData
     right: EndData
+    middle: EndData
     limits: Limits
     model: NominalModel
-    gains: dict = field(default_factory=dict)
-    middle: EndData | None = None
+    gains: dict
 
     @classmethod
     def build(cls, path: Path, limits: Limits, *, model: NominalModel | None = None,
-              kinematics: ArmKinematics | None = None, ds: float = 5e-4, angle: float = 0.01) -> "PathProblem":
+              kinematics: ArmKinematics | None = None, ds: float = 5e-4,
+              angle: float = 0.01) -> "PathProblem":
         """Discretize ``path`` (grid :func:`path_grid`) under ``limits``."""
         model = model or NominalModel()
         kinematics = kinematics or ArmKinematics.of(model)
@@ -189,8 +200,8 @@ class PathProblem:
         p = model.parameters
         gains = {"K": np.array([p["Kp1"] * p["Kv1"] * p["Kt1"], p["Kp2"] * p["Kv2"] * p["Kt2"]]),
                  "KvKt": np.array([p["Kv1"] * p["Kt1"], p["Kv2"] * p["Kt2"]])}
-        problem = cls(path=path, s=s, left=EndData(**ends[0]), right=EndData(**ends[1]), limits=limits,
-                      model=model, gains=gains, middle=EndData(**ends[2]))
+        problem = cls(path=path, s=s, left=EndData(**ends[0]), right=EndData(**ends[1]),
+                      middle=EndData(**ends[2]), limits=limits, model=model, gains=gains)
         problem._check_motion_possible(mu)
         return problem
 
@@ -246,8 +257,9 @@ class PathProblem:
 
         def add(expr, upper_c, lower_c):
             alpha, beta, gamma, side = expr
-            upper = tau - up_margin - upper_c - gamma if side in ("both", "up") else np.full_like(gamma, np.inf)
-            lower = -tau + lo_margin - lower_c - gamma if side in ("both", "lo") else np.full_like(gamma, -np.inf)
+            none = np.full_like(gamma, np.inf)
+            upper = tau - up_margin - upper_c - gamma if side in ("both", "up") else none
+            lower = -tau + lo_margin - lower_c - gamma if side in ("both", "lo") else -none
             rows.append((alpha, beta, lower, upper))
 
         for k in ("L", "R"):
@@ -259,7 +271,8 @@ class PathProblem:
                 add((*combined, mid[3]), c_up["LR"], c_lo["LR"])
         if self.limits.acceleration is not None:
             rows.extend(self._acceleration_rows())
-        return Rows(*(np.concatenate([np.asarray(r[k], dtype=float) for r in rows], axis=1) for k in range(4)))
+        return Rows(*(np.concatenate([np.asarray(r[k], dtype=float) for r in rows], axis=1)
+                      for k in range(4)))
 
     def _expressions(self, end: EndData, c_end: np.ndarray, rest: np.ndarray, weights) -> list:
         """Torque at one point of every interval (Coulomb term aside) as linear expressions
@@ -373,7 +386,8 @@ class PathProblem:
         pair = root[:-1] + root[1:]
         dt_interval = 2 * self.ds / np.where(pair > 0, pair, np.inf)
         rate = np.abs(right - left) / np.where(dt_interval > 0, dt_interval, np.inf)[:, None]
-        gain = self.limits.command_period / 2 * np.maximum(self.ripple_gain(self.left), self.ripple_gain(self.right))
+        gain = self.limits.command_period / 2 * np.maximum(self.ripple_gain(self.left),
+                                                           self.ripple_gain(self.right))
         return np.einsum("nji,ni->nj", gain, rate)
 
 
@@ -461,7 +475,8 @@ def max_acceleration_profile(problem: PathProblem, cap: np.ndarray, *, passes: i
         for i in range(n - 1):
             b[i + 1] = _max_second(rows, i, b[i], min(cap[i + 1], reach[i + 1]))
             if b[i + 1] < 0:
-                raise LimitError(f"the forward pass stalls at s = {problem.s[i + 1]:.6g} m under these limits")
+                raise LimitError(f"the forward pass stalls at s = {problem.s[i + 1]:.6g} m under these "
+                                 "limits")
         b[-1] = 0.0
         new_speed = np.sqrt(b)
         moved = np.max(np.abs(new_speed - speed)) if problem.has_sqrt_terms else 0.0

@@ -129,7 +129,8 @@ def solve(problem: PathProblem, *, objective: str = "lp", max_iterations: int = 
             x0 = b if b is not None else np.minimum(cap, 1e-4)
             sol = solver(x0=x0, p=values, lbg=lba, ubg=uba, lbx=lbx, ubx=ubx)
             if not solver.stats()["success"]:
-                raise LimitError(f"no feasible timing along the path (Ipopt: {solver.stats()['return_status']})")
+                status = solver.stats()["return_status"]
+                raise LimitError(f"no feasible timing along the path (Ipopt: {status})")
         b = np.clip(np.asarray(sol["x"]).ravel(), 0.0, cap)
         b[0] = b[-1] = 0.0
         new_speed = np.sqrt(b)
@@ -186,8 +187,9 @@ def _with_torque_rate(problem: PathProblem, b_start: np.ndarray, speed: np.ndarr
                      ubg=np.concatenate([rows.upper.ravel(), bound]), lbx=np.zeros(n),
                      ubx=np.concatenate([[0.0], cap[1:-1], [0.0]]))
         if not solver.stats()["success"]:
-            raise LimitError(f"no timing honours tau_rate = {problem.limits.torque_rate:g} N.m/s with the other "
-                             f"limits (Ipopt: {solver.stats()['return_status']})")
+            status = solver.stats()["return_status"]
+            raise LimitError(f"no timing honours torque_rate = {problem.limits.torque_rate:g} N.m/s with the "
+                             f"other limits (Ipopt: {status})")
         b = np.clip(np.asarray(sol["x"]).ravel(), 0.0, cap)
         b[0] = b[-1] = 0.0
         moved = np.max(np.abs(np.sqrt(b) - speed)) if problem.has_sqrt_terms else 0.0

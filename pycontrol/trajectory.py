@@ -14,6 +14,16 @@ Time laws (all return a :class:`Trajectory`):
   uniformly, ``2 pi`` per ``period``; already at speed at ``t = 0``.
 * :func:`constant_speed`: the raw objective trajectory, the path at its assigned speed
   from ``t = 0`` (sharp corners taken at full speed, no regard for torque).
+* :func:`paper`: the paper's realizable trajectory (section III.2): corner arcs at
+  ``v_t = sqrt(A_c,max r)``, straight lines by maximum joint acceleration / assigned speed.
+* :func:`optimal`: minimum time along the path (:mod:`pycontrol.time_optimal`).
+
+``paper`` and ``optimal`` honour :class:`~pycontrol.phase_plane.Limits` (torque from the
+nominal model, friction included; tool speed; optionally tool acceleration, torque rate and
+the torque ripple of a held command), start and end at rest, and are checked by
+:func:`limit_usage` on a fine time grid. :func:`nominal_command` turns a trajectory into
+the nominal feedforward held over each command period; :func:`run_on_plant` drives the
+plant FMU with it.
 
 Units: t [s], s [m], q [rad], p [m]; arrays (N,) and (N, 2).
 """
@@ -31,7 +41,7 @@ import numpy as np
 from pycontrol.dynamics import NominalModel
 from pycontrol.errors import ContourError
 from pycontrol.kinematics import ArmKinematics
-from pycontrol.paths import Arc, Circle, Path, PhasedCurve, RoundedPolyline, SegmentPath
+from pycontrol.paths import Arc, Path, PhasedCurve, RoundedPolyline, SegmentPath
 from pycontrol.phase_plane import (Limits, LimitError, PathProblem, constant_speed_limit,
                                    max_acceleration_profile)
 
@@ -154,8 +164,8 @@ class PhasePlaneLaw(TimeLaw):
         pair = root[:-1] + root[1:]
         if np.any(pair <= 0):
             i = int(np.flatnonzero(pair <= 0)[0])
-            raise TrajectoryError(f"the speed is zero over the whole interval s = [{s[i]:.6g}, {s[i + 1]:.6g}] m: "
-                                  "the path is never traversed")
+            raise TrajectoryError(f"the speed is zero over the whole interval s = [{s[i]:.6g}, "
+                                  f"{s[i + 1]:.6g}] m: the path is never traversed")
         object.__setattr__(self, "s", s)
         object.__setattr__(self, "b", b)
         object.__setattr__(self, "_nodes", np.concatenate([[0.0], np.cumsum(2 * np.diff(s) / pair)]))
@@ -367,7 +377,8 @@ def optimal(path: Path, limits: Limits | None = None, *, model: NominalModel | N
     start = time.perf_counter()
     model = model or NominalModel()
     kinematics = kinematics or ArmKinematics.of(model)
-    problem = PathProblem.build(path, limits or Limits(), model=model, kinematics=kinematics, ds=ds, angle=angle)
+    problem = PathProblem.build(path, limits or Limits(), model=model, kinematics=kinematics,
+                                ds=ds, angle=angle)
     solution = solve(problem, objective=objective)
     law = PhasePlaneLaw(solution.s, solution.b, label=f"optimal ({solution.solver})",
                         solve_time=time.perf_counter() - start)
@@ -389,8 +400,8 @@ class ArcSpeed:
 
 def _arcs(path: Path) -> list[tuple[str, float, float, float]]:
     if isinstance(path, RoundedPolyline):
-        return [(f"corner {c.index} ({c.vertex[0]:.6g}, {c.vertex[1]:.6g}) m", c.s_start, c.s_end, c.radius)
-                for c in path.corners]
+        return [(f"corner {c.index} ({c.vertex[0]:.6g}, {c.vertex[1]:.6g}) m", c.s_start, c.s_end,
+                 c.radius) for c in path.corners]
     if isinstance(path, SegmentPath):
         out, start = [], 0.0
         for k, seg in enumerate(path.segments):
@@ -398,7 +409,8 @@ def _arcs(path: Path) -> list[tuple[str, float, float, float]]:
                 out.append((f"arc {k} (radius {seg.radius:.6g} m)", start, start + seg.length, seg.radius))
             start += seg.length
         return out
-    raise LimitError(f"the paper's law times straight lines and circular arcs; {type(path).__name__} has neither")
+    raise LimitError(f"the paper's law times straight lines and circular arcs; "
+                     f"{type(path).__name__} has neither")
 
 
 def paper(path: Path, limits: Limits | None = None, *, a_c_max: float | None = None,
@@ -429,6 +441,9 @@ def paper(path: Path, limits: Limits | None = None, *, a_c_max: float | None = N
     model = model or NominalModel()
     kinematics = kinematics or ArmKinematics.of(model)
     limits = limits or Limits()
+    if limits.torque_rate is not None:
+        raise LimitError("limits.torque_rate is honoured by the optimal law only; the paper's law has no "
+                         "torque-rate strategy")
     problem = PathProblem.build(path, limits, model=model, kinematics=kinematics, ds=ds, angle=angle)
     arcs = [(name, a, b, r, math.sqrt(constant_speed_limit(problem, a, b))) for name, a, b, r in _arcs(path)]
     if a_c_max is None:
@@ -446,13 +461,15 @@ def paper(path: Path, limits: Limits | None = None, *, a_c_max: float | None = N
         v_t = min(math.sqrt(a_c_max * r), limits.speed)
         if v_t > feasible * (1 + 1e-9):
             raise LimitError(f"a_c_max = {a_c_max:.6g} m/s^2 asks v_t = {v_t:.6g} m/s on {name}, radius "
-                             f"{r * 1e3:.4g} mm, but the torque limits allow at most {feasible:.6g} m/s there")
+                             f"{r * 1e3:.4g} mm, but the torque limits allow at most {feasible:.6g} m/s "
+                             "there")
         on_arc = (problem.s >= a - 1e-12) & (problem.s <= b + 1e-12)
         cap[on_arc] = np.minimum(cap[on_arc], v_t ** 2)
         speeds.append(ArcSpeed(name=name, s_start=a, s_end=b, radius=r, speed=v_t, feasible_speed=feasible))
     b = max_acceleration_profile(problem, cap)
     law = PaperLaw(problem.s, b, label="paper", solve_time=time.perf_counter() - start,
-                   a_c_max=float(a_c_max), arcs=tuple(speeds), lines=_switch_points(path, problem.s, b, limits))
+                   a_c_max=float(a_c_max), arcs=tuple(speeds),
+                   lines=_switch_points(path, problem.s, b, limits))
     return Trajectory(path, law, kinematics, name="paper")
 
 
@@ -481,7 +498,8 @@ def _switch_points(path: Path, s: np.ndarray, b: np.ndarray, limits: Limits) -> 
                 p1, p2 = float(s[cruise][0]), float(s[cruise][-1])
             else:
                 p1 = p2 = float(s[on][np.argmax(b[on])])
-            out.append(LineTiming(s_start=start, s_end=end, p1=p1, p2=p2, reaches_speed=bool(np.any(cruise))))
+            out.append(LineTiming(s_start=start, s_end=end, p1=p1, p2=p2,
+                                  reaches_speed=bool(np.any(cruise))))
         start = end
     return tuple(out)
 
@@ -539,8 +557,9 @@ def limit_usage(traj: Trajectory, limits: Limits, *, model: NominalModel | None 
     k = int(np.argmax(np.max(ratio, axis=1)))
     acc = (float(np.max(np.hypot(*x.a.T)) / limits.acceleration) if limits.acceleration is not None
            else float("nan"))
-    return LimitUsage(torque_ratio=ratio.max(axis=0), speed_ratio=float(np.max(np.hypot(*x.v.T)) / limits.speed),
-                      acceleration_ratio=acc, worst_time=float(t[k]), dt=dt)
+    speed = float(np.max(np.hypot(*x.v.T)) / limits.speed)
+    return LimitUsage(torque_ratio=ratio.max(axis=0), speed_ratio=speed, acceleration_ratio=acc,
+                      worst_time=float(t[k]), dt=dt)
 
 
 @dataclass(frozen=True)
@@ -565,11 +584,15 @@ def nominal_command(traj: Trajectory, *, dt: float, model: NominalModel | None =
     ``[t_k, t_k + dt]``: Gauss-Legendre with ``nodes`` and ``2 nodes`` points on each smooth
     piece (split at the time law's switch times), bisected up to ``depth`` times where the
     two differ by more than ``tolerance`` [rad] per unit of the hold (the smoothed Coulomb
-    sign switches within a fraction of a millisecond where a joint starts or reverses). The servo is linear in ``u``, so the held value then
-    delivers the continuous command's impulse over every hold: no half-period lag, and a
-    torque jump inside a hold is shared in proportion instead of being advanced or delayed.
-    (Evaluating at ``t_k`` leaves an error floor near 0.004 mm on the paper's circle; at
-    ``t_k + dt/2`` it is removed where ``u`` is smooth but not across a jump.)
+    sign switches within a fraction of a millisecond where a joint starts or reverses).
+
+    The servo is linear in ``u``, so the held value delivers the continuous command's
+    impulse over every hold: no half-period lag, and a torque jump inside a hold is shared
+    in proportion instead of being advanced or delayed. (Evaluating at ``t_k`` leaves an
+    error floor near 0.004 mm on the paper's circle; at ``t_k + dt/2`` it is removed where
+    ``u`` is smooth but not across a jump.) Within each hold the servo torque still drifts
+    by ``Kt Kv (Kp qd + qdd) dt`` around its mean: plan with
+    ``Limits(command_period=dt)`` for the plant's torque to stay within its limits.
 
     Parameters
     ----------
@@ -668,5 +691,5 @@ def run_on_plant(traj: Trajectory, *, dt: float = 1e-3, substeps: int = 4, tau_m
     ratio = np.max(np.abs(result.tau), axis=0) / np.asarray(tau_max, dtype=float)
     tracking = traj.path.distance(result.xy)
     contour = tracking if objective is None else objective.distance(result.xy)
-    return PlantRun(trajectory=traj, result=result, torque_ratio=ratio, saturated=bool(np.any(ratio >= 1 - 1e-9)),
-                    contour_error=contour, tracking_error=tracking)
+    return PlantRun(trajectory=traj, result=result, torque_ratio=ratio,
+                    saturated=bool(np.any(ratio >= 1 - 1e-9)), contour_error=contour, tracking_error=tracking)

@@ -144,6 +144,8 @@ def test_acceleration_limit_is_honoured():
     (lambda: paper(RoundedPolyline(CORNERS, eps_max=2e-3), a_c_max=5.0), LimitError,
      r"a_c_max = 5 m/s\^2 asks v_t = .* on corner 1 \(0\.41, 0\.05\) m, radius 4\.672 mm, but the torque"),
     (lambda: paper(TrainingCurve((0.3, 0.2))), LimitError, "straight lines and circular arcs"),
+    (lambda: paper(RoundedPolyline(CORNERS, eps_max=2e-3), Limits(torque_rate=10.0)), LimitError,
+     "torque_rate is honoured by the optimal law only"),
     (lambda: Limits(tau_max=(2.0, -1.0)), LimitError, r"tau_max = \(2\.0, -1\.0\)"),
     (lambda: Limits(speed=0.0), LimitError, "speed = 0.0: must be a finite number > 0"),
     (lambda: Limits(command_period=float("nan")), LimitError, "command_period = nan"),

@@ -29,7 +29,8 @@ from pycontrol.paths import Path
 def rigid_body_torque(p: dict, q, qd, qdd) -> np.ndarray:
     """M(q) qdd + velocity terms (2,) [N.m], eqs. 12-15 without friction (paper's a, b)."""
     m1, m2, l1, l2, lg1, lg2 = (p[k] for k in ("m1", "m2", "l1", "l2", "lg1", "lg2"))
-    own1 = p["k1"] ** 2 * p["JM1"] + m1 * lg1 ** 2 + m2 * (l1 ** 2 + lg2 ** 2) + m1 * l1 ** 2 / 3 + m2 * l2 ** 2 / 3
+    own1 = (p["k1"] ** 2 * p["JM1"] + m1 * lg1 ** 2 + m2 * (l1 ** 2 + lg2 ** 2)
+            + m1 * l1 ** 2 / 3 + m2 * l2 ** 2 / 3)
     own2 = p["k2"] ** 2 * p["JM2"] + m2 * lg2 ** 2 + m2 * l2 ** 2 / 3
     a, b = m2 * l1 * lg2, m2 * lg2 ** 2 + m2 * l2 ** 2 / 3
     c2, s2 = np.cos(q[1]), np.sin(q[1])
