@@ -73,7 +73,7 @@ def test_directional_and_adjoint_derivatives_match_finite_differences(fmu, model
     for _ in range(5):
         seed = rng.standard_normal(len(knowns))
         forward = np.array(model.getDirectionalDerivative(uvr, kvr, list(seed)))
-        np.testing.assert_allclose(forward / scale[:, 0], fd @ seed / scale[:, 0], rtol=0, atol=1e-6)
+        np.testing.assert_allclose(forward / scale[:, 0], fd @ seed / scale[:, 0], rtol=0, atol=1e-7)
         adjoint_seed = rng.standard_normal(len(unknowns)) / scale[:, 0]
         # fmpy 0.3.32 sizes the adjoint result by the unknowns unless told (the FMU refuses that)
         backward = np.array(model.getAdjointDerivative(uvr, kvr, list(adjoint_seed), nSensitivity=len(kvr)))
@@ -81,7 +81,8 @@ def test_directional_and_adjoint_derivatives_match_finite_differences(fmu, model
                                    atol=1e-6 * np.abs(backward).max())
     # one column at a time is the whole Jacobian
     full = np.column_stack([model.getDirectionalDerivative(uvr, kvr, list(e)) for e in np.eye(len(knowns))])
-    np.testing.assert_allclose(full / scale, fd / scale, rtol=0, atol=1e-6)
+    print(f"[{point}] max |J_fmu - J_fd| / row scale = {(np.abs(full - fd) / scale).max():.1e}")
+    np.testing.assert_allclose(full / scale, fd / scale, rtol=0, atol=1e-7)  # measured 2e-9
     if point == "both saturated":  # saturated torque does not depend on the command
         np.testing.assert_array_equal(full[unknowns.index("tau1"), 4:], 0.0)
     if point == "slow, in the Coulomb band":  # friction slope mu / v_fric dominates d(qdd)/d(qd)

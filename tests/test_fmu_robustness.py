@@ -283,6 +283,9 @@ def test_1000_instantiate_free_cycles_leak_nothing_under_valgrind(fmu, tmp_path)
                            "--errors-for-leak-kinds=definite,indirect", "--error-exitcode=99",
                            str(exe), *args], capture_output=True, text=True, timeout=900)
     report = proc.stderr
+    summary = [line.split("== ")[-1].strip() for line in report.splitlines()
+               if "lost:" in line or "ERROR SUMMARY" in line or "heap blocks" in line]
+    print(proc.stdout.strip(), "|", " | ".join(summary))
     assert proc.returncode == 0, report[-3000:]
     assert "cycles 1000 errors 3000 expected 3000" in proc.stdout
     assert "ERROR SUMMARY: 0 errors" in report
@@ -309,4 +312,6 @@ def test_cvode_driver_frees_its_objects(fmu):
     before = _rss_bytes()
     for _ in range(1500):
         simulate(u, t=t, fmu=fmu)
-    assert _rss_bytes() - before < 2 * 2 ** 20
+    growth = _rss_bytes() - before
+    print(f"RSS growth over 1500 ME runs: {growth / 2 ** 20:.2f} MB")
+    assert growth < 2 * 2 ** 20
