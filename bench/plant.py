@@ -7,9 +7,11 @@ circle. Big friction (D = 8, mu = 0.32, Table 1 case 2). Output every 1 ms, 10 0
 
 Paths, timed side by side in this one run (best of ``--repeat`` runs each, the same for all):
 
-* ``fmu``: the FMU's Co-Simulation through ``fmpy.simulate_fmu``, one ``fmi3DoStep`` per hold,
-  at its defaults (tolerance from the default experiment, 1e-11) and at a tenth of that; and,
-  for information, through ``pycontrol.plant.simulate`` (the same FMU, less Python per step);
+* ``fmu``: the FMU's Co-Simulation, one ``fmi3DoStep`` per hold, through
+  ``pycontrol.plant.simulate`` (the project's loop over fmpy's FMI 3.0 bindings,
+  ``FMU3Slave``, with preallocated ctypes buffers: the headline) and, beside it, through
+  ``fmpy.simulate_fmu``'s own loop (its input interpolation and recorder cost ~40 us per
+  step), at the default experiment's tolerance (1e-11) and at a tenth of it;
 * ``casadi``: the Modelica model's CasADi form in CasADi's IDAS (``pycontrol.plant.
   reference_simulate`` at the FMU's tolerance, atol 1e-2 of it), piecewise-constant
   controls on the grid;
@@ -22,15 +24,13 @@ Paths, timed side by side in this one run (best of ``--repeat`` runs each, the s
   took about twice as long as ``solve_ivp`` DOP853 and are not run).
 
 At the same nominal tolerance the FMU's Dormand-Prince keeps larger steps across holds
-than SciPy's and ends ~2x less accurate than SciPy's RK45; its cost is fmpy's per-step
-Python overhead, not the integration, so the headline runs the FMU at a tenth of that
-tolerance (equal or better accuracy than every SciPy run) against SciPy at the tolerance
-itself; the FMU at its defaults is shown too.
+than SciPy's and ends ~2x less accurate than SciPy's RK45; its cost is Python per step,
+not the integration (the FMU's own C integration of the 10 s circle is ~0.06 s), so the
+headline runs the FMU at a tenth of that tolerance (equal or better accuracy than every
+SciPy run) against SciPy at the tolerance itself.
 
-Measured here (2 shared cores): fmpy.simulate_fmu 0.54 s, of which the FMU's own C
-integration is ~0.06 s and the rest fmpy's per-step Python (input interpolation, recording,
-ctypes); the fastest SciPy path 5.0-5.6 s: a ratio of 9.5-10.4 from run to run, at 2.5x
-better accuracy. The same FMU through pycontrol.plant.simulate (less Python per step): 0.37 s.
+Measured here (2 shared cores): pycontrol.plant.simulate 0.2 s, fmpy.simulate_fmu 0.5 s,
+the fastest SciPy path 5 s: ratios of ~20 and ~10.
 
 Each path's max |q error| is taken against a tight reference: CasADi IDAS at rtol 1e-12,
 atol 1e-14 (validated in the tests against an independent NumPy model of eqs. 3-7).
@@ -123,9 +123,10 @@ def run_fmu(fmu_path, t, u, start, tolerance=None):
     return np.column_stack([res["q1"], res["q2"]])
 
 
-def run_pycontrol(t, u, start):
-    """The project's own Co-Simulation loop over fmpy's FMI 3.0 wrapper (no fmpy Input/Recorder)."""
-    return simulate(u, t=t, params=start, interface="CoSimulation").q
+def run_pycontrol(t, u, start, tolerance=None):
+    """The project's own Co-Simulation loop over fmpy's FMI 3.0 bindings (FMU3Slave), no fmpy
+    Input/Recorder; tolerance None = the default experiment's."""
+    return simulate(u, t=t, params=start, interface="CoSimulation", tolerance=tolerance).q
 
 
 def run_casadi(t, u, start, tolerance):
@@ -199,9 +200,9 @@ def main(argv: list[str] | None = None) -> int:
     x0 = [u[0, 0], u[0, 1], 0.0, 0.0]
     reference = reference_simulate(u, t=t, params=start).q  # rtol 1e-12, atol 1e-14
 
-    runs = [("fmu (fmpy.simulate_fmu, CS, tol/10)", run_fmu, (fmu_path, t, u, start, tolerance / 10)),
+    runs = [("fmu (pycontrol.plant.simulate, CS, tol/10)", run_pycontrol, (t, u, start, tolerance / 10)),
+            ("fmu (fmpy.simulate_fmu, CS, tol/10)", run_fmu, (fmu_path, t, u, start, tolerance / 10)),
             ("fmu (fmpy.simulate_fmu, CS, defaults)", run_fmu, (fmu_path, t, u, start)),
-            ("fmu (pycontrol.plant.simulate, CS)", run_pycontrol, (t, u, start)),
             ("casadi (IDAS)", run_casadi, (t, u, start, tolerance)),
             ("scipy (DOP853 per hold, step carried)", run_scipy_stepper,
              (t, u, x0, rhs, tolerance, "DOP853")),
@@ -217,12 +218,13 @@ def main(argv: list[str] | None = None) -> int:
           f"error = max |q - q_reference| (IDAS rtol 1e-12)")
     print(f"{'path':<40}{'wall [s]':>10}{'error [rad]':>14}")
     for r in results:
-        print(f"{r.name:<40}{r.wall:>10.3f}{r.error:>14.2e}")
-    fmu, casadi = results[0], results[3]
+        print(f"{r.name:<46}{r.wall:>10.3f}{r.error:>14.2e}")
+    fmu, via_simulate_fmu, casadi = results[0], results[1], results[3]
     scipy = min(results[4:], key=lambda r: r.wall)
     better = "yes" if fmu.error <= scipy.error else "NO"
     print(f"fmu (tol/10) vs casadi: {casadi.wall / fmu.wall:.1f}x faster; vs the fastest scipy, "
-          f"{scipy.name}: {scipy.wall / fmu.wall:.1f}x faster, equal or better accuracy: {better}")
+          f"{scipy.name}: {scipy.wall / fmu.wall:.1f}x faster, equal or better accuracy: {better}; "
+          f"through fmpy.simulate_fmu's own loop: {scipy.wall / via_simulate_fmu.wall:.1f}x")
     print(f"plant: fmu_speedup_vs_scipy={scipy.wall / fmu.wall:.1f} fmu_err_rad={fmu.error:.2e} "
           f"scipy_err_rad={scipy.error:.2e}")
     return 0

@@ -102,8 +102,16 @@ def build(out: str | Path = DEFAULT_FMU) -> Path:
 
 
 def ensure_fmu(path: str | Path | None = None) -> Path:
-    """The FMU at ``path`` (default ``fmus/ServoArm.fmu``), built first if missing."""
-    path = Path(path) if path is not None else DEFAULT_FMU
+    """The FMU at ``path``, built first if missing. The default, ``fmus/ServoArm.fmu``, is
+    also rebuilt when it is older than the Modelica source or the build code, so it
+    always is the model in this tree; an FMU given by path is used as it is."""
+    from pycontrol.fmu.build import is_stale
+
+    if path is None:
+        if is_stale(DEFAULT_FMU):
+            build(DEFAULT_FMU)
+        return DEFAULT_FMU
+    path = Path(path)
     if not path.exists():
         build(path)
     return path
@@ -294,12 +302,26 @@ def simulate(u, *, t, params: dict[str, float] | None = None,
 
 
 def _run_cs(s: _Session, u: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """One fmi3DoStep per hold. The FMI calls take preallocated ctypes arrays: the per-step
+    cost is then the FMU's integration plus three ctypes calls, not list conversions."""
+    from fmpy.fmi3 import fmi3Boolean, fmi3Float64, fmi3ValueReference
+
+    fmu, vr = s.fmu, s.owner.vr
+    u_refs = (fmi3ValueReference * 2)(*[vr[n] for n in INPUTS])
+    y_refs = (fmi3ValueReference * len(_SIGNALS))(*[vr[n] for n in _SIGNALS])
+    u_buf = (fmi3Float64 * 2)()
     rows = np.empty((t.size, len(_SIGNALS)))
+    y_buf = (fmi3Float64 * len(_SIGNALS))()
+    flags = [fmi3Boolean() for _ in range(3)]
+    last = fmi3Float64()
+    refs = [ctypes.byref(f) for f in flags] + [ctypes.byref(last)]
     for k in range(t.size):
-        s.set(INPUTS, u[k])
-        rows[k] = s.get(_SIGNALS)
+        u_buf[0], u_buf[1] = u[k]
+        fmu.fmi3SetFloat64(fmu.component, u_refs, 2, u_buf, 2)
+        fmu.fmi3GetFloat64(fmu.component, y_refs, len(_SIGNALS), y_buf, len(_SIGNALS))
+        rows[k] = np.ctypeslib.as_array(y_buf)
         if k + 1 < t.size:
-            s.fmu.doStep(currentCommunicationPoint=t[k], communicationStepSize=t[k + 1] - t[k])
+            fmu.fmi3DoStep(fmu.component, t[k], t[k + 1] - t[k], fmi3Boolean(True), *refs)
     return rows
 
 
