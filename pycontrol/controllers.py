@@ -1,0 +1,261 @@
+"""Feedforward controllers behind one interface: objective trajectory in, held command out.
+
+Every controller defines its command for continuous time, ``u_c(t) = F(q_d, qd_d, qdd_d)``
+(:meth:`Controller.continuous`); the one shared :meth:`Controller.command` turns it into
+the samples ``u[k]`` the plant holds over ``[t_k, t_k + dt)`` (the semantics of
+:mod:`pycontrol.plant`). The hold rule is applied there, for every controller alike:
+
+* ``"average"`` (default): ``u[k]`` is the mean of ``u_c`` over the hold interval
+  (3-point Gauss-Legendre on ``[t_k, t_k + dt]``, exact for quintics). The hold then
+  delivers the same impulse as the continuous command, which cancels the first-order
+  effect of the hold on the motion;
+* ``"midpoint"``: ``u[k] = u_c(t_k + dt/2)``, the same to O(dt^2);
+* ``"start"``: ``u[k] = u_c(t_k)``, the naive rule: the command acts on average half a
+  period late (an error floor of ~0.004 mm on the Table 1 circle whatever the controller).
+
+The trajectory is evaluated analytically (``traj(t, order=2)``) at the quadrature nodes,
+not by the paper's backward differences of sampled q_d (which add a one-sample delay).
+Nodes past the trajectory's end are clamped to it.
+
+Controllers (the paper's baselines and the network):
+
+* :class:`TaughtData`: ``u = q_d``.
+* :class:`ModifiedTaughtData` (MTD, Goto et al.): each joint's linear servo inverted,
+  ``u = q + qd/Kp + M_jj qdd/(Kp Kv Kt)`` with the joint's own inertia; no interference,
+  no friction.
+* :class:`NominalInverse`: eq. 12 with the nominal model (interference and friction).
+* :class:`GnnController`: eq. 16 with a :class:`pycontrol.gnn.GaussianNetwork` (untrained,
+  NFC or FC); it refuses desired motions outside the network's input range Z_max.
+* :class:`ResidualGnn` (beyond the paper): nominal inverse plus a network trained on the
+  nominal inverse's residual.
+
+:func:`drive` runs a controller through the plant FMU with the plant starting on the
+trajectory: ``q(0) = q_d(0)``, ``qd(0) = qd_d(0)`` through the FMU parameters
+``q1_0 q2_0 qd1_0 qd2_0``, the same for every controller.
+"""
+
+from __future__ import annotations
+
+import math
+from abc import ABC, abstractmethod
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from pycontrol.dynamics import NominalModel
+from pycontrol.errors import ContourError
+from pycontrol.gnn import FEATURE_UNITS, GaussianNetwork
+
+HOLD_RULES = ("average", "midpoint", "start")
+DEFAULT_HOLD = "average"
+DEFAULT_DT = 1e-3
+_GAUSS_NODES = np.array([0.5 - math.sqrt(15) / 10, 0.5, 0.5 + math.sqrt(15) / 10])
+_GAUSS_WEIGHTS = np.array([5.0, 8.0, 5.0]) / 18.0
+
+
+class ControllerError(ContourError):
+    """A controller cannot produce a command for the trajectory it was given."""
+
+
+@dataclass
+class Command:
+    """Held commands for the plant.
+
+    Attributes
+    ----------
+    t : (N,) [s] hold instants, spacing ``dt``.
+    u : (N, 2) [rad], ``u[k]`` held over ``[t[k], t[k] + dt)``.
+    controller : the controller's label.
+    hold : the hold rule used.
+    """
+
+    t: np.ndarray
+    u: np.ndarray
+    controller: str
+    hold: str
+
+
+def time_grid(duration: float, dt: float) -> np.ndarray:
+    """Hold instants ``0, dt, ..., K dt`` with ``K dt <= duration`` (N,) [s]."""
+    if not (math.isfinite(duration) and duration > 0):
+        raise ControllerError(f"trajectory duration = {duration!r}: must be a finite number > 0")
+    if not (math.isfinite(dt) and 0 < dt <= duration):
+        raise ControllerError(f"dt = {dt!r}: must be > 0 and at most the duration {duration}")
+    return np.arange(int(math.floor(duration / dt + 1e-9)) + 1) * dt
+
+
+class Controller(ABC):
+    """A feedforward controller: desired motion in, command out."""
+
+    #: Short name used in reports.
+    label: str = "controller"
+
+    @abstractmethod
+    def continuous(self, q, qd, qdd) -> np.ndarray:
+        """The continuous-time command u_c (M, 2) [rad] for desired q, qd, qdd (M, 2)."""
+
+    def command(self, trajectory, *, dt: float = DEFAULT_DT, hold: str = DEFAULT_HOLD) -> Command:
+        """Held commands over the whole trajectory.
+
+        Parameters
+        ----------
+        trajectory : object with ``duration`` [s] and ``trajectory(t, order=2)`` returning a
+            sample with ``q, qd, qdd`` (M, 2) (:class:`pycontrol.trajectory.Trajectory`).
+        dt : hold period [s] (the plant's sample time).
+        hold : hold rule, one of :data:`HOLD_RULES` (see the module docstring).
+        """
+        if hold not in HOLD_RULES:
+            raise ControllerError(f"hold must be one of {HOLD_RULES}, not {hold!r}")
+        duration = float(trajectory.duration)
+        t = time_grid(duration, dt)
+        if hold == "start":
+            offsets, weights = np.array([0.0]), np.array([1.0])
+        elif hold == "midpoint":
+            offsets, weights = np.array([0.5]), np.array([1.0])
+        else:
+            offsets, weights = _GAUSS_NODES, _GAUSS_WEIGHTS
+        nodes = np.minimum((t[:, None] + offsets[None, :] * dt).ravel(), duration)
+        s = trajectory(nodes, order=2)
+        u_nodes = np.asarray(self.continuous(s.q, s.qd, s.qdd), float).reshape(t.size, offsets.size, 2)
+        u = np.einsum("kmj,m->kj", u_nodes, weights)
+        if not np.all(np.isfinite(u)):
+            raise ControllerError(f"{self.label}: non-finite command")
+        return Command(t=t, u=u, controller=self.label, hold=hold)
+
+
+@dataclass
+class TaughtData(Controller):
+    """The objective joint trajectory itself as command, ``u = q_d``."""
+
+    label: str = "taught data"
+
+    def continuous(self, q, qd, qdd) -> np.ndarray:
+        return np.asarray(q, float)
+
+
+@dataclass
+class ModifiedTaughtData(Controller):
+    """MTD: per-joint linear servo inverse with the joint's own inertia (no interference, no friction)."""
+
+    nominal: NominalModel = field(default_factory=NominalModel)
+    label: str = "MTD"
+
+    def continuous(self, q, qd, qdd) -> np.ndarray:
+        a = self.nominal.linear_coefficients()
+        return a[:, 0] * np.asarray(q) + a[:, 1] * np.asarray(qd) + a[:, 2] * np.asarray(qdd)
+
+
+@dataclass
+class NominalInverse(Controller):
+    """Eq. 12 with the nominal model: servo inverse, interference and friction."""
+
+    nominal: NominalModel = field(default_factory=NominalModel)
+    label: str = "nominal inverse"
+
+    def continuous(self, q, qd, qdd) -> np.ndarray:
+        return self.nominal.inverse(q, qd, qdd)["u"]
+
+
+def _check_range(network: GaussianNetwork, z: np.ndarray, label: str) -> None:
+    peak = np.abs(z).max(axis=0)
+    over = np.argwhere(peak > network.z_max)
+    if over.size:
+        j, e = over[0]
+        name = network.inputs[e]
+        raise ControllerError(
+            f"{label}: the desired motion leaves the network's input range: {name} of joint {j + 1} "
+            f"reaches {peak[j, e]:.4g} {FEATURE_UNITS[name]}, Z_max is {network.z_max[j, e]:.4g}")
+
+
+@dataclass
+class GnnController(Controller):
+    """Eq. 16: the Gaussian network as feedforward controller.
+
+    Refuses (ControllerError) a desired motion whose inputs exceed the network's Z_max:
+    the appendix lets the output fall to zero there, we say so instead.
+    """
+
+    network: GaussianNetwork
+    label: str = "GNN"
+
+    def __post_init__(self):
+        if not isinstance(self.network, GaussianNetwork):
+            raise ControllerError(f"{self.label}: network must be a GaussianNetwork, got {type(self.network)}")
+
+    def continuous(self, q, qd, qdd) -> np.ndarray:
+        z = self.network.features(q, qd, qdd)
+        _check_range(self.network, z, self.label)
+        return self.network.evaluate(z)
+
+
+@dataclass
+class ResidualGnn(Controller):
+    """Beyond the paper: nominal inverse dynamics plus a network of the residual.
+
+    The network (same form as eq. 16) is trained on ``u_applied - u_nominal(actual motion)``
+    (see :func:`pycontrol.training.residual_patterns`), so it only has to hold what the
+    nominal model gets wrong.
+    """
+
+    network: GaussianNetwork
+    label: str = "nominal + GNN residual"
+
+    def __post_init__(self):
+        if not isinstance(self.network, GaussianNetwork):
+            raise ControllerError(f"{self.label}: network must be a GaussianNetwork, got {type(self.network)}")
+
+    def continuous(self, q, qd, qdd) -> np.ndarray:
+        z = self.network.features(q, qd, qdd)
+        _check_range(self.network, z, self.label)
+        return self.network.nominal.inverse(q, qd, qdd)["u"] + self.network.evaluate(z)
+
+
+@dataclass
+class Run:
+    """A controller driven through the plant.
+
+    Attributes
+    ----------
+    command : the held commands.
+    desired : the trajectory sampled at the hold instants (``t, q, qd, qdd, p``).
+    result : the plant's response (:class:`pycontrol.plant.PlantResult`).
+    params : the FMU parameters used (plant case plus initial state).
+    """
+
+    command: Command
+    desired: object
+    result: object
+    params: dict
+
+
+def initial_state(trajectory) -> dict[str, float]:
+    """FMU parameters that start the plant on the trajectory: q(0) = q_d(0), qd(0) = qd_d(0)."""
+    s = trajectory(np.array([0.0]), order=1)
+    q0, qd0 = np.asarray(s.q)[0], np.asarray(s.qd)[0]
+    return {"q1_0": float(q0[0]), "q2_0": float(q0[1]), "qd1_0": float(qd0[0]), "qd2_0": float(qd0[1])}
+
+
+def drive(controller: Controller, trajectory, *, params: dict | None = None, dt: float = DEFAULT_DT,
+          hold: str = DEFAULT_HOLD, fmu=None, interface: str = "CoSimulation") -> Run:
+    """Command the plant FMU with ``controller`` along ``trajectory``.
+
+    Parameters
+    ----------
+    controller : any :class:`Controller`.
+    trajectory : the objective trajectory (see :meth:`Controller.command`).
+    params : FMU parameters of the actual plant (friction, masses, ...); the initial state
+        is set from the trajectory (:func:`initial_state`) and must not be given.
+    dt, hold : see :meth:`Controller.command`.
+    fmu : an open :class:`pycontrol.plant.Fmu` or a path (default FMU).
+    interface : FMU interface, Co-Simulation by default (same accuracy, ~15x faster).
+    """
+    from pycontrol import plant
+
+    params = dict(params or {})
+    given = sorted(set(params) & {"q1_0", "q2_0", "qd1_0", "qd2_0"})
+    if given:
+        raise ControllerError(f"params must not set the initial state {given}: drive() starts on the trajectory")
+    command = controller.command(trajectory, dt=dt, hold=hold)
+    full = {**params, **initial_state(trajectory)}
+    result = plant.simulate(command.u, t=command.t, params=full, interface=interface, fmu=fmu)
+    return Run(command=command, desired=trajectory(command.t, order=2), result=result, params=full)
