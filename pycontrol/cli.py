@@ -50,6 +50,19 @@ def _validate(args) -> int:
     return 0
 
 
+def _table1(args) -> int:
+    from pycontrol.table1 import Setup, run_all
+
+    setup = Setup(rounds=args.rounds, variants=not args.no_variants)
+    report = run_all(setup, fmu=args.fmu, parts=tuple(args.parts.split(",")),
+                     log=lambda line: print(line, file=sys.stderr, flush=True))
+    written = report.write(args.json)
+    print(report.text())
+    print(f"wrote {len(written)} files into {Path(args.json).parent}/ ({Path(args.json).name} and "
+          f"{Path(args.json).stem}.txt, PNG plots, networks/)")
+    return 0
+
+
 def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="pycontrol",
@@ -76,6 +89,19 @@ def _parser() -> argparse.ArgumentParser:
                        description="Load and validate scenario files without running them. Exit 2 if any is invalid.")
     p.add_argument("files", nargs="+", metavar="FILE", help="scenario TOML files")
     p.set_defaults(run=_validate)
+
+    p = sub.add_parser("table1", help="the paper's Table 1 (and Fig. 9, and a mismatched plant): GNN vs baselines",
+                       description="Train the Gaussian networks (FC and NFC) on the training curve for each case of "
+                                   "Table 1, test every controller on the 2 cm circle, print the errors beside the "
+                                   "paper's; also Fig. 9's friction variants and a plant that differs from the "
+                                   "nominal model. Writes JSON, a text report, PNG plots and the trained networks.")
+    p.add_argument("--json", required=True, metavar="PATH", help="JSON file to write (other outputs go beside it)")
+    p.add_argument("--fmu", default=None, help="plant FMU (default: fmus/ServoArm.fmu, built if missing)")
+    p.add_argument("--parts", default="table1,fig9,mismatch",
+                   help="comma-separated parts to run: table1, fig9, mismatch (default: all)")
+    p.add_argument("--rounds", type=int, default=1, help="collect/refit rounds of the training (default: %(default)s)")
+    p.add_argument("--no-variants", action="store_true", help="skip the variants beyond the paper")
+    p.set_defaults(run=_table1)
     return parser
 
 

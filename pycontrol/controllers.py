@@ -47,7 +47,7 @@ from pycontrol.errors import ContourError
 from pycontrol.gnn import FEATURE_UNITS, GaussianNetwork
 
 HOLD_RULES = ("average", "midpoint", "start")
-DEFAULT_HOLD = "average"
+DEFAULT_HOLD = "midpoint"
 DEFAULT_DT = 1e-3
 _GAUSS_NODES = np.array([0.5 - math.sqrt(15) / 10, 0.5, 0.5 + math.sqrt(15) / 10])
 _GAUSS_WEIGHTS = np.array([5.0, 8.0, 5.0]) / 18.0
@@ -218,13 +218,16 @@ class Run:
     ----------
     command : the held commands.
     desired : the trajectory sampled at the hold instants (``t, q, qd, qdd, p``).
-    result : the plant's response (:class:`pycontrol.plant.PlantResult`).
+    result : the plant's response at the hold instants (:class:`pycontrol.plant.PlantResult`).
+    midpoints : the plant's response at the middle of every hold (``t_k + dt/2``, under
+        ``u[k]``), or None; see :func:`drive`.
     params : the FMU parameters used (plant case plus initial state).
     """
 
     command: Command
     desired: object
     result: object
+    midpoints: object
     params: dict
 
 
@@ -235,8 +238,23 @@ def initial_state(trajectory) -> dict[str, float]:
     return {"q1_0": float(q0[0]), "q2_0": float(q0[1]), "qd1_0": float(qd0[0]), "qd2_0": float(qd0[1])}
 
 
+def torque_limits(fmu, params: dict | None = None) -> np.ndarray:
+    """The plant's torque limits (2,) [N.m]: the FMU's defaults unless ``params`` sets them."""
+    params = params or {}
+    return np.array([float(params.get(k, fmu.parameters[k])) for k in ("tau_max1", "tau_max2")])
+
+
+def _select(result, index: np.ndarray):
+    from pycontrol.plant import PlantResult
+
+    return PlantResult(t=result.t[index], u=result.u[index], q=result.q[index], qd=result.qd[index],
+                       qdd=result.qdd[index], tau=result.tau[index], x=result.x[index], y=result.y[index],
+                       source=result.source, params=result.params)
+
+
 def drive(controller: Controller, trajectory, *, params: dict | None = None, dt: float = DEFAULT_DT,
-          hold: str = DEFAULT_HOLD, fmu=None, interface: str = "CoSimulation") -> Run:
+          hold: str = DEFAULT_HOLD, fmu=None, interface: str = "CoSimulation",
+          midpoints: bool = False) -> Run:
     """Command the plant FMU with ``controller`` along ``trajectory``.
 
     Parameters
@@ -248,6 +266,9 @@ def drive(controller: Controller, trajectory, *, params: dict | None = None, dt:
     dt, hold : see :meth:`Controller.command`.
     fmu : an open :class:`pycontrol.plant.Fmu` or a path (default FMU).
     interface : FMU interface, Co-Simulation by default (same accuracy, ~15x faster).
+    midpoints : also sample the plant in the middle of every hold (the plant is simulated
+        on a grid of dt/2 with each command held over two sub-steps, which changes nothing
+        in its motion); the teaching patterns are taken there (see :mod:`pycontrol.training`).
     """
     from pycontrol import plant
 
@@ -257,5 +278,15 @@ def drive(controller: Controller, trajectory, *, params: dict | None = None, dt:
         raise ControllerError(f"params must not set the initial state {given}: drive() starts on the trajectory")
     command = controller.command(trajectory, dt=dt, hold=hold)
     full = {**params, **initial_state(trajectory)}
-    result = plant.simulate(command.u, t=command.t, params=full, interface=interface, fmu=fmu)
-    return Run(command=command, desired=trajectory(command.t, order=2), result=result, params=full)
+    if midpoints:
+        fine_t = np.empty(2 * command.t.size - 1)
+        fine_t[0::2] = command.t
+        fine_t[1::2] = command.t[:-1] + dt / 2
+        fine = plant.simulate(np.repeat(command.u, 2, axis=0)[:-1], t=fine_t, params=full,
+                              interface=interface, fmu=fmu)
+        result, middle = _select(fine, np.arange(0, fine_t.size, 2)), _select(fine, np.arange(1, fine_t.size, 2))
+    else:
+        result = plant.simulate(command.u, t=command.t, params=full, interface=interface, fmu=fmu)
+        middle = None
+    return Run(command=command, desired=trajectory(command.t, order=2), result=result, midpoints=middle,
+               params=full)

@@ -411,7 +411,7 @@ def load_network(path: str | Path) -> GaussianNetwork:
 
 
 def initial_network(nominal: NominalModel, z_max, *, friction: bool = True,
-                    metadata: dict | None = None) -> GaussianNetwork:
+                    coefficients=None, metadata: dict | None = None) -> GaussianNetwork:
     """The appendix's initial network (A.1-A.4) for a nominal model.
 
     Parameters
@@ -420,13 +420,19 @@ def initial_network(nominal: NominalModel, z_max, *, friction: bool = True,
         computes the interference/friction inputs.
     z_max : (2, n) the range of each input element per joint (:func:`choose_z_max`).
     friction : FC (5 inputs, 10 units) or NFC (4 inputs, 8 units).
+    coefficients : (2, n) the ``a`` of A.4 per joint and element; default the eq. 12
+        coefficients of ``nominal`` (zeros give a network whose output is 0, the start of a
+        residual network).
     metadata : stored with the network.
     """
     n = len(FEATURES) if friction else len(FEATURES) - 1
     z_max = np.asarray(z_max, float)
     if z_max.shape != (2, n) or not np.all(np.isfinite(z_max)) or np.any(z_max <= 0):
         raise GnnError(f"z_max must be (2, {n}) finite and > 0, got {z_max!r}")
-    coefficients = nominal.linear_coefficients()[:, :n]
+    coefficients = (nominal.linear_coefficients()[:, :n] if coefficients is None
+                    else np.asarray(coefficients, float))
+    if coefficients.shape != (2, n) or not np.all(np.isfinite(coefficients)):
+        raise GnnError(f"coefficients must be (2, {n}) finite, got {coefficients!r}")
     joints = []
     for j in range(2):
         units = UNITS_PER_FEATURE * n

@@ -35,7 +35,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import lru_cache
 
 import casadi as ca
@@ -45,7 +45,7 @@ from scipy.optimize import least_squares
 from pycontrol.errors import ContourError
 from pycontrol.gnn import GaussianNetwork, GnnError, JointNetwork
 
-PARAMETERIZATIONS = ("cholesky", "diagonal", "paper")
+PARAMETERIZATIONS = ("staged", "additive", "cholesky", "diagonal", "paper")
 METHODS = ("lm", "backprop")
 #: Default ridge weight [rad^2]: a unit change of a scaled parameter costs as much as an
 #: RMS command error of sqrt(ridge) = 1e-7 rad (see :func:`fit`).
@@ -72,6 +72,9 @@ class TeachingPatterns:
     t : (N,) [s] sample times (for reference only).
     q, qd, qdd : (N, 2) actual motion [rad], [rad/s], [rad/s^2].
     u : (N, 2) [rad] the command applied at each sample.
+    valid : (N, 2) bool, True where sample k is an inverse-dynamics sample of joint j;
+        False where that joint's torque was saturated (the command then does not
+        determine the motion). Default: all True.
     source : where they come from (free text).
     """
 
@@ -80,6 +83,7 @@ class TeachingPatterns:
     qd: np.ndarray
     qdd: np.ndarray
     u: np.ndarray
+    valid: np.ndarray | None = None
     source: str = ""
 
     def __post_init__(self):
@@ -91,6 +95,9 @@ class TeachingPatterns:
         for k in ("q", "qd", "qdd", "u"):
             if arrays[k].shape != (n, 2):
                 problems.append(f"{k} must have shape ({n}, 2), got {arrays[k].shape}")
+        valid = np.ones((n, 2), bool) if self.valid is None else np.array(self.valid, bool)
+        if valid.shape != (n, 2):
+            problems.append(f"valid must have shape ({n}, 2), got {valid.shape}")
         if problems:
             raise TrainingError("teaching patterns: " + "; ".join(problems))
         for k, a in arrays.items():
@@ -98,6 +105,7 @@ class TeachingPatterns:
             if bad.size:
                 raise TrainingError(f"teaching patterns ({self.source or 'unnamed'}): {k} has "
                                     f"{len(bad)} non-finite value(s), first at index {bad[0].tolist()}")
+        for k, a in {**arrays, "valid": valid}.items():
             a.setflags(write=False)
             object.__setattr__(self, k, a)
 
@@ -105,15 +113,24 @@ class TeachingPatterns:
         return self.t.shape[0]
 
     @classmethod
-    def from_plant(cls, result, *, source: str = "") -> "TeachingPatterns":
-        """Patterns from a :class:`pycontrol.plant.PlantResult` (actual motion, applied u)."""
-        return cls(t=result.t, q=result.q, qd=result.qd, qdd=result.qdd, u=result.u,
+    def from_plant(cls, result, *, tau_max=None, source: str = "") -> "TeachingPatterns":
+        """Patterns from a :class:`pycontrol.plant.PlantResult` (actual motion, applied u).
+
+        Parameters
+        ----------
+        tau_max : (2,) [N.m] the plant's torque limits; samples where a joint's torque is
+            at its limit are marked invalid for that joint. None: keep every sample.
+        """
+        valid = None
+        if tau_max is not None:
+            valid = np.abs(result.tau) < np.asarray(tau_max, float) * (1 - 1e-9)
+        return cls(t=result.t, q=result.q, qd=result.qd, qdd=result.qdd, u=result.u, valid=valid,
                    source=source or result.source)
 
     def concatenate(self, other: "TeachingPatterns") -> "TeachingPatterns":
         """These patterns followed by ``other``'s."""
         return TeachingPatterns(*(np.concatenate([getattr(self, k), getattr(other, k)])
-                                  for k in ("t", "q", "qd", "qdd", "u")),
+                                  for k in ("t", "q", "qd", "qdd", "u", "valid")),
                                 source=f"{self.source} + {other.source}")
 
 
@@ -162,6 +179,29 @@ class TrainingResult:
 
 
 # --- parameterizations -------------------------------------------------------------
+
+
+def _layout(parameterization: str) -> str:
+    """The parameter layout a parameterization uses ("additive" fits a subset of
+    "cholesky"; "staged" fits "additive", then "cholesky")."""
+    return "cholesky" if parameterization in ("additive", "staged") else parameterization
+
+
+def _free_mask(parameterization: str, net: JointNetwork, scale: np.ndarray) -> np.ndarray:
+    """Which entries of the layout's theta are fitted: all, except for ``"additive"``,
+    where each unit keeps only its active element (the one it is narrowest in, relative to
+    Z_max) free: that element's mean and precision, and the output weight."""
+    n = net.n_inputs
+    per = _per_unit(_layout(parameterization), n)
+    if parameterization in ("cholesky", "staged", "diagonal", "paper"):
+        return np.ones(net.n_units * per, bool)
+    rows, cols = np.tril_indices(n)
+    mask = np.zeros((net.n_units, per), bool)
+    for i, active in enumerate(np.argmin(net.sigma / scale, axis=1)):
+        mask[i, active] = True
+        mask[i, n + np.flatnonzero((rows == active) & (cols == active))[0]] = True
+        mask[i, -1] = True
+    return mask.ravel()
 
 
 def _per_unit(parameterization: str, n: int) -> int:
@@ -290,18 +330,18 @@ class _Residuals:
             buf.set_res(0, memoryview(self._out))
             if with_jacobian:
                 buf.set_res(1, memoryview(self._jac))
-            self._calls[with_jacobian] = (buf, trigger)
+            self._calls[with_jacobian] = (mapped, buf, trigger)  # the buffer needs its function alive
 
     def residual(self, theta) -> np.ndarray:
         """(N,) [rad]."""
         self._theta[:] = theta
-        self._calls[False][1]()
+        self._calls[False][2]()
         return self._out[0] - self.u
 
     def residual_and_jacobian(self, theta) -> tuple[np.ndarray, np.ndarray]:
         """(N,) [rad] and (N, P) (a view, overwritten by the next call)."""
         self._theta[:] = theta
-        self._calls[True][1]()
+        self._calls[True][2]()
         return self._out[0] - self.u, self._jac.T
 
 
@@ -309,13 +349,14 @@ class _Residuals:
 
 
 def _pattern_mask(patterns: TeachingPatterns, j: int, min_speed: float) -> np.ndarray:
-    return np.abs(patterns.qd[:, j]) >= min_speed if min_speed > 0 else np.ones(len(patterns), bool)
+    mask = patterns.valid[:, j]
+    return mask & (np.abs(patterns.qd[:, j]) >= min_speed) if min_speed > 0 else mask
 
 
 def _check_count(count: int, parameters: int, joint: int, min_speed: float) -> None:
     need = MIN_PATTERNS_PER_PARAMETER * parameters
     if count < need:
-        extra = f" with |qd{joint}| >= {min_speed} rad/s" if min_speed > 0 else ""
+        extra = " (unsaturated" + (f", |qd{joint}| >= {min_speed} rad/s)" if min_speed > 0 else ")")
         raise TrainingError(f"joint {joint}: {count} teaching pattern(s){extra} for {parameters} "
                             f"parameters; need at least {need} ({MIN_PATTERNS_PER_PARAMETER} per parameter)")
 
@@ -336,16 +377,21 @@ def fit(network: GaussianNetwork, patterns: TeachingPatterns, *, method: str = "
     network : the starting network (its inputs decide FC or NFC).
     patterns : teaching patterns from the actual plant.
     method : ``"lm"`` (batch Levenberg-Marquardt, default) or ``"backprop"`` (the paper's).
-    parameterization : ``"cholesky"`` (default for LM), ``"diagonal"`` or ``"paper"``
-        (the only one for backprop: the paper updates its own parameters).
+    parameterization : for LM ``"staged"`` (default: ``"additive"``, then ``"cholesky"``
+        from there), ``"additive"``, ``"cholesky"``, ``"diagonal"``; ``"paper"`` (the only
+        one for backprop: the paper updates its own parameters). See the module docstring.
     min_speed : drop a joint's patterns where its |qd| is below this [rad/s].
-    max_iterations : LM Jacobian evaluations (default 200) or backprop epochs (default 50).
+    max_iterations : LM residual evaluations per stage (default 100) or backprop epochs (default 50).
     rate : backprop learning rate (the paper: 0.001).
     order : backprop pattern order per epoch, ``"random"`` (reshuffled, from ``seed``) or ``"time"``.
     seed : random seed of the backprop order.
     rtol : stop when the RMS improves by less than this fraction (LM: ``ftol``; default
         1e-10 for LM, 1e-4 per epoch for backprop).
     target_rms : also stop as soon as the RMS [rad] is at or below this (for benchmarks).
+    ridge : weight [rad^2] of the prior ``ridge * sum(((theta - theta_start) / scale)^2)``
+        added to the mean squared command error (scale: 1 for the scaled means and
+        precision factors, |w| for the weights); 0 switches it off.
+    max_patterns : use at most this many patterns per joint (evenly thinned); None: all.
 
     Raises
     ------
@@ -355,7 +401,7 @@ def fit(network: GaussianNetwork, patterns: TeachingPatterns, *, method: str = "
     if method not in METHODS:
         raise TrainingError(f"method must be one of {METHODS}, not {method!r}")
     if parameterization is None:
-        parameterization = "cholesky" if method == "lm" else "paper"
+        parameterization = "staged" if method == "lm" else "paper"
     if parameterization not in PARAMETERIZATIONS:
         raise TrainingError(f"parameterization must be one of {PARAMETERIZATIONS}, not {parameterization!r}")
     if method == "backprop" and parameterization != "paper":
@@ -372,15 +418,20 @@ def fit(network: GaussianNetwork, patterns: TeachingPatterns, *, method: str = "
     joints, fits = [], []
     for j, net in enumerate(network.joints):
         index = np.flatnonzero(_pattern_mask(patterns, j, min_speed))
-        n_param = net.n_units * _per_unit(parameterization, net.n_inputs)
+        n_param = int(_free_mask(parameterization, net, network.z_max[j]).sum())
         _check_count(index.size, n_param, j + 1, min_speed)
         if max_patterns is not None and index.size > max_patterns:
             index = index[np.round(np.linspace(0, index.size - 1, max_patterns)).astype(int)]
         z, u = z_all[index, j, :], patterns.u[index, j]
         if method == "lm":
-            new, record = _fit_lm(net, z, u, network.z_max[j], parameterization,
-                                  max_iterations or 100, rtol if rtol is not None else 1e-10, target_rms,
-                                  ridge)
+            lm = dict(max_iterations=max_iterations or 100, rtol=rtol if rtol is not None else 1e-10,
+                      target_rms=target_rms, ridge=ridge)
+            if parameterization == "staged":
+                first, record = _fit_lm(net, z, u, network.z_max[j], "additive", **lm)
+                new, second = _fit_lm(first, z, u, network.z_max[j], "cholesky", **lm)
+                record = _chain(record, second)
+            else:
+                new, record = _fit_lm(net, z, u, network.z_max[j], parameterization, **lm)
         else:
             new, record = _fit_backprop(net, z, u, rate=rate, order=order, seed=seed + j,
                                         max_epochs=max_iterations or 50,
@@ -410,50 +461,67 @@ class _Reached(Exception):
     """Raised inside the residual callback to stop a fit at a target RMS."""
 
 
-def _fit_lm(net: JointNetwork, z, u, scale, parameterization, max_iterations, rtol, target_rms, ridge):
-    res = _Residuals(parameterization, net, z, u, scale)
-    theta0 = _to_theta(net, parameterization, scale)
-    prior = _prior_scale(theta0, parameterization, net.n_units)
+def _chain(first: JointFit, second: JointFit) -> JointFit:
+    """One record of two consecutive fits."""
+    offset = first.history[-1][0] if first.history else 0.0
+    return JointFit(rms_initial=first.rms_initial, rms_final=second.rms_final, patterns=second.patterns,
+                    parameters=second.parameters, iterations=first.iterations + second.iterations,
+                    converged=second.converged,
+                    history=first.history + [(t + offset, r) for t, r in second.history],
+                    message=f"additive: {first.message}; all: {second.message}")
+
+
+def _fit_lm(net: JointNetwork, z, u, scale, parameterization, *, max_iterations, rtol, target_rms, ridge):
+    layout = _layout(parameterization)
+    res = _Residuals(layout, net, z, u, scale)
+    theta0 = _to_theta(net, layout, scale)
+    free = _free_mask(parameterization, net, scale)
+    prior = _prior_scale(theta0, layout, net.n_units)[free]
     count = len(u)
     r0 = _rms(res.residual(theta0))
     root_ridge = math.sqrt(ridge)
     history: list[tuple[float, float]] = []
-    best = {"theta": theta0, "cost": math.inf}
+    best = {"x": theta0[free], "cost": math.inf}
     start = time.perf_counter()
 
-    def residual(theta):
-        r = res.residual(theta)
+    def full(x):
+        theta = theta0.copy()
+        theta[free] = x
+        return theta
+
+    def residual(x):
+        r = res.residual(full(x))
         rms = _rms(r)
         if not math.isfinite(rms):
-            return np.full(count + len(theta), 1e30)  # LM rejects the step
-        prior_rows = root_ridge * (theta - theta0) / prior
+            return np.full(count + len(x), 1e30)  # LM rejects the step
+        prior_rows = root_ridge * (x - theta0[free]) / prior
         cost = rms * rms + float(prior_rows @ prior_rows)
         if cost < best["cost"]:
-            best.update(theta=np.array(theta), cost=cost)
+            best.update(x=np.array(x), cost=cost)
             history.append((time.perf_counter() - start, rms))
             if target_rms is not None and rms <= target_rms:
                 raise _Reached
         return np.concatenate([r / math.sqrt(count), prior_rows])
 
-    def jacobian(theta):
-        _, jac = res.residual_and_jacobian(theta)
-        return np.vstack([jac / math.sqrt(count), np.diag(root_ridge / prior)])
+    def jacobian(x):
+        _, jac = res.residual_and_jacobian(full(x))
+        return np.vstack([jac[:, free] / math.sqrt(count), np.diag(root_ridge / prior)])
 
     try:
-        sol = least_squares(residual, theta0, jac=jacobian, method="lm", x_scale="jac", ftol=rtol,
+        sol = least_squares(residual, theta0[free], jac=jacobian, method="lm", x_scale="jac", ftol=rtol,
                             xtol=rtol, gtol=1e-15, max_nfev=max_iterations)
         converged, message, iterations = sol.status > 0, str(sol.message), int(sol.njev or sol.nfev)
     except _Reached:
         converged, message, iterations = True, f"reached target RMS {target_rms:g} rad", len(history)
-    theta = best["theta"]
+    theta = full(best["x"])
     rms = _rms(res.residual(theta))
     if not math.isfinite(rms) or (ridge == 0 and rms > r0 * (1 + 1e-12)):
         raise TrainingError(f"Levenberg-Marquardt fit failed: RMS {rms:g} rad from {r0:g} rad ({message})")
     try:
-        new = _from_theta(theta, parameterization, net, scale)
+        new = _from_theta(theta, layout, net, scale)
     except GnnError as exc:
         raise TrainingError(f"Levenberg-Marquardt ({parameterization}) produced an invalid network: {exc}") from None
-    return new, JointFit(rms_initial=r0, rms_final=rms, patterns=count, parameters=len(theta0),
+    return new, JointFit(rms_initial=r0, rms_final=rms, patterns=count, parameters=int(free.sum()),
                          iterations=iterations, converged=converged, history=history, message=message)
 
 
@@ -505,3 +573,78 @@ def rms_error(network: GaussianNetwork, patterns: TeachingPatterns) -> np.ndarra
     u = network.command(patterns.q, patterns.qd, patterns.qdd)
     return np.sqrt(np.mean((u - patterns.u) ** 2, axis=0))
 
+
+
+@dataclass
+class LearningResult:
+    """A network trained on the plant in collect/refit rounds.
+
+    Attributes
+    ----------
+    network : the final network.
+    rounds : the fit of each round (round 0 from the patterns of the network given).
+    patterns : all teaching patterns collected.
+    """
+
+    network: GaussianNetwork
+    rounds: list[TrainingResult]
+    patterns: TeachingPatterns
+
+    def summary(self) -> list[dict]:
+        return [r.summary() for r in self.rounds]
+
+
+def learn(network: GaussianNetwork, trajectory, *, params: dict | None = None, rounds: int = 2,
+          fmu=None, dt: float | None = None, hold: str | None = None, accumulate: bool = True,
+          residual: bool = False, sample_at: str = "midpoint", **fit_options) -> LearningResult:
+    """Collect teaching patterns on the plant and fit, ``rounds`` times.
+
+    Round r drives the plant along ``trajectory`` with the current network (round 0: the
+    one given, normally the appendix initialization), records the patterns (samples
+    with saturated torque marked invalid) and refits from the current network on all
+    patterns so far (``accumulate``) or on this round's only.
+
+    Parameters
+    ----------
+    network : the starting network.
+    trajectory : the training trajectory (:class:`pycontrol.trajectory.Trajectory`).
+    params : FMU parameters of the actual plant.
+    rounds : collect/refit rounds (>= 1).
+    fmu : an open :class:`pycontrol.plant.Fmu` (or path).
+    dt, hold : hold period and rule (:func:`pycontrol.controllers.drive`).
+    residual : train a residual network (beyond the paper): the patterns' target is the
+        applied command minus the nominal inverse dynamics of the actual motion, and the
+        plant is driven by :class:`pycontrol.controllers.ResidualGnn`.
+    sample_at : where in each hold the patterns are taken: ``"midpoint"`` (default; see
+        the module docstring) or ``"start"`` (the hold instants t_k).
+    fit_options : passed to :func:`fit`.
+    """
+    from pycontrol import controllers, plant
+
+    if not (isinstance(rounds, int) and rounds >= 1):
+        raise TrainingError(f"rounds = {rounds!r}: must be an integer >= 1")
+    if sample_at not in ("midpoint", "start"):
+        raise TrainingError(f"sample_at must be 'midpoint' or 'start', not {sample_at!r}")
+    kind = controllers.ResidualGnn if residual else controllers.GnnController
+    owner = fmu if isinstance(fmu, plant.Fmu) else plant.Fmu(fmu)
+    try:
+        tau_max = controllers.torque_limits(owner, params)
+        collected, results = None, []
+        for r in range(rounds):
+            run = controllers.drive(kind(network=network), trajectory, params=params, fmu=owner,
+                                    dt=dt or controllers.DEFAULT_DT, hold=hold or controllers.DEFAULT_HOLD,
+                                    midpoints=sample_at == "midpoint")
+            new = TeachingPatterns.from_plant(run.midpoints if sample_at == "midpoint" else run.result,
+                                              tau_max=tau_max, source=f"round {r}")
+            if residual:
+                nominal_u = network.nominal.inverse(new.q, new.qd, new.qdd)["u"]
+                new = replace(new, u=new.u - nominal_u, source=f"round {r} (residual)")
+            collected = new if collected is None or not accumulate else collected.concatenate(new)
+            result = fit(network, collected, **fit_options)
+            network = result.network
+            results.append(result)
+    finally:
+        if owner is not fmu:
+            owner.close()
+    return LearningResult(network=network.with_joints(network.joints, rounds=rounds),
+                          rounds=results, patterns=collected)
