@@ -55,6 +55,7 @@ def _table1(args) -> int:
 
     setup = Setup(rounds=args.rounds, variants=not args.no_variants)
     report = run_all(setup, fmu=args.fmu, parts=tuple(args.parts.split(",")),
+                     cases=tuple(args.cases.split(",")) if args.cases else None,
                      log=lambda line: print(line, file=sys.stderr, flush=True))
     written = report.write(args.json)
     print(report.text())
@@ -99,6 +100,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--fmu", default=None, help="plant FMU (default: fmus/ServoArm.fmu, built if missing)")
     p.add_argument("--parts", default="table1,fig9,mismatch",
                    help="comma-separated parts to run: table1, fig9, mismatch (default: all)")
+    p.add_argument("--cases", default=None,
+                   help="comma-separated case keys to run within the parts (case1 case2 case3 fig9_mixed "
+                        "fig9_coulomb fig9_viscous mismatch; default: all)")
     p.add_argument("--rounds", type=int, default=1, help="collect/refit rounds of the training (default: %(default)s)")
     p.add_argument("--no-variants", action="store_true", help="skip the variants beyond the paper")
     p.set_defaults(run=_table1)

@@ -22,15 +22,27 @@ every other element o the unit is neutral: ``mu[o] = 0``, ``sigma[o]`` large
 
 Choice of Z_max (the issue leaves it open; :func:`choose_z_max`): the appendix wants
 ``phi(z) ~ a z`` inside ``|z| < Z_max`` and ``phi -> 0`` outside. The pair's relative
-error is ``0.0396 (z/Z_max)^2 - 0.45 (z/Z_max)^4 + ...`` (0.57 is just below 1/sqrt(3),
-which would cancel the quadratic term), so a Z_max close to the data range makes the
-initial network a poor inverse, while a Z_max far beyond it means the output never
-"falls to zero" where the arm operates. Measured on the Table 1 training curve
-(``docs``/module :mod:`pycontrol.table1`, test ``tests/test_gnn.py``): the untrained
-network's command error falls as ``ratio^-2`` and the trained network's circle error
-improves up to ``ratio ~ 20``; we choose ``Z_max = 20 x max|z|`` over the training
-trajectory (:data:`DEFAULT_Z_MAX_RATIO`) and give up the appendix's output limiting
-inside 20x the operating range; the controller checks the operating range instead.
+error is ``0.0399 (z/Z_max)^2 - 0.498 (z/Z_max)^4 + ...`` (:func:`linearization_error`;
+0.57 is just below 1/sqrt(3), which would cancel the quadratic term), so a Z_max close to
+the data range makes the initial network a poor inverse, while a Z_max far beyond it
+means the output never "falls to zero" where the arm operates (it falls below 1 % of
+``a Z_max`` only beyond ``|z| ~ 3 Z_max``). Measured on Table 1's cases (``bench/zmax.py``
+prints it), ``ratio = Z_max / max|z|`` of the training trajectory:
+
+=====  ================  =====================  ============================
+ratio  untrained [mm]    trained case 1 [mm]    trained case 2 [mm]
+=====  ================  =====================  ============================
+3      0.23              3.3e-2                 3.1e-2
+10     0.098             fits stall (6e-4)      4.3e-5
+20     0.027             5.8e-6                 4.9e-6
+100    0.0011            3.8e-6                 1.3e-6
+=====  ================  =====================  ============================
+
+(Cartesian E_rms on the 2 cm circle; the untrained error falls as ratio^-2). We choose
+``Z_max = 20 x max|z|`` (:data:`DEFAULT_Z_MAX_RATIO`): the smallest ratio on the accuracy
+plateau, so the network still limits its output, though only at ~60x the operating
+range; the appendix's limiting as a safety device is replaced by an explicit check
+(:class:`pycontrol.controllers.GnnController` refuses inputs beyond Z_max).
 
 Files: :meth:`GaussianNetwork.save` writes JSON, not .npz: the network is ~500 numbers,
 JSON keeps the scenario and nominal parameters it was trained for in the same readable
@@ -99,7 +111,7 @@ def linearization_error(x):
 
     Exact expression (independent of a and Z_max): with ``c = 1 / 0.57^2``,
     ``phi(z) / (a z) = exp(-c x^2 / 2) sinh(c x) / (c x)``; for small x it is
-    ``0.0396 x^2 - 0.45 x^4 + ...``.
+    ``(c^2/6 - c/2) x^2 + (c^4/120 - c^3/12 + c^2/8) x^4 + ... = 0.0399 x^2 - 0.498 x^4 + ...``.
     """
     x = np.asarray(x, float)
     c = 1.0 / SIGMA_RATIO ** 2
@@ -392,7 +404,7 @@ class GaussianNetwork:
             return cls(joints=joints, inputs=tuple(data["inputs"]), z_max=np.asarray(data["z_max"], float),
                        nominal_parameters=data["nominal_parameters"],
                        sign_smoothing=float(data["sign_smoothing"]), metadata=data.get("metadata", {}))
-        except GnnError as exc:
+        except ContourError as exc:  # GnnError, or the nominal parameters' ParameterError
             raise GnnError(f"{where}: {exc}") from None
         except (KeyError, TypeError, ValueError) as exc:
             raise GnnError(f"{where}: malformed network: {exc!r}") from None

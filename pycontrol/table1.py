@@ -463,15 +463,16 @@ def plot_case(r: CaseResult, folder: Path) -> list[Path]:
     return paths
 
 
-def run_all(setup: Setup = Setup(), *, fmu=None, parts=("table1", "fig9", "mismatch"),
+def run_all(setup: Setup = Setup(), *, fmu=None, parts=("table1", "fig9", "mismatch"), cases=None,
             log=None) -> Table1Report:
     """Run Table 1's three cases, Fig. 9's friction variants and the mismatch case.
 
     Parameters
     ----------
-    setup : shared options.
+    setup : shared options (Fig. 9 runs without the variants).
     fmu : an open :class:`pycontrol.plant.Fmu` or a path (default FMU, built if missing).
     parts : which of ``"table1"``, ``"fig9"``, ``"mismatch"`` to run.
+    cases : if given, only the cases with these keys (e.g. ``("case3",)``) within ``parts``.
     log : callable taking one progress line (e.g. ``print``), or None.
     """
     from pycontrol import plant
@@ -479,6 +480,14 @@ def run_all(setup: Setup = Setup(), *, fmu=None, parts=("table1", "fig9", "misma
     unknown = sorted(set(parts) - {"table1", "fig9", "mismatch"})
     if unknown:
         raise Table1Error(f"unknown part(s) {unknown}: expected table1, fig9, mismatch")
+    groups = {"table1": list(TABLE1_CASES), "fig9": list(FIG9_CASES), "mismatch": [mismatch_case()]}
+    if cases is not None:
+        known = {c.key for group in groups.values() for c in group}
+        wrong = sorted(set(cases) - known)
+        if wrong:
+            raise Table1Error(f"unknown case(s) {wrong}: expected some of {sorted(known)}")
+        groups = {k: [c for c in group if c.key in cases] for k, group in groups.items()}
+    groups = {k: (group if k in parts else []) for k, group in groups.items()}
     start = time.perf_counter()
     owner = fmu if isinstance(fmu, plant.Fmu) else plant.Fmu(fmu)
     try:
@@ -489,11 +498,11 @@ def run_all(setup: Setup = Setup(), *, fmu=None, parts=("table1", "fig9", "misma
                     f"({result.seconds:.0f} s)")
             return result
 
-        table = [go(c, setup) for c in TABLE1_CASES] if "table1" in parts else []
-        fig9 = [go(c, replace(setup, variants=False)) for c in FIG9_CASES] if "fig9" in parts else []
-        mismatch = go(mismatch_case(), setup) if "mismatch" in parts else None
+        table = [go(c, setup) for c in groups["table1"]]
+        fig9 = [go(c, replace(setup, variants=False)) for c in groups["fig9"]]
+        mismatch = [go(c, setup) for c in groups["mismatch"]]
     finally:
         if owner is not fmu:
             owner.close()
-    return Table1Report(setup=setup, table1=table, fig9=fig9, mismatch=mismatch,
+    return Table1Report(setup=setup, table1=table, fig9=fig9, mismatch=mismatch[0] if mismatch else None,
                         seconds=time.perf_counter() - start)

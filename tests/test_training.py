@@ -1,0 +1,164 @@
+"""Teaching patterns and fits (issue 4): exact Jacobians against finite differences,
+recovery of a known inverse, generalization from the training curve to the circle on the
+plant, and clear errors for bad patterns or a diverging fit."""
+
+import hashlib
+import json
+
+import numpy as np
+import pytest
+
+from pycontrol.dynamics import NominalModel
+from pycontrol.gnn import choose_z_max, features, initial_network
+from pycontrol.paths import Circle, TrainingCurve
+from pycontrol.trajectory import fixed_period
+from pycontrol.training import (TeachingPatterns, TrainingError, _from_theta, _Residuals, _to_theta, fit,
+                                learn)
+
+CENTRE = (0.28, 0.12)
+NOMINAL = NominalModel(sign_smoothing=1e-3)
+
+
+@pytest.fixture(scope="module")
+def curves():
+    train = fixed_period(TrainingCurve(CENTRE, 0.02, harmonic=2), period=10.0)
+    test = fixed_period(Circle(CENTRE, 0.02), period=10.0)
+    return train, test
+
+
+@pytest.fixture(scope="module")
+def exact_patterns(curves):
+    """Patterns of an ideal plant that is exactly the nominal model (eq. 12 as oracle)."""
+    s = curves[0].sample(2e-3)
+    return TeachingPatterns(t=s.t, q=s.q, qd=s.qd, qdd=s.qdd, u=NOMINAL.inverse(s.q, s.qd, s.qdd)["u"])
+
+
+def _network(curves, ratio=20.0, friction=True):
+    s = curves[0].sample(1e-3)
+    return initial_network(NOMINAL, choose_z_max(features(NOMINAL, s.q, s.qd, s.qdd, friction=friction),
+                                                 ratio=ratio), friction=friction)
+
+
+@pytest.mark.parametrize("layout", ["cholesky", "diagonal", "paper"])
+def test_jacobian_matches_finite_differences(curves, layout):
+    """CasADi's exact Jacobian in each fitting parameterization against central differences
+    of the network evaluated the other way: mapped back to (mu, sigma, h, w) and run
+    through eq. 16."""
+    net = _network(curves)
+    joint = 1
+    s = curves[1].sample(0.5)
+    z = features(NOMINAL, s.q, s.qd, s.qdd)[:, joint, :]
+    scale = net.z_max[joint]
+    rng = np.random.default_rng(5)
+    theta = _to_theta(net.joints[joint], layout, scale)
+    theta = theta * (1 + 0.01 * rng.standard_normal(theta.size))  # off the symmetric start
+    res = _Residuals(layout, net.joints[joint], z, np.zeros(len(z)), scale)
+    _, jac = res.residual_and_jacobian(theta)
+    jac = jac.copy()
+
+    def output(th):
+        joints = list(net.joints)
+        joints[joint] = _from_theta(th, layout, net.joints[joint], scale)
+        full = net.with_joints(joints)
+        return full.evaluate(features(NOMINAL, s.q, s.qd, s.qdd))[:, joint]
+
+    columns = rng.choice(theta.size, 25, replace=False)
+    for c in columns:
+        h = 1e-6 * max(abs(theta[c]), 1e-2)  # zero entries (off-diagonal h) need a real step
+        up, down = theta.copy(), theta.copy()
+        up[c] += h
+        down[c] -= h
+        fd = (output(up) - output(down)) / (2 * h)
+        np.testing.assert_allclose(jac[:, c], fd, rtol=1e-5, atol=1e-7 * np.abs(jac).max(), err_msg=f"column {c}")
+
+
+def test_lm_recovers_a_known_inverse_and_generalizes(curves, exact_patterns):
+    """From the appendix start (error ~1e-4 rad), the batch fit finds eq. 12 on the training
+    curve and holds it on the circle it never saw."""
+    net = _network(curves)
+    result = fit(net, exact_patterns)
+    assert all(j.rms_initial > 1e-5 for j in result.joints)
+    assert all(j.rms_final < 1e-8 for j in result.joints)
+    c = curves[1].sample(1e-3)
+    error = result.network.command(c.q, c.qd, c.qdd) - NOMINAL.inverse(c.q, c.qd, c.qdd)["u"]
+    # 5e-7 rad of command is ~1e-4 mm at the tool: a twentieth of the Table 1 goal
+    assert np.sqrt(np.mean(error ** 2, axis=0)).max() < 5e-7
+    for joint in result.network.joints:  # the correlation matrices stay positive semi-definite
+        assert np.linalg.eigvalsh(joint.h).min() > -1e-12
+
+
+def test_fit_is_deterministic(curves, exact_patterns):
+    net = _network(curves)
+    digests = {hashlib.sha1(json.dumps(fit(net, exact_patterns, max_iterations=20).network.to_dict(),
+                                       sort_keys=True).encode()).hexdigest() for _ in range(2)}
+    assert len(digests) == 1
+
+
+def test_backprop_follows_the_paper_and_is_seeded(curves, exact_patterns):
+    """Per-pattern descent at the paper's rate lowers the error, reproducibly for a seed."""
+    net = _network(curves)
+    runs = [fit(net, exact_patterns, method="backprop", max_iterations=3, seed=4) for _ in range(2)]
+    for j in runs[0].joints:
+        assert j.rms_final < j.rms_initial and j.iterations == 3
+    np.testing.assert_array_equal(runs[0].network.joints[0].theta(), runs[1].network.joints[0].theta())
+    other = fit(net, exact_patterns, method="backprop", max_iterations=3, seed=5)
+    assert not np.array_equal(other.network.joints[0].theta(), runs[0].network.joints[0].theta())
+
+
+def test_diverging_backprop_is_an_error(curves, exact_patterns):
+    with pytest.raises(TrainingError, match="backpropagation diverged at epoch 1"):
+        fit(_network(curves), exact_patterns, method="backprop", rate=1e4, max_iterations=5)
+
+
+def test_nan_in_patterns_is_an_error(exact_patterns):
+    qdd = np.array(exact_patterns.qdd)
+    qdd[17, 1] = np.nan
+    with pytest.raises(TrainingError, match=r"qdd has 1 non-finite value\(s\), first at index \[17, 1\]"):
+        TeachingPatterns(t=exact_patterns.t, q=exact_patterns.q, qd=exact_patterns.qd, qdd=qdd,
+                         u=exact_patterns.u, source="test")
+
+
+def test_too_few_patterns_is_an_error(curves, exact_patterns):
+    few = TeachingPatterns(*(getattr(exact_patterns, k)[:100] for k in ("t", "q", "qd", "qdd", "u")))
+    with pytest.raises(TrainingError, match=r"joint 1: 100 teaching pattern\(s\) \(unsaturated\) for 210 "
+                                            r"parameters; need at least 420"):
+        fit(_network(curves), few)
+
+
+def test_saturated_samples_are_not_patterns():
+    class Result:
+        t = np.arange(3.0)
+        q = qd = qdd = u = np.zeros((3, 2))
+        tau = np.array([[0.1, 1.0], [2.0, 0.5], [0.0, -1.0]])
+        source = "fake"
+
+    p = TeachingPatterns.from_plant(Result(), tau_max=(2.0, 1.0))
+    np.testing.assert_array_equal(p.valid, [[True, False], [False, True], [True, False]])
+
+
+def test_bad_options_are_named(curves, exact_patterns):
+    net = _network(curves)
+    with pytest.raises(TrainingError, match="parameterization must be one of"):
+        fit(net, exact_patterns, parameterization="full")
+    with pytest.raises(TrainingError, match="backpropagation updates the paper's own parameters"):
+        fit(net, exact_patterns, method="backprop", parameterization="cholesky")
+    with pytest.raises(TrainingError, match="rounds = 0"):
+        learn(net, curves[0], rounds=0)
+
+
+def test_trained_network_generalizes_on_the_plant(curves, fmu):
+    """Issue 4: trained on the plant along the training curve, the GNN-FC tracks the circle
+    (which it never saw) far better than the untrained one and within a tenth of the
+    paper's E_fc (case 1 friction)."""
+    from pycontrol import controllers as ctl
+    from pycontrol.metrics import run_metrics
+
+    friction = {"D1": 0.008, "D2": 0.008, "mu1": 0.0008, "mu2": 0.0008}
+    net = _network(curves)
+    learned = learn(net, curves[0], params=friction, fmu=fmu)
+    scores = {}
+    for name, n in (("untrained", net), ("trained", learned.network)):
+        run = ctl.drive(ctl.GnnController(n), curves[1], params=friction, fmu=fmu)
+        scores[name] = run_metrics(run, tau_max=(2.0, 1.0), path=curves[1].path).e_rms_cart_mm
+    assert scores["trained"] < 0.1 * 0.0211
+    assert scores["trained"] < 1e-3 * scores["untrained"]
