@@ -50,6 +50,49 @@ def _validate(args) -> int:
     return 0
 
 
+def _progress(total: int, desc: str):
+    """A tqdm bar on a terminal, nothing otherwise."""
+    from tqdm import tqdm
+
+    return tqdm(total=total, desc=desc, disable=not sys.stderr.isatty(), leave=False, unit="step")
+
+
+def _run(args) -> int:
+    from pycontrol.plant import Fmu
+    from pycontrol.runner import run_scenario
+    from pycontrol.scenario import ScenarioError, load
+
+    scenarios, problems = [], []
+    for path in args.files:  # validate them all before running any
+        try:
+            scenarios.append((Path(path), load(path)))
+        except ScenarioError as exc:
+            problems += exc.problems
+    if problems:
+        print("\n".join(problems), file=sys.stderr)
+        return 2
+    out = Path(args.out)
+    with Fmu(args.fmu) as fmu:
+        steps = sum(len(sc.controllers.compare) for _, sc in scenarios)
+        with _progress(steps, "scenarios") as bar:
+            def log(message: str) -> None:
+                bar.set_postfix_str(message[:40])
+                if message.startswith("running"):
+                    bar.update(1)
+
+            for path, scenario in scenarios:
+                result = run_scenario(scenario, base_dir=path.parent, fmu=fmu, log=log)
+                result.write(out / scenario.name)
+                print(_run_line(result, out / scenario.name))
+    return 0
+
+
+def _run_line(result, folder: Path) -> str:
+    parts = [f"{name} {r.metrics.e_rms_cart_mm:.3g} mm" + (" SATURATED" if r.saturated else "")
+             for name, r in result.controllers.items()]
+    return f"{result.scenario.name}: E_rms (x, y): " + ", ".join(parts) + f"  -> {folder}"
+
+
 def _table1(args) -> int:
     from pycontrol.table1 import Setup, run_all
 
@@ -90,6 +133,14 @@ def _parser() -> argparse.ArgumentParser:
                        description="Load and validate scenario files without running them. Exit 2 if any is invalid.")
     p.add_argument("files", nargs="+", metavar="FILE", help="scenario TOML files")
     p.set_defaults(run=_validate)
+
+    p = sub.add_parser("run", help="run scenario files: metrics, CSV and plots per scenario",
+                       description="Run each scenario (all files are validated first) and write "
+                                   "DIR/<scenario>/summary.json, one CSV per controller and PNG plots.")
+    p.add_argument("files", nargs="+", metavar="FILE", help="scenario TOML files")
+    p.add_argument("--out", default="results", metavar="DIR", help="output folder (default: %(default)s)")
+    p.add_argument("--fmu", default=None, help="plant FMU (default: fmus/ServoArm.fmu, built if missing)")
+    p.set_defaults(run=_run)
 
     p = sub.add_parser("table1", help="the paper's Table 1 (and Fig. 9, and a mismatched plant): GNN vs baselines",
                        description="Train the Gaussian networks (FC and NFC) on the training curve for each case of "

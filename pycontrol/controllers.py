@@ -6,16 +6,18 @@ the samples ``u[k]`` the plant holds over ``[t_k, t_k + dt)`` (the semantics of
 :mod:`pycontrol.plant`). The hold rule is applied there, for every controller alike:
 
 * ``"average"`` (default): ``u[k]`` is the mean of ``u_c`` over the hold interval
-  (3-point Gauss-Legendre on ``[t_k, t_k + dt]``, exact for quintics). The hold then
-  delivers the same impulse as the continuous command, which cancels the first-order
-  effect of the hold on the motion;
+  (:func:`pycontrol.trajectory.hold_average`: Gauss-Legendre split at the time law's
+  switch times, refined where the smoothed Coulomb sign switches). The hold then delivers
+  the same impulse as the continuous command, which cancels the first-order effect of the
+  hold on the motion;
 * ``"midpoint"``: ``u[k] = u_c(t_k + dt/2)``, the same to O(dt^2);
 * ``"start"``: ``u[k] = u_c(t_k)``, the naive rule: the command acts on average half a
   period late (an error floor of ~0.004 mm on the Table 1 circle whatever the controller).
 
 The trajectory is evaluated analytically (``traj(t, order=2)``) at the quadrature nodes,
-not by the paper's backward differences of sampled q_d (which add a one-sample delay).
-Nodes past the trajectory's end are clamped to it.
+not by the paper's backward differences of sampled q_d (which add a one-sample delay),
+on the hold grid :meth:`pycontrol.trajectory.Trajectory.grid` (whose last instant is at
+or just past the motion's end; time laws are defined beyond it).
 
 Controllers (the paper's baselines and the network):
 
@@ -49,8 +51,6 @@ from pycontrol.gnn import FEATURE_UNITS, GaussianNetwork
 HOLD_RULES = ("average", "midpoint", "start")
 DEFAULT_HOLD = "midpoint"
 DEFAULT_DT = 1e-3
-_GAUSS_NODES = np.array([0.5 - math.sqrt(15) / 10, 0.5, 0.5 + math.sqrt(15) / 10])
-_GAUSS_WEIGHTS = np.array([5.0, 8.0, 5.0]) / 18.0
 
 
 class ControllerError(ContourError):
@@ -75,15 +75,6 @@ class Command:
     hold: str
 
 
-def time_grid(duration: float, dt: float) -> np.ndarray:
-    """Hold instants ``0, dt, ..., K dt`` with ``K dt <= duration`` (N,) [s]."""
-    if not (math.isfinite(duration) and duration > 0):
-        raise ControllerError(f"trajectory duration = {duration!r}: must be a finite number > 0")
-    if not (math.isfinite(dt) and 0 < dt <= duration):
-        raise ControllerError(f"dt = {dt!r}: must be > 0 and at most the duration {duration}")
-    return np.arange(int(math.floor(duration / dt + 1e-9)) + 1) * dt
-
-
 class Controller(ABC):
     """A feedforward controller: desired motion in, command out."""
 
@@ -106,18 +97,17 @@ class Controller(ABC):
         """
         if hold not in HOLD_RULES:
             raise ControllerError(f"hold must be one of {HOLD_RULES}, not {hold!r}")
-        duration = float(trajectory.duration)
-        t = time_grid(duration, dt)
-        if hold == "start":
-            offsets, weights = np.array([0.0]), np.array([1.0])
-        elif hold == "midpoint":
-            offsets, weights = np.array([0.5]), np.array([1.0])
+        from pycontrol.trajectory import hold_average
+
+        if not (math.isfinite(dt) and 0 < dt <= trajectory.duration):
+            raise ControllerError(f"dt = {dt!r}: must be > 0 and at most the duration {trajectory.duration}")
+        if hold == "average":
+            held = hold_average(trajectory, lambda s: self.continuous(s.q, s.qd, s.qdd), dt=dt)
+            t, u = held.t, held.u
         else:
-            offsets, weights = _GAUSS_NODES, _GAUSS_WEIGHTS
-        nodes = np.minimum((t[:, None] + offsets[None, :] * dt).ravel(), duration)
-        s = trajectory(nodes, order=2)
-        u_nodes = np.asarray(self.continuous(s.q, s.qd, s.qdd), float).reshape(t.size, offsets.size, 2)
-        u = np.einsum("kmj,m->kj", u_nodes, weights)
+            t = trajectory.grid(dt)
+            s = trajectory(t + (0.5 * dt if hold == "midpoint" else 0.0), order=2)
+            u = np.asarray(self.continuous(s.q, s.qd, s.qdd), float)
         if not np.all(np.isfinite(u)):
             raise ControllerError(f"{self.label}: non-finite command")
         return Command(t=t, u=u, controller=self.label, hold=hold)

@@ -105,38 +105,53 @@ class Timing(_Table):
 
 
 class Limits(_Table):
-    """Limits the realizable trajectory honours (paper eqs. 1, 2, 9)."""
+    """Limits of the arm: the realizable trajectory honours them (paper eqs. 1, 2, 9), and
+    ``tau_max`` is also the actual plant's torque saturation unless ``[plant]`` sets
+    ``tau_max1``/``tau_max2``."""
 
     tau_max: Pair = Field([2.0, 1.0], description="motor torque limits [N.m]")
     v_s: Positive = Field(0.2, description="assigned Cartesian speed of the end effector [m/s]")
-    a_c_max: Positive | None = Field(None, description="maximum Cartesian acceleration on corner arcs [m/s2]")
+    a_c_max: Positive | None = Field(None, description="maximum Cartesian acceleration on corner arcs, "
+                                                       "paper law and corner rule 1 [m/s2]")
+    acceleration: Positive | None = Field(None, description="bound on the tool's Cartesian acceleration, "
+                                                            "optimal law [m/s2]")
+    torque_rate: Positive | None = Field(None, description="bound on the rate of torque change, optimal law [N.m/s]")
+    hold_aware: bool = Field(True, description="plan for the command hold (simulation.hold): the torque "
+                                               "ripple within each hold stays inside tau_max")
 
 
 class Simulation(_Table):
     """How the plant FMU is run."""
 
     hold: Positive = Field(1e-3, description="command period: each command is held this long [s]")
+    hold_rule: Literal["average", "midpoint", "start"] = Field(
+        "average", description="how a controller's continuous command becomes the held one: its mean "
+                               "over the hold, its value at mid-hold, or at the hold's start (naive)")
     interface: Literal["CoSimulation", "ModelExchange"] = Field("CoSimulation", description="FMU interface")
 
 
-CONTROLLERS = ("taught", "mtd", "nominal", "gnn_untrained", "gnn_nfc", "gnn_fc")
+#: The paper's controllers, then variants beyond the paper (each reported beside it).
+PAPER_CONTROLLERS = ("taught", "mtd", "nominal", "gnn_untrained", "gnn_nfc", "gnn_fc")
+CONTROLLERS = PAPER_CONTROLLERS + ("gnn_residual", "gnn_fc_exact_sgn", "gnn_fc_cholesky")
 
 
 class Controllers(_Table):
     """Which feedforward controllers to compare."""
 
     compare: Annotated[list[Literal[CONTROLLERS]], Field(min_length=1)] = Field(
-        list(CONTROLLERS), description="any of " + ", ".join(CONTROLLERS))
+        list(PAPER_CONTROLLERS), description="any of " + ", ".join(CONTROLLERS))
 
 
 class Training(_Table):
     """How the Gaussian networks are trained (used when a gnn_* controller is compared)."""
 
-    path: PathSpec = Field(description="training path (a path table as [path])")
-    period: Positive = Field(10.0, description="lap time of the training path [s]")
+    path: PathSpec = Field(description="training path (a path table as [path]; the paper: the training curve)")
+    period: Positive = Field(10.0, description="lap time of the training path [s] (fixed-period law)")
     method: Literal["lm", "backprop"] = Field("lm", description="batch Levenberg-Marquardt or the paper's backprop")
-    rounds: Annotated[int, Field(ge=1, le=10)] = Field(2, description="collect/refit rounds")
-    seed: Annotated[int, Field(ge=0)] = Field(0, description="random seed")
+    rounds: Annotated[int, Field(ge=1, le=10)] = Field(1, description="collect/refit rounds")
+    z_max_ratio: Positive = Field(20.0, description="Z_max of the appendix initialization / the training "
+                                                    "range of each network input")
+    seed: Annotated[int, Field(ge=0)] = Field(0, description="random seed (pattern order of backprop)")
 
 
 class Nominal(_Table):
@@ -145,6 +160,9 @@ class Nominal(_Table):
 
     base: Literal["plant", "paper"] = Field("plant", description="start from the actual plant's values or the paper's")
     parameters: dict[str, float] = Field(default_factory=dict, description="overrides, SI units")
+    sign_smoothing: Literal["plant"] | Annotated[float, Field(ge=0, allow_inf_nan=False)] = Field(
+        "plant", description="Coulomb sgn of the model: 'plant' (tanh with the plant's v_fric), "
+                             "0 (the paper's exact sgn) or a velocity [rad/s]")
 
 
 class Scenario(_Table):

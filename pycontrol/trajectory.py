@@ -576,30 +576,27 @@ class HeldCommand:
     u: np.ndarray
 
 
-def nominal_command(traj: Trajectory, *, dt: float, model: NominalModel | None = None,
-                    nodes: int = 4, tolerance: float = 1e-13, depth: int = 12) -> HeldCommand:
-    """The nominal inverse-dynamics feedforward (eq. 12) for a command held over ``dt``.
+def hold_average(traj: Trajectory, command, *, dt: float, nodes: int = 4, tolerance: float = 1e-13,
+                 depth: int = 12) -> HeldCommand:
+    """A continuous command averaged over each hold: ``u[k]`` = mean of ``command`` over
+    ``[t_k, t_k + dt]``, on the grid :meth:`Trajectory.grid`.
 
-    ``u[k]`` is the *average* of ``u(t) = q + (Kv Kt qd + tau) / (Kp Kv Kt)`` over its hold
-    ``[t_k, t_k + dt]``: Gauss-Legendre with ``nodes`` and ``2 nodes`` points on each smooth
-    piece (split at the time law's switch times), bisected up to ``depth`` times where the
-    two differ by more than ``tolerance`` [rad] per unit of the hold (the smoothed Coulomb
-    sign switches within a fraction of a millisecond where a joint starts or reverses).
+    Gauss-Legendre with ``nodes`` and ``2 nodes`` points on each smooth piece (split at the
+    time law's switch times, where qdd jumps), bisected up to ``depth`` times where the two
+    differ by more than ``tolerance`` [rad] per unit of the hold (the smoothed Coulomb sign
+    switches within a fraction of a millisecond where a joint starts or reverses).
 
     The servo is linear in ``u``, so the held value delivers the continuous command's
     impulse over every hold: no half-period lag, and a torque jump inside a hold is shared
     in proportion instead of being advanced or delayed. (Evaluating at ``t_k`` leaves an
     error floor near 0.004 mm on the paper's circle; at ``t_k + dt/2`` it is removed where
-    ``u`` is smooth but not across a jump.) Within each hold the servo torque still drifts
-    by ``Kt Kv (Kp qd + qdd) dt`` around its mean: plan with
-    ``Limits(command_period=dt)`` for the plant's torque to stay within its limits.
+    ``u`` is smooth but not across a jump.)
 
     Parameters
     ----------
+    command : callable ``(TrajectorySample) -> (M, 2)`` [rad], the continuous command.
     dt : command (hold) period [s], e.g. 1e-3.
-    model : nominal model; use ``sign_smoothing`` equal to the plant's ``v_fric`` to match it.
     """
-    model = model or NominalModel()
     dt = _positive(dt, "dt")
     t = traj.grid(dt)
     x_nodes, w_nodes = np.polynomial.legendre.leggauss(nodes)
@@ -611,28 +608,43 @@ def nominal_command(traj: Trajectory, *, dt: float, model: NominalModel | None =
     lo, hi = cut[:-1], cut[1:]
     keep = hi > lo
     lo, hi, hold = lo[keep], hi[keep], hold[keep]
-    command = np.zeros((len(t), 2))
+    total = np.zeros((len(t), 2))
 
     def integrate(lo, hi, rule):
         x_rule, w_rule = rule
         mid, half = (lo + hi) / 2, (hi - lo) / 2
         x = traj((mid[:, None] + half[:, None] * x_rule[None]).ravel())
-        u = model.inverse(x.q, x.qd, x.qdd)["u"].reshape(len(lo), len(x_rule), 2)
+        u = np.asarray(command(x), float).reshape(len(lo), len(x_rule), 2)
         return np.einsum("n,pnj->pj", w_rule, u) * half[:, None]
 
     fine = np.polynomial.legendre.leggauss(2 * nodes)
     for _ in range(depth):  # bisect the pieces where the rule and one twice as fine disagree
         coarse, accurate = integrate(lo, hi, (x_nodes, w_nodes)), integrate(lo, hi, fine)
         done = np.all(np.abs(accurate - coarse) <= tolerance * (hi - lo)[:, None], axis=1)
-        np.add.at(command, hold[done], accurate[done])
+        np.add.at(total, hold[done], accurate[done])
         lo, hi, hold = lo[~done], hi[~done], hold[~done]
         if lo.size == 0:
             break
         mid = (lo + hi) / 2
         lo, hi, hold = np.concatenate([lo, mid]), np.concatenate([mid, hi]), np.concatenate([hold, hold])
     else:
-        np.add.at(command, hold, integrate(lo, hi, fine))
-    return HeldCommand(t=t, u=command / dt)
+        np.add.at(total, hold, integrate(lo, hi, fine))
+    return HeldCommand(t=t, u=total / dt)
+
+
+def nominal_command(traj: Trajectory, *, dt: float, model: NominalModel | None = None) -> HeldCommand:
+    """The nominal inverse-dynamics feedforward (eq. 12) averaged over each hold
+    (:func:`hold_average`). Within each hold the servo torque still drifts by
+    ``Kt Kv (Kp qd + qdd) dt`` around its mean: plan with ``Limits(command_period=dt)`` for
+    the plant's torque to stay within its limits.
+
+    Parameters
+    ----------
+    dt : command (hold) period [s].
+    model : nominal model; use ``sign_smoothing`` equal to the plant's ``v_fric`` to match it.
+    """
+    model = model or NominalModel()
+    return hold_average(traj, lambda x: model.inverse(x.q, x.qd, x.qdd)["u"], dt=dt)
 
 
 @dataclass(frozen=True)
