@@ -17,11 +17,12 @@ from pycontrol.errors import ContourError
 
 
 def read_points_csv(file: FilePath) -> np.ndarray:
-    """Points (N, 2) [m] from a CSV of two columns x, y, with or without a header line.
+    """Points (N, 2) [m] from a CSV of two columns x, y, with or without a header line;
+    ``#`` starts a comment.
 
     Raises ValueError with the line that is wrong.
     """
-    rows = []
+    rows, seen_text = [], False
     with open(file, encoding="utf-8") as handle:
         for number, line in enumerate(handle, start=1):
             text = line.split("#", 1)[0].strip()
@@ -31,9 +32,11 @@ def read_points_csv(file: FilePath) -> np.ndarray:
             try:
                 values = [float(c) for c in cells]
             except ValueError:
-                if not rows and number == 1:
-                    continue  # header
+                if not seen_text:
+                    seen_text = True
+                    continue  # the header: the first line that is not a comment
                 raise ValueError(f"{file}, line {number}: {text!r} is not two numbers x, y [m]") from None
+            seen_text = True
             if len(values) != 2 or not np.all(np.isfinite(values)):
                 raise ValueError(f"{file}, line {number}: {text!r} is not two finite numbers x, y [m]")
             rows.append(values)

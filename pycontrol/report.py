@@ -37,27 +37,39 @@ def auto_magnification(objective: np.ndarray, runs: dict[str, np.ndarray], *, ta
 
 
 def contour_figure(objective: np.ndarray, runs: dict[str, np.ndarray], *, title: str = "",
-                   factor: float | None = None):
-    """Objective contour and each run's actual contour, deviations magnified.
+                   factor: float | None = None, cols: int = 3):
+    """Objective contour and each run's actual contour, one panel per run, each with its
+    deviation magnified (the factor in the panel's title) as in the paper's figures.
 
     Parameters
     ----------
     objective : (N, 2) objective tool points [m] at the sample times.
     runs : controller name -> (N, 2) actual tool points [m] at the same times.
-    factor : magnification; default :func:`auto_magnification`.
+    factor : one magnification for all panels; default per panel :func:`auto_magnification`.
     """
-    factor = auto_magnification(objective, runs) if factor is None else factor
-    fig, ax = plt.subplots(figsize=(6.4, 6.0))
-    ax.plot(objective[:, 0] * 1e3, objective[:, 1] * 1e3, "k-", lw=2.5, alpha=0.35, label="objective")
-    for name, actual in runs.items():
-        m = magnified(objective, actual, factor)
-        ax.plot(m[:, 0] * 1e3, m[:, 1] * 1e3, lw=1.2, label=name)
-    ax.set_aspect("equal", adjustable="datalim")
-    ax.set_xlabel("x [mm]")
-    ax.set_ylabel("y [mm]")
-    ax.set_title(f"{title}  (error magnified x{factor:g})".strip())
-    ax.legend(fontsize=8)
-    ax.grid(alpha=0.3)
+    import math
+
+    names = list(runs)
+    cols = min(cols, max(len(names), 1))
+    rows = math.ceil(len(names) / cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(4.2 * cols, 4.0 * rows), squeeze=False)
+    for ax, name in zip(axes.ravel(), names):
+        actual = np.asarray(runs[name], float)
+        k = auto_magnification(objective, {name: actual}) if factor is None else factor
+        worst = float(np.linalg.norm(actual - objective, axis=1).max()) * 1e3
+        shown = magnified(objective, actual, k)
+        ax.plot(objective[:, 0] * 1e3, objective[:, 1] * 1e3, "k-", lw=2.5, alpha=0.3, label="objective")
+        ax.plot(shown[:, 0] * 1e3, shown[:, 1] * 1e3, lw=1.0, label="actual")
+        ax.set_aspect("equal", adjustable="datalim")
+        ax.set_title(f"{name}\nmax deviation {worst:.2e} mm, shown x{k:g}", fontsize=8)
+        ax.tick_params(labelsize=7)
+        ax.set_xlabel("x [mm]", fontsize=7)
+        ax.set_ylabel("y [mm]", fontsize=7)
+        ax.grid(alpha=0.3)
+    for ax in axes.ravel()[len(names):]:
+        ax.set_visible(False)
+    axes[0, 0].legend(fontsize=7)
+    fig.suptitle(f"{title}: objective vs actual contour".strip(": "), fontsize=10)
     fig.tight_layout()
     return fig
 

@@ -80,7 +80,8 @@ class ScenarioResult:
             "path": sc.path.kind, "law": sc.timing.law, "duration_s": traj.duration,
             "hold_s": sc.simulation.hold, "tau_max": list(self.tau_max),
             "controllers": {name: r.summary() for name, r in self.controllers.items()},
-            "training": self.training,
+            "training": {name: [{k: v for k, v in fit.items() if k != "seconds"} for fit in rounds]
+                         for name, rounds in self.training.items()},
         }
 
     def write(self, out_dir: str | Path) -> list[Path]:
@@ -92,7 +93,9 @@ class ScenarioResult:
         folder.mkdir(parents=True, exist_ok=True)
         written = [folder / "summary.json", folder / "timings.json"]
         written[0].write_text(json.dumps(self.summary(), indent=1, sort_keys=True) + "\n")
-        written[1].write_text(json.dumps(self.seconds, indent=1, sort_keys=True) + "\n")
+        fits = {f"fit {name} round {i}": fit.get("seconds") for name, rounds in self.training.items()
+                for i, fit in enumerate(rounds)}
+        written[1].write_text(json.dumps({**self.seconds, **fits}, indent=1, sort_keys=True) + "\n")
         for name, r in self.controllers.items():
             written.append(_write_csv(r.run, folder / f"{name}.csv"))
         for name, net in self.networks.items():
