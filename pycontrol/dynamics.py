@@ -177,9 +177,9 @@ class NominalModel:
         ``interference`` and ``friction`` [N.m] (the features i_d, f_d); each (N, 2).
         """
         q, qd, qdd = (np.atleast_2d(np.asarray(a, dtype=float)) for a in (q, qd, qdd))
-        n = q.shape[0]
-        f = self.symbolic.map(n)
-        out = f(q.T, qd.T, qdd.T, np.repeat(self.p[:, None], n, axis=1))
+        # CasADi evaluates column by column when given (2, N) inputs; building a map(N)
+        # function instead costs more than the evaluation itself
+        out = self.symbolic(q.T, qd.T, qdd.T, self.p)
         return {k: np.asarray(v).T for k, v in zip(("u", "torque", "interference", "friction"), out)}
 
     def mass_matrix(self, q) -> np.ndarray:
@@ -245,7 +245,7 @@ def path_torque_coefficients(model: NominalModel, q, dq, ddq) -> dict[str, np.nd
     """
     q, dq, ddq = (np.atleast_2d(np.asarray(x, dtype=float)) for x in (q, dq, ddq))
     n = q.shape[0]
-    out = _path_coefficient_function(tuple(model.p)).map(n)(q.T, dq.T, ddq.T)
+    out = _path_coefficient_function(tuple(model.p))(q.T, dq.T, ddq.T)  # column by column
     coefficients = {k: np.asarray(v).T for k, v in zip("ABVC", out[:4])}
     coefficients["M"] = np.asarray(out[4]).T.reshape(n, 2, 2).transpose(0, 2, 1)  # vec is column-major
     return coefficients

@@ -359,7 +359,8 @@ class GaussianNetwork:
             raise GnnError(f"z must be (N, 2, {len(self.inputs)}), got shape {z.shape}")
         out = np.empty(z.shape[:2])
         for j, net in enumerate(self.joints):
-            f = joint_function(net.n_units, net.n_inputs).map(z.shape[0])
+            # (n, N) input: CasADi evaluates column by column (a map(N) costs more to build)
+            f = joint_function(net.n_units, net.n_inputs)
             out[:, j] = np.asarray(f(z[:, j, :].T, net.theta())).ravel()
         return out
 

@@ -492,6 +492,6 @@ def reference_simulate(u, *, t, params: dict[str, float] | None = None,
         raise PlantError(f"reference integrator (CasADi IDAS, rtol {rtol:g}) failed: {detail}; "
                          "very small v_fric makes the problem stiff, simulate() copes") from None
     xs = np.column_stack([x0, np.asarray(sol["xf"])])  # (nx, N)
-    rows = np.asarray(model.out.map(t.size)(xs, u.T, np.repeat(p[:, None], t.size, axis=1))).T
+    rows = np.asarray(model.out(xs, u.T, p)).T  # CasADi evaluates column by column
     return _result(t, u, rows, "casadi:idas", params)
 

@@ -331,3 +331,41 @@ def load(path: str | Path) -> Scenario:
     if scenario.name is None:
         scenario = scenario.model_copy(update={"name": path.stem})
     return scenario
+
+
+def _type_name(annotation) -> str:
+    text = str(annotation).replace("typing.", "").replace("NoneType", "None")
+    for noise in ("Annotated[", "pycontrol.scenario."):
+        text = text.replace(noise, "")
+    return text
+
+
+def schema_markdown() -> str:
+    """Every scenario key as Markdown tables, one per table of the file (for the README)."""
+    tables = [("(top level)", Scenario), ("[path], kind = \"circle\"", CirclePath),
+              ("[path], kind = \"training_curve\"", TrainingCurvePath),
+              ("[path], kind = \"polyline\"", PolylinePath), ("[path], kind = \"csv\"", CsvPath),
+              ("path.corner", CornerRule), ("[timing]", Timing), ("[limits]", Limits),
+              ("[plant]", None), ("[nominal]", Nominal), ("[simulation]", Simulation),
+              ("[controllers]", Controllers), ("[training]", Training)]
+    out = []
+    for title, model in tables:
+        out.append(f"**{title}**")
+        out.append("")
+        if model is None:
+            out.append("Any FMU parameter of the plant by name (see the contract above), SI units; "
+                       "values are range-checked against the Modelica declarations.")
+            out.append("")
+            continue
+        out += ["| key | default | meaning |", "|---|---|---|"]
+        for name, field in model.model_fields.items():
+            if field.is_required():
+                default = "required"
+            elif field.default_factory is not None:
+                default = "see below" if isinstance(field.default_factory(), BaseModel) else \
+                    f"`{field.default_factory()!r}`"
+            else:
+                default = f"`{field.default!r}`"
+            out.append(f"| `{name}` | {default} | {field.description or ''} |")
+        out.append("")
+    return "\n".join(out).strip() + "\n"
