@@ -58,3 +58,43 @@ def test_random_documents_give_a_scenario_or_a_clean_error(doc, data):
     assert isinstance(scenario, Scenario)
     assert scenario.path.kind in ("circle", "training_curve", "polyline", "csv")
     assert all(math.isfinite(v) for v in scenario.plant.values())
+
+
+run_documents = st.fixed_dictionaries({
+    "path": st.one_of(
+        st.fixed_dictionaries({"kind": st.just("circle"), "centre": st.lists(st.floats(0.1, 0.45), min_size=2,
+                                                                              max_size=2),
+                               "radius": st.floats(0.002, 0.05)}),
+        st.fixed_dictionaries({"kind": st.just("polyline"),
+                               "points": st.lists(st.lists(st.floats(0.05, 0.4), min_size=2, max_size=2),
+                                                  min_size=2, max_size=4),
+                               "corner": st.fixed_dictionaries({"eps_max": st.floats(1e-4, 5e-3)})})),
+    "timing": st.one_of(st.fixed_dictionaries({"law": st.just("fixed_period"), "period": st.floats(0.3, 2.0)}),
+                        st.fixed_dictionaries({"law": st.sampled_from(["optimal", "raw"])})),
+    "limits": st.fixed_dictionaries({"tau_max": st.lists(st.floats(0.05, 3.0), min_size=2, max_size=2),
+                                     "v_s": st.floats(0.01, 0.3)}),
+    "controllers": st.fixed_dictionaries({"compare": st.lists(st.sampled_from(["taught", "mtd", "nominal"]),
+                                                              min_size=1, max_size=2, unique=True)}),
+})
+
+
+@settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(doc=run_documents)
+def test_random_runnable_documents_run_or_fail_cleanly(doc, tmp_path_factory):
+    """A document that validates either runs to a complete summary or raises one of the
+    toolkit's own errors (limits that admit no motion, a path out of reach ...)."""
+    from pycontrol.errors import ContourError
+    from pycontrol.runner import run_scenario
+
+    try:
+        scenario = parse(doc, source="fuzz.toml")
+    except ScenarioError:
+        return
+    try:
+        result = run_scenario(scenario)
+    except ContourError as exc:
+        assert str(exc)
+        return
+    summary = result.summary()
+    assert set(summary["controllers"]) == set(scenario.controllers.compare)
+    result.write(tmp_path_factory.mktemp("fuzz"))
