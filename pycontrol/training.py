@@ -3,32 +3,66 @@
 Teaching patterns, as the paper: drive the plant with a network (initially the untrained
 one) along the training trajectory and record the plant's actual ``q, qd, qdd`` (FMU
 outputs) and the applied command ``u``; the network inputs ``i, f`` are computed from
-the *actual* motion with the nominal model. Because the FMU reports ``qdd`` under the
-command held from that instant on, each pattern ``(q[k], qd[k], qdd[k]) -> u[k]`` is an
-exact sample of the plant's inverse dynamics (no hold or delay in it).
+the *actual* motion with the nominal model (:func:`learn`). The FMU reports ``qdd`` under
+the command in force, so every pattern is an exact sample of the plant's inverse
+dynamics. Patterns are taken in the middle of each hold (the plant is sampled at dt/2):
+there the held command equals the continuous command the controller evaluates
+(:mod:`pycontrol.controllers`, midpoint rule), whereas at the hold instants the actual
+acceleration carries the hold's ripple (~0.03 rad/s^2 on the Table 1 circle, as large as
+the circle's own qdd), an offset along the qdd input that the network then had to
+extrapolate across (measured: 1e-6 rad of command error on the circle instead of 2e-8).
+Samples where a joint's torque is saturated are not inverse samples of that joint and
+are dropped for it.
 
 Two fits, one interface (:func:`fit`):
 
-* ``method="lm"`` (default): batch Levenberg-Marquardt (MINPACK, through
-  :func:`scipy.optimize.least_squares`) on all patterns, with CasADi's exact Jacobian of
-  the residuals.
+* ``method="lm"`` (default): batch Levenberg-Marquardt (MINPACK's ``lmder`` through
+  :func:`scipy.optimize.least_squares`) with CasADi's exact Jacobian of the residuals
+  (evaluated through CasADi's buffer interface straight into NumPy arrays);
 * ``method="backprop"``: the paper's per-pattern gradient descent on ``e^2 / 2``
   (learning rate 0.001) in the paper's own parameters, epoch after epoch until the RMS
-  error converges; the per-pattern loop runs inside CasADi (``Function.fold``).
+  error changes by less than ``rtol`` per epoch; the per-pattern loop runs inside CasADi
+  (``Function.fold``). ``bench/training.py`` compares the two.
 
-Conditioning (the deliberate treatment; see ``DESIGN.md``): in the paper's parameters
-``(mu, sigma, h, w)`` the fit is singular by construction, since scaling ``sigma_t`` and
-row/column t of ``h`` together leaves eq. 16 unchanged (n redundant directions per unit),
-and the appendix's huge neutral sigma makes the neutral means, deviations and cross terms
-nearly invisible (Jacobian condition ~1e40); a free fit of all 26 numbers per unit drove
-h indefinite. The LM fit therefore works, per unit, in scaled coordinates
-``z~ = z / Z_max`` on ``theta = [mu~ (n), vech(L) (n(n+1)/2), w]`` with the precision
-``P~ = L L^T`` (``d = |L^T (z~ - mu~)|^2``): no redundancy (21 numbers per unit instead
-of 26), and ``h`` is positive semi-definite by construction. Back in the paper's form,
-``sigma_t = Z_max,t / sqrt(P~_tt)`` and ``h = diag(sigma~) P~ diag(sigma~)`` is a true
-correlation matrix (unit diagonal). The still weakly visible neutral directions are
-handled by LM's damping with MINPACK's Jacobian column scaling. ``"diagonal"`` fits
-``mu, sigma, w`` only (h frozen), ``"paper"`` all 26 raw numbers (to show the failure).
+Conditioning (the deliberate treatment): in the paper's parameters ``(mu, sigma, h, w)``
+the fit is singular by construction (scaling ``sigma_t`` together with row and column t
+of ``h`` leaves eq. 16 unchanged), the appendix's huge neutral sigma leaves the neutral
+means, deviations and cross terms nearly invisible, and the patterns lie on one curve in
+the 5-D input space: the column-scaled Jacobian has condition ~1e17 (numerically
+singular) in every layout we tried. A free fit of all 26 numbers per unit ends with
+negative sigma and indefinite h (this module raises :class:`TrainingError` then).
+What we do, each part measured:
+
+1. Scaled coordinates ``z~ = z / Z_max`` and, per unit, ``theta = [mu~ (n), vech(L), w]``
+   with the precision ``P~ = L L^T``, ``d = |L^T (z~ - mu~)|^2`` ("cholesky"): 21 numbers
+   per unit, no redundancy, h positive semi-definite by construction. Back in the
+   paper's form ``sigma_t = Z_max,t / sqrt(P~_tt)`` and ``h = diag(sigma~) P~ diag(sigma~)``,
+   a correlation matrix (unit diagonal).
+2. A ridge toward the starting network, ``ridge * sum(((theta - theta0) / scale)^2)``
+   added to the mean squared error (:data:`DEFAULT_RIDGE`): the directions the patterns
+   do not see stay where the appendix put them. This is what makes the fit work.
+3. Staged ("staged", the default): first only each unit's own element (its mean and
+   precision, and its weight: "additive", 3 numbers per unit, the network stays a sum of
+   one-input sub-networks), then all 21 from there, the ridge now holding the additive
+   solution.
+
+Measured with ideal patterns (plant = nominal model, 5001 patterns on the training
+curve), RMS command error [rad] per joint on the training curve / on the circle:
+
+=========================  ====================  =====================
+parameterization           ridge 0               ridge 1e-14
+=========================  ====================  =====================
+paper (26 per unit)        invalid network       1e-9 / 1.4e-7
+cholesky (21)              3e-5 / 3e-5           4e-10 / 4e-7
+additive (3)               7e-7 / 1.5e-6         4e-9 / 1.4e-7
+staged (3, then 21)        7e-7 / 1.5e-6         1e-9 / 1.1e-7
+=========================  ====================  =====================
+
+On the plant the difference shows between the last two on a plant the nominal model
+gets wrong (``pycontrol table1``, mismatch case): the additive network cannot hold the
+Stribeck friction near zero speed (E_rms 0.035 mm against 0.346 mm for the nominal
+inverse), the staged fit can (0.008 mm); fitting all 21 at once generalizes worse on
+Table 1's circles (2.5e-5 against 7e-6 mm in case 1).
 """
 
 from __future__ import annotations
@@ -290,17 +324,17 @@ def _from_theta(theta: np.ndarray, parameterization: str, template: JointNetwork
 
 
 @lru_cache(maxsize=None)
-def _compiled(parameterization: str, n_units: int, n: int, with_jacobian: bool) -> ca.Function:
-    """:func:`_model` (or its value only), JIT-compiled to C when a compiler is available."""
+def _evaluator(parameterization: str, n_units: int, n: int, with_jacobian: bool) -> ca.Function:
+    """:func:`_model`, or its value only, for CasADi's virtual machine.
+
+    Not JIT-compiled on purpose: with CasADi 3.7.2's shell JIT the same fit gave
+    different results from run to run (2 of 8 repeats differed in the 4th digit of the
+    trained network's error); the virtual machine is ~6x slower here and reproducible.
+    """
     model = _model(parameterization, n_units, n)
     args = model.sx_in()
-    outs = model.call(args)[:2 if with_jacobian else 1]
-    name = f"gnn_{parameterization}_{n_units}_{n}_{int(with_jacobian)}"
-    try:
-        return ca.Function(name, args, outs, {"jit": True, "compiler": "shell",
-                                              "jit_options": {"flags": ["-O2"], "verbose": False}})
-    except RuntimeError:  # no C compiler: CasADi's virtual machine, same numbers, ~6x slower
-        return ca.Function(name, args, outs)
+    return ca.Function(f"gnn_{parameterization}_{n_units}_{n}_{int(with_jacobian)}", args,
+                       model.call(args)[:2 if with_jacobian else 1])
 
 
 class _Residuals:
@@ -322,7 +356,7 @@ class _Residuals:
         self._jac = np.zeros((self.n_theta, count), order="F")
         self._calls = {}
         for with_jacobian in (False, True):
-            mapped = _compiled(parameterization, net.n_units, n, with_jacobian).map(
+            mapped = _evaluator(parameterization, net.n_units, n, with_jacobian).map(
                 "mapped", "serial", count, [1, 2, 3], [])
             buf, trigger = mapped.buffer()
             for i, arr in enumerate((self._z, self._theta, self._scale, self._h)):

@@ -88,10 +88,16 @@ def test_lm_recovers_a_known_inverse_and_generalizes(curves, exact_patterns):
 
 
 def test_fit_is_deterministic(curves, exact_patterns):
-    net = _network(curves)
-    digests = {hashlib.sha1(json.dumps(fit(net, exact_patterns, max_iterations=20).network.to_dict(),
-                                       sort_keys=True).encode()).hexdigest() for _ in range(2)}
-    assert len(digests) == 1
+    """Same patterns, same network, bit for bit, also when other fits (another network
+    size) ran in between (a JIT-compiled evaluation once failed exactly this)."""
+    fc, nfc = _network(curves), _network(curves, friction=False)
+
+    def digest(net):
+        return hashlib.sha1(json.dumps(fit(net, exact_patterns, max_iterations=20).network.to_dict(),
+                                       sort_keys=True).encode()).hexdigest()
+
+    runs = [(digest(fc), digest(nfc)) for _ in range(2)]
+    assert len(set(runs)) == 1
 
 
 def test_backprop_follows_the_paper_and_is_seeded(curves, exact_patterns):

@@ -1,0 +1,87 @@
+"""Training the Gaussian network: the paper's per-pattern backpropagation against the
+batch Levenberg-Marquardt fit, side by side on the same teaching patterns.
+
+Run from the repository root::
+
+    /work/venv/bin/python bench/training.py [--epochs 200] [--patterns 2000]
+
+Teaching patterns as the paper: the untrained GNN-FC (appendix initialization) drives the
+plant FMU along Table 1's training curve (case 1 friction); the same thinned set of
+patterns goes to both fits. Backpropagation (learning rate 0.001, random order, the
+paper's own parameters) runs until its RMS changes by less than 1e-4 per epoch or the
+epoch limit; its time and loss are T_bp and L_bp. The batch fit then runs twice: once
+stopped as soon as its RMS reaches L_bp (time T_batch; the speedup is T_bp / T_batch),
+once to convergence (its final loss). Loss = RMS command error on the patterns [rad],
+both joints together. Building the CasADi functions happens in an untimed warm-up. The last
+line is the summary.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from pycontrol import controllers as ctl  # noqa: E402
+from pycontrol.plant import Fmu  # noqa: E402
+from pycontrol.table1 import TABLE1_CASES, Setup, _initial, nominal_model, trajectories  # noqa: E402
+from pycontrol.training import TeachingPatterns, fit, rms_error  # noqa: E402
+
+
+def _loss(network, patterns) -> float:
+    return float(np.sqrt(np.mean(rms_error(network, patterns) ** 2)))
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--epochs", type=int, default=200, help="backpropagation epoch limit (default 200)")
+    parser.add_argument("--patterns", type=int, default=2000, help="teaching patterns used (default 2000)")
+    args = parser.parse_args()
+
+    case, setup = TABLE1_CASES[0], Setup()
+    with Fmu() as fmu:
+        nominal = nominal_model(case, fmu)
+        train, _ = trajectories(case, setup)
+        network = _initial(nominal, train, setup, friction=True, case=case)
+        run = ctl.drive(ctl.GnnController(network), train, params=case.plant_parameters, fmu=fmu,
+                        midpoints=True)
+    every = np.round(np.linspace(0, len(run.midpoints.t) - 1, args.patterns)).astype(int)
+    r = run.midpoints
+    patterns = TeachingPatterns(t=r.t[every], q=r.q[every], qd=r.qd[every], qdd=r.qdd[every], u=r.u[every],
+                                source="untrained GNN-FC on the training curve, case 1")
+    start_loss = _loss(network, patterns)
+    print(f"{len(patterns)} teaching patterns, untrained loss {start_loss:.3e} rad")
+    # warm-up, not timed: construction of the CasADi functions both fits use
+    fit(network, patterns, method="backprop", max_iterations=1, max_patterns=None)
+    fit(network, patterns, max_iterations=2, max_patterns=None)
+
+    t0 = time.perf_counter()
+    bp = fit(network, patterns, method="backprop", rate=1e-3, max_iterations=args.epochs, max_patterns=None)
+    t_bp = time.perf_counter() - t0
+    loss_bp = _loss(bp.network, patterns)
+    epochs = [j.iterations for j in bp.joints]
+    print(f"backpropagation (rate 0.001): {t_bp:8.2f} s, epochs {epochs}, loss {loss_bp:.3e} rad, "
+          f"converged {[j.converged for j in bp.joints]}")
+
+    t0 = time.perf_counter()
+    reach = fit(network, patterns, target_rms=loss_bp, max_patterns=None)
+    t_reach = time.perf_counter() - t0
+    print(f"batch LM to the same loss:    {t_reach:8.2f} s, loss {_loss(reach.network, patterns):.3e} rad")
+
+    t0 = time.perf_counter()
+    full = fit(network, patterns, max_patterns=None)
+    t_full = time.perf_counter() - t0
+    loss_batch = _loss(full.network, patterns)
+    print(f"batch LM to convergence:      {t_full:8.2f} s, loss {loss_batch:.3e} rad, "
+          f"iterations {[j.iterations for j in full.joints]}")
+    print(f"training: batch_speedup={t_bp / t_reach:.3g} loss_backprop={loss_bp:.3e} loss_batch={loss_batch:.3e}")
+
+
+if __name__ == "__main__":
+    main()
