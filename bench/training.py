@@ -80,7 +80,8 @@ def main() -> None:
     loss_batch = _loss(full.network, patterns)
     print(f"batch LM to convergence:      {t_full:8.2f} s, loss {loss_batch:.3e} rad, "
           f"iterations {[j.iterations for j in full.joints]}")
-    print(f"training: batch_speedup={t_bp / t_reach:.3g} loss_backprop={loss_bp:.3e} loss_batch={loss_batch:.3e}")
+    print(f"training: batch_speedup={t_bp / t_reach:.3g} loss_backprop={loss_bp:.3e} "
+          f"loss_batch={loss_batch:.3e}")
 
 
 if __name__ == "__main__":

@@ -60,8 +60,8 @@ def main() -> None:
                     run = ctl.drive(ctl.GnnController(net), test, params=case.plant_parameters, fmu=fmu)
                     scores.append(run_metrics(run, tau_max=tau_max).e_rms_cart_mm)
                 rows[(case.key, ratio)] = scores
-                print(f"{case.key} ratio {ratio:6g}: untrained {scores[0]:.3e} mm, trained {scores[1]:.3e} mm",
-                      flush=True)
+                print(f"{case.key} ratio {ratio:6g}: untrained {scores[0]:.3e} mm, "
+                      f"trained {scores[1]:.3e} mm", flush=True)
     print()
     print(f"{'ratio':>6s} {'limiting [x range]':>19s} " + " ".join(
         f"{c.key + ' untrained':>16s} {c.key + ' trained':>14s}" for c in cases))

@@ -91,7 +91,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("files", nargs="+", metavar="FILE", help="scenario TOML files")
     p.set_defaults(run=_validate)
 
-    p = sub.add_parser("table1", help="the paper's Table 1 (and Fig. 9, and a mismatched plant): GNN vs baselines",
+    p = sub.add_parser("table1",
+                       help="the paper's Table 1 (and Fig. 9, and a mismatched plant): GNN vs baselines",
                        description="Train the Gaussian networks (FC and NFC) on the training curve for each case of "
                                    "Table 1, test every controller on the 2 cm circle, print the errors beside the "
                                    "paper's; also Fig. 9's friction variants and a plant that differs from the "
@@ -103,7 +104,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--cases", default=None,
                    help="comma-separated case keys to run within the parts (case1 case2 case3 fig9_mixed "
                         "fig9_coulomb fig9_viscous mismatch; default: all)")
-    p.add_argument("--rounds", type=int, default=1, help="collect/refit rounds of the training (default: %(default)s)")
+    p.add_argument("--rounds", type=int, default=1,
+                   help="collect/refit rounds of the training (default: %(default)s)")
     p.add_argument("--no-variants", action="store_true", help="skip the variants beyond the paper")
     p.set_defaults(run=_table1)
     return parser

@@ -180,7 +180,8 @@ class GnnController(Controller):
 
     def __post_init__(self):
         if not isinstance(self.network, GaussianNetwork):
-            raise ControllerError(f"{self.label}: network must be a GaussianNetwork, got {type(self.network)}")
+            raise ControllerError(f"{self.label}: network must be a GaussianNetwork, "
+                                  f"got {type(self.network)}")
 
     def continuous(self, q, qd, qdd) -> np.ndarray:
         z = self.network.features(q, qd, qdd)
@@ -202,7 +203,8 @@ class ResidualGnn(Controller):
 
     def __post_init__(self):
         if not isinstance(self.network, GaussianNetwork):
-            raise ControllerError(f"{self.label}: network must be a GaussianNetwork, got {type(self.network)}")
+            raise ControllerError(f"{self.label}: network must be a GaussianNetwork, "
+                                  f"got {type(self.network)}")
 
     def continuous(self, q, qd, qdd) -> np.ndarray:
         z = self.network.features(q, qd, qdd)
@@ -231,13 +233,6 @@ class Run:
     params: dict
 
 
-def initial_state(trajectory) -> dict[str, float]:
-    """FMU parameters that start the plant on the trajectory: q(0) = q_d(0), qd(0) = qd_d(0)."""
-    s = trajectory(np.array([0.0]), order=1)
-    q0, qd0 = np.asarray(s.q)[0], np.asarray(s.qd)[0]
-    return {"q1_0": float(q0[0]), "q2_0": float(q0[1]), "qd1_0": float(qd0[0]), "qd2_0": float(qd0[1])}
-
-
 def torque_limits(fmu, params: dict | None = None) -> np.ndarray:
     """The plant's torque limits (2,) [N.m]: the FMU's defaults unless ``params`` sets them."""
     params = params or {}
@@ -262,7 +257,8 @@ def drive(controller: Controller, trajectory, *, params: dict | None = None, dt:
     controller : any :class:`Controller`.
     trajectory : the objective trajectory (see :meth:`Controller.command`).
     params : FMU parameters of the actual plant (friction, masses, ...); the initial state
-        is set from the trajectory (:func:`initial_state`) and must not be given.
+        is set from the trajectory (:attr:`pycontrol.trajectory.Trajectory.initial_state`)
+        and must not be given.
     dt, hold : see :meth:`Controller.command`.
     fmu : an open :class:`pycontrol.plant.Fmu` or a path (default FMU).
     interface : FMU interface, Co-Simulation by default (same accuracy, ~15x faster).
@@ -275,16 +271,18 @@ def drive(controller: Controller, trajectory, *, params: dict | None = None, dt:
     params = dict(params or {})
     given = sorted(set(params) & {"q1_0", "q2_0", "qd1_0", "qd2_0"})
     if given:
-        raise ControllerError(f"params must not set the initial state {given}: drive() starts on the trajectory")
+        raise ControllerError(f"params must not set the initial state {given}: "
+                              "drive() starts on the trajectory")
     command = controller.command(trajectory, dt=dt, hold=hold)
-    full = {**params, **initial_state(trajectory)}
+    full = {**params, **trajectory.initial_state}
     if midpoints:
         fine_t = np.empty(2 * command.t.size - 1)
         fine_t[0::2] = command.t
         fine_t[1::2] = command.t[:-1] + dt / 2
         fine = plant.simulate(np.repeat(command.u, 2, axis=0)[:-1], t=fine_t, params=full,
                               interface=interface, fmu=fmu)
-        result, middle = _select(fine, np.arange(0, fine_t.size, 2)), _select(fine, np.arange(1, fine_t.size, 2))
+        result = _select(fine, np.arange(0, fine_t.size, 2))
+        middle = _select(fine, np.arange(1, fine_t.size, 2))
     else:
         result = plant.simulate(command.u, t=command.t, params=full, interface=interface, fmu=fmu)
         middle = None

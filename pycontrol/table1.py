@@ -315,8 +315,8 @@ def _variants(case, setup, nominal, untrained, train, params, fmu, learned, trai
     learned[label], training[label] = result.network, result.summary()
     out[label] = ctl.GnnController(result.network, label=label)
     label = "GNN-FC, all parameters at once (Cholesky)"
-    result = learn(untrained, train, params=params, rounds=setup.rounds, fmu=fmu, dt=setup.dt, hold=setup.hold,
-                   parameterization="cholesky", ridge=setup.ridge)
+    result = learn(untrained, train, params=params, rounds=setup.rounds, fmu=fmu, dt=setup.dt,
+                   hold=setup.hold, parameterization="cholesky", ridge=setup.ridge)
     learned[label], training[label] = result.network, result.summary()
     out[label] = ctl.GnnController(result.network, label=label)
     return out
@@ -368,7 +368,8 @@ class Table1Report:
         for r in self.table1:
             p, g = r.case.paper, r.goal()
             vmax = _max_speed(r)
-            lines.append(f"{r.case.key:8s}{vmax:7.3f}{r.case.friction['D1']:8.3f}{r.case.friction['mu1']:8.4f} | "
+            friction = r.case.friction
+            lines.append(f"{r.case.key:8s}{vmax:7.3f}{friction['D1']:8.3f}{friction['mu1']:8.4f} | "
                          f"{p['e_fc_mm']:10.4f}{p['e_nfc_mm']:8.4f}{p['ratio']:7.3f} | "
                          f"{r.e_fc_mm:10.2e}{r.e_nfc_mm:10.2e}{r.ratio:9.3g} | "
                          f"{'met' if g['e_fc_met'] and g['ratio_met'] else 'NOT MET'}")
@@ -376,7 +377,8 @@ class Table1Report:
         for group, title in ((self.table1, "Table 1 cases"), (self.fig9, "Fig. 9 friction variants"),
                              ([self.mismatch] if self.mismatch else [], "Learning must matter")):
             for r in group:
-                lines += ["", f"{title} - {r.case.label} (period {r.case.period:g} s, {r.seconds:.0f} s to run)",
+                lines += ["", f"{title} - {r.case.label} "
+                                  f"(period {r.case.period:g} s, {r.seconds:.0f} s to run)",
                           _controller_table(r)]
                 if r is self.mismatch:
                     gain = self.mismatch_gain()
@@ -458,8 +460,8 @@ def plot_case(r: CaseResult, folder: Path) -> list[Path]:
     paths = [report.save(fig, folder / f"{r.case.key}_contours.png")]
     errors = {label: contour_errors(r.test_path, o.run.result.xy) * 1e3 for label, o in r.outcomes.items()}
     t = next(iter(r.outcomes.values())).run.result.t
-    paths.append(report.save(report.error_figure(t, errors, title=f"{r.case.label}: distance to the objective path"),
-                             folder / f"{r.case.key}_errors.png"))
+    figure = report.error_figure(t, errors, title=f"{r.case.label}: distance to the objective path")
+    paths.append(report.save(figure, folder / f"{r.case.key}_errors.png"))
     return paths
 
 

@@ -439,7 +439,8 @@ def fit(network: GaussianNetwork, patterns: TeachingPatterns, *, method: str = "
     if parameterization not in PARAMETERIZATIONS:
         raise TrainingError(f"parameterization must be one of {PARAMETERIZATIONS}, not {parameterization!r}")
     if method == "backprop" and parameterization != "paper":
-        raise TrainingError("backpropagation updates the paper's own parameters: use parameterization='paper'")
+        raise TrainingError("backpropagation updates the paper's own parameters: "
+                            "use parameterization='paper'")
     if order not in ("random", "time"):
         raise TrainingError(f"order must be 'random' or 'time', not {order!r}")
     if not (math.isfinite(rate) and rate > 0):
@@ -554,7 +555,8 @@ def _fit_lm(net: JointNetwork, z, u, scale, parameterization, *, max_iterations,
     try:
         new = _from_theta(theta, layout, net, scale)
     except GnnError as exc:
-        raise TrainingError(f"Levenberg-Marquardt ({parameterization}) produced an invalid network: {exc}") from None
+        raise TrainingError(f"Levenberg-Marquardt ({parameterization}) produced an invalid network: "
+                            f"{exc}") from None
     return new, JointFit(rms_initial=r0, rms_final=rms, patterns=count, parameters=int(free.sum()),
                          iterations=iterations, converged=converged, history=history, message=message)
 

@@ -30,7 +30,8 @@ def test_hold_rule_is_applied_alike_to_every_controller():
         assert command.t[1] - command.t[0] == pytest.approx(dt) and command.t[-1] == pytest.approx(10.0)
 
 
-@pytest.mark.parametrize("hold, low, high", [("start", None, None), ("midpoint", 0, 1e-4), ("average", 0, 1e-4)])
+@pytest.mark.parametrize("hold, low, high", [("start", None, None), ("midpoint", 0, 1e-4),
+                                             ("average", 0, 1e-4)])
 def test_hold_error_floor_with_the_exact_inverse(fmu, hold, low, high):
     """Plant = nominal model, exact inverse dynamics: evaluated at t_k the held command is
     half a period late, so the tool lags by v dt/2 along the circle, E_rms = v dt/2/sqrt(2)

@@ -62,7 +62,8 @@ def test_initialization_reproduces_the_nominal_inverse(training_motion, ratio):
     net = initial_network(nominal, choose_z_max(z, ratio=ratio))
     error = np.abs(net.command(s.q, s.qd, s.qdd) - nominal.inverse(s.q, s.qd, s.qdd)["u"]).max(axis=0)
     x = 1 / ratio
-    bound = (nominal.linear_coefficients() * np.abs(z).max(axis=0)).sum(axis=1) * (0.0400 * x ** 2 + 0.5 * x ** 4)
+    contributions = (nominal.linear_coefficients() * np.abs(z).max(axis=0)).sum(axis=1)
+    bound = contributions * (0.0400 * x ** 2 + 0.5 * x ** 4)
     assert np.all(error <= bound + 1e-9)
     assert np.all(error >= 0.3 * bound)  # the bound is the actual size, not a loose cap
     # relative to the command itself: 1e-4 at ratio 20 (q_j dominates u_j)

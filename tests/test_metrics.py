@@ -18,7 +18,8 @@ def test_contour_error_is_the_distance_to_the_path():
     circle = Circle((0.28, 0.12), 0.02)
     angles = np.linspace(0, 2 * np.pi, 9)
     off = np.array([1e-6, -2e-6, 0, 3e-6, 1e-9, 0, 0, 5e-6, 1e-6])
-    points = np.array([0.28, 0.12]) + (0.02 + off)[:, None] * np.column_stack([np.cos(angles), np.sin(angles)])
+    radial = np.column_stack([np.cos(angles), np.sin(angles)])
+    points = np.array([0.28, 0.12]) + (0.02 + off)[:, None] * radial
     np.testing.assert_allclose(contour_errors(circle, points), np.abs(off), atol=1e-15)
 
 
@@ -36,7 +37,8 @@ def test_tracking_metrics_in_mm_and_torque_use():
 
 
 def test_bad_inputs_are_named():
-    with pytest.raises(MetricsError, match=r"actual has non-finite values, first at \(sample, column\) \[1, 0\]"):
+    with pytest.raises(MetricsError,
+                       match=r"actual has non-finite values, first at \(sample, column\) \[1, 0\]"):
         e_rms(np.zeros((2, 2)), np.array([[0, 0], [np.nan, 0]]))
     with pytest.raises(MetricsError, match="objective must be"):
         e_rms(np.zeros(3), np.zeros(3))

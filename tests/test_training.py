@@ -69,7 +69,8 @@ def test_jacobian_matches_finite_differences(curves, layout):
         up[c] += h
         down[c] -= h
         fd = (output(up) - output(down)) / (2 * h)
-        np.testing.assert_allclose(jac[:, c], fd, rtol=1e-5, atol=1e-7 * np.abs(jac).max(), err_msg=f"column {c}")
+        np.testing.assert_allclose(jac[:, c], fd, rtol=1e-5, atol=1e-7 * np.abs(jac).max(),
+                                   err_msg=f"column {c}")
 
 
 def test_lm_recovers_a_known_inverse_and_generalizes(curves, exact_patterns):
