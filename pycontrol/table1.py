@@ -2,23 +2,28 @@
 
 Every case runs the same pipeline (:func:`run_case`):
 
-1. the actual plant is the FMU with the case's parameters (Table 1: the nominal model
-   with that case's friction); the nominal model (:class:`pycontrol.dynamics.NominalModel`)
-   has the paper's parameters with the case's nominal friction, and its Coulomb ``sgn``
-   regularized like the plant's (``v_fric``), since in Table 1 the plant *is* the model;
-2. the training trajectory is the training curve (eq. 19 with harmonic
+1. the actual plant is the FMU with the case's parameters (Table 1 and Fig. 9: the
+   nominal model with that case's friction); the nominal model
+   (:class:`pycontrol.dynamics.NominalModel`) has the paper's parameters with the case's
+   nominal friction, its Coulomb ``sgn`` regularized like the plant's (``tanh(qd/v_fric)``),
+   since in Table 1 the plant *is* the model. (With the paper's exact ``sgn`` in the
+   friction input, case 2 reaches only 9.2e-4 mm even with the low-speed patterns dropped;
+   it is run as a variant.)
+2. The training trajectory is the training curve (eq. 19 with harmonic
    :data:`TRAINING_HARMONIC`, ratio 1/5) and the test trajectory the 2 cm circle (eq. 20),
    both centred at :data:`CENTRE` and run at the fixed period of the case (10 s; 1 s in
-   case 3). The centre is our choice (the paper gives none): at 0.305 m from the base
-   the circle's largest joint speed is 0.0720 rad/s (joint 2) at a 10 s period, the
-   paper's V_max;
-3. the GNN-FC (5 inputs, 10 units) and GNN-NFC (4 inputs, 8 units) networks are
+   case 3). The centre is our choice (the paper gives none): at 0.305 m from the base the
+   circle's largest joint speed is 0.0720 rad/s (joint 2) at a 10 s period, the paper's
+   V_max.
+3. The GNN-FC (5 inputs, 10 units) and GNN-NFC (4 inputs, 8 units) networks are
    initialized by the appendix with ``Z_max = 20 x`` the training trajectory's range and
    trained on the plant (:func:`pycontrol.training.learn`: teaching patterns from the
-   untrained network's run, batch Levenberg-Marquardt);
-4. every controller drives the plant along the circle starting on it (``q(0) = q_d(0)``,
-   ``qd(0) = qd_d(0)`` through the FMU's ``q1_0 ... qd2_0``) with the same hold rule
-   (:mod:`pycontrol.controllers`), and :mod:`pycontrol.metrics` scores it.
+   untrained network's run, staged batch Levenberg-Marquardt; one round, since more
+   rounds measured no better).
+4. Every controller drives the plant along the circle from the same start, on the
+   trajectory: ``q(0) = q_d(0)``, ``qd(0) = qd_d(0)`` through the FMU parameters
+   ``q1_0 q2_0 qd1_0 qd2_0``, with the same hold rule (:mod:`pycontrol.controllers`:
+   the command for the middle of each 1 ms hold); :mod:`pycontrol.metrics` scores it.
 
 Torque limits: the FMU's defaults (2.0, 1.0 N.m) hold in cases 1 and 3; with the big
 friction of case 2 the circle alone needs 0.90 N.m of joint 2's 1.0 N.m and any training
@@ -26,8 +31,13 @@ curve that covers it more (Fig. 9's mu = 0.8 needs 1.4 N.m on the circle), so th
 raise both limits to :data:`BIG_FRICTION_TAU_MAX` (the paper's simulation shows no
 saturation and gives no limits); max |tau|/tau_max is reported for every run.
 
-:func:`run_all` runs Table 1, Fig. 9 and the mismatch case and writes the JSON, a text
-report and PNG plots into one folder; ``pycontrol table1 --json PATH`` calls it.
+Variants beyond the paper (reported beside the paper's form, see :func:`_variants`): a
+residual network on top of the nominal inverse dynamics, the exact ``sgn`` friction
+input, and all parameters fitted at once instead of in stages.
+
+:func:`run_all` runs Table 1, Fig. 9 and the mismatch case; :meth:`Table1Report.write`
+puts the JSON, a text report, PNG plots and the trained networks into one folder;
+``pycontrol table1 --json PATH`` does both.
 """
 
 from __future__ import annotations
@@ -296,7 +306,10 @@ def _variants(case, setup, nominal, untrained, train, params, fmu, learned, trai
 
     * the nominal inverse dynamics plus a network of its residual (same eq. 16 form, the
       appendix's units with zero weights, trained on ``u - u_nominal``);
-    * the paper's exact ``sgn`` in the friction input (our default regularizes it like the plant);
+    * the paper's exact ``sgn`` in the friction input (our default regularizes it like the
+      plant), with the patterns where |qd| < 5 v_fric dropped (there the plant's smooth
+      Coulomb friction and the exact sgn disagree; without dropping them case 2 gives
+      7.8e-3 mm, with it 9.2e-4 mm);
     * the same network fitted in all its parameters at once (Cholesky), not in stages.
     """
     out = {}
@@ -307,11 +320,12 @@ def _variants(case, setup, nominal, untrained, train, params, fmu, learned, trai
                    residual=True, parameterization=setup.parameterization, ridge=setup.ridge)
     learned[label], training[label] = result.network, result.summary()
     out[label] = ctl.ResidualGnn(result.network, label=label)
-    label = "GNN-FC, exact sgn in the friction input"
+    label = "GNN-FC, exact sgn in f, |qd| < 5 v_fric dropped"
     exact = replace(nominal, sign_smoothing=0.0)
     start = initial_network(exact, z_max, metadata=untrained.metadata)
     result = learn(start, train, params=params, rounds=setup.rounds, fmu=fmu, dt=setup.dt, hold=setup.hold,
-                   parameterization=setup.parameterization, ridge=setup.ridge)
+                   parameterization=setup.parameterization, ridge=setup.ridge,
+                   min_speed=5 * nominal.sign_smoothing)
     learned[label], training[label] = result.network, result.summary()
     out[label] = ctl.GnnController(result.network, label=label)
     label = "GNN-FC, all parameters at once (Cholesky)"

@@ -16,9 +16,15 @@ are dropped for it.
 
 Two fits, one interface (:func:`fit`):
 
-* ``method="lm"`` (default): batch Levenberg-Marquardt (MINPACK's ``lmder`` through
-  :func:`scipy.optimize.least_squares`) with CasADi's exact Jacobian of the residuals
-  (evaluated through CasADi's buffer interface straight into NumPy arrays);
+* ``method="lm"`` (default): batch Levenberg-Marquardt in trust-region form
+  (:func:`scipy.optimize.least_squares` ``method="trf", tr_solver="exact"``: without
+  bounds each step is the damped Gauss-Newton step whose Levenberg-Marquardt parameter
+  fits the trust region, solved through an SVD of the scaled Jacobian) with CasADi's exact
+  Jacobian of the residuals (evaluated through CasADi's buffer interface straight into
+  NumPy arrays). Not MINPACK (``method="lm"`` of scipy): it converged about twice as fast
+  here but scipy 1.17's MINPACK returned different steps for identical residuals and
+  Jacobians depending on the process's earlier history (seen in a trace of the calls), so
+  trained networks were not reproducible; this fit is, for a given number of BLAS threads;
 * ``method="backprop"``: the paper's per-pattern gradient descent on ``e^2 / 2``
   (learning rate 0.001) in the paper's own parameters, epoch after epoch until the RMS
   error changes by less than ``rtol`` per epoch; the per-pattern loop runs inside CasADi
@@ -293,12 +299,30 @@ def _to_theta(net: JointNetwork, parameterization: str, scale: np.ndarray) -> np
         inv = scale / net.sigma[i]
         precision = inv[:, None] * net.h[i] * inv[None, :]
         try:
-            lower = np.linalg.cholesky(precision)
+            lower = _cholesky(precision)
         except np.linalg.LinAlgError:  # semi-definite: smallest jitter that factors
-            jitter = 1e-14 * np.trace(precision)
-            lower = np.linalg.cholesky(precision + jitter * np.eye(len(inv)))
+            lower = _cholesky(precision + 1e-14 * np.trace(precision) * np.eye(len(inv)))
         rows.append(np.concatenate([mu[i], lower[np.tril_indices(len(inv))], [net.w[i]]]))
     return np.concatenate(rows)
+
+
+def _cholesky(a: np.ndarray) -> np.ndarray:
+    """Lower Cholesky factor of a small SPD matrix in plain floating point.
+
+    Not ``np.linalg.cholesky``: the result must not depend on BLAS threads or memory
+    alignment (a last-bit difference in a start point changes where a sloppy fit ends)."""
+    n = a.shape[0]
+    lower = np.zeros_like(a)
+    for i in range(n):
+        for j in range(i + 1):
+            s = float(a[i, j]) - sum(float(lower[i, k]) * float(lower[j, k]) for k in range(j))
+            if i == j:
+                if not s > 0:
+                    raise np.linalg.LinAlgError("not positive definite")
+                lower[i, i] = math.sqrt(s)
+            else:
+                lower[i, j] = s / lower[j, j]
+    return lower
 
 
 def _from_theta(theta: np.ndarray, parameterization: str, template: JointNetwork,
@@ -314,7 +338,7 @@ def _from_theta(theta: np.ndarray, parameterization: str, template: JointNetwork
     lower = np.zeros((u, n, n))
     rows, cols = np.tril_indices(n)
     lower[:, rows, cols] = t[:, n:-1]
-    precision = lower @ np.swapaxes(lower, 1, 2)
+    precision = (lower[:, :, None, :] * lower[:, None, :, :]).sum(axis=-1)  # L L^T without BLAS
     diag = np.diagonal(precision, axis1=1, axis2=2)
     if np.any(diag <= 0):
         raise TrainingError("fit produced a unit with zero precision in some input (sigma -> inf)")
@@ -414,7 +438,10 @@ def fit(network: GaussianNetwork, patterns: TeachingPatterns, *, method: str = "
     parameterization : for LM ``"staged"`` (default: ``"additive"``, then ``"cholesky"``
         from there), ``"additive"``, ``"cholesky"``, ``"diagonal"``; ``"paper"`` (the only
         one for backprop: the paper updates its own parameters). See the module docstring.
-    min_speed : drop a joint's patterns where its |qd| is below this [rad/s].
+    min_speed : drop a joint's patterns where its |qd| is below this [rad/s]: useful when
+        the friction input uses the exact sgn while the plant's Coulomb friction is smooth
+        (5 v_fric took case 2 from 7.8e-3 to 9.2e-4 mm); not needed, and a loss of the
+        low-speed friction to learn, when the input is regularized like the plant.
     max_iterations : LM residual evaluations per stage (default 100) or backprop epochs (default 50).
     rate : backprop learning rate (the paper: 0.001).
     order : backprop pattern order per epoch, ``"random"`` (reshuffled, from ``seed``) or ``"time"``.
@@ -462,11 +489,11 @@ def fit(network: GaussianNetwork, patterns: TeachingPatterns, *, method: str = "
             lm = dict(max_iterations=max_iterations or 100, rtol=rtol if rtol is not None else 1e-10,
                       target_rms=target_rms, ridge=ridge)
             if parameterization == "staged":
-                first, record = _fit_lm(net, z, u, network.z_max[j], "additive", **lm)
-                new, second = _fit_lm(first, z, u, network.z_max[j], "cholesky", **lm)
+                _, record, theta = _fit_lm(net, z, u, network.z_max[j], "additive", **lm)
+                new, second, _ = _fit_lm(net, z, u, network.z_max[j], "cholesky", theta_start=theta, **lm)
                 record = _chain(record, second)
             else:
-                new, record = _fit_lm(net, z, u, network.z_max[j], parameterization, **lm)
+                new, record, _ = _fit_lm(net, z, u, network.z_max[j], parameterization, **lm)
         else:
             new, record = _fit_backprop(net, z, u, rate=rate, order=order, seed=seed + j,
                                         max_epochs=max_iterations or 50,
@@ -506,10 +533,13 @@ def _chain(first: JointFit, second: JointFit) -> JointFit:
                     message=f"additive: {first.message}; all: {second.message}")
 
 
-def _fit_lm(net: JointNetwork, z, u, scale, parameterization, *, max_iterations, rtol, target_rms, ridge):
+def _fit_lm(net: JointNetwork, z, u, scale, parameterization, *, max_iterations, rtol, target_rms, ridge,
+            theta_start=None):
+    """Fit one joint; returns (network, record, theta). ``theta_start`` (in the layout's
+    coordinates) replaces ``net``'s own parameters as start and prior centre."""
     layout = _layout(parameterization)
     res = _Residuals(layout, net, z, u, scale)
-    theta0 = _to_theta(net, layout, scale)
+    theta0 = _to_theta(net, layout, scale) if theta_start is None else np.array(theta_start, float)
     free = _free_mask(parameterization, net, scale)
     prior = _prior_scale(theta0, layout, net.n_units)[free]
     count = len(u)
@@ -543,8 +573,8 @@ def _fit_lm(net: JointNetwork, z, u, scale, parameterization, *, max_iterations,
         return np.vstack([jac[:, free] / math.sqrt(count), np.diag(root_ridge / prior)])
 
     try:
-        sol = least_squares(residual, theta0[free], jac=jacobian, method="lm", x_scale="jac", ftol=rtol,
-                            xtol=rtol, gtol=1e-15, max_nfev=max_iterations)
+        sol = least_squares(residual, theta0[free], jac=jacobian, method="trf", tr_solver="exact",
+                            x_scale="jac", ftol=rtol, xtol=rtol, gtol=1e-15, max_nfev=max_iterations)
         converged, message, iterations = sol.status > 0, str(sol.message), int(sol.njev or sol.nfev)
     except _Reached:
         converged, message, iterations = True, f"reached target RMS {target_rms:g} rad", len(history)
@@ -557,8 +587,9 @@ def _fit_lm(net: JointNetwork, z, u, scale, parameterization, *, max_iterations,
     except GnnError as exc:
         raise TrainingError(f"Levenberg-Marquardt ({parameterization}) produced an invalid network: "
                             f"{exc}") from None
-    return new, JointFit(rms_initial=r0, rms_final=rms, patterns=count, parameters=int(free.sum()),
-                         iterations=iterations, converged=converged, history=history, message=message)
+    record = JointFit(rms_initial=r0, rms_final=rms, patterns=count, parameters=int(free.sum()),
+                      iterations=iterations, converged=converged, history=history, message=message)
+    return new, record, theta
 
 
 @lru_cache(maxsize=None)

@@ -77,7 +77,7 @@ def test_lm_recovers_a_known_inverse_and_generalizes(curves, exact_patterns):
     """From the appendix start (error ~1e-4 rad), the batch fit finds eq. 12 on the training
     curve and holds it on the circle it never saw."""
     net = _network(curves)
-    result = fit(net, exact_patterns)
+    result = fit(net, exact_patterns, max_patterns=1000)  # 1000 of 5001: enough, and half the time
     assert all(j.rms_initial > 1e-5 for j in result.joints)
     assert all(j.rms_final < 1e-8 for j in result.joints)
     c = curves[1].sample(1e-3)
@@ -162,7 +162,7 @@ def test_trained_network_generalizes_on_the_plant(curves, fmu):
 
     friction = {"D1": 0.008, "D2": 0.008, "mu1": 0.0008, "mu2": 0.0008}
     net = _network(curves)
-    learned = learn(net, curves[0], params=friction, fmu=fmu)
+    learned = learn(net, curves[0], params=friction, fmu=fmu, max_patterns=1000)
     scores = {}
     for name, n in (("untrained", net), ("trained", learned.network)):
         run = ctl.drive(ctl.GnnController(n), curves[1], params=friction, fmu=fmu)
