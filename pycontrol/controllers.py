@@ -5,13 +5,19 @@ Every controller defines its command for continuous time, ``u_c(t) = F(q_d, qd_d
 the samples ``u[k]`` the plant holds over ``[t_k, t_k + dt)`` (the semantics of
 :mod:`pycontrol.plant`). The hold rule is applied there, for every controller alike:
 
-* ``"average"`` (default): ``u[k]`` is the mean of ``u_c`` over the hold interval
-  (3-point Gauss-Legendre on ``[t_k, t_k + dt]``, exact for quintics). The hold then
-  delivers the same impulse as the continuous command, which cancels the first-order
-  effect of the hold on the motion;
-* ``"midpoint"``: ``u[k] = u_c(t_k + dt/2)``, the same to O(dt^2);
+* ``"midpoint"`` (default): ``u[k] = u_c(t_k + dt/2)``, the continuous command for the
+  middle of the hold, so the held command is right on average instead of half a period
+  late;
+* ``"average"``: ``u[k]`` is the mean of ``u_c`` over the hold (3-point Gauss-Legendre on
+  ``[t_k, t_k + dt]``): the same impulse as the continuous command; equal to the
+  midpoint rule to O(dt^2);
 * ``"start"``: ``u[k] = u_c(t_k)``, the naive rule: the command acts on average half a
-  period late (an error floor of ~0.004 mm on the Table 1 circle whatever the controller).
+  period late (an error floor of ~0.0044 mm on the Table 1 circle whatever the controller).
+
+Measured with the exact inverse dynamics (plant = nominal model, Cartesian E_rms on the
+Table 1 circle, 10 s / 1 s period): start 4.4e-3 / 4.3e-2 mm, average 9.4e-7 / 5.2e-5 mm,
+midpoint 8.5e-7 / 3.4e-5 mm; hence the default. The teaching patterns are taken at the
+hold midpoints too (:mod:`pycontrol.training`), so the network learns where it is used.
 
 The trajectory is evaluated analytically (``traj(t, order=2)``) at the quadrature nodes,
 not by the paper's backward differences of sampled q_d (which add a one-sample delay).

@@ -18,8 +18,8 @@ Every case runs the same pipeline (:func:`run_case`):
 3. The GNN-FC (5 inputs, 10 units) and GNN-NFC (4 inputs, 8 units) networks are
    initialized by the appendix with ``Z_max = 20 x`` the training trajectory's range and
    trained on the plant (:func:`pycontrol.training.learn`: teaching patterns from the
-   untrained network's run, staged batch Levenberg-Marquardt; one round, since more
-   rounds measured no better).
+   untrained network's run, batch Levenberg-Marquardt; one round, since more rounds
+   measured no better).
 4. Every controller drives the plant along the circle from the same start, on the
    trajectory: ``q(0) = q_d(0)``, ``qd(0) = qd_d(0)`` through the FMU parameters
    ``q1_0 q2_0 qd1_0 qd2_0``, with the same hold rule (:mod:`pycontrol.controllers`:
@@ -33,7 +33,7 @@ saturation and gives no limits); max |tau|/tau_max is reported for every run.
 
 Variants beyond the paper (reported beside the paper's form, see :func:`_variants`): a
 residual network on top of the nominal inverse dynamics, the exact ``sgn`` friction
-input, and all parameters fitted at once instead of in stages.
+input, and a staged fit (each unit's own element first).
 
 :func:`run_all` runs Table 1, Fig. 9 and the mismatch case; :meth:`Table1Report.write`
 puts the JSON, a text report, PNG plots and the trained networks into one folder;
@@ -165,7 +165,7 @@ class Setup:
     harmonic: int = TRAINING_HARMONIC
     z_max_ratio: float = DEFAULT_Z_MAX_RATIO
     rounds: int = 1
-    parameterization: str = "staged"
+    parameterization: str = "cholesky"
     ridge: float = DEFAULT_RIDGE
     dt: float = ctl.DEFAULT_DT
     hold: str = ctl.DEFAULT_HOLD
@@ -310,7 +310,8 @@ def _variants(case, setup, nominal, untrained, train, params, fmu, learned, trai
       plant), with the patterns where |qd| < 5 v_fric dropped (there the plant's smooth
       Coulomb friction and the exact sgn disagree; without dropping them case 2 gives
       7.8e-3 mm, with it 9.2e-4 mm);
-    * the same network fitted in all its parameters at once (Cholesky), not in stages.
+    * the same network fitted in stages: first each unit's own element only (the network
+      stays a sum of one-input sub-networks), then all parameters from there.
     """
     out = {}
     z_max = untrained.z_max
@@ -328,9 +329,9 @@ def _variants(case, setup, nominal, untrained, train, params, fmu, learned, trai
                    min_speed=5 * nominal.sign_smoothing)
     learned[label], training[label] = result.network, result.summary()
     out[label] = ctl.GnnController(result.network, label=label)
-    label = "GNN-FC, all parameters at once (Cholesky)"
+    label = "GNN-FC, staged fit (own element first, then all)"
     result = learn(untrained, train, params=params, rounds=setup.rounds, fmu=fmu, dt=setup.dt,
-                   hold=setup.hold, parameterization="cholesky", ridge=setup.ridge)
+                   hold=setup.hold, parameterization="staged", ridge=setup.ridge)
     learned[label], training[label] = result.network, result.summary()
     out[label] = ctl.GnnController(result.network, label=label)
     return out

@@ -40,35 +40,34 @@ negative sigma and indefinite h (this module raises :class:`TrainingError` then)
 What we do, each part measured:
 
 1. Scaled coordinates ``z~ = z / Z_max`` and, per unit, ``theta = [mu~ (n), vech(L), w]``
-   with the precision ``P~ = L L^T``, ``d = |L^T (z~ - mu~)|^2`` ("cholesky"): 21 numbers
-   per unit, no redundancy, h positive semi-definite by construction. Back in the
-   paper's form ``sigma_t = Z_max,t / sqrt(P~_tt)`` and ``h = diag(sigma~) P~ diag(sigma~)``,
-   a correlation matrix (unit diagonal).
+   with the precision ``P~ = L L^T``, ``d = |L^T (z~ - mu~)|^2`` ("cholesky", the
+   default): 21 numbers per unit, no redundancy, h positive semi-definite by
+   construction. Back in the paper's form ``sigma_t = Z_max,t / sqrt(P~_tt)`` and
+   ``h = diag(sigma~) P~ diag(sigma~)``, a correlation matrix (unit diagonal).
 2. A ridge toward the starting network, ``ridge * sum(((theta - theta0) / scale)^2)``
    added to the mean squared error (:data:`DEFAULT_RIDGE`): the directions the patterns
    do not see stay where the appendix put them. This is what makes the fit work.
-3. Staged ("staged", the default): first only each unit's own element (its mean and
-   precision, and its weight: "additive", 3 numbers per unit, the network stays a sum of
-   one-input sub-networks), then all 21 from there, the ridge now holding the additive
-   solution.
 
 Measured with ideal patterns (plant = nominal model, 5001 patterns on the training
-curve), RMS command error [rad] per joint on the training curve / on the circle:
+curve), RMS command error [rad] of joint 1 / joint 2 on the training curve | on the
+circle, which the fit never saw:
 
-=========================  ====================  =====================
-parameterization           ridge 0               ridge 1e-14
-=========================  ====================  =====================
-paper (26 per unit)        invalid network       1e-9 / 1.4e-7
-cholesky (21)              3e-5 / 3e-5           4e-10 / 4e-7
-additive (3)               7e-7 / 1.5e-6         4e-9 / 1.4e-7
-staged (3, then 21)        7e-7 / 1.5e-6         1e-9 / 1.1e-7
-=========================  ====================  =====================
+=========================  ================================  ===============================
+parameterization           ridge 0                           ridge 1e-14 (default)
+=========================  ================================  ===============================
+paper (26 per unit)        invalid: sigma < 0, h indefinite  1e-9 / 4e-10 | 1.4e-7 / 3.8e-8
+cholesky (21, default)     2e-7 / 2e-7 | 4e-6 / 1.4e-5       4e-10 / 3e-10 | 3.1e-7 / 4.1e-7
+additive (3: own element)  7e-7 / 8e-8 | 1.2e-6 / 1.4e-6     7e-9 / 1e-9 | 2.4e-7 / 5.1e-8
+staged (3, then 21)        7e-7 / 2e-9 | 1.2e-6 / 1.7e-6     3e-10 / 3e-10 | 2.8e-7 / 5.9e-8
+=========================  ================================  ===============================
 
-On the plant the difference shows between the last two on a plant the nominal model
-gets wrong (``pycontrol table1``, mismatch case): the additive network cannot hold the
-Stribeck friction near zero speed (E_rms 0.035 mm against 0.346 mm for the nominal
-inverse), the staged fit can (0.008 mm); fitting all 21 at once generalizes worse on
-Table 1's circles (2.5e-5 against 7e-6 mm in case 1).
+On the plant (``pycontrol table1``) all fits with the ridge meet Table 1's goal; they
+differ where the plant differs from the nominal model (mismatch case, nominal inverse
+0.346 mm): the additive network (each unit on its own element, "fit subsets") cannot hold
+the Stribeck friction near zero speed (0.035 mm); the staged fit (additive first, then
+all 21 from there) got 0.008-0.023 mm depending on last-bit details of its start; all 21
+at once got 0.0033-0.0037 mm with every solver we tried, at the price of a slightly
+larger Table 1 error (case 1: 2.6e-5 against 1.1e-5 mm staged). Hence the default.
 """
 
 from __future__ import annotations
@@ -85,7 +84,7 @@ from scipy.optimize import least_squares
 from pycontrol.errors import ContourError
 from pycontrol.gnn import GaussianNetwork, GnnError, JointNetwork
 
-PARAMETERIZATIONS = ("staged", "additive", "cholesky", "diagonal", "paper")
+PARAMETERIZATIONS = ("cholesky", "staged", "additive", "diagonal", "paper")
 METHODS = ("lm", "backprop")
 #: Default ridge weight [rad^2]: a unit change of a scaled parameter costs as much as an
 #: RMS command error of sqrt(ridge) = 1e-7 rad (see :func:`fit`).
@@ -435,9 +434,10 @@ def fit(network: GaussianNetwork, patterns: TeachingPatterns, *, method: str = "
     network : the starting network (its inputs decide FC or NFC).
     patterns : teaching patterns from the actual plant.
     method : ``"lm"`` (batch Levenberg-Marquardt, default) or ``"backprop"`` (the paper's).
-    parameterization : for LM ``"staged"`` (default: ``"additive"``, then ``"cholesky"``
-        from there), ``"additive"``, ``"cholesky"``, ``"diagonal"``; ``"paper"`` (the only
-        one for backprop: the paper updates its own parameters). See the module docstring.
+    parameterization : for LM ``"cholesky"`` (default: all parameters, h positive
+        semi-definite by construction), ``"staged"`` (``"additive"``, then ``"cholesky"``
+        from there), ``"additive"``, ``"diagonal"``; ``"paper"`` (the only one for
+        backprop: the paper updates its own parameters). See the module docstring.
     min_speed : drop a joint's patterns where its |qd| is below this [rad/s]: useful when
         the friction input uses the exact sgn while the plant's Coulomb friction is smooth
         (5 v_fric took case 2 from 7.8e-3 to 9.2e-4 mm); not needed, and a loss of the
@@ -462,7 +462,7 @@ def fit(network: GaussianNetwork, patterns: TeachingPatterns, *, method: str = "
     if method not in METHODS:
         raise TrainingError(f"method must be one of {METHODS}, not {method!r}")
     if parameterization is None:
-        parameterization = "staged" if method == "lm" else "paper"
+        parameterization = "cholesky" if method == "lm" else "paper"
     if parameterization not in PARAMETERIZATIONS:
         raise TrainingError(f"parameterization must be one of {PARAMETERIZATIONS}, not {parameterization!r}")
     if method == "backprop" and parameterization != "paper":
@@ -536,12 +536,13 @@ def _chain(first: JointFit, second: JointFit) -> JointFit:
 def _fit_lm(net: JointNetwork, z, u, scale, parameterization, *, max_iterations, rtol, target_rms, ridge,
             theta_start=None):
     """Fit one joint; returns (network, record, theta). ``theta_start`` (in the layout's
-    coordinates) replaces ``net``'s own parameters as start and prior centre."""
+    coordinates) replaces ``net``'s own parameters as start and as the ridge's centre."""
     layout = _layout(parameterization)
     res = _Residuals(layout, net, z, u, scale)
-    theta0 = _to_theta(net, layout, scale) if theta_start is None else np.array(theta_start, float)
+    theta_net = _to_theta(net, layout, scale)
+    theta0 = theta_net if theta_start is None else np.array(theta_start, float)
     free = _free_mask(parameterization, net, scale)
-    prior = _prior_scale(theta0, layout, net.n_units)[free]
+    prior = _prior_scale(theta_net, layout, net.n_units)[free]
     count = len(u)
     r0 = _rms(res.residual(theta0))
     root_ridge = math.sqrt(ridge)

@@ -162,7 +162,7 @@ def test_trained_network_generalizes_on_the_plant(curves, fmu):
 
     friction = {"D1": 0.008, "D2": 0.008, "mu1": 0.0008, "mu2": 0.0008}
     net = _network(curves)
-    learned = learn(net, curves[0], params=friction, fmu=fmu, max_patterns=1000)
+    learned = learn(net, curves[0], params=friction, fmu=fmu)
     scores = {}
     for name, n in (("untrained", net), ("trained", learned.network)):
         run = ctl.drive(ctl.GnnController(n), curves[1], params=friction, fmu=fmu)
