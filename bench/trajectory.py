@@ -4,7 +4,7 @@ raw, paper and optimal trajectories on the plant FMU, with a plot.
 
 Run from the repository root::
 
-    /work/venv/bin/python bench/trajectory.py [--out results] [--repeats 3]
+    .venv/bin/python bench/trajectory.py [--out results] [--repeats 3]
 
 Every law sees the same torque limits (2, 1) N.m, speed limit v_s = 0.2 m/s and nominal
 model: rigid body plus Coulomb friction (toppra cannot express viscous friction, which

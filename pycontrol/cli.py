@@ -94,16 +94,15 @@ def _run_line(result, folder: Path) -> str:
 
 
 def _table1(args) -> int:
-    from pycontrol.table1 import Setup, run_all
+    from pycontrol.table1 import SCENARIO_DIR, run_all
 
-    setup = Setup(rounds=args.rounds, variants=not args.no_variants)
-    report = run_all(setup, fmu=args.fmu, parts=tuple(args.parts.split(",")),
-                     cases=tuple(args.cases.split(",")) if args.cases else None,
+    report = run_all(scenario_dir=args.scenarios or SCENARIO_DIR, fmu=args.fmu, parts=tuple(args.parts.split(",")),
+                     keys=tuple(args.cases.split(",")) if args.cases else None, variants=not args.no_variants,
                      log=lambda line: print(line, file=sys.stderr, flush=True))
     written = report.write(args.json)
     print(report.text())
-    print(f"wrote {len(written)} files into {Path(args.json).parent}/ ({Path(args.json).name} and "
-          f"{Path(args.json).stem}.txt, PNG plots, networks/)")
+    print(f"wrote {len(written)} files into {Path(args.json).parent}/ ({Path(args.json).name}, "
+          f"{Path(args.json).stem}.txt, and per case its summary, CSV, plots and networks)")
     return 0
 
 
@@ -143,10 +142,11 @@ def _parser() -> argparse.ArgumentParser:
     p.set_defaults(run=_run)
 
     p = sub.add_parser("table1", help="the paper's Table 1 (and Fig. 9, and a mismatched plant): GNN vs baselines",
-                       description="Train the Gaussian networks (FC and NFC) on the training curve for each case of "
-                                   "Table 1, test every controller on the 2 cm circle, print the errors beside the "
-                                   "paper's; also Fig. 9's friction variants and a plant that differs from the "
-                                   "nominal model. Writes JSON, a text report, PNG plots and the trained networks.")
+                       description="Run the scenario files of Table 1's cases (train the Gaussian networks FC and "
+                                   "NFC on the training curve, test every controller on the 2 cm circle) and print "
+                                   "the errors beside the paper's; also Fig. 9's friction variants and a plant that "
+                                   "differs from the nominal model. Writes JSON, a text report, and per case the "
+                                   "scenario outputs (summary, CSV, plots, networks).")
     p.add_argument("--json", required=True, metavar="PATH", help="JSON file to write (other outputs go beside it)")
     p.add_argument("--fmu", default=None, help="plant FMU (default: fmus/ServoArm.fmu, built if missing)")
     p.add_argument("--parts", default="table1,fig9,mismatch",
@@ -154,7 +154,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--cases", default=None,
                    help="comma-separated case keys to run within the parts (case1 case2 case3 fig9_mixed "
                         "fig9_coulomb fig9_viscous mismatch; default: all)")
-    p.add_argument("--rounds", type=int, default=1, help="collect/refit rounds of the training (default: %(default)s)")
+    p.add_argument("--scenarios", default=None, metavar="DIR",
+                   help="folder of the case scenario files (default: the project's scenarios/)")
     p.add_argument("--no-variants", action="store_true", help="skip the variants beyond the paper")
     p.set_defaults(run=_table1)
     return parser

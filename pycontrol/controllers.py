@@ -12,7 +12,23 @@ the samples ``u[k]`` the plant holds over ``[t_k, t_k + dt)`` (the semantics of
   hold on the motion;
 * ``"midpoint"``: ``u[k] = u_c(t_k + dt/2)``, the same to O(dt^2);
 * ``"start"``: ``u[k] = u_c(t_k)``, the naive rule: the command acts on average half a
-  period late (an error floor of ~0.004 mm on the Table 1 circle whatever the controller).
+  period late (an error floor of ~0.0044 mm on the Table 1 circle whatever the controller).
+
+Measured with the nominal inverse on a plant equal to the nominal model (Cartesian E_rms
+[mm], 1 ms / 10 ms hold):
+
+==========================  ===================  ===================  =================
+objective trajectory        average (default)    midpoint             start
+==========================  ===================  ===================  =================
+Table 1 circle, 10 s        9.4e-7 / 1.1e-4      8.5e-7 / 1.1e-4      4.4e-3 / 4.4e-2
+Fig. 10 circle, 1 s         5.2e-5 / 5.1e-3      3.4e-5 / 4.4e-3      4.3e-2 / 4.3e-1
+Fig. 7 corner (bang-bang)   6.5e-5 / 0.12        2.1e-3 / 0.14        6.6e-2 / 0.72
+==========================  ===================  ===================  =================
+
+On smooth motions the two are alike; where the time law switches inside a hold (corners,
+time-optimal laws) only the average is right, hence the default. The teaching patterns are
+taken at the hold midpoints (:mod:`pycontrol.training`), inside the holds the network is
+evaluated at.
 
 The trajectory is evaluated analytically (``traj(t, order=2)``) at the quadrature nodes,
 not by the paper's backward differences of sampled q_d (which add a one-sample delay),
@@ -49,7 +65,7 @@ from pycontrol.errors import ContourError
 from pycontrol.gnn import FEATURE_UNITS, GaussianNetwork
 
 HOLD_RULES = ("average", "midpoint", "start")
-DEFAULT_HOLD = "midpoint"
+DEFAULT_HOLD = "average"
 DEFAULT_DT = 1e-3
 
 
@@ -170,7 +186,8 @@ class GnnController(Controller):
 
     def __post_init__(self):
         if not isinstance(self.network, GaussianNetwork):
-            raise ControllerError(f"{self.label}: network must be a GaussianNetwork, got {type(self.network)}")
+            raise ControllerError(f"{self.label}: network must be a GaussianNetwork, "
+                                  f"got {type(self.network)}")
 
     def continuous(self, q, qd, qdd) -> np.ndarray:
         z = self.network.features(q, qd, qdd)
@@ -179,25 +196,18 @@ class GnnController(Controller):
 
 
 @dataclass
-class ResidualGnn(Controller):
+class ResidualGnn(GnnController):
     """Beyond the paper: nominal inverse dynamics plus a network of the residual.
 
     The network (same form as eq. 16) is trained on ``u_applied - u_nominal(actual motion)``
     (see :func:`pycontrol.training.residual_patterns`), so it only has to hold what the
-    nominal model gets wrong.
+    nominal model gets wrong. Refuses motions outside Z_max like :class:`GnnController`.
     """
 
-    network: GaussianNetwork
     label: str = "nominal + GNN residual"
 
-    def __post_init__(self):
-        if not isinstance(self.network, GaussianNetwork):
-            raise ControllerError(f"{self.label}: network must be a GaussianNetwork, got {type(self.network)}")
-
     def continuous(self, q, qd, qdd) -> np.ndarray:
-        z = self.network.features(q, qd, qdd)
-        _check_range(self.network, z, self.label)
-        return self.network.nominal.inverse(q, qd, qdd)["u"] + self.network.evaluate(z)
+        return self.network.nominal.inverse(q, qd, qdd)["u"] + super().continuous(q, qd, qdd)
 
 
 @dataclass
@@ -219,13 +229,6 @@ class Run:
     result: object
     midpoints: object
     params: dict
-
-
-def initial_state(trajectory) -> dict[str, float]:
-    """FMU parameters that start the plant on the trajectory: q(0) = q_d(0), qd(0) = qd_d(0)."""
-    s = trajectory(np.array([0.0]), order=1)
-    q0, qd0 = np.asarray(s.q)[0], np.asarray(s.qd)[0]
-    return {"q1_0": float(q0[0]), "q2_0": float(q0[1]), "qd1_0": float(qd0[0]), "qd2_0": float(qd0[1])}
 
 
 def torque_limits(fmu, params: dict | None = None) -> np.ndarray:
@@ -252,7 +255,8 @@ def drive(controller: Controller, trajectory, *, params: dict | None = None, dt:
     controller : any :class:`Controller`.
     trajectory : the objective trajectory (see :meth:`Controller.command`).
     params : FMU parameters of the actual plant (friction, masses, ...); the initial state
-        is set from the trajectory (:func:`initial_state`) and must not be given.
+        is set from the trajectory (:attr:`pycontrol.trajectory.Trajectory.initial_state`)
+        and must not be given.
     dt, hold : see :meth:`Controller.command`.
     fmu : an open :class:`pycontrol.plant.Fmu` or a path (default FMU).
     interface : FMU interface, Co-Simulation by default (same accuracy, ~15x faster).
@@ -265,16 +269,18 @@ def drive(controller: Controller, trajectory, *, params: dict | None = None, dt:
     params = dict(params or {})
     given = sorted(set(params) & {"q1_0", "q2_0", "qd1_0", "qd2_0"})
     if given:
-        raise ControllerError(f"params must not set the initial state {given}: drive() starts on the trajectory")
+        raise ControllerError(f"params must not set the initial state {given}: "
+                              "drive() starts on the trajectory")
     command = controller.command(trajectory, dt=dt, hold=hold)
-    full = {**params, **initial_state(trajectory)}
+    full = {**params, **trajectory.initial_state}
     if midpoints:
         fine_t = np.empty(2 * command.t.size - 1)
         fine_t[0::2] = command.t
         fine_t[1::2] = command.t[:-1] + dt / 2
         fine = plant.simulate(np.repeat(command.u, 2, axis=0)[:-1], t=fine_t, params=full,
                               interface=interface, fmu=fmu)
-        result, middle = _select(fine, np.arange(0, fine_t.size, 2)), _select(fine, np.arange(1, fine_t.size, 2))
+        result = _select(fine, np.arange(0, fine_t.size, 2))
+        middle = _select(fine, np.arange(1, fine_t.size, 2))
     else:
         result = plant.simulate(command.u, t=command.t, params=full, interface=interface, fmu=fmu)
         middle = None

@@ -189,6 +189,28 @@ def _sharp_polyline(scenario, base_dir: Path):
     return None
 
 
+def training_trajectory(scenario, *, base_dir: Path):
+    """The scenario's training trajectory: ``[training].path`` at its fixed period."""
+    from pycontrol import trajectory
+
+    tr = scenario.training
+    return trajectory.fixed_period(build_path(tr.path, base_dir=base_dir), period=tr.period)
+
+
+def untrained_network(scenario, *, model, train, params, friction: bool = True):
+    """The appendix's network for ``scenario``: Z_max = ``training.z_max_ratio`` x the
+    range of ``train`` (sampled at the hold period), metadata naming where it came from."""
+    from pycontrol.gnn import choose_z_max, features, initial_network
+
+    tr = scenario.training
+    sample = train.sample(scenario.simulation.hold)
+    z = features(model, sample.q, sample.qd, sample.qdd, friction=friction)
+    metadata = {"scenario": scenario.name, "plant_parameters": params,
+                "nominal_parameters": model.parameters, "sign_smoothing": model.sign_smoothing,
+                "training": tr.model_dump(), "seed": tr.seed}
+    return initial_network(model, choose_z_max(z, ratio=tr.z_max_ratio), friction=friction, metadata=metadata)
+
+
 def train_networks(scenario, names, *, base_dir: Path, model, params, fmu, log=None) -> tuple[dict, dict]:
     """Train the networks the ``gnn_*`` controllers in ``names`` need.
 
@@ -197,32 +219,27 @@ def train_networks(scenario, names, *, base_dir: Path, model, params, fmu, log=N
     """
     from dataclasses import replace
 
-    from pycontrol import trajectory
-    from pycontrol.gnn import choose_z_max, features, initial_network
+    from pycontrol.gnn import initial_network
     from pycontrol.training import learn
 
     tr = scenario.training
     hold, rule = scenario.simulation.hold, scenario.simulation.hold_rule
-    train = trajectory.fixed_period(build_path(tr.path, base_dir=base_dir), period=tr.period)
-    sample = train.sample(hold)
-    metadata = {"scenario": scenario.name, "plant_parameters": params,
-                "nominal_parameters": model.parameters, "sign_smoothing": model.sign_smoothing,
-                "training": tr.model_dump(), "seed": tr.seed}
+    train = training_trajectory(scenario, base_dir=base_dir)
 
     def initial(*, friction: bool = True):
-        z = features(model, sample.q, sample.qd, sample.qdd, friction=friction)
-        return initial_network(model, choose_z_max(z, ratio=tr.z_max_ratio), friction=friction,
-                               metadata=metadata)
+        return untrained_network(scenario, model=model, train=train, params=params, friction=friction)
 
-    def fit(start, *, residual=False, parameterization="staged"):
+    def fit(start, *, residual=False, parameterization=None, min_speed=0.0):
         if tr.method == "backprop":  # the paper's per-pattern descent fits every parameter
             parameterization = None
         result = learn(start, train, params=params, rounds=tr.rounds, fmu=fmu, dt=hold, hold=rule,
-                       residual=residual, method=tr.method, parameterization=parameterization, seed=tr.seed)
+                       residual=residual, method=tr.method, parameterization=parameterization, seed=tr.seed,
+                       min_speed=min_speed)
         return result.network, result.summary()
 
     out, summaries = {}, {}
     untrained = initial()
+    metadata = untrained.metadata
     for name in names:
         if log:
             log(f"training {LABELS[name]}")
@@ -236,8 +253,11 @@ def train_networks(scenario, names, *, base_dir: Path, model, params, fmu, log=N
         elif name == "gnn_fc_cholesky":
             net, summaries[name] = fit(untrained, parameterization="cholesky")
         elif name == "gnn_fc_exact_sgn":
+            # the plant's Coulomb friction is smooth, the exact sgn is not: drop the patterns
+            # near zero speed, where the two disagree (see pycontrol.training.fit)
             net, summaries[name] = fit(initial_network(replace(model, sign_smoothing=0.0), untrained.z_max,
-                                                       metadata=metadata))
+                                                       metadata=metadata),
+                                       min_speed=5 * model.sign_smoothing)
         elif name == "gnn_residual":
             start = initial_network(model, untrained.z_max, coefficients=np.zeros_like(untrained.z_max),
                                     metadata=metadata)

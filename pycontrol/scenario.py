@@ -353,8 +353,8 @@ def schema_markdown() -> str:
         out.append(f"**{title}**")
         out.append("")
         if model is None:
-            out.append("Any FMU parameter of the plant by name (see the contract above), SI units; "
-                       "values are range-checked against the Modelica declarations.")
+            out.append("Any FMU parameter of the plant by name (the FMU contract in the README's plant "
+                       "section), SI units; values are range-checked against the Modelica declarations.")
             out.append("")
             continue
         out += ["| key | default | meaning |", "|---|---|---|"]

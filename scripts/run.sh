@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
-# The main job on its default, from a fresh clone: set-up, then the plant validation
-# report (FMU Model Exchange and Co-Simulation against the Modelica reference).
+# The main job on its default, from a fresh clone: set-up, then the Table 1 reproduction
+# (with Fig. 9 and the mismatched plant): report in results/table1/ (see README).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh
-exec .venv/bin/pycontrol check-plant "$@"
+exec .venv/bin/pycontrol table1 --json results/table1/table1.json "$@"

@@ -1,30 +1,34 @@
 """Table 1 (issue 4), reduced to case 3 (1 s circle) to keep CI short; the full run of
-all cases is the project's main job (``python -m pycontrol table1 --json PATH``)."""
+all cases is the project's main job (``python -m pycontrol table1 --json PATH``). The
+oracle is the paper's own Table 1 (our goal: a tenth of its E_fc, at least its ratio)."""
 
 import json
 
 import pytest
 
 from pycontrol.cli import main
-from pycontrol.table1 import PAPER_TABLE1, TABLE1_CASES, Setup, Table1Error, run_all, run_case
+from pycontrol.table1 import PAPER_TABLE1, Table1Error, run_all
 
 
-def test_case3_meets_the_goal_and_every_controller_is_scored(fmu):
-    case = next(c for c in TABLE1_CASES if c.key == "case3")
-    r = run_case(case, Setup(variants=False), fmu=fmu)
+@pytest.fixture(scope="module")
+def case3(fmu):
+    return run_all(fmu=fmu, parts=("table1",), keys=("case3",), variants=False).table1[0]
+
+
+def test_case3_meets_the_goal_and_every_controller_is_scored(case3):
     paper = PAPER_TABLE1["case3"]
-    assert r.e_fc_mm <= 0.1 * paper["e_fc_mm"]
-    assert r.ratio >= paper["ratio"]
-    assert set(r.outcomes) == {"taught data", "MTD", "nominal inverse", "GNN untrained", "GNN-NFC", "GNN-FC"}
-    m = {k: o.metrics for k, o in r.outcomes.items()}
+    assert case3.e_fc_mm <= 0.1 * paper["e_fc_mm"]
+    assert case3.ratio >= paper["ratio"]
+    m = {name: c.metrics for name, c in case3.result.controllers.items()}
+    assert set(m) == {"taught", "mtd", "nominal", "gnn_untrained", "gnn_nfc", "gnn_fc"}
     # the paper's ranking: taught data worst, then MTD, then the networks
-    assert m["taught data"].e_rms_cart_mm > m["MTD"].e_rms_cart_mm > m["GNN-NFC"].e_rms_cart_mm > r.e_fc_mm
-    assert max(m["GNN-FC"].torque_use) < 1.0  # no saturation on the test circle
+    assert m["taught"].e_rms_cart_mm > m["mtd"].e_rms_cart_mm > m["gnn_nfc"].e_rms_cart_mm > case3.e_fc_mm
+    assert max(m["gnn_fc"].torque_use) < 1.0  # no saturation on the test circle
     # the circle's largest joint speed is the paper's V_max (ten times faster in case 3)
-    assert abs(r.outcomes["GNN-FC"].run.desired.qd).max() == pytest.approx(paper["v_max"], rel=0.01)
+    assert case3.v_max == pytest.approx(paper["v_max"], rel=0.01)
 
 
-def test_cli_writes_json_report_plots_and_networks(tmp_path, capsys):
+def test_cli_writes_json_report_and_the_case_outputs(tmp_path, capsys):
     path = tmp_path / "out" / "table1.json"
     assert main(["table1", "--json", str(path), "--cases", "case3", "--no-variants"]) == 0
     data = json.loads(path.read_text())
@@ -36,15 +40,22 @@ def test_cli_writes_json_report_plots_and_networks(tmp_path, capsys):
     assert case["goal"]["e_fc_met"] and case["goal"]["ratio_met"]
     folder = path.parent
     assert (folder / "table1.txt").read_text().startswith("Table 1")
-    assert (folder / "case3_contours.png").stat().st_size > 10_000
-    assert (folder / "case3_errors.png").stat().st_size > 10_000
-    assert (folder / "networks" / "case3_gnn-fc.json").exists()
+    for png in ("contour.png", "error.png", "torque.png"):
+        assert (folder / "case3" / png).stat().st_size > 10_000
+    assert (folder / "case3" / "networks" / "gnn_fc.json").exists()
+    summary = json.loads((folder / "case3" / "summary.json").read_text())
+    assert summary["controllers"]["gnn_fc"]["e_rms_cart_mm"] == case["e_fc_mm"]
     out = capsys.readouterr().out
     assert "case3" in out and "0.0473" in out  # our numbers beside the paper's
 
 
-def test_unknown_case_is_refused(capsys):
+def test_unknown_case_or_part_is_refused_before_running(capsys, tmp_path):
     with pytest.raises(Table1Error, match=r"unknown case\(s\) \['case9'\]"):
-        run_all(cases=("case9",))
-    assert main(["table1", "--json", "/tmp/never.json", "--cases", "case9"]) == 2
+        run_all(keys=("case9",))
+    with pytest.raises(Table1Error, match=r"unknown part\(s\) \['fig8'\]"):
+        run_all(parts=("fig8",))
+    assert main(["table1", "--json", str(tmp_path / "never.json"), "--cases", "case9"]) == 2
     assert "unknown case" in capsys.readouterr().err
+    assert main(["table1", "--json", str(tmp_path / "never.json"), "--scenarios", str(tmp_path)]) == 2
+    assert "table1_case1.toml" in capsys.readouterr().err
+    assert not (tmp_path / "never.json").exists()

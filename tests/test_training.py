@@ -69,14 +69,15 @@ def test_jacobian_matches_finite_differences(curves, layout):
         up[c] += h
         down[c] -= h
         fd = (output(up) - output(down)) / (2 * h)
-        np.testing.assert_allclose(jac[:, c], fd, rtol=1e-5, atol=1e-7 * np.abs(jac).max(), err_msg=f"column {c}")
+        np.testing.assert_allclose(jac[:, c], fd, rtol=1e-5, atol=1e-7 * np.abs(jac).max(),
+                                   err_msg=f"column {c}")
 
 
 def test_lm_recovers_a_known_inverse_and_generalizes(curves, exact_patterns):
     """From the appendix start (error ~1e-4 rad), the batch fit finds eq. 12 on the training
     curve and holds it on the circle it never saw."""
     net = _network(curves)
-    result = fit(net, exact_patterns)
+    result = fit(net, exact_patterns, max_patterns=1000)  # 1000 of 5001: enough, and half the time
     assert all(j.rms_initial > 1e-5 for j in result.joints)
     assert all(j.rms_final < 1e-8 for j in result.joints)
     c = curves[1].sample(1e-3)
@@ -88,10 +89,16 @@ def test_lm_recovers_a_known_inverse_and_generalizes(curves, exact_patterns):
 
 
 def test_fit_is_deterministic(curves, exact_patterns):
-    net = _network(curves)
-    digests = {hashlib.sha1(json.dumps(fit(net, exact_patterns, max_iterations=20).network.to_dict(),
-                                       sort_keys=True).encode()).hexdigest() for _ in range(2)}
-    assert len(digests) == 1
+    """Same patterns, same network, bit for bit, also when other fits (another network
+    size) ran in between (a JIT-compiled evaluation once failed exactly this)."""
+    fc, nfc = _network(curves), _network(curves, friction=False)
+
+    def digest(net):
+        return hashlib.sha1(json.dumps(fit(net, exact_patterns, max_iterations=20).network.to_dict(),
+                                       sort_keys=True).encode()).hexdigest()
+
+    runs = [(digest(fc), digest(nfc)) for _ in range(2)]
+    assert len(set(runs)) == 1
 
 
 def test_backprop_follows_the_paper_and_is_seeded(curves, exact_patterns):
@@ -155,7 +162,7 @@ def test_trained_network_generalizes_on_the_plant(curves, fmu):
 
     friction = {"D1": 0.008, "D2": 0.008, "mu1": 0.0008, "mu2": 0.0008}
     net = _network(curves)
-    learned = learn(net, curves[0], params=friction, fmu=fmu)
+    learned = learn(net, curves[0], params=friction, fmu=fmu, max_patterns=1000)
     scores = {}
     for name, n in (("untrained", net), ("trained", learned.network)):
         run = ctl.drive(ctl.GnnController(n), curves[1], params=friction, fmu=fmu)
