@@ -64,11 +64,14 @@ additive (3)               7e-7 / 1.5e-6         4e-9 / 1.4e-7
 staged (3, then 21)        7e-7 / 1.5e-6         1e-9 / 1.1e-7
 =========================  ====================  =====================
 
-On the plant the difference shows between the last two on a plant the nominal model
-gets wrong (``pycontrol table1``, mismatch case): the additive network cannot hold the
-Stribeck friction near zero speed (E_rms 0.035 mm against 0.346 mm for the nominal
-inverse), the staged fit can (0.008 mm); fitting all 21 at once generalizes worse on
-Table 1's circles (2.5e-5 against 7e-6 mm in case 1).
+On the plant (``pycontrol table1``, Cartesian E_rms on the circle): the staged fit is
+best on Table 1's circles (case 1 / 2 / 3: 1.1e-5 / 1.4e-5 / 7.3e-5 mm, against 2.6e-5 /
+1.5e-4 / 1.1e-4 mm fitting all 21 at once, ``gnn_fc_cholesky``); on the plant the nominal
+model gets wrong (mismatch case, nominal inverse 0.346 mm) the additive network cannot
+hold the Stribeck friction near zero speed (0.035 mm), the staged fit gets 0.033 mm (it
+measured 0.008-0.023 mm with other hold rules and solvers: sensitive there) and the
+all-at-once fit 0.0041 mm. The staged fit stays the default for the paper's cases; for a
+plant far from its nominal model the all-at-once fit is the better choice.
 """
 
 from __future__ import annotations
