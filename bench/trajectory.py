@@ -82,7 +82,7 @@ def compare(name: str, path, repeats: int) -> dict:
     return dict(T=t, solve=s, usage=usage, grid=grid)
 
 
-def toppra_at_equal_accuracy(path, base_grid_points: int, repeats: int) -> None:
+def toppra_at_equal_accuracy(path, repeats: int) -> None:
     """toppra's torque excess between grid points shrinks with its grid: what it costs."""
     import toppra_oracle
     from pycontrol.phase_plane import path_grid
@@ -179,7 +179,7 @@ def main(argv=None) -> int:
     corner_path = RoundedPolyline(CORNERS, eps_max=2e-3)
     optimal(corner_path, LIMITS, model=MODEL)  # build CasADi functions once (not timed)
     corner = compare("corner path, eps_max 2 mm", corner_path, args.repeats)
-    toppra_at_equal_accuracy(corner_path, corner["grid"].size, args.repeats)
+    toppra_at_equal_accuracy(corner_path, args.repeats)
     full = optimal(corner_path, LIMITS)
     print(f"  independent minimum time {INDEPENDENT_T} s: optimal {corner['T']['optimal']:.5f} s "
           f"({corner['T']['optimal'] / INDEPENDENT_T - 1:+.3%}); with viscous friction too (D = 0.008): "

@@ -21,7 +21,7 @@ Units: q [rad], qd [rad/s], qdd [rad/s^2], torques [N.m], u [rad].
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from functools import cached_property, lru_cache
 
 import casadi as ca
@@ -101,10 +101,6 @@ class NominalModel:
         object.__setattr__(self, "parameters", check_parameters(self.parameters))
         if not (math.isfinite(self.sign_smoothing) and self.sign_smoothing >= 0):
             raise ParameterError(f"sign_smoothing = {self.sign_smoothing!r}: must be >= 0")
-
-    def with_parameters(self, **changes: float) -> "NominalModel":
-        """A copy with some parameters changed."""
-        return replace(self, parameters={**self.parameters, **changes})
 
     @property
     def p(self) -> np.ndarray:

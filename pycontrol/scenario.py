@@ -333,13 +333,6 @@ def load(path: str | Path) -> Scenario:
     return scenario
 
 
-def _type_name(annotation) -> str:
-    text = str(annotation).replace("typing.", "").replace("NoneType", "None")
-    for noise in ("Annotated[", "pycontrol.scenario."):
-        text = text.replace(noise, "")
-    return text
-
-
 def schema_markdown() -> str:
     """Every scenario key as Markdown tables, one per table of the file (for the README)."""
     tables = [("(top level)", Scenario), ("[path], kind = \"circle\"", CirclePath),
