@@ -189,7 +189,7 @@ def main(argv: list[str] | None = None) -> int:
 
     import fmpy
 
-    from pycontrol.modelica import load_model
+    from pycontrol.plant.modelica import load_model
 
     fmu_path = ensure_fmu()
     tolerance = float(fmpy.read_model_description(str(fmu_path)).defaultExperiment.tolerance)

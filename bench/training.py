@@ -30,7 +30,7 @@ sys.path.insert(0, str(ROOT))
 
 from pycontrol import controllers as ctl, runner, scenario  # noqa: E402
 from pycontrol.plant import Fmu  # noqa: E402
-from pycontrol.training import TeachingPatterns, fit, rms_error  # noqa: E402
+from pycontrol.learning.fit import TeachingPatterns, fit, rms_error  # noqa: E402
 
 
 def _loss(network, patterns) -> float:

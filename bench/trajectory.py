@@ -27,11 +27,11 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path[:0] = [str(ROOT), str(ROOT / "tests")]  # the package, and toppra_oracle beside the tests
 
-from pycontrol.dynamics import NominalModel  # noqa: E402
-from pycontrol.paths import Circle, Polyline, RoundedPolyline  # noqa: E402
-from pycontrol.phase_plane import Limits  # noqa: E402
-from pycontrol.trajectory import (PhasePlaneLaw, Trajectory, constant_speed,  # noqa: E402
-                                  limit_usage, optimal, paper, run_on_plant)
+from pycontrol.model.dynamics import NominalModel  # noqa: E402
+from pycontrol.motion.paths import Circle, Polyline, RoundedPolyline  # noqa: E402
+from pycontrol.motion.phase_plane import Limits  # noqa: E402
+from pycontrol.motion.trajectory import (PhasePlaneLaw, Trajectory, constant_speed,  # noqa: E402
+                                         limit_usage, optimal, paper)
 
 CORNERS = [(0.35, 0.00), (0.41, 0.05), (0.28, 0.20), (0.35, 0.28)]
 LIMITS = Limits(tau_max=(2.0, 1.0), speed=0.2)
@@ -85,7 +85,7 @@ def compare(name: str, path, repeats: int) -> dict:
 def toppra_at_equal_accuracy(path, repeats: int) -> None:
     """toppra's torque excess between grid points shrinks with its grid: what it costs."""
     import toppra_oracle
-    from pycontrol.phase_plane import path_grid
+    from pycontrol.motion.phase_plane import path_grid
 
     print("  toppra on finer grids (interpolation scheme):")
     for refine in (1, 2, 4, 8):
@@ -100,8 +100,11 @@ def toppra_at_equal_accuracy(path, repeats: int) -> None:
 def plant_runs(out: Path) -> None:
     """Raw, paper and optimal trajectories on the plant FMU, 1 ms holds; plot of eps 2 mm."""
     from pycontrol import plant
+    from pycontrol.control.controllers import NominalInverse
+    from pycontrol.control.drive import drive
 
     objective = Polyline(CORNERS)
+    feedforward = NominalModel(sign_smoothing=1e-3)  # the plant's own model (v_fric)
     print("\nplant FMU (Co-Simulation), nominal feedforward held over 1 ms, 4 samples per hold; "
           "paper/optimal planned for the 1 ms hold (command_period)")
     print(f"  {'case':<24}{'trajectory':<10}{'T [s]':>8}{'FMU tau1':>10}{'FMU tau2':>10}{'saturated':>11}"
@@ -114,13 +117,15 @@ def plant_runs(out: Path) -> None:
             held = Limits(tau_max=tau_max, speed=LIMITS.speed, command_period=1e-3)
             for label, traj in (("raw", constant_speed(objective, speed=LIMITS.speed)),
                                 ("paper", paper(rounded, held)), ("optimal", optimal(rounded, held))):
-                run = run_on_plant(traj, dt=1e-3, tau_max=tau_max, objective=objective, fmu=fmu)
+                run = drive(NominalInverse(feedforward), traj, params={"tau_max1": tau_max[0], "tau_max2": tau_max[1]},
+                            dt=1e-3, fmu=fmu, substeps=4, settle=0.05).fine
                 if eps == 2e-3 and tau_max == LIMITS.tau_max:
                     plotted[label] = run
+                ratio = np.abs(run.tau).max(axis=0) / np.asarray(tau_max)
                 print(f"  {case:<24}{label:<10}{traj.duration:>8.4f}"
-                      f"{run.torque_ratio[0]:>10.5f}{run.torque_ratio[1]:>10.5f}{str(run.saturated):>11}"
-                      f"{run.contour_error.max() * 1e3:>14.4f}"
-                      f"{run.tracking_error.max() * 1e3:>15.6f}")
+                      f"{ratio[0]:>10.5f}{ratio[1]:>10.5f}{str(bool(ratio.max() >= 1 - 1e-9)):>11}"
+                      f"{objective.distance(run.xy).max() * 1e3:>14.4f}"
+                      f"{traj.path.distance(run.xy).max() * 1e3:>15.6f}")
     print("  contour = distance from the objective (sharp) polyline, bound eps_max + 0.01 mm; "
           "tracking = distance from the trajectory's own (rounded) path")
     print(f"  plot: {plot(plotted, objective, out)}")
@@ -143,7 +148,7 @@ def plot(runs: dict, objective, out: Path) -> Path:
     for ax in (ax_xy, *zooms):
         ax.plot(*dense.T, "k-", lw=1, label="objective")
         for label, run in runs.items():
-            ax.plot(run.result.x, run.result.y, "-", color=colours[label], lw=0.8, label=f"{label} (plant)")
+            ax.plot(run.x, run.y, "-", color=colours[label], lw=0.8, label=f"{label} (plant)")
         ax.set_aspect("equal")
         ax.set_xlabel("x [m]")
         ax.set_ylabel("y [m]")
@@ -155,7 +160,7 @@ def plot(runs: dict, objective, out: Path) -> Path:
     ax_xy.set_title("tool point, Fig. 7 corner path (shifted)")
     for j, ax in enumerate(ax_tau):
         for label, run in runs.items():  # the FMU's output at the 1 ms hold instants (ripple peaks)
-            ax.plot(run.result.t[::4], run.result.tau[::4, j], color=colours[label], lw=0.7, label=label)
+            ax.plot(run.t[::4], run.tau[::4, j], color=colours[label], lw=0.7, label=label)
         limit = LIMITS.tau_max[j]
         ax.axhline(limit, color="k", ls=":", lw=0.8)
         ax.axhline(-limit, color="k", ls=":", lw=0.8)

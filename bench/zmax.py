@@ -6,7 +6,7 @@ Run from the repository root::
 
     .venv/bin/python bench/zmax.py [--ratios 3,5,10,20,30,100] [--cases case1,case2]
 
-The Table 1 scenario files run through :func:`pycontrol.runner.run_scenario` with only
+The Table 1 scenario files run through :func:`pycontrol.experiment.runner.run_scenario` with only
 ``training.z_max_ratio`` changed; the "limiting" column is where, in multiples of the
 operating range, a sub-network's output has fallen below 1 % of ``a Z_max`` (about
 3 Z_max; the appendix wants it near the range).
@@ -24,10 +24,10 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from pycontrol import scenario  # noqa: E402
-from pycontrol.gnn import subnetwork  # noqa: E402
+from pycontrol.learning.network import subnetwork  # noqa: E402
 from pycontrol.plant import Fmu  # noqa: E402
-from pycontrol.runner import run_scenario  # noqa: E402
-from pycontrol.table1 import SCENARIO_DIR, TABLE1  # noqa: E402
+from pycontrol.experiment.runner import run_scenario  # noqa: E402
+from pycontrol.experiment.table1 import SCENARIO_DIR, TABLE1  # noqa: E402
 
 
 def limiting_multiple(ratio: float) -> float:

@@ -14,39 +14,87 @@ from pathlib import Path
 from pycontrol.errors import ContourError
 
 
+def _cache(args):
+    """The :class:`pycontrol.cache.Cache` the options ask for (None with ``--no-cache``)."""
+    from pycontrol.cache import Cache
+
+    return None if args.no_cache else Cache(args.cache)
+
+
+def _fmu_path(args) -> Path:
+    """The plant FMU the options name: ``--fmu``, else the FMU of the shipped Modelica
+    source from the cache folder (``--cache``), built there once."""
+    from pycontrol.cache import Cache
+    from pycontrol.plant import default_fmu
+
+    return Path(args.fmu) if args.fmu else default_fmu(Cache(args.cache), log=_say)
+
+
+def _say(line: str) -> None:
+    print(line, file=sys.stderr, flush=True)
+
+
 def _build_fmu(args) -> int:
-    from pycontrol.fmu.build import build_fmu, is_stale
+    from pycontrol.cache import Cache, atomic_write
+    from pycontrol.plant import default_fmu
+    from pycontrol.plant.fmu.build import build_fmu
 
     out = Path(args.out)
-    if args.if_stale and not is_stale(out):
+    if args.no_cache:
+        print(f"built {build_fmu(out)}")
         return 0
-    path = build_fmu(out)
-    print(f"built {path}")
+    data = default_fmu(Cache(args.cache), log=_say).read_bytes()
+    if out.is_file() and out.read_bytes() == data:
+        print(f"{out} is up to date (the FMU of the shipped Modelica source)")
+    else:
+        print(f"built {atomic_write(out, data)}")
     return 0
 
 
 def _check_plant(args) -> int:
-    from pycontrol.plant_validation import check_plant
+    from pycontrol.plant.validation import check_plant
 
-    report = check_plant(fmu=args.fmu, duration=args.duration)
+    report = check_plant(fmu=_fmu_path(args), duration=args.duration)
     print(report.text())
     return 0 if report.ok else 1
 
 
-def _validate(args) -> int:
-    from pycontrol.scenario import ScenarioError, load
+def _load_all(files, fmu) -> tuple[list, list[str]]:
+    """Every scenario loaded (validated against ``fmu``), and every problem."""
+    from pycontrol.experiment.scenario import ScenarioError, load
+    from pycontrol.resources import scenario_file
 
-    problems = []
-    for path in args.files:
+    scenarios, problems = [], []
+    for name in files:
         try:
-            scenario = load(path)
+            scenario = load(name, fmu=fmu)
         except ScenarioError as exc:
             problems += exc.problems
         else:
-            print(f"{path}: ok ({scenario.name}: {scenario.path.kind}, {scenario.timing.law})")
+            scenarios.append((scenario_file(name).parent, scenario, name))
+    return scenarios, problems
+
+
+def _validate(args) -> int:
+    scenarios, problems = _load_all(args.files, _fmu_path(args))
+    for _, scenario, name in scenarios:
+        print(f"{name}: ok ({scenario.name}: {scenario.path.kind}, {scenario.timing.law}; "
+              f"{', '.join(scenario.controllers.compare)})")
     if problems:
         print("\n".join(problems), file=sys.stderr)
         return 2
+    return 0
+
+
+def _scenarios(args) -> int:
+    import tomllib
+
+    from pycontrol.resources import shipped_scenarios
+
+    for name, path in shipped_scenarios().items():
+        description = tomllib.loads(path.read_text(encoding="utf-8")).get("description", "")
+        print(f"{name:20s} {description}")
+    print(f"(in {next(iter(shipped_scenarios().values())).parent}; run one with `pycontrol run NAME`)")
     return 0
 
 
@@ -58,47 +106,76 @@ def _progress(total: int, desc: str):
 
 
 def _run(args) -> int:
+    from pycontrol.experiment.runner import run_scenario
     from pycontrol.plant import Fmu
-    from pycontrol.runner import run_scenario
-    from pycontrol.scenario import ScenarioError, load
 
-    scenarios, problems = [], []
-    for path in args.files:  # validate them all before running any
-        try:
-            scenarios.append((Path(path), load(path)))
-        except ScenarioError as exc:
-            problems += exc.problems
+    fmu_path = _fmu_path(args)
+    scenarios, problems = _load_all(args.files, fmu_path)  # validate them all before running any
     if problems:
         print("\n".join(problems), file=sys.stderr)
         return 2
-    out = Path(args.out)
-    with Fmu(args.fmu) as fmu:
-        steps = sum(len(sc.controllers.compare) for _, sc in scenarios)
+    out, cache = Path(args.out), _cache(args)
+    failed = False
+    with Fmu(fmu_path) as fmu:
+        steps = sum(len(sc.controllers.compare) for _, sc, _ in scenarios)
         with _progress(steps, "scenarios") as bar:
             def log(message: str) -> None:
                 bar.set_postfix_str(message[:40])
                 if message.startswith("running"):
                     bar.update(1)
 
-            for path, scenario in scenarios:
-                result = run_scenario(scenario, base_dir=path.parent, fmu=fmu, log=log)
+            for base_dir, scenario, _ in scenarios:
+                result = run_scenario(scenario, base_dir=base_dir, fmu=fmu, cache=cache, log=log)
                 result.write(out / scenario.name)
                 print(_run_line(result, out / scenario.name))
-    return 0
+                failed |= not all(r.ok for r in result.controllers.values())
+    return 1 if failed else 0
 
 
 def _run_line(result, folder: Path) -> str:
-    parts = [f"{name} {r.metrics.e_rms_cart_mm:.3g} mm" + (" SATURATED" if r.saturated else "")
-             for name, r in result.controllers.items()]
+    from pycontrol.experiment.registry import label
+
+    parts = []
+    for name, r in result.controllers.items():
+        if r.ok:
+            parts.append(f"{name} {r.metrics.e_rms_cart_mm:.3g} mm" + (" SATURATED" if r.saturated else ""))
+        else:
+            parts.append(f"{name} FAILED ({label(name)}: {r.error})")
     return f"{result.scenario.name}: E_rms (x, y): " + ", ".join(parts) + f"  -> {folder}"
 
 
-def _table1(args) -> int:
-    from pycontrol.table1 import SCENARIO_DIR, run_all
+def _train(args) -> int:
+    from pycontrol.experiment.registry import kind
+    from pycontrol.experiment.runner import Session
+    from pycontrol.plant import Fmu
 
-    report = run_all(scenario_dir=args.scenarios or SCENARIO_DIR, fmu=args.fmu, parts=tuple(args.parts.split(",")),
+    fmu_path = _fmu_path(args)
+    scenarios, problems = _load_all([args.file], fmu_path)
+    if problems:
+        print("\n".join(problems), file=sys.stderr)
+        return 2
+    base_dir, scenario, _ = scenarios[0]
+    names = [n for n in scenario.controllers.compare if kind(n).learned and kind(n).network.trained
+             and n not in scenario.controllers.networks]
+    if not names:
+        print(f"{args.file}: no controller to train in controllers.compare", file=sys.stderr)
+        return 2
+    out = Path(args.out)
+    with Fmu(fmu_path) as fmu:
+        session = Session(scenario, base_dir=base_dir, fmu=fmu, cache=_cache(args), log=_say)
+        for name in names:
+            network, _, cached = session.network(name)
+            path = network.save(out / f"{name}.json")
+            print(f"{name}: {path}" + (" (from the cache)" if cached else ""))
+    return 0
+
+
+def _table1(args) -> int:
+    from pycontrol.experiment.table1 import run_all
+
+    report = run_all(scenario_dir=args.scenarios, fmu=_fmu_path(args), cache=_cache(args), parts=tuple(args.parts.split(",")),
                      keys=tuple(args.cases.split(",")) if args.cases else None, variants=not args.no_variants,
-                     log=lambda line: print(line, file=sys.stderr, flush=True))
+                     log=_say)
     written = report.write(args.json)
     print(report.text())
     print(f"wrote {len(written)} files into {Path(args.json).parent}/ ({Path(args.json).name}, "
@@ -113,33 +190,64 @@ def _parser() -> argparse.ArgumentParser:
                     "(Zhang & Nakamura): plant FMU, realizable trajectories, Gaussian network feedforward.")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
+    def fmu_option(p):
+        p.add_argument("--fmu", default=None, metavar="PATH",
+                       help="plant FMU (default: the FMU of the shipped Modelica source, built into the cache)")
+
+    def cache_options(p):
+        p.add_argument("--cache", default=None, metavar="DIR",
+                       help="cache folder for the plant FMU and trained networks (default: $PYCONTROL_CACHE, "
+                            "else ~/.cache/pycontrol)")
+        p.add_argument("--no-cache", action="store_true", help="neither read nor write cached networks")
+
     p = sub.add_parser("build-fmu", help="build the plant FMU from the Modelica source",
-                       description="Modelica (modelica/ContourArm) -> pymoca -> explicit ODE -> CasADi C code "
-                                   "-> FMI 3.0 FMU (Model Exchange + Co-Simulation).")
+                       description="Modelica (pycontrol/data/modelica/ContourArm) -> pymoca -> explicit ODE -> "
+                                   "CasADi C code -> FMI 3.0 FMU (Model Exchange + Co-Simulation).")
     p.add_argument("--out", default="fmus/ServoArm.fmu", help="FMU path to write (default: %(default)s)")
-    p.add_argument("--if-stale", action="store_true",
-                   help="do nothing when the FMU is newer than every source it is built from")
+    cache_options(p)
     p.set_defaults(run=_build_fmu)
 
     p = sub.add_parser("check-plant", help="compare the FMU (ME and CS) with the reference simulation",
                        description="Simulate sine commands through the FMU's Model Exchange and "
                                    "Co-Simulation interfaces and through the CasADi reference, and print the errors.")
-    p.add_argument("--fmu", default=None, help="FMU to check (default: fmus/ServoArm.fmu, built if missing)")
+    fmu_option(p)
+    p.add_argument("--cache", default=None, metavar="DIR", help="cache folder of the default FMU")
     p.add_argument("--duration", type=float, default=2.0, help="simulated time [s] (default: %(default)s)")
     p.set_defaults(run=_check_plant)
 
+    p = sub.add_parser("scenarios", help="list the shipped scenarios",
+                       description="The scenario files shipped with the package, by name (run one with "
+                                   "`pycontrol run NAME`).")
+    p.set_defaults(run=_scenarios)
+
     p = sub.add_parser("validate", help="check scenario files; every problem is reported",
-                       description="Load and validate scenario files without running them. Exit 2 if any is invalid.")
-    p.add_argument("files", nargs="+", metavar="FILE", help="scenario TOML files")
+                       description="Load and validate scenario files (paths or shipped names) without running "
+                                   "them, against the plant FMU's declared parameters. Exit 2 if any is invalid.")
+    p.add_argument("files", nargs="+", metavar="SCENARIO", help="scenario TOML files or shipped scenario names")
+    fmu_option(p)
+    p.add_argument("--cache", default=None, metavar="DIR", help="cache folder of the default FMU")
     p.set_defaults(run=_validate)
 
-    p = sub.add_parser("run", help="run scenario files: metrics, CSV and plots per scenario",
-                       description="Run each scenario (all files are validated first) and write "
-                                   "DIR/<scenario>/summary.json, one CSV per controller and PNG plots.")
-    p.add_argument("files", nargs="+", metavar="FILE", help="scenario TOML files")
+    p = sub.add_parser("run", help="run scenarios: metrics, CSV and plots per scenario",
+                       description="Run each scenario (all are validated first) and write "
+                                   "DIR/<scenario>/summary.json, one CSV per controller and PNG plots. Trained "
+                                   "networks are cached by content and reused. Exit 1 if a controller failed "
+                                   "(its error is in summary.json; the others ran).")
+    p.add_argument("files", nargs="+", metavar="SCENARIO", help="scenario TOML files or shipped scenario names")
     p.add_argument("--out", default="results", metavar="DIR", help="output folder (default: %(default)s)")
-    p.add_argument("--fmu", default=None, help="plant FMU (default: fmus/ServoArm.fmu, built if missing)")
+    fmu_option(p)
+    cache_options(p)
     p.set_defaults(run=_run)
+
+    p = sub.add_parser("train", help="train a scenario's networks and save them",
+                       description="Train the networks of the scenario's learned controllers (or take them "
+                                   "from the cache) and write DIR/<controller>.json; a scenario can then name "
+                                   "these files in controllers.networks instead of training.")
+    p.add_argument("file", metavar="SCENARIO", help="scenario TOML file or shipped scenario name")
+    p.add_argument("--out", default="networks", metavar="DIR", help="output folder (default: %(default)s)")
+    fmu_option(p)
+    cache_options(p)
+    p.set_defaults(run=_train)
 
     p = sub.add_parser("table1", help="the paper's Table 1 (and Fig. 9, and a mismatched plant): GNN vs baselines",
                        description="Run the scenario files of Table 1's cases (train the Gaussian networks FC and "
@@ -148,14 +256,15 @@ def _parser() -> argparse.ArgumentParser:
                                    "differs from the nominal model. Writes JSON, a text report, and per case the "
                                    "scenario outputs (summary, CSV, plots, networks).")
     p.add_argument("--json", required=True, metavar="PATH", help="JSON file to write (other outputs go beside it)")
-    p.add_argument("--fmu", default=None, help="plant FMU (default: fmus/ServoArm.fmu, built if missing)")
+    fmu_option(p)
+    cache_options(p)
     p.add_argument("--parts", default="table1,fig9,mismatch",
                    help="comma-separated parts to run: table1, fig9, mismatch (default: all)")
     p.add_argument("--cases", default=None,
                    help="comma-separated case keys to run within the parts (case1 case2 case3 fig9_mixed "
                         "fig9_coulomb fig9_viscous mismatch; default: all)")
     p.add_argument("--scenarios", default=None, metavar="DIR",
-                   help="folder of the case scenario files (default: the project's scenarios/)")
+                   help="folder of the case scenario files (default: the shipped scenarios)")
     p.add_argument("--no-variants", action="store_true", help="skip the variants beyond the paper")
     p.set_defaults(run=_table1)
     return parser

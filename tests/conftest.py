@@ -1,6 +1,12 @@
-"""Shared fixtures: the FMU is built fresh from the Modelica source once per session."""
+"""Shared fixtures: the FMU is built fresh from the Modelica source once per session, and
+the whole run (all xdist workers, the CLI subprocesses) shares one fresh cache folder, so
+a network trained by one test is reused by the others and nothing is read from, or left
+in, the user's own cache."""
 
+import os
+import shutil
 import sys
+import tempfile
 from pathlib import Path
 
 import pytest
@@ -8,9 +14,29 @@ import pytest
 sys.path.insert(0, str(Path(__file__).parent))  # the tests' own oracles (arm_oracle)
 
 
+def pytest_configure(config):
+    if not hasattr(config, "workerinput"):  # the controlling process: before workers start
+        config._pycontrol_cache = tempfile.mkdtemp(prefix="pycontrol-test-cache-")
+        os.environ["PYCONTROL_CACHE"] = config._pycontrol_cache
+
+
+def pytest_unconfigure(config):
+    folder = getattr(config, "_pycontrol_cache", None)
+    if folder:
+        shutil.rmtree(folder, ignore_errors=True)
+
+
+@pytest.fixture(scope="session")
+def cache():
+    """The run's shared :class:`pycontrol.cache.Cache`."""
+    from pycontrol.cache import Cache
+
+    return Cache(os.environ["PYCONTROL_CACHE"])
+
+
 @pytest.fixture(scope="session")
 def fmu_path(tmp_path_factory) -> Path:
-    from pycontrol.fmu.build import build_fmu
+    from pycontrol.plant.fmu.build import build_fmu
 
     return build_fmu(tmp_path_factory.mktemp("fmu") / "ServoArm.fmu")
 

@@ -3,12 +3,13 @@
 import numpy as np
 import pytest
 
-from pycontrol import controllers as ctl
-from pycontrol.dynamics import PAPER_PARAMETERS, NominalModel
-from pycontrol.gnn import initial_network
-from pycontrol.metrics import run_metrics
-from pycontrol.paths import Circle
-from pycontrol.trajectory import fixed_period
+from pycontrol.control import controllers as ctl
+from pycontrol.control.drive import drive
+from pycontrol.model.dynamics import PAPER_PARAMETERS, NominalModel
+from pycontrol.learning.network import initial_network
+from pycontrol.experiment.metrics import run_metrics
+from pycontrol.motion.paths import Circle
+from pycontrol.motion.trajectory import fixed_period
 
 CIRCLE = fixed_period(Circle((0.28, 0.12), 0.02), period=10.0)
 SMALL_FRICTION = {"D1": 0.008, "D2": 0.008, "mu1": 0.0008, "mu2": 0.0008}
@@ -36,7 +37,7 @@ def test_hold_error_floor_with_the_exact_inverse(fmu, hold, low, high):
     """Plant = nominal model, exact inverse dynamics: evaluated at t_k the held command is
     half a period late, so the tool lags by v dt/2 along the circle, E_rms = v dt/2/sqrt(2)
     (the paper's formula on a constant error vector); mid-hold evaluation removes it."""
-    run = ctl.drive(ctl.NominalInverse(NominalModel(SMALL_FRICTION, sign_smoothing=1e-3)), CIRCLE,
+    run = drive(ctl.NominalInverse(NominalModel(SMALL_FRICTION, sign_smoothing=1e-3)), CIRCLE,
                     params=SMALL_FRICTION, fmu=fmu, hold=hold)
     e = run_metrics(run, tau_max=(2.0, 1.0)).e_rms_cart_mm
     if hold == "start":
@@ -47,19 +48,19 @@ def test_hold_error_floor_with_the_exact_inverse(fmu, hold, low, high):
 
 
 def test_drive_starts_the_plant_on_the_trajectory(fmu):
-    run = ctl.drive(ctl.TaughtData(), CIRCLE, fmu=fmu)
+    run = drive(ctl.TaughtData(), CIRCLE, fmu=fmu)
     s = CIRCLE(np.array([0.0]))
     np.testing.assert_allclose(run.result.q[0], s.q[0], atol=1e-15)
     np.testing.assert_allclose(run.result.qd[0], s.qd[0], atol=1e-15)
     with pytest.raises(ctl.ControllerError, match=r"must not set the initial state \['q1_0'\]"):
-        ctl.drive(ctl.TaughtData(), CIRCLE, params={"q1_0": 0.0}, fmu=fmu)
+        drive(ctl.TaughtData(), CIRCLE, params={"q1_0": 0.0}, fmu=fmu)
 
 
 def test_midpoint_samples_hold_the_same_command(fmu):
-    run = ctl.drive(ctl.TaughtData(), CIRCLE, fmu=fmu, midpoints=True)
+    run = drive(ctl.TaughtData(), CIRCLE, fmu=fmu, substeps=2)
     np.testing.assert_allclose(run.midpoints.t, run.result.t[:-1] + 0.5e-3)
     np.testing.assert_array_equal(run.midpoints.u, run.result.u[:-1])
-    plain = ctl.drive(ctl.TaughtData(), CIRCLE, fmu=fmu)
+    plain = drive(ctl.TaughtData(), CIRCLE, fmu=fmu)
     np.testing.assert_allclose(plain.result.q, run.result.q, atol=1e-10)  # sub-steps change nothing
 
 

@@ -1,11 +1,11 @@
-"""The nominal inverse dynamics (pycontrol.dynamics, CasADi) against the Modelica plant's
+"""The nominal inverse dynamics (pycontrol.model.dynamics, CasADi) against the Modelica plant's
 forward dynamics: two independent definitions of eqs. 3-6 / 12-15 must invert each other."""
 
 import numpy as np
 import pytest
 
-from pycontrol.dynamics import NominalModel, ParameterError
-from pycontrol.modelica import load_model
+from pycontrol.model.dynamics import NominalModel, ParameterError
+from pycontrol.plant.modelica import load_model
 
 
 def test_inverse_dynamics_inverts_the_plant():

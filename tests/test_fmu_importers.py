@@ -28,7 +28,7 @@ import numpy as np
 import pytest
 
 from pycontrol.plant import reference_simulate, simulate, write_held_input_csv
-from pycontrol.plant_validation import PARAMETER_SETS, sine_commands
+from pycontrol.plant.validation import PARAMETER_SETS, sine_commands
 
 ROOT = Path(__file__).resolve().parent.parent
 CASES = ["paper", "big friction (D=8, mu=0.32)"]

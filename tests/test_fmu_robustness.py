@@ -24,7 +24,7 @@ from fmpy.fmi1 import FMICallException
 from fmpy.fmi3 import FMU3Model, FMU3Slave, fmi3LogMessageCallback
 
 from pycontrol.errors import PlantError
-from pycontrol.fmu.build import fmi_headers_dir
+from pycontrol.plant.fmu.build import fmi_headers_dir
 from pycontrol.plant import reference_simulate, simulate
 
 #: Parameters that must be > 0, each with the values that must be refused.

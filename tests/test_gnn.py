@@ -7,11 +7,11 @@ import math
 import numpy as np
 import pytest
 
-from pycontrol.dynamics import NominalModel
-from pycontrol.gnn import (FEATURES, GaussianNetwork, GnnError, JointNetwork, appendix_weight, choose_z_max,
+from pycontrol.model.dynamics import NominalModel
+from pycontrol.learning.network import (FEATURES, GaussianNetwork, GnnError, JointNetwork, appendix_weight, choose_z_max,
                            features, initial_network, linearization_error, load_network, subnetwork)
-from pycontrol.paths import Circle, TrainingCurve
-from pycontrol.trajectory import fixed_period
+from pycontrol.motion.paths import Circle, TrainingCurve
+from pycontrol.motion.trajectory import fixed_period
 
 CENTRE = (0.28, 0.12)
 

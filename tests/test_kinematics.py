@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from pycontrol.kinematics import ArmKinematics, KinematicsError
+from pycontrol.model.kinematics import ArmKinematics, KinematicsError
 
 ARM = ArmKinematics()
 

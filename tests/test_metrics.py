@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from pycontrol.metrics import MetricsError, contour_errors, e_rms, torque_use, tracking_metrics
-from pycontrol.paths import Circle
+from pycontrol.experiment.metrics import MetricsError, contour_errors, e_rms, torque_use, tracking_metrics
+from pycontrol.motion.paths import Circle
 
 
 def test_e_rms_is_the_papers_formula():

@@ -1,4 +1,4 @@
-"""The Modelica source: the explicit ODE pymoca + pycontrol.modelica make of it, against an
+"""The Modelica source: the explicit ODE pymoca + pycontrol.plant.modelica make of it, against an
 independent NumPy implementation of eqs. 3-7 (tests/arm_oracle.py); and the closed models
 of ContourArm.Tests simulated by a second Modelica compiler (rumoca), against analytic
 solutions, the NumPy oracle and the plant FMU."""
@@ -10,7 +10,10 @@ import pytest
 
 import arm_oracle
 from pycontrol.errors import ModelError
-from pycontrol.modelica import MODELICA_DIR, load_model
+from pycontrol.plant.modelica import load_model
+from pycontrol.resources import modelica_dir
+
+MODELICA_DIR = modelica_dir()
 
 
 @pytest.fixture(scope="module")
@@ -114,7 +117,7 @@ class RumocaRun:
 
 
 def _experiment_of(name: str):
-    from pycontrol.modelica import _class, _experiment, _parse_tree
+    from pycontrol.plant.modelica import _class, _experiment, _parse_tree
 
     return _experiment(_class(_parse_tree(MODELICA_DIR), f"ContourArm.Tests.{name}"))
 
@@ -288,7 +291,7 @@ def test_rumoca_continuous_sine_matches_the_fmu_under_fine_midpoint_holds(rumoca
 
 def _simulate_pymoca(name: str, t: np.ndarray, breaks=(0.1,)) -> dict[str, np.ndarray]:
     """The closed model through this project's own compiler path (pymoca ->
-    pycontrol.modelica), integrated by CasADi IDAS (rtol 1e-10) with time as an extra state,
+    pycontrol.plant.modelica), integrated by CasADi IDAS (rtol 1e-10) with time as an extra state,
     restarted at the step instants ``breaks`` (t = 0.1 s in every step model). Returns state
     name -> (N,) values on ``t``."""
     import casadi as ca

@@ -11,7 +11,7 @@ from fmpy.validation import validate_fmu
 
 import arm_oracle
 from pycontrol.plant import reference_simulate, simulate
-from pycontrol.plant_validation import PARAMETER_SETS, Q_TOLERANCE, sine_commands
+from pycontrol.plant.validation import PARAMETER_SETS, Q_TOLERANCE, sine_commands
 
 
 def test_fmpy_validation_reports_no_problem(fmu_path):

@@ -23,7 +23,7 @@ import numpy as np
 import pytest
 
 from pycontrol.plant import simulate
-from pycontrol.plant_validation import sine_commands
+from pycontrol.plant.validation import sine_commands
 
 BIG = {"D1": 8.0, "D2": 8.0, "mu1": 0.32, "mu2": 0.32}
 V_FRIC = [1e-2, 1e-3, 1e-4, 1e-5]

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from pycontrol.scenario import ScenarioError, load, parse
+from pycontrol.experiment.scenario import ScenarioError, load, parse
 
 BROKEN = Path(__file__).parent / "data" / "broken"
 

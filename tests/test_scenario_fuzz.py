@@ -6,7 +6,7 @@ import math
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from pycontrol.scenario import Scenario, ScenarioError, parse
+from pycontrol.experiment.scenario import Scenario, ScenarioError, parse
 
 scalars = st.one_of(st.none(), st.booleans(), st.integers(-10**6, 10**6),
                     st.floats(allow_nan=True, allow_infinity=True), st.text(max_size=8))
@@ -84,7 +84,7 @@ def test_random_runnable_documents_run_or_fail_cleanly(doc, tmp_path_factory):
     """A document that validates either runs to a complete summary or raises one of the
     toolkit's own errors (limits that admit no motion, a path out of reach ...)."""
     from pycontrol.errors import ContourError
-    from pycontrol.runner import run_scenario
+    from pycontrol.experiment.runner import run_scenario
 
     try:
         scenario = parse(doc, source="fuzz.toml")

@@ -7,12 +7,12 @@ import json
 import pytest
 
 from pycontrol.cli import main
-from pycontrol.table1 import PAPER_TABLE1, Table1Error, run_all
+from pycontrol.experiment.table1 import PAPER_TABLE1, Table1Error, run_all
 
 
 @pytest.fixture(scope="module")
-def case3(fmu):
-    return run_all(fmu=fmu, parts=("table1",), keys=("case3",), variants=False).table1[0]
+def case3(fmu, cache):
+    return run_all(fmu=fmu, cache=cache, parts=("table1",), keys=("case3",), variants=False).table1[0]
 
 
 def test_case3_meets_the_goal_and_every_controller_is_scored(case3):

@@ -8,12 +8,12 @@ import numpy as np
 import pytest
 
 import toppra_oracle
-from pycontrol.dynamics import NominalModel
-from pycontrol.kinematics import KinematicsError
-from pycontrol.paths import Circle, Polyline, RoundedPolyline, TrainingCurve
-from pycontrol import time_optimal
-from pycontrol.phase_plane import LimitError, Limits, PathProblem
-from pycontrol.trajectory import Trajectory, PhasePlaneLaw, limit_usage, optimal, paper
+from pycontrol.model.dynamics import NominalModel
+from pycontrol.model.kinematics import KinematicsError
+from pycontrol.motion.paths import Circle, Polyline, RoundedPolyline, TrainingCurve
+from pycontrol.motion import time_optimal
+from pycontrol.motion.phase_plane import LimitError, Limits, PathProblem
+from pycontrol.motion.trajectory import Trajectory, PhasePlaneLaw, limit_usage, optimal, paper
 
 CORNERS = [(0.35, 0.00), (0.41, 0.05), (0.28, 0.20), (0.35, 0.28)]  # Fig. 7 shifted (DESIGN.md)
 PRINTED = [(0.35, 0.10), (0.41, 0.15), (0.28, 0.30), (0.35, 0.38)]  # Fig. 7 as printed

@@ -8,12 +8,12 @@ import json
 import numpy as np
 import pytest
 
-from pycontrol.dynamics import NominalModel
-from pycontrol.gnn import choose_z_max, features, initial_network
-from pycontrol.paths import Circle, TrainingCurve
-from pycontrol.trajectory import fixed_period
-from pycontrol.training import (TeachingPatterns, TrainingError, _from_theta, _Residuals, _to_theta, fit,
-                                learn)
+from pycontrol.model.dynamics import NominalModel
+from pycontrol.learning.network import choose_z_max, features, initial_network
+from pycontrol.motion.paths import Circle, TrainingCurve
+from pycontrol.motion.trajectory import fixed_period
+from pycontrol.control.teaching import learn
+from pycontrol.learning.fit import TeachingPatterns, TrainingError, _from_theta, _Residuals, _to_theta, fit
 
 CENTRE = (0.28, 0.12)
 NOMINAL = NominalModel(sign_smoothing=1e-3)
@@ -157,15 +157,16 @@ def test_trained_network_generalizes_on_the_plant(curves, fmu):
     """Issue 4: trained on the plant along the training curve, the GNN-FC tracks the circle
     (which it never saw) far better than the untrained one and within a tenth of the
     paper's E_fc (case 1 friction)."""
-    from pycontrol import controllers as ctl
-    from pycontrol.metrics import run_metrics
+    from pycontrol.control import controllers as ctl
+    from pycontrol.control.drive import drive
+    from pycontrol.experiment.metrics import run_metrics
 
     friction = {"D1": 0.008, "D2": 0.008, "mu1": 0.0008, "mu2": 0.0008}
     net = _network(curves)
     learned = learn(net, curves[0], params=friction, fmu=fmu, max_patterns=1000)
     scores = {}
     for name, n in (("untrained", net), ("trained", learned.network)):
-        run = ctl.drive(ctl.GnnController(n), curves[1], params=friction, fmu=fmu)
+        run = drive(ctl.GnnController(n), curves[1], params=friction, fmu=fmu)
         scores[name] = run_metrics(run, tau_max=(2.0, 1.0), path=curves[1].path).e_rms_cart_mm
     assert scores["trained"] < 0.1 * 0.0211
     assert scores["trained"] < 1e-3 * scores["untrained"]

@@ -6,9 +6,9 @@ import math
 import numpy as np
 import pytest
 
-from pycontrol.kinematics import ArmKinematics, KinematicsError
-from pycontrol.paths import Circle, Polyline, TrainingCurve
-from pycontrol.trajectory import TrajectoryError, constant_speed, fixed_period
+from pycontrol.model.kinematics import ArmKinematics, KinematicsError
+from pycontrol.motion.paths import Circle, Polyline, TrainingCurve
+from pycontrol.motion.trajectory import TrajectoryError, constant_speed, fixed_period
 
 ARM = ArmKinematics()
 CORNERS = [(0.35, 0.00), (0.41, 0.05), (0.28, 0.20), (0.35, 0.28)]
@@ -116,19 +116,20 @@ def test_bad_arguments_are_named(make, message):
         make()
 
 
-def test_nominal_command_is_the_average_of_the_continuous_command_over_each_hold():
+def test_nominal_inverse_command_is_the_average_of_the_continuous_command_over_each_hold():
     """Against SciPy's adaptive quadrature of u(t) = eq. 12 over each hold, with the
     trajectory's torque jumps given as break points."""
     from scipy.integrate import quad
 
-    from pycontrol.dynamics import NominalModel
-    from pycontrol.paths import RoundedPolyline
-    from pycontrol.trajectory import nominal_command, optimal
+    from pycontrol.control.controllers import NominalInverse
+    from pycontrol.model.dynamics import NominalModel
+    from pycontrol.motion.paths import RoundedPolyline
+    from pycontrol.motion.trajectory import optimal
 
     traj = optimal(RoundedPolyline(CORNERS, eps_max=2e-3), ds=2e-3, angle=0.04)
     model = NominalModel(sign_smoothing=1e-3)
     dt = 1e-3
-    command = nominal_command(traj, dt=dt, model=model)
+    command = NominalInverse(model).command(traj, dt=dt, hold="average")
     jumps = traj.law.switch_times
     with_jump = [int(k) for k in np.unique(np.floor(jumps[:5] / dt))]
     for k in [0, 1, 700, command.t.size - 2, *with_jump]:

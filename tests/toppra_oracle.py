@@ -4,7 +4,7 @@ toppra derives its own constraint coefficients from an inverse-dynamics function
 evaluates it at (q, 0, q'), (q, q', q''), (q, 0, 0) per grid point) and solves by
 reachability analysis. The inverse dynamics given to it is written here in NumPy from the
 paper's eqs. 12-15 (as tests/arm_oracle.py), so toppra shares nothing with
-pycontrol.dynamics / time_optimal but the path. toppra would take a viscous-friction term
+pycontrol.model.dynamics / time_optimal but the path. toppra would take a viscous-friction term
 as proportional to sdot^2 instead of sdot, so it gets the rigid-body torque and the
 Coulomb friction (its ``fs_coef``) only: compare it with the model without viscous
 friction (D = 0).
@@ -21,9 +21,9 @@ import toppra.algorithm
 import toppra.constraint
 from toppra.constraint import DiscretizationType
 
-from pycontrol.dynamics import NominalModel
-from pycontrol.kinematics import ArmKinematics
-from pycontrol.paths import Path
+from pycontrol.model.dynamics import NominalModel
+from pycontrol.model.kinematics import ArmKinematics
+from pycontrol.motion.paths import Path
 
 
 def rigid_body_torque(p: dict, q, qd, qdd) -> np.ndarray:

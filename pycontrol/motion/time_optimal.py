@@ -1,6 +1,6 @@
 """Minimum-time path following as a convex problem, solved with CasADi.
 
-Given a :class:`~pycontrol.phase_plane.PathProblem`, find the squared path speed
+Given a :class:`~pycontrol.motion.phase_plane.PathProblem`, find the squared path speed
 ``b = sdot^2`` on its grid that traverses the path in minimum time, at rest at both ends::
 
     minimize    T(b) = sum_i 2 ds_i / (sqrt(b_i) + sqrt(b_{i+1}))
@@ -28,7 +28,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from pycontrol.phase_plane import LimitError, PathProblem, next_margin
+from pycontrol.motion.phase_plane import LimitError, PathProblem, next_margin
 
 
 @dataclass(frozen=True)
@@ -84,7 +84,7 @@ def solve(problem: PathProblem, *, objective: str = "lp", max_iterations: int = 
     max_iterations : linearizations of the ``sqrt(b)`` terms at most.
     tolerance : stop when the linearization speeds move less than this [m/s] and the
         margins measured at the iterate are within those it was solved with
-        (:func:`pycontrol.phase_plane.next_margin`).
+        (:func:`pycontrol.motion.phase_plane.next_margin`).
     """
     if objective not in ("lp", "time"):
         raise LimitError(f"objective = {objective!r}: expected 'lp' or 'time'")

@@ -3,7 +3,7 @@
 Everything that needs the model's equations on the controller side uses this module:
 the GNN inputs ``i_d``, ``f_d`` and initial weights, the MTD and nominal-inverse
 baselines, torque checks of trajectories and the time-optimal problem. The plant itself
-is the Modelica model (:mod:`pycontrol.modelica`); the tests cross-check the two.
+is the Modelica model (:mod:`pycontrol.plant.modelica`); the tests cross-check the two.
 
 Equations (glitches of the printed paper corrected, see ``shared/DESIGN.md``)::
 

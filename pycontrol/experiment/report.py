@@ -1,17 +1,16 @@
 """Pictures a person can trust at a glance: contours with the error magnified, error over
 time, torque against its limit. Pure functions of arrays; they return matplotlib figures
-and never show them (the Agg backend is selected, so they work without a display).
+and never show them. They are :class:`matplotlib.figure.Figure` objects made without
+pyplot, so they need no display and leave the user's matplotlib backend alone (saving a
+PNG uses the Agg canvas whatever the backend).
 """
 
 from __future__ import annotations
 
 from pathlib import Path
 
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+import numpy as np
+from matplotlib.figure import Figure
 
 
 def magnified(objective: np.ndarray, actual: np.ndarray, factor: float) -> np.ndarray:
@@ -52,7 +51,8 @@ def contour_figure(objective: np.ndarray, runs: dict[str, np.ndarray], *, title:
     names = list(runs)
     cols = min(cols, max(len(names), 1))
     rows = math.ceil(len(names) / cols)
-    fig, axes = plt.subplots(rows, cols, figsize=(4.2 * cols, 4.0 * rows), squeeze=False)
+    fig = Figure(figsize=(4.2 * cols, 4.0 * rows))
+    axes = fig.subplots(rows, cols, squeeze=False)
     for ax, name in zip(axes.ravel(), names):
         actual = np.asarray(runs[name], float)
         k = auto_magnification(objective, {name: actual}) if factor is None else factor
@@ -77,7 +77,8 @@ def contour_figure(objective: np.ndarray, runs: dict[str, np.ndarray], *, title:
 def error_figure(t: np.ndarray, errors: dict[str, np.ndarray], *, title: str = "",
                  ylabel: str = "contour error [mm]"):
     """Error over time per controller; ``errors`` name -> (N,) values (log scale)."""
-    fig, ax = plt.subplots(figsize=(7.0, 3.6))
+    fig = Figure(figsize=(7.0, 3.6))
+    ax = fig.subplots()
     for name, e in errors.items():
         ax.semilogy(t, np.maximum(np.abs(e), 1e-9), lw=1, label=name)
     ax.set_xlabel("t [s]")
@@ -91,7 +92,8 @@ def error_figure(t: np.ndarray, errors: dict[str, np.ndarray], *, title: str = "
 
 def torque_figure(t: np.ndarray, torques: dict[str, np.ndarray], tau_max, *, title: str = ""):
     """Motor torque (N, 2) [N.m] per controller against the limits ``tau_max`` (2,)."""
-    fig, axes = plt.subplots(2, 1, sharex=True, figsize=(7.0, 5.0))
+    fig = Figure(figsize=(7.0, 5.0))
+    axes = fig.subplots(2, 1, sharex=True)
     for j, ax in enumerate(axes):
         for name, tau in torques.items():
             ax.plot(t, tau[:, j], lw=1, label=name)
@@ -107,9 +109,8 @@ def torque_figure(t: np.ndarray, torques: dict[str, np.ndarray], tau_max, *, tit
 
 
 def save(fig, path: str | Path) -> Path:
-    """Write ``fig`` as PNG and close it."""
+    """Write ``fig`` as PNG."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=120)
-    plt.close(fig)
     return path

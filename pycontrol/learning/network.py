@@ -15,7 +15,7 @@ input (n = 4, 8 units).
 Initialization (appendix A.1-A.4): two units per input element e, with
 ``mu[e] = +Z_max[e]`` and ``-Z_max[e]``, ``sigma[e] = 0.57 Z_max[e]``, ``w = +w_e, -w_e``
 with ``w_e = 0.57^2 a_e Z_max[e] exp(1 / (2 0.57^2)) / 2`` (A.4), ``a_e`` the coefficient
-of element e in eq. 12 (:meth:`pycontrol.dynamics.NominalModel.linear_coefficients`); in
+of element e in eq. 12 (:meth:`pycontrol.model.dynamics.NominalModel.linear_coefficients`); in
 every other element o the unit is neutral: ``mu[o] = 0``, ``sigma[o]`` large
 (:data:`NEUTRAL_SIGMA_RATIO` x Z_max[o]) and ``h = I``. Each pair then reproduces
 ``a_e z_e`` near ``z_e = 0`` and its sum is eq. 12 (see :func:`linearization_error`).
@@ -42,7 +42,7 @@ ratio  untrained [mm]    trained case 1 [mm]    trained case 2 [mm]
 ``Z_max = 20 x max|z|`` (:data:`DEFAULT_Z_MAX_RATIO`): the smallest ratio on the accuracy
 plateau, so the network still limits its output, though only at ~60x the operating
 range; the appendix's limiting as a safety device is replaced by an explicit check
-(:class:`pycontrol.controllers.GnnController` refuses inputs beyond Z_max).
+(:class:`pycontrol.control.controllers.GnnController` refuses inputs beyond Z_max).
 
 Files: :meth:`GaussianNetwork.save` writes JSON, not .npz: the network is ~500 numbers,
 JSON keeps the scenario and nominal parameters it was trained for in the same readable
@@ -61,7 +61,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from pycontrol.dynamics import NominalModel, check_parameters
+from pycontrol.model.dynamics import NominalModel, check_parameters
 from pycontrol.errors import ContourError
 
 #: Input elements of the FC network, in eq. 16's order; the NFC network drops ``f``.
@@ -79,7 +79,7 @@ NEUTRAL_SIGMA_RATIO = 1.0e3
 #: Default Z_max as a multiple of the largest |z| over the operating data (see module doc).
 DEFAULT_Z_MAX_RATIO = 20.0
 #: File format tag written into saved networks.
-FILE_FORMAT = "pycontrol.gnn/1"
+FILE_FORMAT = "pycontrol.learning.network/1"
 
 
 class GnnError(ContourError):

@@ -3,7 +3,7 @@ friction variants, and a plant the nominal model gets wrong.
 
 Each case is a scenario file under ``scenarios/`` (:data:`TABLE1`, :data:`FIG9`,
 :data:`MISMATCH`; their comments say what each choice is and why) run through the one
-pipeline of :func:`pycontrol.runner.run_scenario`: the GNN-FC (5 inputs, 10 units) and
+pipeline of :func:`pycontrol.experiment.runner.run_scenario`: the GNN-FC (5 inputs, 10 units) and
 GNN-NFC (4 inputs, 8 units) networks are initialized by the appendix, trained on the
 plant along the training curve, and every controller drives the plant along the 2 cm
 circle from the same start with the same hold rule. This module adds what the paper
@@ -13,7 +13,7 @@ report (:meth:`Table1Report.write`; ``pycontrol table1 --json PATH`` runs and wr
 Variants beyond the paper (``variants=True``, each reported beside the paper's form):
 a residual network on top of the nominal inverse dynamics (``gnn_residual``), the exact
 ``sgn`` in the friction input (``gnn_fc_exact_sgn``) and all parameters
-fitted at once (``gnn_fc_cholesky``); see :func:`pycontrol.runner.train_networks`.
+fitted at once (``gnn_fc_cholesky``); see :func:`pycontrol.experiment.runner.train_networks`.
 """
 
 from __future__ import annotations
@@ -26,10 +26,9 @@ from pathlib import Path
 import numpy as np
 
 from pycontrol.errors import ContourError
-from pycontrol.runner import LABELS, ScenarioResult, run_scenario
+from pycontrol.experiment.registry import VARIANTS, label
+from pycontrol.experiment.runner import ScenarioResult, run_scenario
 
-#: The project's scenario folder (the repository's ``scenarios/``).
-SCENARIO_DIR = Path(__file__).resolve().parent.parent / "scenarios"
 #: Table 1 case -> scenario file stem.
 TABLE1 = {"case1": "table1_case1", "case2": "table1_case2", "case3": "table1_case3"}
 #: Fig. 9's friction variants (scenario file stems).
@@ -46,8 +45,6 @@ PAPER_TABLE1 = {
 GOAL_FRACTION = 0.1
 #: Mismatch goal: GNN-FC's Cartesian E_rms at most this fraction of the nominal inverse's.
 MISMATCH_GOAL = 0.1
-#: The variants beyond the paper, added to the Table 1 and mismatch cases.
-VARIANTS = ("gnn_residual", "gnn_fc_exact_sgn", "gnn_fc_cholesky")
 PARTS = ("table1", "fig9", "mismatch")
 
 
@@ -64,7 +61,7 @@ class CaseResult:
     paper: dict | None = None
 
     def _e(self, name: str) -> float:
-        return self.result.controllers[name].metrics.e_rms_cart_mm
+        return self.result.e_rms_cart_mm(name)
 
     @property
     def e_fc_mm(self) -> float:
@@ -174,8 +171,11 @@ def _controller_table(r: CaseResult) -> str:
             f"{'max contour [mm]':>18s}{'max|tau|/tau_max':>18s}")
     rows = [head]
     for name, c in r.result.controllers.items():
+        if not c.ok:
+            rows.append(f"  {label(name):44s}failed: {c.error}")
+            continue
         m = c.metrics
-        rows.append(f"  {LABELS[name]:44s}{m.e_rms_cart_mm:16.3e}{m.e_rms_joint_rad:19.3e}"
+        rows.append(f"  {label(name):44s}{m.e_rms_cart_mm:16.3e}{m.e_rms_joint_rad:19.3e}"
                     f"{m.contour_err_max_mm:18.3e}{max(m.torque_use):18.3f}")
     return "\n".join(rows)
 
@@ -195,23 +195,28 @@ def cases(parts=PARTS, keys=None) -> dict[str, list[str]]:
     return {part: (group if part in parts else []) for part, group in groups.items()}
 
 
-def run_all(*, scenario_dir: str | Path = SCENARIO_DIR, fmu=None, parts=PARTS, keys=None,
+def run_all(*, scenario_dir: str | Path | None = None, fmu=None, cache=None, parts=PARTS, keys=None,
             variants: bool = True, log=None) -> Table1Report:
     """Run Table 1's three cases, Fig. 9's friction variants and the mismatch case.
 
     Parameters
     ----------
-    scenario_dir : folder holding the scenario files (default: the project's).
+    scenario_dir : folder holding the scenario files (default: the shipped ones,
+        :func:`pycontrol.resources.scenario_dir`).
     fmu : an open :class:`pycontrol.plant.Fmu` or a path (default FMU, built if missing).
+    cache : a :class:`pycontrol.cache.Cache` for trained networks, or None.
     parts : which of ``"table1"``, ``"fig9"``, ``"mismatch"`` to run.
     keys : if given, only the cases with these keys (e.g. ``("case3",)``) within ``parts``.
     variants : add :data:`VARIANTS` to the Table 1 and mismatch cases.
     log : callable taking one progress line (e.g. ``print``), or None.
     """
-    from pycontrol import plant, scenario
+    from pycontrol import plant
+    from pycontrol.experiment import scenario
+
+    from pycontrol.resources import scenario_dir as shipped
 
     plan = cases(parts, keys)
-    folder = Path(scenario_dir)
+    folder = shipped() if scenario_dir is None else Path(scenario_dir)
     loaded = {key: scenario.load(folder / f"{TABLE1.get(key, key)}.toml")
               for group in plan.values() for key in group}  # every file validated before any run
     start = time.perf_counter()
@@ -224,7 +229,7 @@ def run_all(*, scenario_dir: str | Path = SCENARIO_DIR, fmu=None, parts=PARTS, k
                 controllers = sc.controllers.model_copy(update={"compare": compare})
                 sc = sc.model_copy(update={"controllers": controllers})
             began = time.perf_counter()
-            result = CaseResult(key, run_scenario(sc, base_dir=folder, fmu=owner), PAPER_TABLE1.get(key))
+            result = CaseResult(key, run_scenario(sc, base_dir=folder, fmu=owner, cache=cache), PAPER_TABLE1.get(key))
             if log:
                 log(f"{key}: E_fc {result.e_fc_mm:.3e} mm, E_nfc {result.e_nfc_mm:.3e} mm "
                     f"({time.perf_counter() - began:.0f} s)")

@@ -21,6 +21,7 @@ Three simulators honour that contract exactly:
 from __future__ import annotations
 
 import ctypes
+import math
 import shutil
 from contextlib import contextmanager
 from dataclasses import dataclass, field
@@ -31,7 +32,6 @@ import numpy as np
 
 from pycontrol.errors import PlantError
 
-DEFAULT_FMU = Path(__file__).resolve().parent.parent / "fmus" / "ServoArm.fmu"
 INPUTS = ("u1", "u2")
 
 
@@ -65,6 +65,12 @@ class PlantResult:
         """(N, 2) end-effector points [m]."""
         return np.column_stack([self.x, self.y])
 
+    def select(self, index) -> "PlantResult":
+        """The samples at ``index`` (an index array or slice) as a new result."""
+        return PlantResult(t=self.t[index], u=self.u[index], q=self.q[index], qd=self.qd[index],
+                           qdd=self.qdd[index], tau=self.tau[index], x=self.x[index], y=self.y[index],
+                           source=self.source, params=self.params)
+
     def to_csv(self, path: str | Path) -> Path:
         """Write all signals, one row per sample, SI units in the header."""
         path = Path(path)
@@ -79,10 +85,15 @@ class PlantResult:
         return path
 
     def plot(self, ax=None):
-        """Joint angles and torques over time; returns the matplotlib figure."""
-        import matplotlib.pyplot as plt
+        """Joint angles and torques over time (on the two axes ``ax``, or a new figure made
+        without pyplot); returns the matplotlib figure."""
+        from matplotlib.figure import Figure
 
-        fig, axes = plt.subplots(2, 1, sharex=True, figsize=(7, 5)) if ax is None else (ax[0].figure, ax)
+        if ax is None:
+            fig = Figure(figsize=(7, 5))
+            axes = fig.subplots(2, 1, sharex=True)
+        else:
+            fig, axes = ax[0].figure, ax
         for j in range(2):
             axes[0].plot(self.t, self.q[:, j], label=f"q{j + 1}")
             axes[1].plot(self.t, self.tau[:, j], label=f"tau{j + 1}")
@@ -94,27 +105,35 @@ class PlantResult:
         return fig
 
 
-def build(out: str | Path = DEFAULT_FMU) -> Path:
-    """Build the plant FMU from the Modelica source (see :mod:`pycontrol.fmu.build`)."""
-    from pycontrol.fmu.build import build_fmu
+def default_fmu(cache=None, *, log=None) -> Path:
+    """The plant FMU built from the shipped Modelica source, from the cache.
 
-    return build_fmu(out)
+    The entry is keyed by :func:`pycontrol.plant.fmu.build.source_digest` (the Modelica
+    files, the wrapper, the build code, the tool versions), so an edited source gives a new
+    FMU and an unchanged one is built once per cache folder.
 
+    Parameters
+    ----------
+    cache : a :class:`pycontrol.cache.Cache`; default the environment's
+        (:func:`pycontrol.cache.default_root`).
+    log : callable taking one line (e.g. ``print``): says when the FMU is built.
+    """
+    import tempfile
 
-def ensure_fmu(path: str | Path | None = None) -> Path:
-    """The FMU at ``path``, built first if missing. The default, ``fmus/ServoArm.fmu``, is
-    also rebuilt when it is older than the Modelica source or the build code, so it
-    always is the model in this tree; an FMU given by path is used as it is."""
-    from pycontrol.fmu.build import is_stale
+    from pycontrol.cache import Cache
+    from pycontrol.plant.fmu.build import MODEL_IDENTIFIER, build_fmu, source_digest
 
-    if path is None:
-        if is_stale(DEFAULT_FMU):
-            build(DEFAULT_FMU)
-        return DEFAULT_FMU
-    path = Path(path)
-    if not path.exists():
-        build(path)
-    return path
+    cache = cache if cache is not None else Cache()
+    key = source_digest()
+    found = cache.get("fmus", key, suffix=".fmu", log=log)
+    if found is not None:
+        return found
+    if log:
+        log(f"building the plant FMU from the Modelica source into {cache.root / 'fmus'}")
+    with tempfile.TemporaryDirectory() as tmp:
+        built = build_fmu(Path(tmp) / f"{MODEL_IDENTIFIER}.fmu")
+        return cache.put("fmus", key, built.read_bytes(), suffix=".fmu",
+                         record={"model": "ContourArm.ServoArm", "built_by": "pycontrol.plant.default_fmu"})
 
 
 def _check_grid(u, t) -> tuple[np.ndarray, np.ndarray]:
@@ -153,6 +172,76 @@ def write_held_input_csv(path: str | Path, u, *, t) -> Path:
     return path
 
 
+@dataclass(frozen=True)
+class ParameterInfo:
+    """A parameter as the FMU's modelDescription declares it.
+
+    ``min`` and ``max`` are the declared bounds (infinite when not declared); a description
+    ending in ``(> 0)`` marks a parameter that must be strictly positive, the convention of
+    the Modelica source, which the FMU enforces at initialization.
+    """
+
+    name: str
+    start: float
+    min: float
+    max: float
+    unit: str
+    description: str
+
+    @property
+    def positive(self) -> bool:
+        return "(> 0)" in self.description
+
+    def problem(self, value: float) -> str | None:
+        """What is wrong with ``value`` for this parameter (None when it is acceptable)."""
+        if not math.isfinite(value):
+            return f"expected a finite number ({self.description})"
+        if self.positive and not value > 0:
+            return f"expected a number > 0 ({self.description})"
+        if value < self.min:
+            return f"expected a number >= {self.min:g} ({self.description})"
+        if value > self.max:
+            return f"expected a number <= {self.max:g} ({self.description})"
+        return None
+
+
+@lru_cache(maxsize=16)
+def _parameter_info(path: str, stamp: tuple) -> dict[str, ParameterInfo]:
+    from fmpy import read_model_description
+
+    try:
+        description = read_model_description(path)
+    except Exception as exc:  # fmpy raises bare Exceptions on bad archives
+        raise PlantError(f"{path}: not a readable FMU: {exc}") from exc
+
+    def bound(value, default):
+        return default if value in (None, "") else float(value)
+
+    out = {}
+    for v in description.modelVariables:
+        if v.causality != "parameter":
+            continue
+        unit = v.unit or (v.declaredType.unit if v.declaredType is not None else "") or ""
+        out[v.name] = ParameterInfo(name=v.name, start=float(v.start), min=bound(v.min, -math.inf),
+                                    max=bound(v.max, math.inf), unit=unit, description=v.description or "")
+    return out
+
+
+def parameter_info(fmu=None) -> dict[str, ParameterInfo]:
+    """Name -> :class:`ParameterInfo` of every parameter an FMU's modelDescription declares.
+
+    Parameters
+    ----------
+    fmu : an open :class:`Fmu`, an FMU path, or None for :func:`default_fmu`.
+    """
+    path = fmu.path if isinstance(fmu, Fmu) else (default_fmu() if fmu is None else Path(fmu))
+    try:
+        stat = path.stat()
+    except OSError as exc:
+        raise PlantError(f"{path}: no such FMU file ({exc.strerror})") from None
+    return dict(_parameter_info(str(path), (stat.st_mtime_ns, stat.st_size)))
+
+
 class Fmu:
     """An extracted plant FMU: model description, value references, a loader.
 
@@ -162,7 +251,9 @@ class Fmu:
     def __init__(self, path: str | Path | None = None):
         from fmpy import extract, read_model_description
 
-        self.path = ensure_fmu(path)
+        self.path = default_fmu() if path is None else Path(path)
+        if not self.path.is_file():
+            raise PlantError(f"{self.path}: no such FMU file (`pycontrol build-fmu --out {self.path}` builds one)")
         try:
             self.description = read_model_description(str(self.path))
         except Exception as exc:  # fmpy raises bare Exceptions on bad archives
@@ -176,6 +267,17 @@ class Fmu:
                        if v.derivative is None and any(d.derivative is v for d in variables)]
         self.derivatives = [d.name for d in self.description.modelVariables if d.derivative is not None]
         self.outputs = [v.name for v in self.description.modelVariables if v.causality == "output"]
+        self._digest = None
+
+    @property
+    def digest(self) -> str:
+        """SHA-256 (hex) of the FMU archive's bytes."""
+        if self._digest is None:
+            from pycontrol.cache import file_digest
+
+            self._digest = file_digest(self.path)
+        return self._digest
+
 
     def close(self) -> None:
         shutil.rmtree(self._dir, ignore_errors=True)
@@ -457,7 +559,7 @@ def _ok(flag: int, what: str) -> None:
 def _reference_integrator(n: int, dt_key: tuple, rtol: float, atol: float):
     import casadi as ca
 
-    from pycontrol.modelica import load_model
+    from pycontrol.plant.modelica import load_model
 
     model = load_model()
     x = ca.SX.sym("x", len(model.states))
@@ -475,7 +577,7 @@ def reference_simulate(u, *, t, params: dict[str, float] | None = None,
     commands as piecewise-constant controls on the grid ``t``. Same contract as
     :func:`simulate`. IDAS's initial-condition solve fails for ``v_fric`` <= 1e-6 rad/s
     with big friction (a :class:`PlantError` says so); both FMU solvers cope there."""
-    from pycontrol.modelica import ModelError, load_model
+    from pycontrol.plant.modelica import ModelError, load_model
 
     u, t = _check_grid(u, t)
     model = load_model()

@@ -6,7 +6,7 @@ the samples ``u[k]`` the plant holds over ``[t_k, t_k + dt)`` (the semantics of
 :mod:`pycontrol.plant`). The hold rule is applied there, for every controller alike:
 
 * ``"average"`` (default): ``u[k]`` is the mean of ``u_c`` over the hold interval
-  (:func:`pycontrol.trajectory.hold_average`: Gauss-Legendre split at the time law's
+  (:func:`pycontrol.motion.trajectory.hold_average`: Gauss-Legendre split at the time law's
   switch times, refined where the smoothed Coulomb sign switches). The hold then delivers
   the same impulse as the continuous command, which cancels the first-order effect of the
   hold on the motion;
@@ -27,12 +27,12 @@ Fig. 7 corner (bang-bang)   6.5e-5 / 0.12        2.1e-3 / 0.14        6.6e-2 / 0
 
 On smooth motions the two are alike; where the time law switches inside a hold (corners,
 time-optimal laws) only the average is right, hence the default. The teaching patterns are
-taken at the hold midpoints (:mod:`pycontrol.training`), inside the holds the network is
+taken at the hold midpoints (:mod:`pycontrol.learning.fit`), inside the holds the network is
 evaluated at.
 
 The trajectory is evaluated analytically (``traj(t, order=2)``) at the quadrature nodes,
 not by the paper's backward differences of sampled q_d (which add a one-sample delay),
-on the hold grid :meth:`pycontrol.trajectory.Trajectory.grid` (whose last instant is at
+on the hold grid :meth:`pycontrol.motion.trajectory.Trajectory.grid` (whose last instant is at
 or just past the motion's end; time laws are defined beyond it).
 
 Controllers (the paper's baselines and the network):
@@ -42,7 +42,7 @@ Controllers (the paper's baselines and the network):
   ``u = q + qd/Kp + M_jj qdd/(Kp Kv Kt)`` with the joint's own inertia; no interference,
   no friction.
 * :class:`NominalInverse`: eq. 12 with the nominal model (interference and friction).
-* :class:`GnnController`: eq. 16 with a :class:`pycontrol.gnn.GaussianNetwork` (untrained,
+* :class:`GnnController`: eq. 16 with a :class:`pycontrol.learning.network.GaussianNetwork` (untrained,
   NFC or FC); it refuses desired motions outside the network's input range Z_max.
 * :class:`ResidualGnn` (beyond the paper): nominal inverse plus a network trained on the
   nominal inverse's residual.
@@ -60,9 +60,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from pycontrol.dynamics import NominalModel
+from pycontrol.model.dynamics import NominalModel
 from pycontrol.errors import ContourError
-from pycontrol.gnn import FEATURE_UNITS, GaussianNetwork
+from pycontrol.learning.network import FEATURE_UNITS, GaussianNetwork
 
 HOLD_RULES = ("average", "midpoint", "start")
 DEFAULT_HOLD = "average"
@@ -107,13 +107,13 @@ class Controller(ABC):
         Parameters
         ----------
         trajectory : object with ``duration`` [s] and ``trajectory(t, order=2)`` returning a
-            sample with ``q, qd, qdd`` (M, 2) (:class:`pycontrol.trajectory.Trajectory`).
+            sample with ``q, qd, qdd`` (M, 2) (:class:`pycontrol.motion.trajectory.Trajectory`).
         dt : hold period [s] (the plant's sample time).
         hold : hold rule, one of :data:`HOLD_RULES` (see the module docstring).
         """
         if hold not in HOLD_RULES:
             raise ControllerError(f"hold must be one of {HOLD_RULES}, not {hold!r}")
-        from pycontrol.trajectory import hold_average
+        from pycontrol.motion.trajectory import hold_average
 
         if not (math.isfinite(dt) and 0 < dt <= trajectory.duration):
             raise ControllerError(f"dt = {dt!r}: must be > 0 and at most the duration {trajectory.duration}")
@@ -200,7 +200,7 @@ class ResidualGnn(GnnController):
     """Beyond the paper: nominal inverse dynamics plus a network of the residual.
 
     The network (same form as eq. 16) is trained on ``u_applied - u_nominal(actual motion)``
-    (see :func:`pycontrol.training.residual_patterns`), so it only has to hold what the
+    (see :func:`pycontrol.learning.fit.residual_patterns`), so it only has to hold what the
     nominal model gets wrong. Refuses motions outside Z_max like :class:`GnnController`.
     """
 
@@ -208,81 +208,3 @@ class ResidualGnn(GnnController):
 
     def continuous(self, q, qd, qdd) -> np.ndarray:
         return self.network.nominal.inverse(q, qd, qdd)["u"] + super().continuous(q, qd, qdd)
-
-
-@dataclass
-class Run:
-    """A controller driven through the plant.
-
-    Attributes
-    ----------
-    command : the held commands.
-    desired : the trajectory sampled at the hold instants (``t, q, qd, qdd, p``).
-    result : the plant's response at the hold instants (:class:`pycontrol.plant.PlantResult`).
-    midpoints : the plant's response at the middle of every hold (``t_k + dt/2``, under
-        ``u[k]``), or None; see :func:`drive`.
-    params : the FMU parameters used (plant case plus initial state).
-    """
-
-    command: Command
-    desired: object
-    result: object
-    midpoints: object
-    params: dict
-
-
-def torque_limits(fmu, params: dict | None = None) -> np.ndarray:
-    """The plant's torque limits (2,) [N.m]: the FMU's defaults unless ``params`` sets them."""
-    params = params or {}
-    return np.array([float(params.get(k, fmu.parameters[k])) for k in ("tau_max1", "tau_max2")])
-
-
-def _select(result, index: np.ndarray):
-    from pycontrol.plant import PlantResult
-
-    return PlantResult(t=result.t[index], u=result.u[index], q=result.q[index], qd=result.qd[index],
-                       qdd=result.qdd[index], tau=result.tau[index], x=result.x[index], y=result.y[index],
-                       source=result.source, params=result.params)
-
-
-def drive(controller: Controller, trajectory, *, params: dict | None = None, dt: float = DEFAULT_DT,
-          hold: str = DEFAULT_HOLD, fmu=None, interface: str = "CoSimulation",
-          midpoints: bool = False) -> Run:
-    """Command the plant FMU with ``controller`` along ``trajectory``.
-
-    Parameters
-    ----------
-    controller : any :class:`Controller`.
-    trajectory : the objective trajectory (see :meth:`Controller.command`).
-    params : FMU parameters of the actual plant (friction, masses, ...); the initial state
-        is set from the trajectory (:attr:`pycontrol.trajectory.Trajectory.initial_state`)
-        and must not be given.
-    dt, hold : see :meth:`Controller.command`.
-    fmu : an open :class:`pycontrol.plant.Fmu` or a path (default FMU).
-    interface : FMU interface, Co-Simulation by default (same accuracy, ~15x faster).
-    midpoints : also sample the plant in the middle of every hold (the plant is simulated
-        on a grid of dt/2 with each command held over two sub-steps, which changes nothing
-        in its motion); the teaching patterns are taken there (see :mod:`pycontrol.training`).
-    """
-    from pycontrol import plant
-
-    params = dict(params or {})
-    given = sorted(set(params) & {"q1_0", "q2_0", "qd1_0", "qd2_0"})
-    if given:
-        raise ControllerError(f"params must not set the initial state {given}: "
-                              "drive() starts on the trajectory")
-    command = controller.command(trajectory, dt=dt, hold=hold)
-    full = {**params, **trajectory.initial_state}
-    if midpoints:
-        fine_t = np.empty(2 * command.t.size - 1)
-        fine_t[0::2] = command.t
-        fine_t[1::2] = command.t[:-1] + dt / 2
-        fine = plant.simulate(np.repeat(command.u, 2, axis=0)[:-1], t=fine_t, params=full,
-                              interface=interface, fmu=fmu)
-        result = _select(fine, np.arange(0, fine_t.size, 2))
-        middle = _select(fine, np.arange(1, fine_t.size, 2))
-    else:
-        result = plant.simulate(command.u, t=command.t, params=full, interface=interface, fmu=fmu)
-        middle = None
-    return Run(command=command, desired=trajectory(command.t, order=2), result=result, midpoints=middle,
-               params=full)

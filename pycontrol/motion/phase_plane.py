@@ -10,7 +10,7 @@ the quadratic through its ends and midpoint (a linear bound of the torque *insid
 interval, see :meth:`PathProblem.rows`), not only at the nodes:
 
 * motor torque (nominal model, friction included), ``|tau_j| <= tau_max_j``, with
-  ``tau = A a + B b + V sqrt(b) + C`` (:func:`pycontrol.dynamics.path_torque_coefficients`);
+  ``tau = A a + B b + V sqrt(b) + C`` (:func:`pycontrol.model.dynamics.path_torque_coefficients`);
 * tool speed ``|v_ee| = sdot <= v_s`` (eq. 2), i.e. ``b <= v_s^2``;
 * optionally the tool's acceleration ``|p' a + p'' b| <= a_max`` and, for a servo that
   holds each command over ``command_period``, the torque ripple that hold adds (below).
@@ -33,10 +33,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pycontrol.dynamics import NominalModel, path_torque_coefficients
+from pycontrol.model.dynamics import NominalModel, path_torque_coefficients
 from pycontrol.errors import ContourError
-from pycontrol.kinematics import ArmKinematics
-from pycontrol.paths import Path
+from pycontrol.model.kinematics import ArmKinematics
+from pycontrol.motion.paths import Path
 
 #: smallest linearization speed [m/s] (b = 0 at rest has no tangent)
 MIN_LINEARIZATION_SPEED = 1e-6

@@ -7,7 +7,7 @@ the *actual* motion with the nominal model (:func:`learn`). The FMU reports ``qd
 the command in force, so every pattern is an exact sample of the plant's inverse
 dynamics. Patterns are taken in the middle of each hold (the plant is sampled at dt/2):
 there the held command equals the continuous command to O(dt^2) under either hold rule
-(:mod:`pycontrol.controllers`), whereas at the hold instants the actual
+(:mod:`pycontrol.control.controllers`), whereas at the hold instants the actual
 acceleration carries the hold's ripple (~0.03 rad/s^2 on the Table 1 circle, as large as
 the circle's own qdd), an offset along the qdd input that the network then had to
 extrapolate across (measured: 1e-6 rad of command error on the circle instead of 2e-8).
@@ -86,7 +86,7 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from pycontrol.errors import ContourError
-from pycontrol.gnn import GaussianNetwork, GnnError, JointNetwork
+from pycontrol.learning.network import GaussianNetwork, GnnError, JointNetwork
 
 PARAMETERIZATIONS = ("staged", "additive", "cholesky", "diagonal", "paper")
 METHODS = ("lm", "backprop")
@@ -642,79 +642,3 @@ def rms_error(network: GaussianNetwork, patterns: TeachingPatterns) -> np.ndarra
     """RMS of ``network(Z(actual motion)) - u_applied`` per joint, (2,) [rad]."""
     u = network.command(patterns.q, patterns.qd, patterns.qdd)
     return np.sqrt(np.mean((u - patterns.u) ** 2, axis=0))
-
-
-
-@dataclass
-class LearningResult:
-    """A network trained on the plant in collect/refit rounds.
-
-    Attributes
-    ----------
-    network : the final network.
-    rounds : the fit of each round (round 0 from the patterns of the network given).
-    patterns : all teaching patterns collected.
-    """
-
-    network: GaussianNetwork
-    rounds: list[TrainingResult]
-    patterns: TeachingPatterns
-
-    def summary(self) -> list[dict]:
-        return [r.summary() for r in self.rounds]
-
-
-def learn(network: GaussianNetwork, trajectory, *, params: dict | None = None, rounds: int = 2,
-          fmu=None, dt: float | None = None, hold: str | None = None, accumulate: bool = True,
-          residual: bool = False, sample_at: str = "midpoint", **fit_options) -> LearningResult:
-    """Collect teaching patterns on the plant and fit, ``rounds`` times.
-
-    Round r drives the plant along ``trajectory`` with the current network (round 0: the
-    one given, normally the appendix initialization), records the patterns (samples
-    with saturated torque marked invalid) and refits from the current network on all
-    patterns so far (``accumulate``) or on this round's only.
-
-    Parameters
-    ----------
-    network : the starting network.
-    trajectory : the training trajectory (:class:`pycontrol.trajectory.Trajectory`).
-    params : FMU parameters of the actual plant.
-    rounds : collect/refit rounds (>= 1).
-    fmu : an open :class:`pycontrol.plant.Fmu` (or path).
-    dt, hold : hold period and rule (:func:`pycontrol.controllers.drive`).
-    residual : train a residual network (beyond the paper): the patterns' target is the
-        applied command minus the nominal inverse dynamics of the actual motion, and the
-        plant is driven by :class:`pycontrol.controllers.ResidualGnn`.
-    sample_at : where in each hold the patterns are taken: ``"midpoint"`` (default; see
-        the module docstring) or ``"start"`` (the hold instants t_k).
-    fit_options : passed to :func:`fit`.
-    """
-    from pycontrol import controllers, plant
-
-    if not (isinstance(rounds, int) and rounds >= 1):
-        raise TrainingError(f"rounds = {rounds!r}: must be an integer >= 1")
-    if sample_at not in ("midpoint", "start"):
-        raise TrainingError(f"sample_at must be 'midpoint' or 'start', not {sample_at!r}")
-    kind = controllers.ResidualGnn if residual else controllers.GnnController
-    owner = fmu if isinstance(fmu, plant.Fmu) else plant.Fmu(fmu)
-    try:
-        tau_max = controllers.torque_limits(owner, params)
-        collected, results = None, []
-        for r in range(rounds):
-            run = controllers.drive(kind(network=network), trajectory, params=params, fmu=owner,
-                                    dt=dt or controllers.DEFAULT_DT, hold=hold or controllers.DEFAULT_HOLD,
-                                    midpoints=sample_at == "midpoint")
-            new = TeachingPatterns.from_plant(run.midpoints if sample_at == "midpoint" else run.result,
-                                              tau_max=tau_max, source=f"round {r}")
-            if residual:
-                nominal_u = network.nominal.inverse(new.q, new.qd, new.qdd)["u"]
-                new = replace(new, u=new.u - nominal_u, source=f"round {r} (residual)")
-            collected = new if collected is None or not accumulate else collected.concatenate(new)
-            result = fit(network, collected, **fit_options)
-            network = result.network
-            results.append(result)
-    finally:
-        if owner is not fmu:
-            owner.close()
-    return LearningResult(network=network.with_joints(network.joints, rounds=rounds),
-                          rounds=results, patterns=collected)

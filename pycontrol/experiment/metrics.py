@@ -43,7 +43,7 @@ def e_rms(objective, actual) -> float:
 
 def contour_errors(path, points) -> np.ndarray:
     """Distance (N,) [m] from each actual point (N, 2) [m] to the objective path
-    (``path.distance(points)`` of :mod:`pycontrol.paths`)."""
+    (``path.distance(points)`` of :mod:`pycontrol.motion.paths`)."""
     points = _pair("points", points)
     d = np.asarray(path.distance(points), float).ravel()
     if d.shape != (points.shape[0],) or not np.all(np.isfinite(d)):
@@ -101,6 +101,6 @@ def tracking_metrics(*, q_objective, q_actual, p_objective, p_actual, tau, tau_m
 
 
 def run_metrics(run, *, tau_max, path=None) -> TrackingMetrics:
-    """:func:`tracking_metrics` of a :class:`pycontrol.controllers.Run`."""
+    """:func:`tracking_metrics` of a :class:`pycontrol.control.controllers.Run`."""
     return tracking_metrics(q_objective=run.desired.q, q_actual=run.result.q, p_objective=run.desired.p,
                             p_actual=run.result.xy, tau=run.result.tau, tau_max=tau_max, path=path)

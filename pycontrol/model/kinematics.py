@@ -25,7 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pycontrol.dynamics import PAPER_PARAMETERS, NominalModel
+from pycontrol.model.dynamics import PAPER_PARAMETERS, NominalModel
 from pycontrol.errors import ContourError
 
 

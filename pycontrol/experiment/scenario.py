@@ -19,6 +19,7 @@ from typing import Annotated, Literal, Union
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from pycontrol.errors import ContourError
+from pycontrol.experiment.registry import PAPER, REGISTRY
 
 Positive = Annotated[float, Field(gt=0, allow_inf_nan=False)]
 #: (x, y) [m]. TOML arrays are lists, so fixed-size lists rather than tuples (strict mode).
@@ -130,16 +131,25 @@ class Simulation(_Table):
     interface: Literal["CoSimulation", "ModelExchange"] = Field("CoSimulation", description="FMU interface")
 
 
-#: The paper's controllers, then variants beyond the paper (each reported beside it).
-PAPER_CONTROLLERS = ("taught", "mtd", "nominal", "gnn_untrained", "gnn_nfc", "gnn_fc")
-CONTROLLERS = PAPER_CONTROLLERS + ("gnn_residual", "gnn_fc_exact_sgn", "gnn_fc_cholesky")
-
-
 class Controllers(_Table):
-    """Which feedforward controllers to compare."""
+    """Which feedforward controllers to compare (the registry,
+    :mod:`pycontrol.experiment.registry`), and saved networks to use instead of training."""
 
-    compare: Annotated[list[Literal[CONTROLLERS]], Field(min_length=1)] = Field(
-        list(PAPER_CONTROLLERS), description="any of " + ", ".join(CONTROLLERS))
+    compare: Annotated[list[Literal[tuple(REGISTRY)]], Field(min_length=1)] = Field(
+        list(PAPER), description="any of " + ", ".join(REGISTRY))
+    networks: dict[str, str] = Field(
+        default_factory=dict, description="saved network files (JSON, as `pycontrol train` writes them) "
+                                          "to use instead of training, by controller, relative to the "
+                                          "scenario file; refused when trained for another nominal model")
+
+    @model_validator(mode="after")
+    def _networks_for_learned_controllers(self):
+        wrong = [k for k in self.networks if k not in self.compare or not REGISTRY[k].network
+                 or not REGISTRY[k].network.trained]
+        if wrong:
+            raise ValueError(f"networks given for {wrong}: only for trained controllers in compare "
+                             f"({[k for k in self.compare if REGISTRY[k].learned and REGISTRY[k].network.trained]})")
+        return self
 
 
 class Training(_Table):
@@ -242,27 +252,24 @@ def _problems_from(exc: ValidationError, source: str) -> list[str]:
     return out
 
 
-def _model_checks(scenario: Scenario, source: str, base_dir: Path) -> list[str]:
-    """Checks that need more than the schema: parameter names and ranges, cross-key rules."""
-    from pycontrol.builders import nominal_model, path_problems
-    from pycontrol.dynamics import ParameterError, check_parameters
-    from pycontrol.kinematics import ArmKinematics
-    from pycontrol.modelica import load_model
+def _model_checks(scenario: Scenario, source: str, base_dir: Path, parameters: dict) -> list[str]:
+    """Checks that need more than the schema: parameter names and ranges (``parameters``:
+    name -> :class:`pycontrol.plant.ParameterInfo` of the FMU in use), cross-key rules,
+    reachable paths, files."""
+    from pycontrol.experiment.builders import nominal_model, path_problems
+    from pycontrol.model.dynamics import ParameterError, check_parameters
+    from pycontrol.model.kinematics import ArmKinematics
 
-    model = load_model()
-    plant_names = [v.name for v in model.parameters]
     out = []
     for name, value in scenario.plant.items():
-        var = next((v for v in model.parameters if v.name == name), None)
-        if var is None:
-            hint = difflib.get_close_matches(name, plant_names, n=1)
+        info = parameters.get(name)
+        if info is None:
+            hint = difflib.get_close_matches(name, list(parameters), n=1)
             out.append(f"{source}: plant.{name}: unknown FMU parameter"
                        + (f" (did you mean {hint[0]!r}?)" if hint else "")
-                       + f"; known: {', '.join(plant_names)}")
-        elif var.positive and not value > 0:
-            out.append(f"{source}: plant.{name} = {value!r}: expected a number > 0 ({var.description})")
-        elif value < var.min:
-            out.append(f"{source}: plant.{name} = {value!r}: expected a number >= {var.min:g} ({var.description})")
+                       + f"; known: {', '.join(parameters)}")
+        elif (problem := info.problem(value)) is not None:
+            out.append(f"{source}: plant.{name} = {value!r}: {problem}")
     try:
         check_parameters(scenario.nominal.parameters, where=f"{source}: nominal.parameters")
     except ParameterError as exc:
@@ -291,31 +298,53 @@ def _model_checks(scenario: Scenario, source: str, base_dir: Path) -> list[str]:
         if kinematics is not None:
             out += path_problems(spec, key, source=source, base_dir=base_dir,
                                  a_c_max=scenario.limits.a_c_max, kinematics=kinematics)
-    wants_training = any(c.startswith("gnn") for c in scenario.controllers.compare)
-    if wants_training and scenario.training is None:
-        out.append(f"{source}: training: missing: controllers.compare has "
-                   f"{[c for c in scenario.controllers.compare if c.startswith('gnn')]}, which need a [training] table")
+    for name, file in scenario.controllers.networks.items():
+        if not (base_dir / file).is_file():
+            out.append(f"{source}: controllers.networks.{name} = {file!r}: no such file ({base_dir / file})")
+    to_train = [c for c in scenario.controllers.compare
+                if REGISTRY[c].learned and c not in scenario.controllers.networks]
+    if to_train and scenario.training is None:
+        out.append(f"{source}: training: missing: controllers.compare has {to_train}, which need a [training] "
+                   "table (or saved networks in controllers.networks)")
     return out
 
 
-def parse(document: dict, *, source: str = "<scenario>", base_dir: str | Path = ".") -> Scenario:
+def parse(document: dict, *, source: str = "<scenario>", base_dir: str | Path = ".", fmu=None) -> Scenario:
     """Validate a scenario document (a parsed TOML table); raises :class:`ScenarioError`
-    listing every problem. ``base_dir`` resolves relative file names (CSV paths)."""
+    listing every problem.
+
+    Parameters
+    ----------
+    document : the parsed TOML.
+    source : the file name used in messages.
+    base_dir : resolves relative file names (CSV paths, network files).
+    fmu : the plant FMU the scenario will run on (an open :class:`pycontrol.plant.Fmu`, a
+        path, or None for the default FMU): ``[plant]`` is checked against the parameters
+        its modelDescription declares (names, ``min``, ``max``, ``(> 0)``).
+    """
+    from pycontrol.plant import parameter_info
+
     if not isinstance(document, dict):
         raise ScenarioError([f"{source}: expected a table of keys, got {type(document).__name__}"])
     try:
         scenario = Scenario.model_validate(document)
     except ValidationError as exc:
         raise ScenarioError(_problems_from(exc, source)) from None
-    problems = _model_checks(scenario, source, Path(base_dir))
+    problems = _model_checks(scenario, source, Path(base_dir), parameter_info(fmu))
     if problems:
         raise ScenarioError(problems)
     return scenario
 
 
-def load(path: str | Path) -> Scenario:
-    """Read and validate one scenario file; raises :class:`ScenarioError` listing every problem."""
-    path = Path(path)
+def load(path: str | Path, *, fmu=None) -> Scenario:
+    """Read and validate one scenario file (a path, or a shipped scenario's name); raises
+    :class:`ScenarioError` listing every problem. ``fmu``: see :func:`parse`."""
+    from pycontrol.resources import ResourceError, scenario_file
+
+    try:
+        path = scenario_file(path)
+    except ResourceError as exc:
+        raise ScenarioError([str(exc)]) from None
     source = str(path)
     try:
         text = path.read_text(encoding="utf-8")
@@ -327,7 +356,7 @@ def load(path: str | Path) -> Scenario:
         document = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError([f"{source}: bad TOML: {exc}"]) from None
-    scenario = parse(document, source=source, base_dir=path.parent)
+    scenario = parse(document, source=source, base_dir=path.parent, fmu=fmu)
     if scenario.name is None:
         scenario = scenario.model_copy(update={"name": path.stem})
     return scenario
@@ -347,7 +376,8 @@ def schema_markdown() -> str:
         out.append("")
         if model is None:
             out.append("Any FMU parameter of the plant by name (the FMU contract in the README's plant "
-                       "section), SI units; values are range-checked against the Modelica declarations.")
+                       "section), SI units; names and values are checked against the modelDescription of the "
+                       "FMU in use (`--fmu`): declared min and max, and > 0 where the description says so.")
             out.append("")
             continue
         out += ["| key | default | meaning |", "|---|---|---|"]

@@ -16,14 +16,13 @@ Time laws (all return a :class:`Trajectory`):
   from ``t = 0`` (sharp corners taken at full speed, no regard for torque).
 * :func:`paper`: the paper's realizable trajectory (section III.2): corner arcs at
   ``v_t = sqrt(A_c,max r)``, straight lines by maximum joint acceleration / assigned speed.
-* :func:`optimal`: minimum time along the path (:mod:`pycontrol.time_optimal`).
+* :func:`optimal`: minimum time along the path (:mod:`pycontrol.motion.time_optimal`).
 
-``paper`` and ``optimal`` honour :class:`~pycontrol.phase_plane.Limits` (torque from the
+``paper`` and ``optimal`` honour :class:`~pycontrol.motion.phase_plane.Limits` (torque from the
 nominal model, friction included; tool speed; optionally tool acceleration, torque rate and
 the torque ripple of a held command), start and end at rest, and are checked by
-:func:`limit_usage` on a fine time grid. :func:`nominal_command` turns a trajectory into
-the nominal feedforward held over each command period; :func:`run_on_plant` drives the
-plant FMU with it.
+:func:`limit_usage` on a fine time grid. :func:`hold_average` turns a continuous command
+along a trajectory into the command a servo holds over each period.
 
 Units: t [s], s [m], q [rad], p [m]; arrays (N,) and (N, 2).
 """
@@ -38,11 +37,11 @@ from pathlib import Path as FilePath
 
 import numpy as np
 
-from pycontrol.dynamics import NominalModel
+from pycontrol.model.dynamics import NominalModel
 from pycontrol.errors import ContourError
-from pycontrol.kinematics import ArmKinematics
-from pycontrol.paths import Arc, Path, PhasedCurve, RoundedPolyline, SegmentPath
-from pycontrol.phase_plane import (Limits, LimitError, PathProblem, constant_speed_limit,
+from pycontrol.model.kinematics import ArmKinematics
+from pycontrol.motion.paths import Arc, Path, PhasedCurve, RoundedPolyline, SegmentPath
+from pycontrol.motion.phase_plane import (Limits, LimitError, PathProblem, constant_speed_limit,
                                    max_acceleration_profile)
 
 
@@ -97,7 +96,7 @@ class TimeLaw(ABC):
 
 @dataclass(frozen=True)
 class PhaseLaw(TimeLaw):
-    """The phase of a :class:`~pycontrol.paths.PhasedCurve` advancing at a constant rate:
+    """The phase of a :class:`~pycontrol.motion.paths.PhasedCurve` advancing at a constant rate:
     ``phi = 2 pi t / period``; periodic in ``t``, so also defined beyond ``duration``."""
 
     curve: PhasedCurve
@@ -325,7 +324,7 @@ def fixed_period(curve: PhasedCurve, *, period: float, duration: float | None = 
 
     Parameters
     ----------
-    curve : a :class:`~pycontrol.paths.Circle` or :class:`~pycontrol.paths.TrainingCurve`.
+    curve : a :class:`~pycontrol.motion.paths.Circle` or :class:`~pycontrol.motion.paths.TrainingCurve`.
     period : [s] per revolution (the paper: 10 s).
     duration : [s], default one period.
     """
@@ -360,7 +359,7 @@ def optimal(path: Path, limits: Limits | None = None, *, model: NominalModel | N
     """Minimum-time trajectory along ``path``, rest to rest, within ``limits``.
 
     The convex time-optimal path-following problem in ``b = sdot^2``
-    (:mod:`pycontrol.time_optimal`, CasADi: HiGHS LP, or Ipopt for ``objective="time"``),
+    (:mod:`pycontrol.motion.time_optimal`, CasADi: HiGHS LP, or Ipopt for ``objective="time"``),
     every limit imposed at both ends of every grid interval.
 
     Parameters
@@ -370,9 +369,9 @@ def optimal(path: Path, limits: Limits | None = None, *, model: NominalModel | N
     model : nominal dynamics giving the torque, friction included (default paper's case 1).
     kinematics : default the model's link lengths.
     ds, angle : grid spacing [m] and maximum tangent turn per interval [rad]
-        (:func:`pycontrol.phase_plane.path_grid`); the time converges linearly in ds.
+        (:func:`pycontrol.motion.phase_plane.path_grid`); the time converges linearly in ds.
     """
-    from pycontrol.time_optimal import solve
+    from pycontrol.motion.time_optimal import solve
 
     start = time.perf_counter()
     model = model or NominalModel()
@@ -630,78 +629,3 @@ def hold_average(traj: Trajectory, command, *, dt: float, nodes: int = 4, tolera
     else:
         np.add.at(total, hold, integrate(lo, hi, fine))
     return HeldCommand(t=t, u=total / dt)
-
-
-def nominal_command(traj: Trajectory, *, dt: float, model: NominalModel | None = None) -> HeldCommand:
-    """The nominal inverse-dynamics feedforward (eq. 12) averaged over each hold
-    (:func:`hold_average`). Within each hold the servo torque still drifts by
-    ``Kt Kv (Kp qd + qdd) dt`` around its mean: plan with ``Limits(command_period=dt)`` for
-    the plant's torque to stay within its limits.
-
-    Parameters
-    ----------
-    dt : command (hold) period [s].
-    model : nominal model; use ``sign_smoothing`` equal to the plant's ``v_fric`` to match it.
-    """
-    model = model or NominalModel()
-    return hold_average(traj, lambda x: model.inverse(x.q, x.qd, x.qdd)["u"], dt=dt)
-
-
-@dataclass(frozen=True)
-class PlantRun:
-    """A trajectory driven through the plant FMU by the nominal feedforward.
-
-    Attributes
-    ----------
-    trajectory : what was asked
-    result : the FMU's :class:`~pycontrol.plant.PlantResult`, sampled ``substeps`` times per hold
-    torque_ratio : (2,) max |tau_j| / tau_max_j of the FMU's own torque output, over every
-        sample (the hold instants and inside the holds)
-    saturated : whether the FMU's torque reached its limit (within 1e-9 relative)
-    contour_error : (N,) [m] distance of the FMU's tool point from ``objective`` (default the
-        trajectory's path)
-    tracking_error : (N,) [m] distance of the FMU's tool point from the trajectory's own path
-    """
-
-    trajectory: Trajectory
-    result: object
-    torque_ratio: np.ndarray
-    saturated: bool
-    contour_error: np.ndarray
-    tracking_error: np.ndarray
-
-
-def run_on_plant(traj: Trajectory, *, dt: float = 1e-3, substeps: int = 4, tau_max=(2.0, 1.0),
-                 objective: Path | None = None, params: dict | None = None, model: NominalModel | None = None,
-                 fmu=None, settle: float = 0.05) -> PlantRun:
-    """Drive the plant FMU (Co-Simulation) with :func:`nominal_command` held over ``dt`` and
-    measure its own torque output and the contour error.
-
-    Every hold is sampled ``substeps`` times (the command repeated), so the FMU's torque is
-    seen at the hold instants, where a held command's torque ripple peaks, and inside the
-    holds. The plant starts on the trajectory (:attr:`Trajectory.initial_state`) with
-    ``tau_max`` as its limits and runs ``settle`` [s] past the end.
-
-    Parameters
-    ----------
-    model : nominal model of the feedforward; default the paper's with the plant's sign
-        smoothing ``v_fric = 1e-3`` rad/s.
-    params : further FMU parameters (e.g. friction of the actual plant).
-    """
-    from pycontrol import plant
-
-    model = model or NominalModel(sign_smoothing=1e-3)
-    command = nominal_command(traj, dt=dt, model=model)
-    extra = math.ceil(settle / dt)
-    t_hold = np.concatenate([command.t, command.t[-1] + dt * np.arange(1, extra + 1)])
-    u_hold = np.vstack([command.u, np.repeat(command.u[-1:], extra, axis=0)])
-    t = (t_hold[:, None] + dt * np.arange(substeps)[None] / substeps).ravel()
-    u = np.repeat(u_hold, substeps, axis=0)
-    fmu_params = {**traj.initial_state, "tau_max1": float(tau_max[0]), "tau_max2": float(tau_max[1]),
-                  **(params or {})}
-    result = plant.simulate(u, t=t, params=fmu_params, interface="CoSimulation", fmu=fmu)
-    ratio = np.max(np.abs(result.tau), axis=0) / np.asarray(tau_max, dtype=float)
-    tracking = traj.path.distance(result.xy)
-    contour = tracking if objective is None else objective.distance(result.xy)
-    return PlantRun(trajectory=traj, result=result, torque_ratio=ratio,
-                    saturated=bool(np.any(ratio >= 1 - 1e-9)), contour_error=contour, tracking_error=tracking)

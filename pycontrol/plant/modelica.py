@@ -23,9 +23,8 @@ from pathlib import Path
 import casadi as ca
 
 from pycontrol.errors import ModelError
+from pycontrol.resources import modelica_dir
 
-#: Root of the Modelica package tree shipped with the project.
-MODELICA_DIR = Path(__file__).resolve().parent.parent / "modelica"
 #: The class at the FMU boundary.
 TOP_MODEL = "ContourArm.ServoArm"
 
@@ -228,17 +227,18 @@ def _substitute_parameters(model) -> tuple[list, ca.MX, ca.MX]:
 
 
 @lru_cache(maxsize=4)
-def load_model(model_dir: str | os.PathLike = MODELICA_DIR, model: str = TOP_MODEL) -> ExplicitModel:
+def load_model(model_dir: str | os.PathLike | None = None, model: str = TOP_MODEL) -> ExplicitModel:
     """Flatten ``model`` with pymoca and return its explicit form.
 
     Parameters
     ----------
-    model_dir : folder holding the Modelica package tree.
+    model_dir : folder holding the Modelica package tree; default the shipped one
+        (:func:`pycontrol.resources.modelica_dir`).
     model : dotted name of the model class.
     """
     from pymoca.backends.casadi.api import generate_model
 
-    model_dir = Path(model_dir)
+    model_dir = modelica_dir() if model_dir is None else Path(model_dir)
     tree = _parse_tree(model_dir)
     cls = _class(tree, model)
     try:

@@ -1,0 +1,152 @@
+"""From validated scenario tables to the library's objects (paths, models, trajectories).
+
+The scenario schema (:mod:`pycontrol.experiment.scenario`) checks types and ranges; these builders
+construct the objects and turn their refusals (a degenerate polyline, an unreachable
+point, limits that admit no motion) into scenario problems naming the key.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path as FilePath
+
+import numpy as np
+
+from pycontrol.cache import file_digest
+from pycontrol.errors import ContourError
+from pycontrol.model.dynamics import PAPER_PARAMETERS, NominalModel
+from pycontrol.model.kinematics import ArmKinematics
+from pycontrol.motion import paths, trajectory
+from pycontrol.motion.phase_plane import Limits
+
+
+def read_points_csv(file: FilePath) -> np.ndarray:
+    """Points (N, 2) [m] from a CSV of two columns x, y, with or without a header line;
+    ``#`` starts a comment.
+
+    Raises ValueError with the line that is wrong.
+    """
+    rows, seen_text = [], False
+    with open(file, encoding="utf-8") as handle:
+        for number, line in enumerate(handle, start=1):
+            text = line.split("#", 1)[0].strip()
+            if not text:
+                continue
+            cells = [c.strip() for c in text.split(",")]
+            try:
+                values = [float(c) for c in cells]
+            except ValueError:
+                if not seen_text:
+                    seen_text = True
+                    continue  # the header: the first line that is not a comment
+                raise ValueError(f"{file}, line {number}: {text!r} is not two numbers x, y [m]") from None
+            seen_text = True
+            if len(values) != 2 or not np.all(np.isfinite(values)):
+                raise ValueError(f"{file}, line {number}: {text!r} is not two finite numbers x, y [m]")
+            rows.append(values)
+    if len(rows) < 2:
+        raise ValueError(f"{file}: needs at least 2 points, has {len(rows)}")
+    return np.array(rows)
+
+
+def build_path(spec, *, base_dir: FilePath = FilePath("."), a_c_max: float | None = None) -> paths.Path:
+    """The geometric path of a scenario path table (see :mod:`pycontrol.experiment.scenario`).
+
+    ``a_c_max`` [m/s^2] (from ``[limits]``) is used by corner rule 1 (``v_t_min``)."""
+    if spec.kind == "circle":
+        return paths.Circle(spec.centre, spec.radius, direction=spec.direction, start_angle=spec.start_angle)
+    if spec.kind == "training_curve":
+        return paths.TrainingCurve(spec.centre, spec.radius, harmonic=spec.harmonic)
+    points = spec.points if spec.kind == "polyline" else read_points_csv(base_dir / spec.file)
+    corner = spec.corner
+    if corner.eps_max is not None:
+        return paths.RoundedPolyline(points, eps_max=corner.eps_max)
+    return paths.RoundedPolyline(points, a_c_max=a_c_max, v_t_min=corner.v_t_min)
+
+
+def nominal_model(scenario) -> NominalModel:
+    """The controller's model: the plant's (or the paper's) values, then the overrides."""
+    if scenario.nominal.base == "plant":
+        base = {k: v for k, v in scenario.plant.items() if k in PAPER_PARAMETERS}
+    else:
+        base = {}
+    return NominalModel({**base, **scenario.nominal.parameters})
+
+
+def path_problems(spec, key: str, *, source: str, base_dir: FilePath, a_c_max: float | None,
+                  kinematics) -> list[str]:
+    """Build the path of ``spec`` and check it is reachable; problems as scenario lines."""
+    try:
+        path = build_path(spec, base_dir=base_dir, a_c_max=a_c_max)
+    except (ContourError, ValueError, OSError) as exc:
+        return [f"{source}: {key}: {exc}"]
+    try:
+        if spec.kind == "polyline":
+            kinematics.check_reachable(spec.points, what="point")
+        kinematics.check_reachable(path.extreme_points(), what="path point")
+    except ContourError as exc:
+        return [f"{source}: {key}: {exc}"]
+    return []
+
+
+
+def plant_parameters(scenario) -> dict[str, float]:
+    """FMU parameters of the actual plant: ``[plant]``, with ``limits.tau_max`` as the
+    saturation unless ``[plant]`` sets it."""
+    tau = scenario.limits.tau_max
+    return {"tau_max1": tau[0], "tau_max2": tau[1], **scenario.plant}
+
+
+def controller_model(scenario, fmu) -> NominalModel:
+    """The controller's nominal model, its Coulomb sgn as ``nominal.sign_smoothing`` says
+    ('plant': the plant's own ``v_fric``, from ``[plant]`` or the FMU's default)."""
+    smoothing = scenario.nominal.sign_smoothing
+    if smoothing == "plant":
+        smoothing = float(scenario.plant.get("v_fric", fmu.parameters["v_fric"]))
+    return replace(nominal_model(scenario), sign_smoothing=float(smoothing))
+
+
+def objective_trajectory(scenario, *, base_dir: FilePath, model: NominalModel):
+    """The scenario's objective trajectory: ``[path]`` timed by ``[timing]`` under ``[limits]``."""
+    kin = ArmKinematics.of(model)
+    spec, lim = scenario.path, scenario.limits
+    law = scenario.timing.law
+    if law == "fixed_period":
+        return trajectory.fixed_period(build_path(spec, base_dir=base_dir), period=scenario.timing.period,
+                                       kinematics=kin)
+    if law == "raw":
+        path = sharp_polyline(spec, base_dir=base_dir)
+        path = build_path(spec, base_dir=base_dir) if path is None else path
+        return trajectory.constant_speed(path, speed=lim.v_s, kinematics=kin)
+    path = build_path(spec, base_dir=base_dir, a_c_max=lim.a_c_max)
+    limits = Limits(tau_max=tuple(lim.tau_max), speed=lim.v_s, acceleration=lim.acceleration,
+                    torque_rate=lim.torque_rate,
+                    command_period=scenario.simulation.hold if lim.hold_aware else None)
+    if law == "paper":
+        return trajectory.paper(path, limits, a_c_max=lim.a_c_max, model=model, kinematics=kin)
+    return trajectory.optimal(path, limits, model=model, kinematics=kin)
+
+
+def sharp_polyline(spec, *, base_dir: FilePath) -> paths.Polyline | None:
+    """The sharp contour of a polyline or CSV path table (None for curves)."""
+    if spec.kind == "polyline":
+        return paths.Polyline(spec.points)
+    if spec.kind == "csv":
+        return paths.Polyline(read_points_csv(base_dir / spec.file))
+    return None
+
+
+def training_trajectory(scenario, *, base_dir: FilePath, model: NominalModel):
+    """The training motion: ``[training].path`` at its fixed period (the model's kinematics)."""
+    tr = scenario.training
+    return trajectory.fixed_period(build_path(tr.path, base_dir=base_dir), period=tr.period,
+                                   kinematics=ArmKinematics.of(model))
+
+
+def motion_record(spec, *, base_dir: FilePath, law: dict) -> dict:
+    """What identifies a motion built from a path table (for cache keys): the table, the
+    SHA-256 of a CSV file's bytes, and the time law ``law``."""
+    record = {"path": spec.model_dump(), "law": law}
+    if spec.kind == "csv":
+        record["file_sha256"] = file_digest(base_dir / spec.file)
+    return record

@@ -1,0 +1,115 @@
+"""The controller registry: every controller a scenario can compare, in one place.
+
+Each entry (:class:`ControllerKind`) says the scenario key, the report label, whether it
+is one of the paper's, what network it needs (:class:`NetworkRecipe`: trained on the plant
+by the training stage, :mod:`pycontrol.experiment.stages`) and how it is built from the
+nominal model and that network. The scenario schema, the runner, ``table1`` and the CLI
+all read this table.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+from typing import Callable
+
+from pycontrol.control import controllers as ctl
+
+
+@dataclass(frozen=True)
+class NetworkRecipe:
+    """What network a learned controller uses and how it is trained.
+
+    Attributes
+    ----------
+    friction : FC network (friction input, 5 inputs, 10 units) or NFC (4 inputs, 8 units).
+    residual : the network learns the nominal inverse's residual, starting from zero output.
+    exact_sign : the friction input uses the paper's exact ``sgn`` (the plant's Coulomb
+        friction is smooth; the fit drops the patterns below 5 v_fric, where the two differ).
+    parameterization : the fit's parameterization (None: the fit method's default; see
+        :func:`pycontrol.learning.fit.fit`).
+    trained : False for the appendix initialization as it is (no training).
+    """
+
+    friction: bool = True
+    residual: bool = False
+    exact_sign: bool = False
+    parameterization: str | None = None
+    trained: bool = True
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+@dataclass(frozen=True)
+class ControllerKind:
+    """One controller of the registry.
+
+    Attributes
+    ----------
+    name : the scenario key (``controllers.compare``).
+    label : the name reports print.
+    paper : one of the paper's controllers (compared by default).
+    network : the network it needs, or None for a model-based controller.
+    build : ``(nominal model, network or None) -> Controller``.
+    """
+
+    name: str
+    label: str
+    paper: bool
+    network: NetworkRecipe | None
+    build: Callable
+
+    @property
+    def learned(self) -> bool:
+        return self.network is not None
+
+
+def _model_based(cls):
+    return lambda model, network: cls(model)
+
+
+def _network(cls, label):
+    return lambda model, network: cls(network, label=label)
+
+
+def _kinds() -> dict[str, ControllerKind]:
+    rows = [
+        ("taught", "taught data", True, None, lambda model, network: ctl.TaughtData()),
+        ("mtd", "MTD", True, None, _model_based(ctl.ModifiedTaughtData)),
+        ("nominal", "nominal inverse", True, None, _model_based(ctl.NominalInverse)),
+        ("gnn_untrained", "GNN untrained", True, NetworkRecipe(trained=False), None),
+        ("gnn_nfc", "GNN-NFC", True, NetworkRecipe(friction=False), None),
+        ("gnn_fc", "GNN-FC", True, NetworkRecipe(), None),
+        ("gnn_residual", "nominal + GNN residual", False, NetworkRecipe(residual=True), None),
+        ("gnn_fc_exact_sgn", "GNN-FC, exact sgn in the friction input", False, NetworkRecipe(exact_sign=True),
+         None),
+        ("gnn_fc_cholesky", "GNN-FC, all parameters at once (Cholesky)", False,
+         NetworkRecipe(parameterization="cholesky"), None),
+    ]
+    out = {}
+    for name, label, paper, recipe, build in rows:
+        if build is None:
+            build = _network(ctl.ResidualGnn if recipe.residual else ctl.GnnController, label)
+        out[name] = ControllerKind(name=name, label=label, paper=paper, network=recipe, build=build)
+    return out
+
+
+#: Scenario key -> :class:`ControllerKind`, the paper's first.
+REGISTRY: dict[str, ControllerKind] = _kinds()
+#: The paper's controllers (a scenario's default comparison).
+PAPER = tuple(k for k, kind in REGISTRY.items() if kind.paper)
+#: The learned variants beyond the paper (``table1`` adds them to its cases).
+VARIANTS = tuple(k for k, kind in REGISTRY.items() if not kind.paper and kind.learned)
+
+
+def kind(name: str) -> ControllerKind:
+    """The registry entry ``name``; KeyError names the known ones."""
+    try:
+        return REGISTRY[name]
+    except KeyError:
+        raise KeyError(f"unknown controller {name!r}; known: {', '.join(REGISTRY)}") from None
+
+
+def label(name: str) -> str:
+    """The report label of controller ``name``."""
+    return kind(name).label

@@ -1,0 +1,304 @@
+"""Run a scenario: objective trajectory, (trained) controllers, the plant, metrics, files.
+
+One pipeline for every scenario file (and for Table 1, whose cases are scenario files)::
+
+    path --time law--> objective trajectory --controller--> held u --plant FMU--> motion
+    training path --fixed period--> training motion --training stage--> networks
+
+Each controller of ``controllers.compare`` is built from the registry
+(:mod:`pycontrol.experiment.registry`); a learned one asks the training stage
+(:func:`pycontrol.experiment.stages.train`) for its network, which comes from the cache
+when the same training ran before, or from a saved network file the scenario names
+(``controllers.networks``). Every controller drives the plant from the same start, on the
+trajectory, with the same hold rule (:func:`pycontrol.control.drive.drive`).
+
+A controller that fails (a refused network file, a motion outside its network's range, a
+plant error) does not stop the others: its entry carries the error.
+
+Results are deterministic: the same scenario gives the same ``summary.json`` byte for
+byte, whether its networks were trained or read from the cache (wall times and cache hits
+go to ``timings.json``).
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from pycontrol.control.drive import Run, drive, torque_limits
+from pycontrol.errors import ContourError
+from pycontrol.experiment import builders, registry
+from pycontrol.experiment.metrics import TrackingMetrics, contour_errors, run_metrics
+
+#: A run counts as saturated when a torque reaches this fraction of its limit.
+SATURATION_FRACTION = 1.0 - 1e-9
+
+
+@dataclass
+class ControllerResult:
+    """One controller on the scenario's trajectory (``error`` set when it failed).
+
+    Attributes
+    ----------
+    name : registry key.
+    metrics : the run's metrics (None when it failed).
+    run : the plant run (None when it failed).
+    contour_err_sharp_max_mm : largest distance to the sharp polyline [mm] (polyline paths).
+    error : what went wrong, or None.
+    """
+
+    name: str
+    metrics: TrackingMetrics | None = None
+    run: Run | None = field(default=None, repr=False)
+    contour_err_sharp_max_mm: float | None = None
+    error: str | None = None
+
+    @property
+    def ok(self) -> bool:
+        return self.error is None
+
+    @property
+    def saturated(self) -> bool:
+        return self.ok and max(self.metrics.torque_use) >= SATURATION_FRACTION
+
+    def summary(self) -> dict:
+        out = {"label": registry.label(self.name)}
+        if not self.ok:
+            return {**out, "error": self.error}
+        m = self.metrics
+        out.update({"e_rms_cart_mm": m.e_rms_cart_mm, "e_rms_joint_rad": m.e_rms_joint_rad,
+                    "contour_err_max_mm": m.contour_err_max_mm, "tau_ratio_max": max(m.torque_use),
+                    "tau_ratio": list(m.torque_use), "saturated": self.saturated})
+        if self.contour_err_sharp_max_mm is not None:
+            out["contour_err_sharp_max_mm"] = self.contour_err_sharp_max_mm
+        return out
+
+
+@dataclass
+class ScenarioResult:
+    """Everything a scenario run measured.
+
+    Attributes
+    ----------
+    scenario : the validated scenario.
+    trajectory : its objective trajectory.
+    controllers : name -> :class:`ControllerResult`, in ``controllers.compare`` order.
+    training : name -> per-round fit summaries of the learned controllers.
+    networks : name -> the network each learned controller used.
+    tau_max : the plant's torque limits [N.m].
+    seconds : stage -> wall time [s]; ``cached`` lists the networks read from the cache.
+    """
+
+    scenario: object
+    trajectory: object = field(repr=False)
+    controllers: dict[str, ControllerResult]
+    training: dict[str, list] = field(default_factory=dict)
+    networks: dict = field(default_factory=dict, repr=False)
+    tau_max: tuple[float, float] = (2.0, 1.0)
+    seconds: dict = field(default_factory=dict)
+
+    def e_rms_cart_mm(self, name: str) -> float:
+        """Cartesian E_rms [mm] of controller ``name``; ContourError if it failed."""
+        result = self.controllers[name]
+        if not result.ok:
+            raise ContourError(f"{self.scenario.name}: {registry.label(name)} failed: {result.error}")
+        return result.metrics.e_rms_cart_mm
+
+    def summary(self) -> dict:
+        """The contents of ``summary.json`` (deterministic)."""
+        sc = self.scenario
+        return {
+            "scenario": sc.name, "description": sc.description,
+            "path": sc.path.kind, "law": sc.timing.law, "duration_s": self.trajectory.duration,
+            "hold_s": sc.simulation.hold, "tau_max": list(self.tau_max),
+            "controllers": {name: r.summary() for name, r in self.controllers.items()},
+            "training": {name: [{k: v for k, v in fit.items() if k != "seconds"} for fit in rounds]
+                         for name, rounds in self.training.items()},
+        }
+
+    def write(self, out_dir: str | Path) -> list[Path]:
+        """``summary.json``, ``timings.json``, one CSV per controller, PNG plots, the
+        networks; returns the files written."""
+        from pycontrol.experiment import report
+
+        folder = Path(out_dir)
+        folder.mkdir(parents=True, exist_ok=True)
+        written = [folder / "summary.json", folder / "timings.json"]
+        written[0].write_text(json.dumps(self.summary(), indent=1, sort_keys=True) + "\n")
+        fits = {f"fit {name} round {i}": fit.get("seconds") for name, rounds in self.training.items()
+                for i, fit in enumerate(rounds)}
+        written[1].write_text(json.dumps({**self.seconds, **fits}, indent=1, sort_keys=True) + "\n")
+        ok = {name: r for name, r in self.controllers.items() if r.ok}
+        for name, r in ok.items():
+            written.append(_write_csv(r.run, folder / f"{name}.csv"))
+        for name, net in self.networks.items():
+            written.append(net.save(folder / "networks" / f"{name}.json"))
+        if not ok:
+            return written
+        runs = {registry.label(n): r.run for n, r in ok.items()}
+        first = next(iter(runs.values()))
+        title = self.scenario.name
+        written.append(report.save(report.contour_figure(
+            first.desired.p, {k: r.result.xy for k, r in runs.items()}, title=title), folder / "contour.png"))
+        path = self.trajectory.path
+        errors = {k: contour_errors(path, r.result.xy) * 1e3 for k, r in runs.items()}
+        written.append(report.save(report.error_figure(first.result.t, errors, title=f"{title}: contour error"),
+                                   folder / "error.png"))
+        written.append(report.save(report.torque_figure(first.result.t, {k: r.result.tau for k, r in runs.items()},
+                                                        self.tau_max, title=f"{title}: motor torque"),
+                                   folder / "torque.png"))
+        return written
+
+
+def _write_csv(run: Run, path: Path) -> Path:
+    """Objective and actual signals of one run, one row per hold instant, SI units."""
+    d, r = run.desired, run.result
+    cols = {"t[s]": r.t, "u1[rad]": r.u[:, 0], "u2[rad]": r.u[:, 1],
+            "q1_d[rad]": d.q[:, 0], "q2_d[rad]": d.q[:, 1], "q1[rad]": r.q[:, 0], "q2[rad]": r.q[:, 1],
+            "qd1[rad/s]": r.qd[:, 0], "qd2[rad/s]": r.qd[:, 1],
+            "tau1[N.m]": r.tau[:, 0], "tau2[N.m]": r.tau[:, 1],
+            "x_d[m]": d.p[:, 0], "y_d[m]": d.p[:, 1], "x[m]": r.x, "y[m]": r.y}
+    np.savetxt(path, np.column_stack(list(cols.values())), delimiter=",", header=",".join(cols),
+               comments="", fmt="%.17g")
+    return path
+
+
+class Session:
+    """What the controllers of one scenario share: the plant, the model, the objective and
+    training motions, the training stage (cache and in-run memo).
+
+    Parameters
+    ----------
+    scenario : a validated :class:`pycontrol.experiment.scenario.Scenario`.
+    base_dir : folder of the scenario file (resolves CSV paths and network files).
+    fmu : the open plant :class:`pycontrol.plant.Fmu`.
+    cache : a :class:`pycontrol.cache.Cache` for trained networks, or None.
+    log : callable taking progress lines, or None.
+    """
+
+    def __init__(self, scenario, *, base_dir: Path, fmu, cache=None, log=None):
+        self.scenario, self.base_dir, self.fmu, self.cache, self.log = scenario, Path(base_dir), fmu, cache, log
+        self.params = builders.plant_parameters(scenario)
+        self.model = builders.controller_model(scenario, fmu)
+        self.trajectory = builders.objective_trajectory(scenario, base_dir=self.base_dir, model=self.model)
+        self.tau_max = torque_limits(fmu, self.params)
+        self._training_motion = None
+        self._memo: dict = {}
+
+    def training_request(self, recipe):
+        """The :class:`~pycontrol.experiment.stages.TrainingRequest` of a network recipe."""
+        from pycontrol.experiment.stages import TrainingRequest
+
+        sc, tr = self.scenario, self.scenario.training
+        if self._training_motion is None:
+            self._training_motion = builders.training_trajectory(sc, base_dir=self.base_dir, model=self.model)
+        motion = builders.motion_record(tr.path, base_dir=self.base_dir,
+                                        law={"law": "fixed_period", "period": tr.period})
+        return TrainingRequest(recipe=recipe, model=self.model, trajectory=self._training_motion, motion=motion,
+                               plan={"method": tr.method, "rounds": tr.rounds, "z_max_ratio": tr.z_max_ratio,
+                                     "seed": tr.seed},
+                               params=self.params, fmu_digest=self.fmu.digest, hold=sc.simulation.hold,
+                               hold_rule=sc.simulation.hold_rule, interface=sc.simulation.interface)
+
+    def network(self, name: str):
+        """The network of learned controller ``name``: the scenario's saved file, or the
+        training stage's. Returns ``(network, fit summaries, cached)``."""
+        from pycontrol.experiment.stages import train
+        from pycontrol.learning.network import load_network
+
+        kind = registry.kind(name)
+        saved = self.scenario.controllers.networks.get(name)
+        if saved is not None:
+            network = load_network(self.base_dir / saved)
+            check_saved_network(network, kind, self.model, where=f"controllers.networks.{name} = {saved!r}")
+            return network, [], True
+        if self.log:
+            self.log(f"training {kind.label}")
+        trained = train(self.training_request(kind.network), fmu=self.fmu, cache=self.cache, memo=self._memo,
+                        log=self.log)
+        return trained.network, trained.summary, trained.cached
+
+    def run(self, name: str, network=None) -> ControllerResult:
+        """Drive controller ``name`` (with ``network`` when learned) along the trajectory."""
+        sim = self.scenario.simulation
+        controller = registry.kind(name).build(self.model, network)
+        run = drive(controller, self.trajectory, params=self.params, fmu=self.fmu, dt=sim.hold,
+                    hold=sim.hold_rule, interface=sim.interface)
+        metrics = run_metrics(run, tau_max=self.tau_max, path=self.trajectory.path)
+        sharp = builders.sharp_polyline(self.scenario.path, base_dir=self.base_dir)
+        sharp_err = None if sharp is None else float(contour_errors(sharp, run.result.xy).max() * 1e3)
+        return ControllerResult(name, metrics, run, sharp_err)
+
+
+def check_saved_network(network, kind, model, *, where: str) -> None:
+    """Refuse a saved network whose inputs or recorded nominal model differ from what
+    controller ``kind`` and the scenario's ``model`` need (:class:`ContourError`)."""
+    recipe = kind.network
+    if network.friction != recipe.friction:
+        expected = "FC (5 inputs, with f)" if recipe.friction else "NFC (4 inputs, without f)"
+        raise ContourError(f"{where}: the network's inputs are {list(network.inputs)}; {kind.label} needs {expected}")
+    recorded = network.metadata.get("request", {}).get("recipe", {})
+    if recorded and bool(recorded.get("residual")) != recipe.residual:
+        raise ContourError(f"{where}: the network was trained as {'a residual' if recorded.get('residual') else 'an'}"
+                           f" inverse model; {kind.label} needs {'a residual' if recipe.residual else 'an'} one")
+    expected_smoothing = 0.0 if recipe.exact_sign else model.sign_smoothing
+    differ = sorted(k for k in model.parameters if network.nominal_parameters.get(k) != model.parameters[k])
+    if differ or network.sign_smoothing != expected_smoothing:
+        shown = ", ".join(f"{k} = {network.nominal_parameters.get(k)!r} (scenario: {model.parameters[k]!r})"
+                          for k in differ[:6])
+        if network.sign_smoothing != expected_smoothing:
+            shown += (", " if shown else "") + (f"sign_smoothing = {network.sign_smoothing!r} "
+                                                 f"(scenario: {expected_smoothing!r})")
+        raise ContourError(f"{where}: the network was trained for another nominal model: {shown}")
+
+
+def run_scenario(scenario, *, base_dir: str | Path = ".", fmu=None, cache=None, log=None) -> ScenarioResult:
+    """Run every controller of ``scenario`` on its objective trajectory.
+
+    Parameters
+    ----------
+    scenario : a validated :class:`pycontrol.experiment.scenario.Scenario`.
+    base_dir : folder of the scenario file (resolves CSV paths and network files).
+    fmu : an open :class:`pycontrol.plant.Fmu`, a path, or None (the default FMU).
+    cache : a :class:`pycontrol.cache.Cache` for the trained networks, or None (train, keep
+        nothing).
+    log : optional callable taking progress messages.
+    """
+    from pycontrol import plant
+
+    owner = fmu if isinstance(fmu, plant.Fmu) else plant.Fmu(fmu)
+    seconds: dict = {"cached": []}
+    try:
+        began = time.perf_counter()
+        session = Session(scenario, base_dir=Path(base_dir), fmu=owner, cache=cache, log=log)
+        seconds["trajectory"] = time.perf_counter() - began
+        results, training, networks = {}, {}, {}
+        for name in scenario.controllers.compare:
+            kind = registry.kind(name)
+            network = None
+            try:
+                if kind.learned:
+                    began = time.perf_counter()
+                    network, training[name], cached = session.network(name)
+                    networks[name] = network
+                    seconds[f"network {name}"] = time.perf_counter() - began
+                    if cached:
+                        seconds["cached"].append(name)
+                if log:
+                    log(f"running {kind.label}")
+                began = time.perf_counter()
+                results[name] = session.run(name, network)
+                seconds[f"run {name}"] = time.perf_counter() - began
+            except ContourError as exc:
+                results[name] = ControllerResult(name, error=str(exc))
+                if log:
+                    log(f"{kind.label} failed: {exc}")
+    finally:
+        if owner is not fmu:
+            owner.close()
+    return ScenarioResult(scenario=scenario, trajectory=session.trajectory, controllers=results, training=training,
+                          networks=networks, tau_max=tuple(float(v) for v in session.tau_max), seconds=seconds)
