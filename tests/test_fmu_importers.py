@@ -29,6 +29,7 @@ import pytest
 
 from pycontrol.plant import reference_simulate, simulate, write_held_input_csv
 from pycontrol.plant.validation import PARAMETER_SETS, sine_commands
+from tools import missing
 
 ROOT = Path(__file__).resolve().parent.parent
 CASES = ["paper", "big friction (D=8, mu=0.32)"]
@@ -41,10 +42,7 @@ def _fmi_sim() -> str:
     for path in candidates:
         if path and os.access(path, os.X_OK):
             return path
-    message = "fmi-sim not found ($FMI_SIM, PATH, .tools/bin): run scripts/install-fmi-sim.sh"
-    if os.environ.get("CI"):
-        pytest.fail(message)
-    pytest.skip(message)
+    missing("fmi-sim not found ($FMI_SIM, PATH, .tools/bin)")
 
 
 def run_fmi_sim(fmu_path, interface: str, csv: Path, out: Path, *, interval: float, stop_time: float,

@@ -26,6 +26,7 @@ from fmpy.fmi3 import FMU3Model, FMU3Slave, fmi3LogMessageCallback
 from pycontrol.errors import PlantError
 from pycontrol.plant.fmu.build import fmi_headers_dir
 from pycontrol.plant import reference_simulate, simulate
+from tools import missing
 
 #: Parameters that must be > 0, each with the values that must be refused.
 POSITIVE = ["m1", "m2", "l1", "l2", "Kp1", "Kp2", "Kv1", "Kv2", "Kt1", "Kt2", "k1", "k2",
@@ -267,10 +268,7 @@ int main(int argc, char** argv) {
 def test_1000_instantiate_free_cycles_leak_nothing_under_valgrind(fmu, tmp_path):
     valgrind, cc = shutil.which("valgrind"), shutil.which("cc")
     if valgrind is None or cc is None:
-        message = "valgrind and a C compiler are needed"
-        if os.environ.get("CI"):
-            pytest.fail(message)
-        pytest.skip(message)
+        missing("valgrind and a C compiler are needed")
     source = tmp_path / "cycles.c"
     source.write_text(HARNESS)
     exe = tmp_path / "cycles"

@@ -64,3 +64,43 @@ def test_every_problem_is_reported_at_once():
                      "training: missing"):
         assert any(fragment in p for p in problems), (fragment, problems)
     assert all(p.startswith("doc.toml: ") for p in problems)
+
+
+def _fmu_with_description(source: Path, out: Path, edit) -> Path:
+    """A copy of the FMU ``source`` whose modelDescription.xml is ``edit(text)``."""
+    import zipfile
+
+    with zipfile.ZipFile(source) as zin, zipfile.ZipFile(out, "w") as zout:
+        for item in zin.infolist():
+            data = zin.read(item.filename)
+            if item.filename == "modelDescription.xml":
+                data = edit(data.decode()).encode()
+            zout.writestr(item, data)
+    return out
+
+
+def test_plant_parameters_are_checked_against_the_fmu_in_use(fmu_path, tmp_path):
+    """The names and bounds come from the FMU's modelDescription: another FMU (here one that
+    declares m2 <= 3 kg and knows an extra parameter) gives other verdicts."""
+    other = _fmu_with_description(fmu_path, tmp_path / "other.fmu", lambda text: text.replace(
+        'name="m2" valueReference="12" causality="parameter" variability="tunable"',
+        'name="m2" valueReference="12" causality="parameter" variability="tunable" max="3.0"').replace(
+        'name="D1"', 'name="D_joint1"'))
+    doc = {"path": {"kind": "circle", "centre": [0.3, 0.2], "radius": 0.02},
+           "timing": {"law": "fixed_period", "period": 10.0}, "plant": {"m2": 3.5, "D1": 0.1},
+           "controllers": {"compare": ["nominal"]}}
+    assert parse(doc, source="doc.toml", fmu=fmu_path).plant == {"m2": 3.5, "D1": 0.1}
+    with pytest.raises(ScenarioError) as info:
+        parse(doc, source="doc.toml", fmu=other)
+    problems = "\n".join(info.value.problems)
+    assert "plant.m2 = 3.5: expected a number <= 3" in problems
+    assert "plant.D1: unknown FMU parameter" in problems and "D_joint1" in problems
+    proc = subprocess.run([sys.executable, "-m", "pycontrol", "validate", "table1_case2", "--fmu", str(other)],
+                          capture_output=True, text=True)
+    assert proc.returncode == 2 and "plant.D1: unknown FMU parameter" in proc.stderr
+
+
+def test_a_shipped_scenario_is_found_by_name_and_an_unknown_name_is_refused():
+    assert load("table1_case1").name == "table1_case1"
+    with pytest.raises(ScenarioError, match="no such scenario file, nor a shipped scenario.*table1_case1"):
+        load("table1_case9")

@@ -1,0 +1,76 @@
+"""scripts/install-tools.sh finds libclang where the fmi-sim build (clang-sys 1.8.1) looks
+for it, and installs or names libclang-dev when it is not there. Run on a fake root
+(LIBCLANG_SEARCH_ROOT) with a fake apt-get (APT_GET) that records its arguments, so the
+machine's own packages play no part: the bug this guards against took Clang's C++ library
+libclang-cpp.so.14 for libclang and skipped the install."""
+
+import os
+import subprocess
+from pathlib import Path
+
+import pytest
+
+SCRIPT = Path(__file__).resolve().parent.parent / "scripts" / "install-tools.sh"
+
+
+def run(root: Path, *, as_root: str, apt: Path | None = None, env_extra=None):
+    env = {**os.environ, "LIBCLANG_SEARCH_ROOT": str(root), "AS_ROOT": as_root, **(env_extra or {})}
+    env.pop("LIBCLANG_PATH", None)
+    if apt is not None:
+        env["APT_GET"] = str(apt)
+    return subprocess.run(["bash", str(SCRIPT), "--libclang"], capture_output=True, text=True, env=env, timeout=60)
+
+
+def fake_apt(tmp_path: Path, *, creates: str | None = None) -> tuple[Path, Path]:
+    """An apt-get stand-in that logs its arguments and, on install, creates ``creates``."""
+    log = tmp_path / "apt.log"
+    script = tmp_path / "apt-get"
+    make = f'mkdir -p "$(dirname "{creates}")" && touch "{creates}"' if creates else ":"
+    script.write_text(f'#!/bin/sh\necho "$@" >> "{log}"\ncase "$1" in install) {make};; esac\n')
+    script.chmod(0o755)
+    return script, log
+
+
+@pytest.fixture
+def root(tmp_path):
+    """A fake root with Clang's C++ library only (what Debian's llvm-14 packages leave)."""
+    folder = tmp_path / "root"
+    (folder / "usr/lib/llvm-14/lib").mkdir(parents=True)
+    (folder / "usr/lib/llvm-14/lib/libclang-cpp.so.14").touch()
+    (folder / "usr/lib/x86_64-linux-gnu").mkdir(parents=True)
+    (folder / "usr/lib/x86_64-linux-gnu/libclang-cpp.so.14").touch()
+    return folder
+
+
+def test_libclang_cpp_is_not_libclang_and_a_user_is_told_the_package(root):
+    proc = run(root, as_root="0")
+    assert proc.returncode == 1
+    assert "libclang-dev" in proc.stderr and "sudo apt-get install libclang-dev" in proc.stderr
+
+
+def test_as_root_it_installs_libclang_dev(root, tmp_path):
+    apt, log = fake_apt(tmp_path, creates=str(root / "usr/lib/llvm-14/lib/libclang.so"))
+    proc = run(root, as_root="1", apt=apt)
+    assert proc.returncode == 0, proc.stderr
+    calls = log.read_text().splitlines()
+    assert any(c.split()[:1] == ["install"] and "libclang-dev" in c.split() for c in calls), calls
+    assert str(root / "usr/lib/llvm-14/lib/libclang.so") in proc.stdout
+
+
+def test_an_install_that_leaves_no_libclang_fails_naming_it(root, tmp_path):
+    apt, log = fake_apt(tmp_path)  # "installs", creates nothing
+    proc = run(root, as_root="1", apt=apt)
+    assert proc.returncode == 1
+    assert "libclang-dev" in log.read_text() and "still not" in proc.stderr
+
+
+@pytest.mark.parametrize("name", ["usr/lib/x86_64-linux-gnu/libclang-14.so.1", "usr/lib/llvm-14/lib/libclang.so.1",
+                                  "usr/local/lib/libclang.so"])
+def test_versioned_libclang_is_found_without_installing(root, tmp_path, name):
+    (root / name).parent.mkdir(parents=True, exist_ok=True)
+    (root / name).touch()
+    apt, log = fake_apt(tmp_path)
+    proc = run(root, as_root="1", apt=apt)
+    assert proc.returncode == 0, proc.stderr
+    assert str(root / name) in proc.stdout
+    assert not log.exists()
