@@ -130,7 +130,7 @@ class ScenarioResult:
         written = [folder / "summary.json", folder / "timings.json"]
         written[0].write_text(json.dumps(self.summary(), indent=1, sort_keys=True) + "\n")
         fits = {f"fit {name} round {i}": fit.get("seconds") for name, rounds in self.training.items()
-                for i, fit in enumerate(rounds)}
+                if name not in self.seconds.get("cached", ()) for i, fit in enumerate(rounds)}
         written[1].write_text(json.dumps({**self.seconds, **fits}, indent=1, sort_keys=True) + "\n")
         ok = {name: r for name, r in self.controllers.items() if r.ok}
         for name, r in ok.items():
@@ -177,11 +177,14 @@ class Session:
     base_dir : folder of the scenario file (resolves CSV paths and network files).
     fmu : the open plant :class:`pycontrol.plant.Fmu`.
     cache : a :class:`pycontrol.cache.Cache` for trained networks, or None.
+    trained : networks trained elsewhere (a sweep's training tasks), by request key:
+        :class:`~pycontrol.experiment.stages.TrainedNetwork` objects used before the cache.
     log : callable taking progress lines, or None.
     """
 
-    def __init__(self, scenario, *, base_dir: Path, fmu, cache=None, log=None):
+    def __init__(self, scenario, *, base_dir: Path, fmu, cache=None, trained=None, log=None):
         self.scenario, self.base_dir, self.fmu, self.cache, self.log = scenario, Path(base_dir), fmu, cache, log
+        self.trained = dict(trained or {})
         self.params = builders.plant_parameters(scenario)
         self.model = builders.controller_model(scenario, fmu)
         self.trajectory = builders.objective_trajectory(scenario, base_dir=self.base_dir, model=self.model)
@@ -204,6 +207,16 @@ class Session:
                                params=self.params, fmu_digest=self.fmu.digest, hold=sc.simulation.hold,
                                hold_rule=sc.simulation.hold_rule, interface=sc.simulation.interface)
 
+    def training_requests(self) -> dict:
+        """Controller name -> :class:`~pycontrol.experiment.stages.TrainingRequest` of every
+        controller of the scenario that trains a network (not those given a saved file)."""
+        out = {}
+        for name in self.scenario.controllers.compare:
+            kind = registry.kind(name)
+            if kind.learned and kind.network.trained and name not in self.scenario.controllers.networks:
+                out[name] = self.training_request(kind.network)
+        return out
+
     def network(self, name: str):
         """The network of learned controller ``name``: the scenario's saved file, or the
         training stage's. Returns ``(network, fit summaries, cached)``."""
@@ -216,10 +229,13 @@ class Session:
             network = load_network(self.base_dir / saved)
             check_saved_network(network, kind, self.model, where=f"controllers.networks.{name} = {saved!r}")
             return network, [], True
+        request = self.training_request(kind.network)
+        given = self.trained.get(request.key()) if kind.network.trained else None
+        if given is not None:
+            return given.network, given.summary, True
         if self.log:
             self.log(f"training {kind.label}")
-        trained = train(self.training_request(kind.network), fmu=self.fmu, cache=self.cache, memo=self._memo,
-                        log=self.log)
+        trained = train(request, fmu=self.fmu, cache=self.cache, memo=self._memo, log=self.log)
         return trained.network, trained.summary, trained.cached
 
     def run(self, name: str, network=None) -> ControllerResult:
@@ -256,7 +272,8 @@ def check_saved_network(network, kind, model, *, where: str) -> None:
         raise ContourError(f"{where}: the network was trained for another nominal model: {shown}")
 
 
-def run_scenario(scenario, *, base_dir: str | Path = ".", fmu=None, cache=None, log=None) -> ScenarioResult:
+def run_scenario(scenario, *, base_dir: str | Path = ".", fmu=None, cache=None, trained=None,
+                 log=None) -> ScenarioResult:
     """Run every controller of ``scenario`` on its objective trajectory.
 
     Parameters
@@ -266,6 +283,7 @@ def run_scenario(scenario, *, base_dir: str | Path = ".", fmu=None, cache=None, 
     fmu : an open :class:`pycontrol.plant.Fmu`, a path, or None (the default FMU).
     cache : a :class:`pycontrol.cache.Cache` for the trained networks, or None (train, keep
         nothing).
+    trained : networks trained elsewhere, by request key (see :class:`Session`).
     log : optional callable taking progress messages.
     """
     from pycontrol import plant
@@ -274,7 +292,7 @@ def run_scenario(scenario, *, base_dir: str | Path = ".", fmu=None, cache=None, 
     seconds: dict = {"cached": []}
     try:
         began = time.perf_counter()
-        session = Session(scenario, base_dir=Path(base_dir), fmu=owner, cache=cache, log=log)
+        session = Session(scenario, base_dir=Path(base_dir), fmu=owner, cache=cache, trained=trained, log=log)
         seconds["trajectory"] = time.perf_counter() - began
         results, training, networks = {}, {}, {}
         for name in scenario.controllers.compare:
