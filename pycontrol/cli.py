@@ -20,7 +20,7 @@ def _build_fmu(args) -> int:
     out = Path(args.out)
     if args.if_stale and not is_stale(out):
         return 0
-    path = build_fmu(out)
+    path = build_fmu(out, fmi_version=args.fmi_version)
     print(f"built {path}")
     return 0
 
@@ -115,8 +115,10 @@ def _parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("build-fmu", help="build the plant FMU from the Modelica source",
                        description="Modelica (modelica/ContourArm) -> pymoca -> explicit ODE -> CasADi C code "
-                                   "-> FMI 3.0 FMU (Model Exchange + Co-Simulation).")
+                                   "-> FMI 3.0 or 2.0 FMU (Model Exchange + Co-Simulation).")
     p.add_argument("--out", default="fmus/ServoArm.fmu", help="FMU path to write (default: %(default)s)")
+    p.add_argument("--fmi-version", type=int, choices=(2, 3), default=3,
+                   help="FMI version of the archive: 3 (default) or 2; one archive holds one version")
     p.add_argument("--if-stale", action="store_true",
                    help="do nothing when the FMU is newer than every source it is built from")
     p.set_defaults(run=_build_fmu)

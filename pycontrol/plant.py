@@ -6,14 +6,15 @@ period is the spacing of ``t``. Results are sampled at ``t``: the state at ``t[k
 the feedthrough outputs (``qdd``, ``tau``) evaluated with the command in force from
 ``t[k]`` on, ``u[k]`` (right limits).
 
-Three simulators honour that contract exactly:
+Three simulators honour that contract exactly (the first two for the FMI 3.0 and the
+FMI 2.0 archive alike, see :mod:`pycontrol.fmi_versions`):
 
 * ``simulate(..., interface="ModelExchange")``: the FMU's Model Exchange interface
   driven by CVODE (BDF, the FMU's directional derivatives as Jacobian), restarted at
   every hold boundary with a stop time there, so no step crosses a command change.
   (fmpy's own ME loop does not: it lets CVODE run past the points where inputs change.)
 * ``simulate(..., interface="CoSimulation")``: the FMU's own embedded integrator, one
-  ``fmi3DoStep`` per hold period.
+  ``fmi3DoStep`` (``fmi2DoStep``) per hold period.
 * :func:`reference_simulate`: the same Modelica model in its CasADi form, CasADi's
   IDAS with piecewise-constant controls, tight tolerance; no FMU involved.
 """
@@ -154,7 +155,7 @@ def write_held_input_csv(path: str | Path, u, *, t) -> Path:
 
 
 class Fmu:
-    """An extracted plant FMU: model description, value references, a loader.
+    """An extracted plant FMU (FMI 3.0 or 2.0): model description, value references, a loader.
 
     Use as a context manager or call :meth:`close` to delete the extracted files.
     """
@@ -198,35 +199,27 @@ class Fmu:
     def instance(self, interface: str, params: dict[str, float] | None = None, *,
                  tolerance: float | None = None, start_time: float = 0.0,
                  u0=(0.0, 0.0)):
-        """An initialized FMU instance (fmpy object), freed on exit.
+        """An initialized FMU instance (fmpy object with FMI 3.0 call names, see
+        :func:`pycontrol.fmi_versions.open_fmu`), freed on exit.
 
         Every refused call raises :class:`PlantError` with the FMU's logged message.
         """
         from fmpy.fmi1 import FMICallException
-        from fmpy.fmi3 import FMU3Model, FMU3Slave, fmi3LogMessageCallback
+
+        from pycontrol.fmi_versions import open_fmu
 
         params = self.check_params(params)
         messages: list[str] = []
 
-        def log(_env, status, _category, message):
+        def log(status, message):
             if status >= 2:  # discard, error, fatal
-                messages.append(message.decode("utf-8", "replace"))
+                messages.append(message)
 
-        callback = fmi3LogMessageCallback(log)
-        if interface == "ModelExchange":
-            fmu = FMU3Model(guid=self.description.guid, unzipDirectory=self._dir,
-                            modelIdentifier=self.description.modelExchange.modelIdentifier,
-                            instanceName="arm")
-        elif interface == "CoSimulation":
-            fmu = FMU3Slave(guid=self.description.guid, unzipDirectory=self._dir,
-                            modelIdentifier=self.description.coSimulation.modelIdentifier,
-                            instanceName="arm")
-        else:
+        if interface not in ("ModelExchange", "CoSimulation"):
             raise PlantError(f"interface must be 'ModelExchange' or 'CoSimulation', not {interface!r}")
         try:
-            fmu.instantiate(loggingOn=False, logMessage=callback)
+            fmu = open_fmu(self.description, self._dir, interface, log)
         except Exception as exc:
-            fmu.freeLibrary()
             raise PlantError("; ".join(messages) or f"cannot instantiate the FMU: {exc}") from exc
         try:
             try:
@@ -302,26 +295,23 @@ def simulate(u, *, t, params: dict[str, float] | None = None,
 
 
 def _run_cs(s: _Session, u: np.ndarray, t: np.ndarray) -> np.ndarray:
-    """One fmi3DoStep per hold. The FMI calls take preallocated ctypes arrays: the per-step
-    cost is then the FMU's integration plus three ctypes calls, not list conversions."""
-    from fmpy.fmi3 import fmi3Boolean, fmi3Float64, fmi3ValueReference
+    """One fmi3DoStep (fmi2DoStep) per hold. The FMI calls take preallocated ctypes arrays:
+    the per-step cost is then the FMU's integration plus three ctypes calls, not list
+    conversions."""
+    from pycontrol.fmi_versions import raw_cs_calls
 
-    fmu, vr = s.fmu, s.owner.vr
-    u_refs = (fmi3ValueReference * 2)(*[vr[n] for n in INPUTS])
-    y_refs = (fmi3ValueReference * len(_SIGNALS))(*[vr[n] for n in _SIGNALS])
-    u_buf = (fmi3Float64 * 2)()
+    vr = s.owner.vr
+    u_refs, u_buf, y_refs, y_buf, set_inputs, get_outputs, do_step = raw_cs_calls(s.fmu, 2, len(_SIGNALS))
+    u_refs[:] = [vr[n] for n in INPUTS]
+    y_refs[:] = [vr[n] for n in _SIGNALS]
     rows = np.empty((t.size, len(_SIGNALS)))
-    y_buf = (fmi3Float64 * len(_SIGNALS))()
-    flags = [fmi3Boolean() for _ in range(3)]
-    last = fmi3Float64()
-    refs = [ctypes.byref(f) for f in flags] + [ctypes.byref(last)]
     for k in range(t.size):
         u_buf[0], u_buf[1] = u[k]
-        fmu.fmi3SetFloat64(fmu.component, u_refs, 2, u_buf, 2)
-        fmu.fmi3GetFloat64(fmu.component, y_refs, len(_SIGNALS), y_buf, len(_SIGNALS))
+        set_inputs()
+        get_outputs()
         rows[k] = np.ctypeslib.as_array(y_buf)
         if k + 1 < t.size:
-            fmu.fmi3DoStep(fmu.component, t[k], t[k + 1] - t[k], fmi3Boolean(True), *refs)
+            do_step(t[k], t[k + 1] - t[k])
     return rows
 
 

@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Set up everything the project needs on a fresh machine, idempotently:
-#   .venv/ with the pinned package and its test extras, and fmus/ServoArm.fmu built
-#   from the Modelica source. Safe to run again; it only does what is missing.
+#   .venv/ with the pinned package and its test extras, and the plant FMUs built from the
+#   Modelica source: fmus/ServoArm.fmu (FMI 3.0) and fmus/ServoArm-fmi2.fmu (FMI 2.0).
+#   Safe to run again; it only does what is missing.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 PY=${PYTHON:-python3.11}
@@ -17,3 +18,4 @@ if [ ! -f "$stamp" ]; then
   touch "$stamp"
 fi
 .venv/bin/python -m pycontrol build-fmu --out fmus/ServoArm.fmu --if-stale
+.venv/bin/python -m pycontrol build-fmu --fmi-version 2 --out fmus/ServoArm-fmi2.fmu --if-stale

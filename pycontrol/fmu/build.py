@@ -2,9 +2,12 @@
 
 Route: Modelica --pymoca--> implicit CasADi residuals --:mod:`pycontrol.modelica`-->
 explicit ODE --CasADi code generation--> C functions, compiled with the project's
-model-independent FMI 3.0 wrapper (``fmi3_wrapper.c``: Model Exchange with directional
-and adjoint derivatives, and Co-Simulation with an embedded Dormand-Prince integrator)
-into one FMU.
+model-independent core (``model_core.c``: state machine, checks, the embedded
+Dormand-Prince/Rosenbrock integrator of Co-Simulation) and one FMI front end into one FMU:
+``fmi3_wrapper.c`` (FMI 3.0: Model Exchange with directional and adjoint derivatives, and
+Co-Simulation) or ``fmi2_wrapper.c`` (FMI 2.0: the same, directional derivatives only).
+The two versions are separate archives built from the same source and generated code,
+as the Modelica Association's Reference FMUs are.
 
 Why not ``casadi.DaeBuilder.export_fmu``: it writes Model Exchange only (no
 Co-Simulation for importers that need it), its exported initial states ignore
@@ -31,10 +34,14 @@ from pycontrol.errors import ModelError
 from pycontrol.modelica import MODELICA_DIR, TOP_MODEL, ExplicitModel, load_model
 
 MODEL_IDENTIFIER = "ServoArm"
-WRAPPER = Path(__file__).with_name("fmi3_wrapper.c")
+#: The FMI front end of each version, and the model core they share.
+FRONT_ENDS = {2: Path(__file__).with_name("fmi2_wrapper.c"), 3: Path(__file__).with_name("fmi3_wrapper.c")}
+CORE = [Path(__file__).with_name("model_core.c"), Path(__file__).with_name("model_core.h")]
 #: Initial-state parameters: fixed (take effect at initialization only); the rest are tunable.
 FIXED_PARAMETERS = ("q1_0", "q2_0", "qd1_0", "qd2_0")
 DEFAULT_OUT = Path("fmus") / f"{MODEL_IDENTIFIER}.fmu"
+#: The default FMI 2.0 archive, beside the FMI 3.0 one.
+DEFAULT_OUT_FMI2 = Path("fmus") / f"{MODEL_IDENTIFIER}-fmi2.fmu"
 
 #: Every unit the model uses: the FMI type declared for it and its SI base-unit exponents.
 #: Variables refer to these types (declaredType) rather than carrying a unit attribute,
@@ -55,12 +62,13 @@ UNIT_TYPES = {
 
 
 def fmi_headers_dir() -> Path:
-    """The FMI 3.0 headers that ship with fmpy."""
+    """The FMI 2.0 and 3.0 headers that ship with fmpy (its ``c-code`` folder)."""
     import fmpy
 
     path = Path(fmpy.__file__).parent / "c-code"
-    if not (path / "fmi3Functions.h").exists():
-        raise ModelError(f"FMI 3.0 headers not found in {path}")
+    for header in ("fmi2Functions.h", "fmi3Functions.h"):
+        if not (path / header).exists():
+            raise ModelError(f"FMI header {header} not found in {path}")
     return path
 
 
@@ -126,6 +134,7 @@ def _model_info(model: ExplicitModel, funcs: list[ca.Function], token: str) -> s
         "static const int PARAM_FIXED[NP] = {"
         + ", ".join(str(int(v.name in FIXED_PARAMETERS)) for v in params) + "};",
         "static const char* const INPUT_NAMES[NU] = {" + ", ".join(_c_string(v.name) for v in model.inputs) + "};",
+        "static const char* const OUTPUT_NAMES[NY] = {" + ", ".join(_c_string(v.name) for v in model.outputs) + "};",
         "static const char* const STATE_NAMES[NX] = {" + ", ".join(_c_string(v.name) for v in model.states) + "};",
         "static const unsigned char JAC_PATTERN[NX + NY][NX + NU] = {"
         + ", ".join("{" + ", ".join(map(str, row)) + "}" for row in pattern) + "};",
@@ -233,9 +242,13 @@ def _build_description(sources: list[str]) -> str:
             f"{files}\n    </SourceFileSet>\n  </BuildConfiguration>\n</fmiBuildDescription>\n")
 
 
-def _platform() -> str:
+def _platform(fmi_version: int = 3) -> str:
+    """The binaries/ folder name: FMI 3.0's ``x86_64-linux`` style, FMI 2.0's ``linux64``."""
     import platform
 
+    if fmi_version == 2:
+        system = {"Darwin": "darwin", "Windows": "win"}.get(platform.system(), platform.system().lower())
+        return f"{system}{64 if sys.maxsize > 2 ** 32 else 32}"
     machine = {"AMD64": "x86_64", "arm64": "aarch64"}.get(platform.machine(), platform.machine())
     system = {"Darwin": "darwin", "Windows": "windows"}.get(platform.system(), platform.system().lower())
     return f"{machine}-{system}"
@@ -245,7 +258,8 @@ def _sources() -> list[Path]:
     """Every file the FMU is built from (for staleness checks)."""
     here = Path(__file__).parent
     return (sorted(MODELICA_DIR.rglob("*.mo")) + sorted(MODELICA_DIR.rglob("package.order"))
-            + [WRAPPER, here / "build.py", here.parent / "modelica.py"])
+            + list(FRONT_ENDS.values()) + CORE + [here / "build.py", here / "fmi2_description.py",
+                                                  here.parent / "modelica.py"])
 
 
 def is_stale(out: str | Path) -> bool:
@@ -257,15 +271,18 @@ def is_stale(out: str | Path) -> bool:
     return any(src.stat().st_mtime > built for src in _sources())
 
 
-def build_fmu(out: str | Path = DEFAULT_OUT, *, model_dir: str | Path = MODELICA_DIR,
+def build_fmu(out: str | Path = DEFAULT_OUT, *, fmi_version: int = 3, model_dir: str | Path = MODELICA_DIR,
               model_name: str = TOP_MODEL, cc: str = "cc") -> Path:
-    """Build ``out`` (an FMI 3.0 FMU with ME and CS) from the Modelica package.
+    """Build ``out`` (an FMI 3.0 or 2.0 FMU with ME and CS) from the Modelica package.
 
     Returns the FMU path. Raises :class:`ModelError` when a step fails, with the
-    compiler's own output.
+    compiler's own output, or when ``fmi_version`` is neither 2 nor 3.
     """
     import pymoca
 
+    if fmi_version not in FRONT_ENDS:
+        raise ModelError(f"fmi_version must be 2 or 3, not {fmi_version!r}")
+    front_end = FRONT_ENDS[fmi_version]
     out = Path(out)
     model = load_model(str(model_dir), model_name)
     funcs = _generated_functions(model)
@@ -279,18 +296,25 @@ def build_fmu(out: str | Path = DEFAULT_OUT, *, model_dir: str | Path = MODELICA
         for f in funcs:
             cg.add(f)
         cg.generate(str(src) + "/")
-        shutil.copy(WRAPPER, src / WRAPPER.name)
+        for path in [front_end, *CORE]:
+            shutil.copy(path, src / path.name)
+        sources = [front_end.name, CORE[0].name, "model_functions.c"]
         digest = hashlib.sha256()
-        for name in ("model_functions.c", WRAPPER.name):
+        for name in sources + [CORE[1].name]:
             digest.update((src / name).read_bytes())
         digest.update(repr([(v.name, v.start, v.min, v.positive) for v in model.parameters]).encode())
         h = digest.hexdigest()
         token = f"{{{h[:8]}-{h[8:12]}-{h[12:16]}-{h[16:20]}-{h[20:32]}}}"
         (src / "model_info.h").write_text(_model_info(model, funcs, token))
-        sources = ["fmi3_wrapper.c", "model_functions.c"]
-        (src / "buildDescription.xml").write_text(_build_description(sources))
-        (tmp / "modelDescription.xml").write_text(model_description(model, token, tool))
-        bindir = tmp / "binaries" / _platform()
+        if fmi_version == 3:
+            (src / "buildDescription.xml").write_text(_build_description(sources))
+            description = model_description(model, token, tool)
+        else:
+            from pycontrol.fmu.fmi2_description import model_description_fmi2
+
+            description = model_description_fmi2(model, token, tool, sources)
+        (tmp / "modelDescription.xml").write_text(description)
+        bindir = tmp / "binaries" / _platform(fmi_version)
         bindir.mkdir(parents=True)
         so = bindir / f"{MODEL_IDENTIFIER}{'.dll' if sys.platform == 'win32' else '.dylib' if sys.platform == 'darwin' else '.so'}"
         cmd = [cc, "-shared", "-fPIC", "-O2", "-std=c99", "-fvisibility=hidden", "-Wall", "-Werror",

@@ -1,0 +1,290 @@
+/*
+ * FMI 2.0 front end (Model Exchange + Co-Simulation) of the model core (model_core.c).
+ *
+ * Hand-written and model-independent: each function checks the call sequence against
+ * the states FMI 2.0 allows it in (FMI 2.0.4, sec. 3.2.3 and 4.2.4; the masks below; a
+ * call in another state returns fmi2Error with a logged message), translates FMI 2.0's
+ * types and calls to the core, and returns the core's status. Same variables, value
+ * references, checks and held-input semantics as the FMI 3.0 front end; "step complete"
+ * is the core's step mode (fmi2DoStep is synchronous: it never returns fmi2Pending).
+ * Memory comes from calloc/free (as in the FMI 3.0 front end), not from the importer's
+ * allocateMemory callback.
+ */
+#include <math.h>
+#include <string.h>
+
+#include "fmi2Functions.h"
+#include "model_core.h"
+
+typedef char value_reference_is_32_bit[sizeof(fmi2ValueReference) == sizeof(ValueReference) ? 1 : -1];
+
+#define MASK_SET (MODE_INSTANTIATED | MODE_INITIALIZATION | MODE_EVENT | MODE_CONTINUOUS_TIME | MODE_STEP)
+#define MASK_GET READABLE_MODES
+#define MASK_ME_VALUES (MODE_INITIALIZATION | MODE_EVENT | MODE_CONTINUOUS_TIME | MODE_TERMINATED | MODE_ERROR)
+#define MASK_TERMINATE (MODE_EVENT | MODE_CONTINUOUS_TIME | MODE_STEP)
+
+#define S(status) ((fmi2Status)(status))
+#define I ((Instance*)c)
+#define REQUIRE(function, mask) if (!core_allowed(I, #function, (mask))) return fmi2Error
+#define REQUIRE_KIND(function, mask, kind) if (!core_allowed_kind(I, #function, (mask), (kind))) return fmi2Error
+#define VR(vr) ((const ValueReference*)(vr))
+
+/* FMI 2.0's logger takes a printf format: the message goes through it with '%' doubled. */
+static void emit(const Instance* c, Status status, const char* category, const char* message) {
+    char escaped[2048];
+    size_t i = 0;
+    if (c->callback == NULL) return;
+    for (; *message && i + 2 < sizeof escaped; message++) {
+        if (*message == '%') escaped[i++] = '%';
+        escaped[i++] = *message;
+    }
+    escaped[i] = '\0';
+    ((fmi2CallbackLogger)c->callback)(c->env, c->name, (fmi2Status)status, category, escaped);
+}
+
+/* ---- common functions ---------------------------------------------------------------- */
+
+const char* fmi2GetTypesPlatform(void) { return fmi2TypesPlatform; }
+const char* fmi2GetVersion(void) { return fmi2Version; }
+
+fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean loggingOn, size_t nCategories,
+                               const fmi2String categories[]) {
+    REQUIRE(fmi2SetDebugLogging, ANY_MODE);
+    if (!core_array_ok(I, "fmi2SetDebugLogging", "categories", categories, nCategories)) return fmi2Error;
+    I->logging_on = loggingOn != fmi2False;
+    return fmi2OK;
+}
+
+fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2String fmuGUID,
+                              fmi2String fmuResourceLocation, const fmi2CallbackFunctions* functions,
+                              fmi2Boolean visible, fmi2Boolean loggingOn) {
+    (void)fmuResourceLocation; (void)visible;
+    if (functions == NULL) return NULL; /* required: without it there is no logger to report to */
+    if (fmuType != fmi2ModelExchange && fmuType != fmi2CoSimulation) {
+        if (functions->logger)
+            functions->logger(functions->componentEnvironment, instanceName, fmi2Error, "logStatusError",
+                              "fmuType %d is neither fmi2ModelExchange nor fmi2CoSimulation", (int)fmuType);
+        return NULL;
+    }
+    return core_instantiate(fmuType == fmi2ModelExchange ? KIND_ME : KIND_CS, instanceName, fmuGUID,
+                            loggingOn != fmi2False, emit, functions->componentEnvironment,
+                            (void (*)(void))functions->logger);
+}
+
+void fmi2FreeInstance(fmi2Component c) { core_free(I); }
+
+fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean toleranceDefined, fmi2Real tolerance,
+                               fmi2Real startTime, fmi2Boolean stopTimeDefined, fmi2Real stopTime) {
+    REQUIRE(fmi2SetupExperiment, MODE_INSTANTIATED);
+    return S(core_setup(I, toleranceDefined != fmi2False, tolerance, startTime, stopTimeDefined != fmi2False,
+                        stopTime));
+}
+
+fmi2Status fmi2EnterInitializationMode(fmi2Component c) {
+    REQUIRE(fmi2EnterInitializationMode, MODE_INSTANTIATED);
+    return S(core_enter_initialization(I));
+}
+
+fmi2Status fmi2ExitInitializationMode(fmi2Component c) {
+    REQUIRE(fmi2ExitInitializationMode, MODE_INITIALIZATION);
+    return S(core_exit_initialization(I));
+}
+
+fmi2Status fmi2Terminate(fmi2Component c) {
+    REQUIRE(fmi2Terminate, MASK_TERMINATE);
+    return S(core_terminate(I));
+}
+
+fmi2Status fmi2Reset(fmi2Component c) {
+    REQUIRE(fmi2Reset, ANY_MODE);
+    return S(core_reset(I));
+}
+
+/* ---- variables ----------------------------------------------------------------------- */
+
+fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Real value[]) {
+    REQUIRE(fmi2GetReal, MASK_GET);
+    return S(core_get_real(I, VR(vr), nvr, value));
+}
+
+fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2Real value[]) {
+    REQUIRE(fmi2SetReal, MASK_SET);
+    return S(core_set_real(I, VR(vr), nvr, value));
+}
+
+/* The model has Real variables only: any other type's access names a bad reference. */
+#define NO_VARIABLES_OF_TYPE(fun, T, mask)                                                     \
+    fmi2Status fun(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, T value[]) {   \
+        (void)value;                                                                           \
+        REQUIRE(fun, mask);                                                                    \
+        return S(core_no_variables(I, #fun, VR(vr), nvr));                                     \
+    }
+NO_VARIABLES_OF_TYPE(fmi2GetInteger, fmi2Integer, MASK_GET)
+NO_VARIABLES_OF_TYPE(fmi2GetBoolean, fmi2Boolean, MASK_GET)
+NO_VARIABLES_OF_TYPE(fmi2GetString, fmi2String, MASK_GET)
+NO_VARIABLES_OF_TYPE(fmi2SetInteger, const fmi2Integer, MASK_SET)
+NO_VARIABLES_OF_TYPE(fmi2SetBoolean, const fmi2Boolean, MASK_SET)
+NO_VARIABLES_OF_TYPE(fmi2SetString, const fmi2String, MASK_SET)
+
+/* ---- FMU state ---------------------------------------------------------------------- */
+
+fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate* FMUstate) {
+    REQUIRE(fmi2GetFMUstate, ANY_MODE);
+    return S(core_get_state(I, FMUstate));
+}
+
+fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate FMUstate) {
+    REQUIRE(fmi2SetFMUstate, ANY_MODE);
+    return S(core_set_state(I, FMUstate));
+}
+
+fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate* FMUstate) {
+    REQUIRE(fmi2FreeFMUstate, ANY_MODE);
+    return S(core_free_state(I, FMUstate));
+}
+
+fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate FMUstate, size_t* size) {
+    REQUIRE(fmi2SerializedFMUstateSize, ANY_MODE);
+    if (!core_pointer_ok(I, "fmi2SerializedFMUstateSize", "the state", FMUstate)
+        || !core_pointer_ok(I, "fmi2SerializedFMUstateSize", "size", size))
+        return fmi2Error;
+    *size = core_state_size();
+    return fmi2OK;
+}
+
+fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate FMUstate, fmi2Byte serializedState[], size_t size) {
+    REQUIRE(fmi2SerializeFMUstate, ANY_MODE);
+    return S(core_serialize_state(I, FMUstate, (unsigned char*)serializedState, size));
+}
+
+fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte serializedState[], size_t size,
+                                   fmi2FMUstate* FMUstate) {
+    REQUIRE(fmi2DeSerializeFMUstate, ANY_MODE);
+    return S(core_deserialize_state(I, (const unsigned char*)serializedState, size, FMUstate));
+}
+
+fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReference vUnknown_ref[], size_t nUnknown,
+                                        const fmi2ValueReference vKnown_ref[], size_t nKnown,
+                                        const fmi2Real dvKnown[], fmi2Real dvUnknown[]) {
+    REQUIRE(fmi2GetDirectionalDerivative, MASK_GET);
+    return S(core_derivative_product(I, VR(vUnknown_ref), nUnknown, VR(vKnown_ref), nKnown, dvKnown, dvUnknown, 0));
+}
+
+/* ---- Model Exchange ------------------------------------------------------------------- */
+
+fmi2Status fmi2EnterEventMode(fmi2Component c) {
+    REQUIRE_KIND(fmi2EnterEventMode, MODE_EVENT | MODE_CONTINUOUS_TIME, KIND_ME);
+    I->mode = MODE_EVENT;
+    return fmi2OK;
+}
+
+fmi2Status fmi2NewDiscreteStates(fmi2Component c, fmi2EventInfo* eventInfo) {
+    REQUIRE_KIND(fmi2NewDiscreteStates, MODE_EVENT, KIND_ME);
+    if (!core_pointer_ok(I, "fmi2NewDiscreteStates", "eventInfo", eventInfo)) return fmi2Error;
+    eventInfo->newDiscreteStatesNeeded = fmi2False;
+    eventInfo->terminateSimulation = fmi2False;
+    eventInfo->nominalsOfContinuousStatesChanged = fmi2False;
+    eventInfo->valuesOfContinuousStatesChanged = fmi2False;
+    eventInfo->nextEventTimeDefined = fmi2False;
+    eventInfo->nextEventTime = 0;
+    return fmi2OK;
+}
+
+fmi2Status fmi2EnterContinuousTimeMode(fmi2Component c) {
+    REQUIRE_KIND(fmi2EnterContinuousTimeMode, MODE_EVENT, KIND_ME);
+    I->mode = MODE_CONTINUOUS_TIME;
+    return fmi2OK;
+}
+
+fmi2Status fmi2CompletedIntegratorStep(fmi2Component c, fmi2Boolean noSetFMUStatePriorToCurrentPoint,
+                                       fmi2Boolean* enterEventMode, fmi2Boolean* terminateSimulation) {
+    (void)noSetFMUStatePriorToCurrentPoint;
+    REQUIRE_KIND(fmi2CompletedIntegratorStep, MODE_CONTINUOUS_TIME, KIND_ME);
+    if (!core_pointer_ok(I, "fmi2CompletedIntegratorStep", "enterEventMode", enterEventMode)
+        || !core_pointer_ok(I, "fmi2CompletedIntegratorStep", "terminateSimulation", terminateSimulation))
+        return fmi2Error;
+    *enterEventMode = fmi2False;
+    *terminateSimulation = fmi2False;
+    return fmi2OK;
+}
+
+fmi2Status fmi2SetTime(fmi2Component c, fmi2Real time) {
+    REQUIRE_KIND(fmi2SetTime, MODE_EVENT | MODE_CONTINUOUS_TIME, KIND_ME);
+    return S(core_set_time(I, time));
+}
+
+fmi2Status fmi2SetContinuousStates(fmi2Component c, const fmi2Real x[], size_t nx) {
+    REQUIRE_KIND(fmi2SetContinuousStates, MODE_CONTINUOUS_TIME, KIND_ME);
+    return S(core_set_states(I, x, nx));
+}
+
+fmi2Status fmi2GetDerivatives(fmi2Component c, fmi2Real derivatives[], size_t nx) {
+    REQUIRE_KIND(fmi2GetDerivatives, MASK_ME_VALUES, KIND_ME);
+    return S(core_get_derivatives(I, derivatives, nx));
+}
+
+fmi2Status fmi2GetEventIndicators(fmi2Component c, fmi2Real eventIndicators[], size_t ni) {
+    (void)eventIndicators;
+    REQUIRE_KIND(fmi2GetEventIndicators, MASK_ME_VALUES, KIND_ME);
+    if (ni != 0) return S(core_error(I, "fmi2GetEventIndicators: %zu asked, the model has no event indicators", ni));
+    return fmi2OK;
+}
+
+fmi2Status fmi2GetContinuousStates(fmi2Component c, fmi2Real x[], size_t nx) {
+    REQUIRE_KIND(fmi2GetContinuousStates, MASK_ME_VALUES, KIND_ME);
+    return S(core_get_states(I, x, nx));
+}
+
+fmi2Status fmi2GetNominalsOfContinuousStates(fmi2Component c, fmi2Real x_nominal[], size_t nx) {
+    REQUIRE_KIND(fmi2GetNominalsOfContinuousStates, MASK_ME_VALUES, KIND_ME);
+    return S(core_get_nominals(I, x_nominal, nx));
+}
+
+/* ---- Co-Simulation -------------------------------------------------------------------- */
+
+fmi2Status fmi2SetRealInputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
+                                       const fmi2Integer order[], const fmi2Real value[]) {
+    (void)order; (void)value;
+    REQUIRE_KIND(fmi2SetRealInputDerivatives, MODE_INSTANTIATED | MODE_INITIALIZATION | MODE_STEP, KIND_CS);
+    if (!core_array_ok(I, "fmi2SetRealInputDerivatives", "the value references", vr, nvr)) return fmi2Error;
+    if (nvr == 0) return fmi2OK;
+    return S(core_error(I, "the inputs are held between communication points: input derivatives are not used "
+                        "(canInterpolateInputs = false)"));
+}
+
+fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
+                                        const fmi2Integer order[], fmi2Real value[]) {
+    (void)order; (void)value;
+    REQUIRE_KIND(fmi2GetRealOutputDerivatives, MODE_STEP | MODE_TERMINATED | MODE_ERROR, KIND_CS);
+    if (!core_array_ok(I, "fmi2GetRealOutputDerivatives", "the value references", vr, nvr)) return fmi2Error;
+    if (nvr == 0) return fmi2OK;
+    return S(core_error(I, "output derivatives are not provided (maxOutputDerivativeOrder = 0)"));
+}
+
+fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint, fmi2Real communicationStepSize,
+                      fmi2Boolean noSetFMUStatePriorToCurrentPoint) {
+    (void)noSetFMUStatePriorToCurrentPoint;
+    REQUIRE_KIND(fmi2DoStep, MODE_STEP, KIND_CS);
+    return S(core_do_step(I, currentCommunicationPoint, communicationStepSize));
+}
+
+fmi2Status fmi2CancelStep(fmi2Component c) {
+    REQUIRE_KIND(fmi2CancelStep, MODE_STEP, KIND_CS);
+    return S(core_error(I, "fmi2CancelStep: fmi2DoStep never returns fmi2Pending, there is no step to cancel"));
+}
+
+#define STATUS_FUNCTION(fun, T, body)                                                 \
+    fmi2Status fun(fmi2Component c, const fmi2StatusKind s, T* value) {              \
+        REQUIRE_KIND(fun, MODE_STEP | MODE_TERMINATED | MODE_ERROR, KIND_CS);        \
+        if (!core_pointer_ok(I, #fun, "value", value)) return fmi2Error;             \
+        body                                                                          \
+        core_log(I, STATUS_DISCARD, "logStatusWarning", #fun ": status kind %d is not provided", (int)s); \
+        return fmi2Discard;                                                           \
+    }
+STATUS_FUNCTION(fmi2GetStatus, fmi2Status, )
+STATUS_FUNCTION(fmi2GetIntegerStatus, fmi2Integer, )
+STATUS_FUNCTION(fmi2GetStringStatus, fmi2String, )
+STATUS_FUNCTION(fmi2GetRealStatus, fmi2Real,
+                if (s == fmi2LastSuccessfulTime) { *value = I->s.time; return fmi2OK; })
+STATUS_FUNCTION(fmi2GetBooleanStatus, fmi2Boolean,
+                if (s == fmi2Terminated) { *value = I->mode == MODE_ERROR; return fmi2OK; })
