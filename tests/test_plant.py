@@ -1,5 +1,7 @@
 """The plant FMU against the Modelica model's reference simulation and an independent
-NumPy implementation of eqs. 3-7, all under the same held commands (issue 2)."""
+NumPy implementation of eqs. 3-7, all under the same held commands (issue 2); each check
+on the FMI 3.0 and the FMI 2.0 archive (``any_fmu``), and the two versions against each
+other (issue 12)."""
 
 import zipfile
 from xml.etree import ElementTree
@@ -14,19 +16,20 @@ from pycontrol.plant import reference_simulate, simulate
 from pycontrol.plant_validation import PARAMETER_SETS, Q_TOLERANCE, sine_commands
 
 
-def test_fmpy_validation_reports_no_problem(fmu_path):
-    assert validate_fmu(str(fmu_path)) == []
+def test_fmpy_validation_reports_no_problem(any_fmu_path):
+    assert validate_fmu(str(any_fmu_path)) == []
 
 
-def test_model_description_has_units_descriptions_and_default_experiment(fmu_path):
-    md = fmpy.read_model_description(str(fmu_path))
-    assert md.fmiVersion == "3.0"
+def test_model_description_has_units_descriptions_and_default_experiment(any_fmu_path, fmi_version):
+    md = fmpy.read_model_description(str(any_fmu_path))
+    assert md.fmiVersion == f"{fmi_version}.0"
     assert md.modelExchange is not None and md.coSimulation is not None
-    # fmpy 0.3.32 reads FMI 2's attribute name; check the FMI 3.0 one in the XML itself
-    with zipfile.ZipFile(fmu_path) as z:
+    # fmpy 0.3.32 reads FMI 2's attribute name also for FMI 3.0: check the XML itself
+    with zipfile.ZipFile(any_fmu_path) as z:
         root = ElementTree.fromstring(z.read("modelDescription.xml"))
+    attribute = "providesDirectionalDerivatives" if fmi_version == 3 else "providesDirectionalDerivative"
     for kind in ("ModelExchange", "CoSimulation"):
-        assert root.find(kind).get("providesDirectionalDerivatives") == "true", kind
+        assert root.find(kind).get(attribute) == "true", kind
     exp = md.defaultExperiment
     assert float(exp.tolerance) > 0 and float(exp.stepSize) == pytest.approx(1e-3)
     for v in md.modelVariables:
@@ -44,27 +47,56 @@ def commands():
     return sine_commands(2.0)
 
 
+def test_both_versions_have_the_same_variables(fmu_path, fmu2_path):
+    """Names, value references, causalities, variabilities, units, descriptions, starts and
+    bounds are one contract, whichever FMI version carries it."""
+    def contract(path):
+        md = fmpy.read_model_description(str(path))
+        return {v.name: (v.valueReference, v.causality, v.variability, v.description, v.start, v.min,
+                         v.unit or (v.declaredType.unit if v.declaredType else None)) for v in md.modelVariables}
+
+    three, two = contract(fmu_path), contract(fmu2_path)
+    assert three == two
+    assert len(three) == 51
+
+
 @pytest.mark.parametrize("set_name", list(PARAMETER_SETS))
-def test_fmu_matches_reference_and_numpy_oracle(fmu, fmu_path, commands, set_name):
+def test_fmi2_matches_fmi3(fmu, fmu2, commands, set_name):
+    """Same model core, same integrator: FMI 2.0 Co-Simulation against FMI 3.0's on the
+    plant validation's 2 s sines within 1e-12 rad (measured: identical, 0.0), and Model
+    Exchange through the CVODE driver alike."""
+    t, u = commands
+    params = PARAMETER_SETS[set_name]
+    for interface in ("CoSimulation", "ModelExchange"):
+        three = simulate(u, t=t, params=params, interface=interface, fmu=fmu)
+        two = simulate(u, t=t, params=params, interface=interface, fmu=fmu2)
+        diff = max(np.abs(two.q - three.q).max(), np.abs(two.tau - three.tau).max())
+        print(f"[{set_name}] {interface}: max|FMI 2.0 - FMI 3.0| = {np.abs(two.q - three.q).max():.2e} rad "
+              f"(q), {np.abs(two.tau - three.tau).max():.2e} N.m (tau)")
+        assert diff <= 1e-12, interface
+
+
+@pytest.mark.parametrize("set_name", list(PARAMETER_SETS))
+def test_fmu_matches_reference_and_numpy_oracle(any_fmu, any_fmu_path, commands, set_name):
     t, u = commands
     params = PARAMETER_SETS[set_name]
     ref = reference_simulate(u, t=t, params=params)
     oracle = arm_oracle.simulate(arm_oracle.params(**params), t, u)
     # the two independent references agree far below the bound
     assert np.abs(ref.q - oracle).max() < Q_TOLERANCE / 10
-    me = simulate(u, t=t, params=params, interface="ModelExchange", fmu=fmu)
-    cs = simulate(u, t=t, params=params, interface="CoSimulation", fmu=fmu)
+    me = simulate(u, t=t, params=params, interface="ModelExchange", fmu=any_fmu)
+    cs = simulate(u, t=t, params=params, interface="CoSimulation", fmu=any_fmu)
     signal = np.zeros(t.size, dtype=[("time", float), ("u1", float), ("u2", float)])
     signal["time"], signal["u1"], signal["u2"] = t, u[:, 0], u[:, 1]
     start = {k: v for k, v in params.items()}
     # fmpy's own Co-Simulation loop, default settings but for the 1 ms output interval
     # that fmpy would otherwise double to keep 1000 points over 2 s
-    via_fmpy = fmpy.simulate_fmu(str(fmu_path), input=signal, start_values=start,
+    via_fmpy = fmpy.simulate_fmu(str(any_fmu_path), input=signal, start_values=start,
                                  stop_time=t[-1], output_interval=1e-3)
     q_fmpy = np.column_stack([via_fmpy["q1"], via_fmpy["q2"]])
     assert q_fmpy.shape == ref.q.shape
     for name, q in (("ME", me.q), ("CS", cs.q), ("fmpy CS", q_fmpy)):
-        print(f"[{set_name}] {name}: max|q - reference| = {np.abs(q - ref.q).max():.2e}, "
+        print(f"[{set_name}, FMI {any_fmu.description.fmiVersion}] {name}: max|q - reference| = {np.abs(q - ref.q).max():.2e}, "
               f"max|q - NumPy oracle| = {np.abs(q - oracle).max():.2e} rad")
         assert np.abs(q - ref.q).max() <= Q_TOLERANCE, name
         assert np.abs(q - oracle).max() <= Q_TOLERANCE, name
@@ -74,11 +106,11 @@ def test_fmu_matches_reference_and_numpy_oracle(fmu, fmu_path, commands, set_nam
     assert np.abs(cs.q - me.q).max() <= 1e-8
 
 
-def test_large_step_saturates_at_tau_max_never_above(fmu):
+def test_large_step_saturates_at_tau_max_never_above(any_fmu):
     t = np.arange(0, 0.5005, 1e-3)
     u = np.tile([0.5, -0.5], (t.size, 1))
     for interface in ("ModelExchange", "CoSimulation"):
-        r = simulate(u, t=t, interface=interface, fmu=fmu)
+        r = simulate(u, t=t, interface=interface, fmu=any_fmu)
         tau_max = np.array([2.0, 1.0])
         assert np.all(np.abs(r.tau) <= tau_max), interface
         np.testing.assert_allclose(np.abs(r.tau[1:50]), np.tile(tau_max, (49, 1)), rtol=0, atol=0)
