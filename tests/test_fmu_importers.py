@@ -22,7 +22,7 @@ What fmi-sim 0.7.0 does (read from its source, src/sim/{me,interpolation,io}.rs)
   size, so each step ends ~1e-19 s off the grid point ``start + (n+1) h`` that the next step
   starts from (and pycontrol.plant ends on): that shifts the embedded integrator's step-size
   choices, worth up to 1.3e-10 rad against pycontrol.plant (big friction), hence a 1e-9 rad
-  bound there; with fmi-sim's step sizes replayed through fmpy (:func:`replay_fixed_steps`)
+  bound there; with fmi-sim's step sizes replayed through fmpy (``master_replay.replay``)
   the results agree to 1e-12 rad (measured: identical).
 * Model Exchange: explicit (forward) Euler with the step equal to ``--output-interval``
   (the ``--step`` option is parsed but not used in 0.7.0), stopping at every input event.
@@ -40,6 +40,7 @@ import fmpy
 import numpy as np
 import pytest
 
+from master_replay import replay
 from pycontrol.plant import reference_simulate, simulate, write_held_input_csv
 from pycontrol.plant_validation import PARAMETER_SETS, sine_commands
 
@@ -79,19 +80,6 @@ def at(data: np.ndarray, t: np.ndarray, names) -> np.ndarray:
     return np.column_stack([data[n][idx] for n in names])
 
 
-def replay_fixed_steps(fmu, u, t, params) -> np.ndarray:
-    """q (N, 2) from the FMU's Co-Simulation stepped as fmi-sim's FMI 2.0 loop steps it:
-    ``doStep(t[k], t[1] - t[0])``, the constant interval, with ``u[k]`` set before."""
-    q = np.empty((t.size, 2))
-    with fmu.instance("CoSimulation", params, start_time=t[0], u0=u[0]) as s:
-        for k in range(t.size):
-            s.set(["u1", "u2"], u[k])
-            q[k] = s.get(["q1", "q2"])
-            if k + 1 < t.size:
-                s.fmu.doStep(t[k], t[1] - t[0])
-    return q
-
-
 def test_fmi_sim_is_the_expected_version():
     proc = subprocess.run([_fmi_sim(), "--version"], capture_output=True, text=True)
     assert "fmi-sim 0.7.0" in proc.stdout + proc.stderr  # 0.7.0 prints its version on stderr
@@ -111,7 +99,7 @@ def test_fmi_sim_co_simulation_matches_fmpy(any_fmu, any_fmu_path, tmp_path, cas
     if fmi2:
         delayed = run_fmi_sim(any_fmu_path, "co-simulation", held, tmp_path / "late.csv", interval=1e-3,
                               stop_time=2.0, params=params)
-        late = replay_fixed_steps(any_fmu, np.vstack([u[:1], u[:-1]]), t, params)
+        late = replay(any_fmu, np.vstack([u[:1], u[:-1]]), t, 1e-3, params)
         np.testing.assert_allclose(at(delayed, t, ["q1", "q2"]), late, rtol=0, atol=1e-12)
         csv = tmp_path / "plain.csv"
         np.savetxt(csv, np.column_stack([t, u]), delimiter=",", header="time,u1,u2", comments="", fmt="%.17g")
@@ -121,7 +109,7 @@ def test_fmi_sim_co_simulation_matches_fmpy(any_fmu, any_fmu_path, tmp_path, cas
                        params=params)
     ours = simulate(u, t=t, params=params, interface="CoSimulation", fmu=any_fmu)
     if fmi2:
-        np.testing.assert_allclose(at(data, t, ["q1", "q2"]), replay_fixed_steps(any_fmu, u, t, params),
+        np.testing.assert_allclose(at(data, t, ["q1", "q2"]), replay(any_fmu, u, t, 1e-3, params),
                                    rtol=0, atol=1e-12)
     np.testing.assert_allclose(at(data, t, ["q1", "q2"]), ours.q, rtol=0, atol=atol_q)
     np.testing.assert_allclose(at(data, t, ["qd1", "qd2"]), ours.qd, rtol=0, atol=atol_qd)
