@@ -1,10 +1,15 @@
-"""Bad input gets a clear error and nothing crashes or leaks (issue 2).
+"""Bad input gets a clear error and nothing crashes or leaks (issues 2 and 12), on the
+FMI 3.0 and the FMI 2.0 archive (``any_fmu``) but for the valgrind harness (FMI 3.0; the
+fuzz test, tests/test_fmu_fuzz.py, covers both versions under the sanitizers).
 
 * Non-finite inputs: ``fmi3Error`` with a logged message naming the input, through raw
   fmpy calls (ME and CS) and through ``pycontrol.plant.simulate`` (``PlantError``).
 * Non-physical parameters (masses, lengths, gains, torque limits, ``v_fric`` <= 0; friction
   below its ``min``) refused at ``fmi3ExitInitializationMode`` with a message naming the
   parameter, through raw fmpy calls and through ``pycontrol.plant`` (``PlantError``).
+* Calls out of the FMI call sequence: an error status with a logged message naming the
+  function and the mode, the instance left as it was; non-finite derivatives (states set
+  out of range) refused in Model Exchange.
 * 1000 instantiate/initialize/step/free cycles (good and refused) under valgrind memcheck
   from a C harness that dlopens the FMU binary: no definitely or indirectly lost bytes, no
   memory errors. And the CVODE driver frees its SUNDIALS objects: the resident set stays flat
@@ -13,6 +18,7 @@
 
 import math
 import os
+import re
 import shutil
 import subprocess
 from pathlib import Path
@@ -21,9 +27,9 @@ import fmpy
 import numpy as np
 import pytest
 from fmpy.fmi1 import FMICallException
-from fmpy.fmi3 import FMU3Model, FMU3Slave, fmi3LogMessageCallback
 
 from pycontrol.errors import PlantError
+from pycontrol.fmi_versions import open_fmu
 from pycontrol.fmu.build import fmi_headers_dir
 from pycontrol.plant import reference_simulate, simulate
 
@@ -33,24 +39,20 @@ POSITIVE = ["m1", "m2", "l1", "l2", "Kp1", "Kp2", "Kv1", "Kv2", "Kt1", "Kt2", "k
 
 
 class RawFmu:
-    """The FMU through fmpy's thin FMI 3.0 wrappers, with every logged message kept."""
+    """The FMU through fmpy's thin wrappers (FMI 3.0 call names for either version), with
+    every logged message kept."""
 
     def __init__(self, fmu, interface: str):
         self.messages: list[tuple[int, str]] = []
-        self._callback = fmi3LogMessageCallback(
-            lambda _env, status, _cat, msg: self.messages.append((status, msg.decode())))
-        kind = FMU3Model if interface == "ModelExchange" else FMU3Slave
-        md = fmu.description
-        ident = (md.modelExchange if interface == "ModelExchange" else md.coSimulation).modelIdentifier
-        self.fmu = kind(guid=md.guid, unzipDirectory=fmu._dir, modelIdentifier=ident, instanceName="raw")
-        self.fmu.instantiate(loggingOn=False, logMessage=self._callback)
+        self.fmu = open_fmu(fmu.description, fmu._dir, interface,
+                            lambda status, message: self.messages.append((status, message)), instance_name="raw")
         self.vr = fmu.vr
 
     def set(self, **values):
         self.fmu.setFloat64([self.vr[k] for k in values], list(values.values()))
 
     def errors(self) -> list[str]:
-        return [m for status, m in self.messages if status >= 3]  # fmi3Error = 3
+        return [m for status, m in self.messages if status >= 3]  # fmi2Error = fmi3Error = 3
 
     def free(self):
         self.fmu.freeInstance()
@@ -58,8 +60,8 @@ class RawFmu:
 
 @pytest.mark.parametrize("interface", ["ModelExchange", "CoSimulation"])
 @pytest.mark.parametrize("value", [math.nan, math.inf, -math.inf])
-def test_non_finite_input_is_refused_with_a_logged_message_raw(fmu, interface, value):
-    raw = RawFmu(fmu, interface)
+def test_non_finite_input_is_refused_with_a_logged_message_raw(any_fmu, interface, value):
+    raw = RawFmu(any_fmu, interface)
     try:
         raw.fmu.enterInitializationMode()
         raw.fmu.exitInitializationMode()
@@ -78,7 +80,8 @@ def test_non_finite_input_is_refused_with_a_logged_message_raw(fmu, interface, v
 
 
 @pytest.mark.parametrize("interface", ["ModelExchange", "CoSimulation"])
-def test_non_finite_input_raises_plant_error(fmu, interface):
+def test_non_finite_input_raises_plant_error(any_fmu, interface):
+    fmu = any_fmu
     t = np.arange(0, 0.0105, 1e-3)
     u = np.zeros((t.size, 2))
     u[5, 0] = np.nan
@@ -98,8 +101,8 @@ BAD_PARAMETERS = [(n, v) for n in POSITIVE + ["D1", "D2", "mu1", "mu2", "mu_s1",
 
 
 @pytest.mark.parametrize("name, value", BAD_PARAMETERS)
-def test_non_physical_parameter_is_refused_at_initialization_raw(fmu, name, value):
-    raw = RawFmu(fmu, "CoSimulation")
+def test_non_physical_parameter_is_refused_at_initialization_raw(any_fmu, name, value):
+    raw = RawFmu(any_fmu, "CoSimulation")
     try:
         raw.set(**{name: value})  # accepted while instantiated ...
         raw.fmu.enterInitializationMode()
@@ -115,7 +118,8 @@ def test_non_physical_parameter_is_refused_at_initialization_raw(fmu, name, valu
 @pytest.mark.parametrize("interface", ["ModelExchange", "CoSimulation"])
 @pytest.mark.parametrize("name, value", [("m2", 0.0), ("l1", -0.25), ("Kv1", 0.0), ("tau_max2", -1.0),
                                          ("v_fric", 0.0), ("mu1", -0.1), ("Kt2", math.nan)])
-def test_non_physical_parameter_raises_plant_error(fmu, interface, name, value):
+def test_non_physical_parameter_raises_plant_error(any_fmu, interface, name, value):
+    fmu = any_fmu
     t = np.arange(0, 0.0105, 1e-3)
     expected = ("is not finite" if math.isnan(value)
                 else "is below its minimum" if name == "mu1" else "must be > 0")
@@ -123,8 +127,8 @@ def test_non_physical_parameter_raises_plant_error(fmu, interface, name, value):
         simulate(np.zeros((t.size, 2)), t=t, params={name: value}, interface=interface, fmu=fmu)
 
 
-def test_all_bad_parameters_are_reported_at_once(fmu):
-    raw = RawFmu(fmu, "ModelExchange")
+def test_all_bad_parameters_are_reported_at_once(any_fmu):
+    raw = RawFmu(any_fmu, "ModelExchange")
     try:
         raw.set(m1=-1.0, v_fric=0.0, tau_max2=0.0)
         raw.fmu.enterInitializationMode()
@@ -136,8 +140,8 @@ def test_all_bad_parameters_are_reported_at_once(fmu):
         raw.free()
 
 
-def test_tunable_parameter_change_is_checked_and_fixed_ones_refused(fmu):
-    raw = RawFmu(fmu, "CoSimulation")
+def test_tunable_parameter_change_is_checked_and_fixed_ones_refused(any_fmu):
+    raw = RawFmu(any_fmu, "CoSimulation")
     try:
         raw.fmu.enterInitializationMode()
         raw.fmu.exitInitializationMode()
@@ -151,6 +155,78 @@ def test_tunable_parameter_change_is_checked_and_fixed_ones_refused(fmu):
         assert "q1_0 is fixed" in raw.errors()[-1]
         raw.set(D1=8.0)  # a valid tunable change is taken
         raw.fmu.doStep(1e-3, 1e-3)
+    finally:
+        raw.free()
+
+
+def _refused(raw, call, *args) -> str:
+    """Run a call that must be refused: fmpy raises on the error status; returns the message."""
+    before = len(raw.errors())
+    with pytest.raises(FMICallException, match=r"status 3 \(error\)"):
+        call(*args)
+    assert len(raw.errors()) == before + 1, raw.messages
+    return raw.errors()[-1]
+
+
+def test_calls_out_of_sequence_are_refused_with_a_logged_message(any_fmu, fmi_version):
+    """The call-sequence state machine of the model core, through both front ends: each
+    refused call returns an error status, logs a message naming the function and the mode,
+    and leaves the instance where it was (the proper sequence then works)."""
+    prefix = f"fmi{fmi_version}"
+    raw = RawFmu(any_fmu, "CoSimulation")
+    try:
+        message = _refused(raw, raw.fmu.doStep, 0.0, 1e-3)
+        assert message == f"{prefix}DoStep: not allowed when the instance is instantiated"
+        message = _refused(raw, raw.fmu.exitInitializationMode)
+        assert message == f"{prefix}ExitInitializationMode: not allowed when the instance is instantiated"
+        message = _refused(raw, raw.fmu.getFloat64, [raw.vr["q1"]])
+        assert message.startswith(f"{prefix}Get")  # fmi3GetFloat64 / fmi2GetReal
+        raw.fmu.enterInitializationMode()
+        raw.fmu.exitInitializationMode()
+        assert "not allowed when the instance is step mode" in _refused(raw, raw.fmu.exitInitializationMode)
+        raw.fmu.doStep(0.0, 1e-3)  # still in step mode after the refusals
+        raw.fmu.terminate()
+        assert "terminated" in _refused(raw, raw.fmu.doStep, 1e-3, 1e-3)
+        assert "terminated" in _refused(raw, raw.fmu.setFloat64, [raw.vr["u1"]], [0.1])
+        raw.fmu.reset()
+        raw.fmu.enterInitializationMode()
+        raw.fmu.exitInitializationMode()
+        raw.fmu.doStep(0.0, 1e-3)
+        print(f"FMI {fmi_version}.0 refusals: " + " | ".join(raw.errors()))
+    finally:
+        raw.free()
+
+
+def test_steps_past_stop_time_are_refused(any_fmu):
+    raw = RawFmu(any_fmu, "CoSimulation")
+    try:
+        raw.fmu.enterInitializationMode(startTime=0.0, stopTime=2e-3)
+        raw.fmu.exitInitializationMode()
+        raw.fmu.doStep(0.0, 1e-3)
+        raw.fmu.doStep(1e-3, 1e-3)
+        assert "goes past stopTime" in _refused(raw, raw.fmu.doStep, 2e-3, 1e-3)
+    finally:
+        raw.free()
+
+
+def test_non_finite_derivatives_are_refused_in_model_exchange(any_fmu):
+    """States set far out of range make the derivatives overflow: refused with a message
+    naming the derivative and the point, not returned as inf/nan to the integrator."""
+    import ctypes
+
+    raw = RawFmu(any_fmu, "ModelExchange")
+    try:
+        raw.fmu.enterInitializationMode()
+        raw.fmu.exitInitializationMode()
+        raw.fmu.enterContinuousTimeMode()
+        raw.fmu.setContinuousStates((ctypes.c_double * 4)(0.1, 0.2, 1e300, -1e300), 4)
+        out = (ctypes.c_double * 4)()
+        message = _refused(raw, raw.fmu.getContinuousStateDerivatives, out, 4)
+        assert re.match(r"derivative der\(arm\.qd\d\) = -?(inf|nan) is not finite at t = 0 s \(arm.q1 = 0.1", message), \
+            message
+        raw.fmu.setContinuousStates((ctypes.c_double * 4)(0.1, 0.2, 0.0, 0.0), 4)
+        raw.fmu.getContinuousStateDerivatives(out, 4)  # back in range: evaluated
+        assert np.all(np.isfinite(np.ctypeslib.as_array(out)))
     finally:
         raw.free()
 
