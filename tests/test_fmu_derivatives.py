@@ -1,25 +1,26 @@
 """The FMU's directional and adjoint derivatives (Model Exchange, through fmpy's
 getDirectionalDerivative / getAdjointDerivative) against central finite differences of the
 FMU's own derivatives and outputs, at states in and out of torque saturation and at
-velocities near and far from the Coulomb smoothing band."""
+velocities near and far from the Coulomb smoothing band; FMI 3.0 and FMI 2.0 (which has
+directional derivatives only)."""
 
 import ctypes
 
 import numpy as np
 import pytest
-from fmpy.fmi3 import FMU3Model
+
+from pycontrol.fmi_versions import open_fmu
 
 DERIVATIVES = ["der(arm.q1)", "der(arm.q2)", "der(arm.qd1)", "der(arm.qd2)"]
 OUTPUTS = ["q1", "q2", "qd1", "qd2", "qdd1", "qdd2", "tau1", "tau2", "x", "y"]
 
 
 @pytest.fixture
-def model(fmu):
+def model(any_fmu):
     """An initialized Model Exchange instance in continuous-time mode, big friction."""
-    md = fmu.description
-    inst = FMU3Model(guid=md.guid, unzipDirectory=fmu._dir, modelIdentifier=md.modelExchange.modelIdentifier,
-                     instanceName="derivatives")
-    inst.instantiate()
+    inst = open_fmu(any_fmu.description, any_fmu._dir, "ModelExchange", lambda status, message: None,
+                    instance_name="derivatives")
+    fmu = any_fmu
     inst.setFloat64([fmu.vr[k] for k in ("D1", "D2", "mu1", "mu2")], [8.0, 8.0, 0.32, 0.32])
     inst.enterInitializationMode()
     inst.exitInitializationMode()
@@ -59,7 +60,8 @@ POINTS = {
 
 
 @pytest.mark.parametrize("point", list(POINTS))
-def test_directional_and_adjoint_derivatives_match_finite_differences(fmu, model, point):
+def test_directional_and_adjoint_derivatives_match_finite_differences(any_fmu, model, point):
+    fmu = any_fmu
     x, u = POINTS[point]
     vr = fmu.vr
     unknowns = DERIVATIVES + OUTPUTS
@@ -74,6 +76,8 @@ def test_directional_and_adjoint_derivatives_match_finite_differences(fmu, model
         seed = rng.standard_normal(len(knowns))
         forward = np.array(model.getDirectionalDerivative(uvr, kvr, list(seed)))
         np.testing.assert_allclose(forward / scale[:, 0], fd @ seed / scale[:, 0], rtol=0, atol=1e-7)
+        if fmu.description.fmiVersion == "2.0":
+            continue  # FMI 2.0 has no adjoint derivatives
         adjoint_seed = rng.standard_normal(len(unknowns)) / scale[:, 0]
         # fmpy 0.3.32 sizes the adjoint result by the unknowns unless told (the FMU refuses that)
         backward = np.array(model.getAdjointDerivative(uvr, kvr, list(adjoint_seed), nSensitivity=len(kvr)))
@@ -89,7 +93,8 @@ def test_directional_and_adjoint_derivatives_match_finite_differences(fmu, model
         assert abs(full[unknowns.index("der(arm.qd2)"), 3]) > 1e3
 
 
-def test_dependencies_declared_match_the_jacobian_sparsity(fmu, model):
+def test_dependencies_declared_match_the_jacobian_sparsity(any_fmu, model):
+    fmu = any_fmu
     """ModelStructure's dependencies are exactly the non-zeros of the Jacobian at a generic
     point (der(q) depends on qd only, x and y on q only, qdd and tau on states and inputs)."""
     vr = fmu.vr
