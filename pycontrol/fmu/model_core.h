@@ -97,8 +97,8 @@ Status core_reset(Instance* c);
 /* ---- logging and the state machine ---- */
 Status core_error(Instance* c, const char* fmt, ...);
 void core_log(Instance* c, Status status, const char* category, const char* fmt, ...);
-/* 1 when c is an instance in one of the modes `allowed` (and of the kind, for kind_only
-   >= 0); else 0, with a logged message naming the function and the mode. */
+/* 1 when c is an instance in one of the modes `allowed` (core_allowed_kind: and of that
+   kind); else 0, with a logged message naming the function and the mode (none when c is NULL). */
 int core_allowed(Instance* c, const char* function, unsigned allowed);
 int core_allowed_kind(Instance* c, const char* function, unsigned allowed, Kind kind);
 /* 1 when an array argument of n elements is usable (non-NULL, unless n == 0; n not absurd). */
