@@ -41,11 +41,11 @@ def _build_fmu(args) -> int:
 
     out = Path(args.out)
     if args.no_cache:
-        print(f"built {build_fmu(out)}")
+        print(f"built {build_fmu(out, fmi_version=args.fmi_version)}")
         return 0
-    data = default_fmu(Cache(args.cache), log=_say).read_bytes()
+    data = default_fmu(Cache(args.cache), fmi_version=args.fmi_version, log=_say).read_bytes()
     if out.is_file() and out.read_bytes() == data:
-        print(f"{out} is up to date (the FMU of the shipped Modelica source)")
+        print(f"{out} is up to date (the FMI {args.fmi_version}.0 FMU of the shipped Modelica source)")
     else:
         print(f"built {atomic_write(out, data)}")
     return 0
@@ -202,8 +202,10 @@ def _parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("build-fmu", help="build the plant FMU from the Modelica source",
                        description="Modelica (pycontrol/data/modelica/ContourArm) -> pymoca -> explicit ODE -> "
-                                   "CasADi C code -> FMI 3.0 FMU (Model Exchange + Co-Simulation).")
+                                   "CasADi C code -> FMI 3.0 or 2.0 FMU (Model Exchange + Co-Simulation).")
     p.add_argument("--out", default="fmus/ServoArm.fmu", help="FMU path to write (default: %(default)s)")
+    p.add_argument("--fmi-version", type=int, choices=(2, 3), default=3,
+                   help="FMI version of the archive: 3 (default) or 2; one archive holds one version")
     cache_options(p)
     p.set_defaults(run=_build_fmu)
 
