@@ -36,19 +36,27 @@ def run(scenario, out=None, *, fmu=None, cache="default", log=None):
     Raises
     ------
     pycontrol.experiment.scenario.ScenarioError
-        The scenario is invalid (every problem listed).
+        The scenario is invalid (every problem listed), or its test motion leaves a
+        network's input range (:mod:`pycontrol.experiment.ranges`) and
+        ``controllers.out_of_range`` is ``"error"``; both found before anything runs.
     """
     from pathlib import Path
 
     from pycontrol.cache import Cache
+    from pycontrol.experiment.ranges import range_findings
     from pycontrol.experiment.runner import run_scenario
-    from pycontrol.experiment.scenario import Scenario, load
+    from pycontrol.experiment.scenario import Scenario, ScenarioError, load
+    from pycontrol.plant import parameter_info
     from pycontrol.resources import scenario_file
 
     if isinstance(scenario, Scenario):
         loaded, base_dir = scenario, Path(".")
     else:
         loaded, base_dir = load(scenario, fmu=fmu), scenario_file(scenario).parent
+    findings = range_findings(loaded, base_dir=base_dir, fmu_parameters=parameter_info(fmu))
+    errors = [f.line(str(loaded.name)) for f in findings if f.level == "error"]
+    if errors:
+        raise ScenarioError(errors)
     if cache == "default":
         cache = Cache()
     elif cache is not None and not isinstance(cache, Cache):

@@ -60,8 +60,12 @@ def _check_plant(args) -> int:
 
 
 def _load_all(files, fmu) -> tuple[list, list[str]]:
-    """Every scenario loaded (validated against ``fmu``), and every problem."""
+    """Every scenario loaded (validated against ``fmu``, its ranges checked before any
+    training: :mod:`pycontrol.experiment.ranges`), and every problem; warnings and notes
+    are printed."""
+    from pycontrol.experiment.ranges import range_findings
     from pycontrol.experiment.scenario import ScenarioError, load
+    from pycontrol.plant import parameter_info
     from pycontrol.resources import scenario_file
 
     scenarios, problems = [], []
@@ -70,8 +74,21 @@ def _load_all(files, fmu) -> tuple[list, list[str]]:
             scenario = load(name, fmu=fmu)
         except ScenarioError as exc:
             problems += exc.problems
+            continue
+        base_dir = scenario_file(name).parent
+        try:
+            findings = range_findings(scenario, base_dir=base_dir, fmu_parameters=parameter_info(fmu))
+        except ContourError as exc:  # a motion that cannot be built: the scenario's own problem
+            problems.append(f"{name}: {exc}")
+            continue
+        errors = [f.line(str(name)) for f in findings if f.level == "error"]
+        for finding in findings:
+            if finding.level != "error":
+                _say(finding.line(str(name)))
+        if errors:
+            problems += errors
         else:
-            scenarios.append((scenario_file(name).parent, scenario, name))
+            scenarios.append((base_dir, scenario, name))
     return scenarios, problems
 
 

@@ -208,3 +208,18 @@ class ResidualGnn(GnnController):
 
     def continuous(self, q, qd, qdd) -> np.ndarray:
         return self.network.nominal.inverse(q, qd, qdd)["u"] + super().continuous(q, qd, qdd)
+
+
+@dataclass
+class GatedResidualGnn(Controller):
+    """The project's default learned controller (``gnn``): the nominal inverse dynamics plus
+    the gated residual network's correction (:mod:`pycontrol.learning.residual`), which
+    falls to zero outside the training envelope. It accepts any motion: outside the
+    envelope it commands the nominal inverse."""
+
+    network: object
+    label: str = "GNN, gated residual"
+
+    def continuous(self, q, qd, qdd) -> np.ndarray:
+        nominal = self.network.nominal
+        return nominal.inverse(q, qd, qdd)["u"] + self.network.correction(self.network.features(q, qd, qdd))

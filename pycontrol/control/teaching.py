@@ -1,119 +1,140 @@
 """Teaching on the plant: drive, collect teaching patterns, refit (paper III.3, IV.2).
 
-Round r drives the plant along the training trajectory with the current network (round
-0: the one given, normally the appendix initialization), records the actual motion and
-the applied command as teaching patterns and refits (:func:`pycontrol.learning.fit.fit`).
-The patterns are taken in the middle of each hold (the plant sampled at dt/2, see
-:mod:`pycontrol.learning.fit` for why); samples where a joint's torque is saturated are
-marked invalid for that joint.
+Round r drives the plant along every training motion with the current controller (round
+0: the starting one: the appendix's network, or the nominal inverse for the gated
+residual network), records the actual motion and the applied command as teaching
+patterns and refits on all patterns so far. The patterns are taken in the middle of each
+hold (the plant sampled at dt/2, see :mod:`pycontrol.learning.fit` for why); samples
+where a joint's torque is saturated are marked invalid for that joint.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
+from typing import Callable
 
-from pycontrol.control.controllers import DEFAULT_DT, DEFAULT_HOLD, GnnController, ResidualGnn
+from pycontrol.control.controllers import DEFAULT_DT, DEFAULT_HOLD, Controller, GnnController, ResidualGnn
 from pycontrol.control.drive import drive, torque_limits
-from pycontrol.learning.fit import TeachingPatterns, TrainingError, TrainingResult, fit
-from pycontrol.learning.network import GaussianNetwork
+from pycontrol.learning.fit import TeachingPatterns, TrainingError, fit
 
 
 @dataclass
 class LearningResult:
-    """A network trained on the plant in collect/refit rounds.
+    """What teaching produced.
 
     Attributes
     ----------
     network : the final network.
-    rounds : the fit of each round (round 0 from the patterns of the network given).
+    rounds : per round, the fit's record (JSON-ready).
     patterns : all teaching patterns collected.
     """
 
-    network: GaussianNetwork
-    rounds: list[TrainingResult]
+    network: object
+    rounds: list[dict]
     patterns: TeachingPatterns
 
     def summary(self) -> list[dict]:
-        return [r.summary() for r in self.rounds]
+        return list(self.rounds)
 
 
-def collect_patterns(network: GaussianNetwork, trajectory, *, params: dict | None = None, fmu=None,
+def collect_patterns(controller: Controller, trajectory, *, params: dict | None = None, fmu=None,
                      dt: float = DEFAULT_DT, hold: str = DEFAULT_HOLD, interface: str = "CoSimulation",
-                     residual: bool = False, source: str = "") -> TeachingPatterns:
-    """Drive the plant along ``trajectory`` with ``network`` and record teaching patterns
+                     residual_of=None, source: str = "") -> TeachingPatterns:
+    """Drive the plant along ``trajectory`` with ``controller`` and record teaching patterns
     at the hold midpoints.
 
     Parameters
     ----------
-    network : the network in the loop (:class:`~pycontrol.control.controllers.GnnController`,
-        or :class:`~pycontrol.control.controllers.ResidualGnn` when ``residual``).
-    trajectory : the training trajectory (:class:`pycontrol.motion.trajectory.Trajectory`).
+    controller : the controller in the loop.
+    trajectory : a training motion (:class:`pycontrol.motion.trajectory.Trajectory`).
     params : FMU parameters of the actual plant.
     fmu : an open :class:`pycontrol.plant.Fmu` (or path).
     dt, hold, interface : hold period [s], hold rule, FMU interface (:func:`drive`).
-    residual : the patterns' target is the applied command minus the nominal inverse
-        dynamics of the actual motion (a residual network, beyond the paper).
+    residual_of : a nominal model, to make the patterns' target the applied command minus
+        its inverse dynamics of the actual motion (a residual network); None: the command.
     """
     from pycontrol import plant
 
-    kind = ResidualGnn if residual else GnnController
     owner = fmu if isinstance(fmu, plant.Fmu) else plant.Fmu(fmu)
     try:
-        run = drive(kind(network=network), trajectory, params=params, fmu=owner, dt=dt, hold=hold,
-                    interface=interface, substeps=2)
+        run = drive(controller, trajectory, params=params, fmu=owner, dt=dt, hold=hold, interface=interface,
+                    substeps=2)
         tau_max = torque_limits(owner, params)
     finally:
         if owner is not fmu:
             owner.close()
     patterns = TeachingPatterns.from_plant(run.midpoints, tau_max=tau_max, source=source)
-    if residual:
-        nominal_u = network.nominal.inverse(patterns.q, patterns.qd, patterns.qdd)["u"]
+    if residual_of is not None:
+        nominal_u = residual_of.inverse(patterns.q, patterns.qd, patterns.qdd)["u"]
         patterns = replace(patterns, u=patterns.u - nominal_u, source=f"{source} (residual)")
     return patterns
 
 
-def learn(network: GaussianNetwork, trajectory, *, params: dict | None = None, rounds: int = 2,
+def teach(start, motions, *, refit: Callable, controller_for: Callable, rounds: int = 1, params: dict | None = None,
           fmu=None, dt: float = DEFAULT_DT, hold: str = DEFAULT_HOLD, interface: str = "CoSimulation",
-          accumulate: bool = True, residual: bool = False, first_patterns: TeachingPatterns | None = None,
-          **fit_options) -> LearningResult:
-    """Collect teaching patterns on the plant and fit, ``rounds`` times.
-
-    Round r drives the plant along ``trajectory`` with the current network, records the
-    patterns (:func:`collect_patterns`) and refits from the current network on all
-    patterns so far (``accumulate``) or on this round's only.
+          residual_of=None, first_patterns: TeachingPatterns | None = None, accumulate: bool = True) -> LearningResult:
+    """Collect teaching patterns on the plant and refit, ``rounds`` times.
 
     Parameters
     ----------
-    network : the starting network.
-    trajectory : the training trajectory.
-    params : FMU parameters of the actual plant.
+    start : the starting network (or None, if ``controller_for`` takes it).
+    motions : the training motions (trajectories); each round drives them all.
+    refit : ``(network, patterns) -> (network, record dict)``, the fit.
+    controller_for : ``network -> Controller`` driving the plant in a round.
     rounds : collect/refit rounds (>= 1).
-    fmu : an open :class:`pycontrol.plant.Fmu` (or path).
-    dt, hold, interface : see :func:`collect_patterns`.
-    residual : train a residual network (see :func:`collect_patterns`).
-    first_patterns : round 0's patterns when already collected with ``network`` (the
-        training stage shares them between fits that start from the same network).
-    fit_options : passed to :func:`pycontrol.learning.fit.fit`.
+    params, fmu, dt, hold, interface, residual_of : see :func:`collect_patterns`.
+    first_patterns : round 0's patterns when already collected with ``start`` (the
+        training stage shares them between fits that start alike).
+    accumulate : refit on all patterns so far (True) or on the round's only.
     """
     from pycontrol import plant
 
     if not (isinstance(rounds, int) and rounds >= 1):
         raise TrainingError(f"rounds = {rounds!r}: must be an integer >= 1")
+    motions = list(motions)
+    if not motions:
+        raise TrainingError("no training motion")
     owner = fmu if isinstance(fmu, plant.Fmu) else plant.Fmu(fmu)
+    network, collected, records = start, None, []
     try:
-        collected, results = None, []
         for r in range(rounds):
             if r == 0 and first_patterns is not None:
                 new = first_patterns
             else:
-                new = collect_patterns(network, trajectory, params=params, fmu=owner, dt=dt, hold=hold,
-                                       interface=interface, residual=residual, source=f"round {r}")
+                controller = controller_for(network)
+                new = None
+                for i, motion in enumerate(motions):
+                    part = collect_patterns(controller, motion, params=params, fmu=owner, dt=dt, hold=hold,
+                                            interface=interface, residual_of=residual_of,
+                                            source=f"round {r}, motion {i}")
+                    new = part if new is None else new.concatenate(part)
             collected = new if collected is None or not accumulate else collected.concatenate(new)
-            result = fit(network, collected, **fit_options)
-            network = result.network
-            results.append(result)
+            network, record = refit(network, collected)
+            records.append(record)
     finally:
         if owner is not fmu:
             owner.close()
-    return LearningResult(network=network.with_joints(network.joints, rounds=rounds),
-                          rounds=results, patterns=collected)
+    return LearningResult(network=network, rounds=records, patterns=collected)
+
+
+def learn(network, trajectory, *, params: dict | None = None, rounds: int = 2, fmu=None, dt: float = DEFAULT_DT,
+          hold: str = DEFAULT_HOLD, interface: str = "CoSimulation", accumulate: bool = True, residual: bool = False,
+          first_patterns: TeachingPatterns | None = None, **fit_options) -> LearningResult:
+    """The paper's training of a :class:`~pycontrol.learning.network.GaussianNetwork` on
+    the plant along ``trajectory`` (one motion or a list): :func:`teach` with
+    :func:`pycontrol.learning.fit.fit` (``fit_options``) and the network in the loop
+    (:class:`~pycontrol.control.controllers.GnnController`, or
+    :class:`~pycontrol.control.controllers.ResidualGnn` for a ``residual`` network trained
+    on the nominal inverse's residual)."""
+    def refit(net, patterns):
+        result = fit(net, patterns, **fit_options)
+        return result.network, result.summary()
+
+    kind = ResidualGnn if residual else GnnController
+    motions = trajectory if isinstance(trajectory, (list, tuple)) else [trajectory]
+    learned = teach(network, motions, refit=refit, controller_for=lambda net: kind(network=net), rounds=rounds,
+                    params=params, fmu=fmu, dt=dt, hold=hold, interface=interface,
+                    residual_of=network.nominal if residual else None, first_patterns=first_patterns,
+                    accumulate=accumulate)
+    learned.network = learned.network.with_joints(learned.network.joints, rounds=rounds)
+    return learned

@@ -97,34 +97,40 @@ def plant_parameters(scenario) -> dict[str, float]:
     return {"tau_max1": tau[0], "tau_max2": tau[1], **scenario.plant}
 
 
-def controller_model(scenario, fmu) -> NominalModel:
+def controller_model(scenario, defaults: dict[str, float]) -> NominalModel:
     """The controller's nominal model, its Coulomb sgn as ``nominal.sign_smoothing`` says
-    ('plant': the plant's own ``v_fric``, from ``[plant]`` or the FMU's default)."""
+    ('plant': the plant's own ``v_fric``, from ``[plant]`` or the FMU's default value in
+    ``defaults``, name -> value)."""
     smoothing = scenario.nominal.sign_smoothing
     if smoothing == "plant":
-        smoothing = float(scenario.plant.get("v_fric", fmu.parameters["v_fric"]))
+        smoothing = float(scenario.plant.get("v_fric", defaults["v_fric"]))
     return replace(nominal_model(scenario), sign_smoothing=float(smoothing))
+
+
+def motion_trajectory(spec, *, law: str, period: float | None, limits, hold: float, base_dir: FilePath,
+                      model: NominalModel):
+    """A motion: path table ``spec`` timed by ``law`` (``fixed_period`` with ``period``, or
+    ``paper``, ``optimal``, ``raw`` under the ``[limits]`` table ``limits``; a hold-aware
+    plan uses the command period ``hold``), with the model's kinematics."""
+    kin = ArmKinematics.of(model)
+    if law == "fixed_period":
+        return trajectory.fixed_period(build_path(spec, base_dir=base_dir), period=period, kinematics=kin)
+    if law == "raw":
+        path = sharp_polyline(spec, base_dir=base_dir)
+        path = build_path(spec, base_dir=base_dir) if path is None else path
+        return trajectory.constant_speed(path, speed=limits.v_s, kinematics=kin)
+    path = build_path(spec, base_dir=base_dir, a_c_max=limits.a_c_max)
+    plan = Limits(tau_max=tuple(limits.tau_max), speed=limits.v_s, acceleration=limits.acceleration,
+                  torque_rate=limits.torque_rate, command_period=hold if limits.hold_aware else None)
+    if law == "paper":
+        return trajectory.paper(path, plan, a_c_max=limits.a_c_max, model=model, kinematics=kin)
+    return trajectory.optimal(path, plan, model=model, kinematics=kin)
 
 
 def objective_trajectory(scenario, *, base_dir: FilePath, model: NominalModel):
     """The scenario's objective trajectory: ``[path]`` timed by ``[timing]`` under ``[limits]``."""
-    kin = ArmKinematics.of(model)
-    spec, lim = scenario.path, scenario.limits
-    law = scenario.timing.law
-    if law == "fixed_period":
-        return trajectory.fixed_period(build_path(spec, base_dir=base_dir), period=scenario.timing.period,
-                                       kinematics=kin)
-    if law == "raw":
-        path = sharp_polyline(spec, base_dir=base_dir)
-        path = build_path(spec, base_dir=base_dir) if path is None else path
-        return trajectory.constant_speed(path, speed=lim.v_s, kinematics=kin)
-    path = build_path(spec, base_dir=base_dir, a_c_max=lim.a_c_max)
-    limits = Limits(tau_max=tuple(lim.tau_max), speed=lim.v_s, acceleration=lim.acceleration,
-                    torque_rate=lim.torque_rate,
-                    command_period=scenario.simulation.hold if lim.hold_aware else None)
-    if law == "paper":
-        return trajectory.paper(path, limits, a_c_max=lim.a_c_max, model=model, kinematics=kin)
-    return trajectory.optimal(path, limits, model=model, kinematics=kin)
+    return motion_trajectory(scenario.path, law=scenario.timing.law, period=scenario.timing.period,
+                             limits=scenario.limits, hold=scenario.simulation.hold, base_dir=base_dir, model=model)
 
 
 def sharp_polyline(spec, *, base_dir: FilePath) -> paths.Polyline | None:
@@ -136,11 +142,30 @@ def sharp_polyline(spec, *, base_dir: FilePath) -> paths.Polyline | None:
     return None
 
 
-def training_trajectory(scenario, *, base_dir: FilePath, model: NominalModel):
-    """The training motion: ``[training].path`` at its fixed period (the model's kinematics)."""
-    tr = scenario.training
-    return trajectory.fixed_period(build_path(tr.path, base_dir=base_dir), period=tr.period,
-                                   kinematics=ArmKinematics.of(model))
+def training_motions(scenario, *, base_dir: FilePath, model: NominalModel) -> list[tuple[object, dict]]:
+    """The training motions of ``[training]`` (its ``path``, then each of ``motions``), each
+    as ``(trajectory, record)``; the record identifies the motion for cache keys."""
+    tr, sim = scenario.training, scenario.simulation
+    out = []
+    if tr.path is not None:
+        out.append((motion_trajectory(tr.path, law="fixed_period", period=tr.period, limits=scenario.limits,
+                                      hold=sim.hold, base_dir=base_dir, model=model),
+                    motion_record(tr.path, base_dir=base_dir, law={"law": "fixed_period", "period": tr.period})))
+    for motion in tr.motions:
+        limits = scenario.limits
+        if motion.test_motion:
+            spec, law, period = scenario.path, scenario.timing.law, scenario.timing.period
+        else:
+            spec, law, period = motion.path, motion.law, motion.period or tr.period
+            limits = limits.model_copy(update={"v_s": motion.v_s}) if motion.v_s else limits
+        timing = {"law": law, "period": period if law == "fixed_period" else None}
+        if law != "fixed_period":
+            timing["limits"] = limits.model_dump()
+            timing["hold"] = sim.hold
+        out.append((motion_trajectory(spec, law=law, period=period, limits=limits, hold=sim.hold,
+                                      base_dir=base_dir, model=model),
+                    motion_record(spec, base_dir=base_dir, law=timing)))
+    return out
 
 
 def motion_record(spec, *, base_dir: FilePath, law: dict) -> dict:

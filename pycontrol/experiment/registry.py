@@ -21,6 +21,9 @@ class NetworkRecipe:
 
     Attributes
     ----------
+    form : ``"paper"``, the Gaussian network of eq. 16 (:mod:`pycontrol.learning.network`,
+        the fields below say which), or ``"gated"``, the gated residual network on the
+        nominal inverse (:mod:`pycontrol.learning.residual`; the fields below do not apply).
     friction : FC network (friction input, 5 inputs, 10 units) or NFC (4 inputs, 8 units).
     residual : the network learns the nominal inverse's residual, starting from zero output.
     exact_sign : the friction input uses the paper's exact ``sgn`` (the plant's Coulomb
@@ -30,6 +33,7 @@ class NetworkRecipe:
     trained : False for the appendix initialization as it is (no training).
     """
 
+    form: str = "paper"
     friction: bool = True
     residual: bool = False
     exact_sign: bool = False
@@ -51,6 +55,8 @@ class ControllerKind:
     paper : one of the paper's controllers (compared by default).
     network : the network it needs, or None for a model-based controller.
     build : ``(nominal model, network or None) -> Controller``.
+    repeats : it learns by repeating the test motion on the plant (ILC): the runner runs
+        its trials (:mod:`pycontrol.control.ilc`) and ``build`` gets their command table.
     """
 
     name: str
@@ -58,6 +64,7 @@ class ControllerKind:
     paper: bool
     network: NetworkRecipe | None
     build: Callable
+    repeats: bool = False
 
     @property
     def learned(self) -> bool:
@@ -85,12 +92,16 @@ def _kinds() -> dict[str, ControllerKind]:
          None),
         ("gnn_fc_cholesky", "GNN-FC, all parameters at once (Cholesky)", False,
          NetworkRecipe(parameterization="cholesky"), None),
+        ("gnn", "GNN, gated residual (default)", False, NetworkRecipe(form="gated"),
+         lambda model, network: ctl.GatedResidualGnn(network)),
     ]
     out = {}
     for name, label, paper, recipe, build in rows:
         if build is None:
             build = _network(ctl.ResidualGnn if recipe.residual else ctl.GnnController, label)
         out[name] = ControllerKind(name=name, label=label, paper=paper, network=recipe, build=build)
+    out["ilc"] = ControllerKind(name="ilc", label="ILC on the test motion (norm-optimal)", paper=False, network=None,
+                                build=lambda model, table: table, repeats=True)
     return out
 
 
@@ -100,6 +111,8 @@ REGISTRY: dict[str, ControllerKind] = _kinds()
 PAPER = tuple(k for k, kind in REGISTRY.items() if kind.paper)
 #: The learned variants beyond the paper (``table1`` adds them to its cases).
 VARIANTS = tuple(k for k, kind in REGISTRY.items() if not kind.paper and kind.learned)
+#: The project's default learned controller.
+DEFAULT_LEARNED = "gnn"
 
 
 def kind(name: str) -> ControllerKind:

@@ -48,6 +48,8 @@ class ControllerResult:
     metrics : the run's metrics (None when it failed).
     run : the plant run (None when it failed).
     contour_err_sharp_max_mm : largest distance to the sharp polyline [mm] (polyline paths).
+    coverage : a learned controller's training envelope's coverage of the objective
+        trajectory (:class:`pycontrol.learning.envelope.Coverage`), or None.
     error : what went wrong, or None.
     """
 
@@ -55,6 +57,7 @@ class ControllerResult:
     metrics: TrackingMetrics | None = None
     run: Run | None = field(default=None, repr=False)
     contour_err_sharp_max_mm: float | None = None
+    coverage: object = None
     error: str | None = None
 
     @property
@@ -75,6 +78,8 @@ class ControllerResult:
                     "tau_ratio": list(m.torque_use), "saturated": self.saturated})
         if self.contour_err_sharp_max_mm is not None:
             out["contour_err_sharp_max_mm"] = self.contour_err_sharp_max_mm
+        if self.coverage is not None:
+            out["coverage"] = self.coverage.to_dict()
         return out
 
 
@@ -186,10 +191,10 @@ class Session:
         self.scenario, self.base_dir, self.fmu, self.cache, self.log = scenario, Path(base_dir), fmu, cache, log
         self.trained = dict(trained or {})
         self.params = builders.plant_parameters(scenario)
-        self.model = builders.controller_model(scenario, fmu)
+        self.model = builders.controller_model(scenario, fmu.parameters)
         self.trajectory = builders.objective_trajectory(scenario, base_dir=self.base_dir, model=self.model)
         self.tau_max = torque_limits(fmu, self.params)
-        self._training_motion = None
+        self._training_motions = None
         self._memo: dict = {}
 
     def training_request(self, recipe):
@@ -197,13 +202,14 @@ class Session:
         from pycontrol.experiment.stages import TrainingRequest
 
         sc, tr = self.scenario, self.scenario.training
-        if self._training_motion is None:
-            self._training_motion = builders.training_trajectory(sc, base_dir=self.base_dir, model=self.model)
-        motion = builders.motion_record(tr.path, base_dir=self.base_dir,
-                                        law={"law": "fixed_period", "period": tr.period})
-        return TrainingRequest(recipe=recipe, model=self.model, trajectory=self._training_motion, motion=motion,
-                               plan={"method": tr.method, "rounds": tr.rounds, "z_max_ratio": tr.z_max_ratio,
-                                     "seed": tr.seed},
+        if self._training_motions is None:
+            self._training_motions = builders.training_motions(sc, base_dir=self.base_dir, model=self.model)
+        plan = {"method": tr.method, "rounds": tr.rounds, "z_max_ratio": tr.z_max_ratio, "seed": tr.seed}
+        if recipe.form == "gated":  # the paper's fit options do not apply to it, nor its to them
+            plan = {"rounds": tr.rounds, "units": tr.units}
+        return TrainingRequest(recipe=recipe, model=self.model,
+                               trajectories=tuple(t for t, _ in self._training_motions),
+                               motions=tuple(r for _, r in self._training_motions), plan=plan,
                                params=self.params, fmu_digest=self.fmu.digest, hold=sc.simulation.hold,
                                hold_rule=sc.simulation.hold_rule, interface=sc.simulation.interface)
 
@@ -221,12 +227,11 @@ class Session:
         """The network of learned controller ``name``: the scenario's saved file, or the
         training stage's. Returns ``(network, fit summaries, cached)``."""
         from pycontrol.experiment.stages import train
-        from pycontrol.learning.network import load_network
 
         kind = registry.kind(name)
         saved = self.scenario.controllers.networks.get(name)
         if saved is not None:
-            network = load_network(self.base_dir / saved)
+            network = load_saved(self.base_dir / saved, kind)
             check_saved_network(network, kind, self.model, where=f"controllers.networks.{name} = {saved!r}")
             return network, [], True
         request = self.training_request(kind.network)
@@ -238,6 +243,37 @@ class Session:
         trained = train(request, fmu=self.fmu, cache=self.cache, memo=self._memo, log=self.log)
         return trained.network, trained.summary, trained.cached
 
+    def ilc(self):
+        """The command table after ``controllers.ilc_trials`` ILC trials on the test motion
+        (:mod:`pycontrol.control.ilc`), from the cache when the same trials ran before.
+        Returns ``(controller, summary, cached)``."""
+        from pycontrol.cache import digest
+        from pycontrol.control.ilc import DEFAULT_WEIGHT, HeldCommandTable, iterate
+        from pycontrol.experiment.stages import training_code_version
+
+        sc, sim = self.scenario, self.scenario.simulation
+        timing = {"law": sc.timing.law, "period": sc.timing.period, "limits": sc.limits.model_dump()}
+        key = digest({"ilc": {"trials": sc.controllers.ilc_trials, "weight": DEFAULT_WEIGHT},
+                      "motion": builders.motion_record(sc.path, base_dir=self.base_dir, law=timing),
+                      "nominal": {"parameters": self.model.parameters, "sign_smoothing": self.model.sign_smoothing},
+                      "plant": self.params, "fmu_sha256": self.fmu.digest,
+                      "simulation": {"hold": sim.hold, "hold_rule": sim.hold_rule, "interface": sim.interface},
+                      "code": training_code_version()})
+        if self.cache is not None:
+            entry = self.cache.get_json("ilc", key, log=self.log)
+            if entry is not None:
+                table = HeldCommandTable(t=np.asarray(entry["t"]), u=np.asarray(entry["u"]))
+                return table, [entry["summary"]], True
+        if self.log:
+            self.log(f"ILC: {sc.controllers.ilc_trials} trials on the test motion")
+        result = iterate(self.trajectory, model=self.model, trials=sc.controllers.ilc_trials, params=self.params,
+                         fmu=self.fmu, dt=sim.hold, hold=sim.hold_rule, interface=sim.interface)
+        table = result.controller
+        if self.cache is not None:
+            self.cache.put_json("ilc", key, {"t": table.t.tolist(), "u": table.u.tolist(),
+                                             "summary": result.summary()})
+        return table, [result.summary()], False
+
     def run(self, name: str, network=None) -> ControllerResult:
         """Drive controller ``name`` (with ``network`` when learned) along the trajectory."""
         sim = self.scenario.simulation
@@ -247,21 +283,44 @@ class Session:
         metrics = run_metrics(run, tau_max=self.tau_max, path=self.trajectory.path)
         sharp = builders.sharp_polyline(self.scenario.path, base_dir=self.base_dir)
         sharp_err = None if sharp is None else float(contour_errors(sharp, run.result.xy).max() * 1e3)
-        return ControllerResult(name, metrics, run, sharp_err)
+        return ControllerResult(name, metrics, run, sharp_err, coverage=coverage(network, run.desired))
+
+
+def coverage(network, motion):
+    """The coverage of ``motion`` (with ``q, qd, qdd``) by ``network``'s training envelope,
+    or None for a network without one (model-based controllers, the untrained network)."""
+    from pycontrol.learning.envelope import Envelope
+
+    if network is None:
+        return None
+    envelope = getattr(network, "envelope", None)
+    if envelope is None and "envelope" in getattr(network, "metadata", {}):
+        envelope = Envelope.from_dict(network.metadata["envelope"])
+    if envelope is None:
+        return None
+    return envelope.coverage(network.features(motion.q, motion.qd, motion.qdd))
+
+
+def load_saved(path: Path, kind):
+    """A saved network file, read as the form controller ``kind`` uses."""
+    from pycontrol.learning.network import load_network
+    from pycontrol.learning.residual import load_residual_network
+
+    return load_residual_network(path) if kind.network.form == "gated" else load_network(path)
 
 
 def check_saved_network(network, kind, model, *, where: str) -> None:
     """Refuse a saved network whose inputs or recorded nominal model differ from what
     controller ``kind`` and the scenario's ``model`` need (:class:`ContourError`)."""
     recipe = kind.network
-    if network.friction != recipe.friction:
+    if recipe.form == "paper" and network.friction != recipe.friction:
         expected = "FC (5 inputs, with f)" if recipe.friction else "NFC (4 inputs, without f)"
         raise ContourError(f"{where}: the network's inputs are {list(network.inputs)}; {kind.label} needs {expected}")
     recorded = network.metadata.get("request", {}).get("recipe", {})
     if recorded and bool(recorded.get("residual")) != recipe.residual:
         raise ContourError(f"{where}: the network was trained as {'a residual' if recorded.get('residual') else 'an'}"
                            f" inverse model; {kind.label} needs {'a residual' if recipe.residual else 'an'} one")
-    expected_smoothing = 0.0 if recipe.exact_sign else model.sign_smoothing
+    expected_smoothing = 0.0 if recipe.form == "paper" and recipe.exact_sign else model.sign_smoothing
     differ = sorted(k for k in model.parameters if network.nominal_parameters.get(k) != model.parameters[k])
     if differ or network.sign_smoothing != expected_smoothing:
         shown = ", ".join(f"{k} = {network.nominal_parameters.get(k)!r} (scenario: {model.parameters[k]!r})"
@@ -299,10 +358,11 @@ def run_scenario(scenario, *, base_dir: str | Path = ".", fmu=None, cache=None, 
             kind = registry.kind(name)
             network = None
             try:
-                if kind.learned:
+                if kind.learned or kind.repeats:
                     began = time.perf_counter()
-                    network, training[name], cached = session.network(name)
-                    networks[name] = network
+                    network, training[name], cached = session.network(name) if kind.learned else session.ilc()
+                    if kind.learned:
+                        networks[name] = network
                     seconds[f"network {name}"] = time.perf_counter() - began
                     if cached:
                         seconds["cached"].append(name)

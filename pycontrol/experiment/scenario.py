@@ -141,6 +141,12 @@ class Controllers(_Table):
         default_factory=dict, description="saved network files (JSON, as `pycontrol train` writes them) "
                                           "to use instead of training, by controller, relative to the "
                                           "scenario file; refused when trained for another nominal model")
+    ilc_trials: Annotated[int, Field(ge=1, le=50)] = Field(
+        5, description="ilc: trials of iterative learning control on the test motion")
+    out_of_range: Literal["error", "warn"] = Field(
+        "error", description="a test motion beyond a paper network's input range (Z_max), found before "
+                             "training: refuse the scenario (error), or warn and run it (that controller fails "
+                             "alone)")
 
     @model_validator(mode="after")
     def _networks_for_learned_controllers(self):
@@ -152,16 +158,55 @@ class Controllers(_Table):
         return self
 
 
-class Training(_Table):
-    """How the Gaussian networks are trained (used when a gnn_* controller is compared)."""
+class TrainingMotion(_Table):
+    """One training motion: a path with its time law, or the scenario's own test motion
+    (re-teaching on the job, as a user re-teaches a robot on its task)."""
 
-    path: PathSpec = Field(description="training path (a path table as [path]; the paper: the training curve)")
+    path: PathSpec | None = Field(None, description="the motion's path (a path table as [path])")
+    law: Literal["fixed_period", "paper", "optimal"] = Field(
+        "fixed_period", description="its time law: fixed_period (closed paths, one lap in `period`), or paper / "
+                                    "optimal under the scenario's [limits] (polylines)")
+    period: Positive | None = Field(None, description="lap time [s] for fixed_period (default: training.period)")
+    v_s: Positive | None = Field(None, description="assigned tool speed [m/s] for paper / optimal (default: "
+                                                   "limits.v_s)")
+    test_motion: bool = Field(False, description="true: this motion is the scenario's test motion itself "
+                                                 "(path and timing as [path] and [timing]; give no path)")
+
+    @model_validator(mode="after")
+    def _path_or_test(self):
+        if self.test_motion == (self.path is not None):
+            raise ValueError("give exactly one of path or test_motion = true")
+        return self
+
+
+class Training(_Table):
+    """How the networks are trained (used when a learned controller is compared): on the
+    plant, along ``path`` and/or every entry of ``motions``. ``plan`` names a TOML file
+    whose ``[training]`` table holds these keys (a plan shared by scenarios); the
+    scenario's own keys override the plan's."""
+
+    plan: str | None = Field(None, description="a training plan file (TOML with a [training] table), relative to "
+                                               "the scenario file; the keys here override it")
+    path: PathSpec | None = Field(None, description="training path (a path table as [path]; the paper: the "
+                                                    "training curve), timed by the fixed-period law")
     period: Positive = Field(10.0, description="lap time of the training path [s] (fixed-period law)")
-    method: Literal["lm", "backprop"] = Field("lm", description="batch Levenberg-Marquardt or the paper's backprop")
+    motions: list[TrainingMotion] = Field(default_factory=list,
+                                          description="further training motions (several centres, radii, speeds, "
+                                                      "corner paths, the test motion): all are driven every round")
+    method: Literal["lm", "backprop"] = Field("lm", description="the paper's networks: batch Levenberg-Marquardt "
+                                                                "or the paper's backprop")
     rounds: Annotated[int, Field(ge=1, le=10)] = Field(1, description="collect/refit rounds")
     z_max_ratio: Positive = Field(20.0, description="Z_max of the appendix initialization / the training "
                                                     "range of each network input")
     seed: Annotated[int, Field(ge=0)] = Field(0, description="random seed (pattern order of backprop)")
+    units: Annotated[int, Field(ge=2, le=200)] = Field(
+        40, description="gated residual network (gnn): units per input and joint")
+
+    @model_validator(mode="after")
+    def _some_motion(self):
+        if self.path is None and not self.motions:
+            raise ValueError("give a training path, or motions, or both")
+        return self
 
 
 class Nominal(_Table):
@@ -285,8 +330,16 @@ def _model_checks(scenario: Scenario, source: str, base_dir: Path, parameters: d
         kinematics = ArmKinematics.of(nominal_model(scenario))
     except ContourError as exc:
         out.append(f"{source}: nominal: {exc}")
-    for key, spec in (("path", scenario.path), ("training.path", scenario.training and scenario.training.path)):
+    specs = [("path", scenario.path, scenario.timing.law)]
+    if scenario.training is not None:
+        specs.append(("training.path", scenario.training.path, "fixed_period"))
+        specs += [(f"training.motions[{i}].path", m.path, m.law) for i, m in enumerate(scenario.training.motions)]
+    for key, spec, law in specs:
         if spec is None:
+            continue
+        if key != "path" and law == "fixed_period" and spec.kind in ("polyline", "csv"):
+            out.append(f"{source}: {key}: the fixed-period law is for closed paths (circle, training_curve); "
+                       f"give law = 'paper' or 'optimal' for path.kind = {spec.kind!r}")
             continue
         corner = getattr(spec, "corner", None)
         if corner is not None and corner.v_t_min is not None and scenario.limits.a_c_max is None:
@@ -309,6 +362,24 @@ def _model_checks(scenario: Scenario, source: str, base_dir: Path, parameters: d
     return out
 
 
+def _with_plan(document: dict, source: str, base_dir: Path) -> dict:
+    """``document`` with its ``training.plan`` file's ``[training]`` keys under its own."""
+    training = document.get("training")
+    if not isinstance(training, dict) or not isinstance(training.get("plan"), str):
+        return document
+    file = base_dir / training["plan"]
+    where = f"{source}: training.plan = {training['plan']!r}"
+    try:
+        plan = tomllib.loads(file.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise ScenarioError([f"{where}: cannot read {file}: {exc.strerror or exc}"]) from None
+    except (UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
+        raise ScenarioError([f"{where}: {file} is not a TOML file: {exc}"]) from None
+    if set(plan) != {"training"} or not isinstance(plan["training"], dict) or "plan" in plan["training"]:
+        raise ScenarioError([f"{where}: {file} must hold one [training] table (without a plan key of its own)"])
+    return {**document, "training": {**plan["training"], **training}}
+
+
 def parse(document: dict, *, source: str = "<scenario>", base_dir: str | Path = ".", fmu=None) -> Scenario:
     """Validate a scenario document (a parsed TOML table); raises :class:`ScenarioError`
     listing every problem.
@@ -326,6 +397,7 @@ def parse(document: dict, *, source: str = "<scenario>", base_dir: str | Path = 
 
     if not isinstance(document, dict):
         raise ScenarioError([f"{source}: expected a table of keys, got {type(document).__name__}"])
+    document = _with_plan(document, source, Path(base_dir))
     try:
         scenario = Scenario.model_validate(document)
     except ValidationError as exc:

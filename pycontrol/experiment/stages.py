@@ -30,6 +30,7 @@ import numpy as np
 
 from pycontrol.cache import Cache, digest
 from pycontrol.experiment.registry import NetworkRecipe
+from pycontrol.learning.envelope import Envelope
 from pycontrol.learning.fit import TeachingPatterns
 from pycontrol.learning.network import GaussianNetwork, choose_z_max, features, initial_network
 from pycontrol.model.dynamics import NominalModel
@@ -68,10 +69,10 @@ class TrainingRequest:
     ----------
     recipe : which network and how it is fitted.
     model : the controller's nominal model (its features, its initialization).
-    trajectory : the training motion (:class:`pycontrol.motion.trajectory.Trajectory`).
-    motion : a JSON description that identifies ``trajectory`` (path table, file digests,
-        time law); it is what the key sees of the motion.
-    plan : ``{"method", "rounds", "z_max_ratio", "seed"}`` of the scenario's ``[training]``.
+    trajectories : the training motions (:class:`pycontrol.motion.trajectory.Trajectory`).
+    motions : per motion, a JSON description that identifies it (path table, file
+        digests, time law); it is what the key sees of the motions.
+    plan : ``{"method", "rounds", "z_max_ratio", "seed", "units"}`` of the scenario's ``[training]``.
     params : FMU parameters of the actual plant.
     fmu_digest : SHA-256 of the plant FMU's bytes.
     hold, hold_rule, interface : command period [s], hold rule, FMU interface.
@@ -79,8 +80,8 @@ class TrainingRequest:
 
     recipe: NetworkRecipe
     model: NominalModel
-    trajectory: object = field(repr=False, compare=False)
-    motion: dict = field(default_factory=dict)
+    trajectories: tuple = field(default=(), repr=False, compare=False)
+    motions: tuple = ()
     plan: dict = field(default_factory=dict)
     params: dict = field(default_factory=dict)
     fmu_digest: str = ""
@@ -98,7 +99,7 @@ class TrainingRequest:
         return {"recipe": self.recipe.to_dict(),
                 "nominal": {"parameters": dict(sorted(self.model.parameters.items())),
                             "sign_smoothing": self.model.sign_smoothing},
-                "motion": self.motion, "plan": self.plan, "plant": dict(sorted(self.params.items())),
+                "motions": list(self.motions), "plan": self.plan, "plant": dict(sorted(self.params.items())),
                 "fmu_sha256": self.fmu_digest,
                 "simulation": {"hold": self.hold, "hold_rule": self.hold_rule, "interface": self.interface},
                 "code": training_code_version()}
@@ -112,7 +113,8 @@ class TrainingRequest:
         without those that only the fit uses."""
         inputs = self.inputs()
         inputs["recipe"] = {k: v for k, v in inputs["recipe"].items() if k not in ("parameterization", "trained")}
-        inputs["plan"] = {k: v for k, v in inputs["plan"].items() if k == "z_max_ratio"}
+        starts_with = ("z_max_ratio",) if self.recipe.form == "paper" else ()
+        inputs["plan"] = {k: v for k, v in inputs["plan"].items() if k in starts_with}
         return digest(inputs)
 
 
@@ -138,12 +140,12 @@ class TrainedNetwork:
 
 
 def start_network(request: TrainingRequest) -> GaussianNetwork:
-    """The appendix initialization for ``request``: Z_max = ``plan.z_max_ratio`` x the range
-    of the training motion's network inputs, sampled at the hold period; a residual
-    network starts at zero output. Its metadata records the request."""
+    """The appendix initialization for a paper-form ``request``: Z_max =
+    ``plan.z_max_ratio`` x the range of the training motions' network inputs, sampled at the
+    hold period; a residual network starts at zero output. Its metadata records the request."""
     recipe, model = request.recipe, request.start_model
-    sample = request.trajectory.sample(request.hold)
-    z = features(model, sample.q, sample.qd, sample.qdd, friction=recipe.friction)
+    samples = [motion.sample(request.hold) for motion in request.trajectories]
+    z = np.concatenate([features(model, s.q, s.qd, s.qdd, friction=recipe.friction) for s in samples])
     z_max = choose_z_max(z, ratio=request.plan.get("z_max_ratio", 20.0))
     metadata = {"request": request.inputs(), "request_key": request.key()}
     coefficients = np.zeros_like(z_max) if recipe.residual else None
@@ -176,18 +178,52 @@ def train(request: TrainingRequest, *, fmu, cache: Cache | None = None, memo: di
         fits from the same start drive the plant once even without a cache.
     log : callable taking one progress line.
     """
-    from pycontrol.control.teaching import collect_patterns, learn
+    from pycontrol.control import controllers as ctl
+    from pycontrol.control.teaching import collect_patterns, teach
+    from pycontrol.learning.fit import fit
+    from pycontrol.learning.residual import GatedResidualNetwork, fit_residual
 
     began = time.perf_counter()
     key = request.key()
+    recipe, plan = request.recipe, request.plan
+    gated = recipe.form == "gated"
     if cache is not None:
         entry = cache.get_json("networks", key, log=log)
         if entry is not None:
-            network = GaussianNetwork.from_dict(entry["network"], where=f"cache entry networks/{key[:16]}")
+            where = f"cache entry networks/{key[:16]}"
+            network = (GatedResidualNetwork.from_dict(entry["network"], where=where) if gated
+                       else GaussianNetwork.from_dict(entry["network"], where=where))
             return TrainedNetwork(network, entry["summary"], key, cached=True, seconds=time.perf_counter() - began)
-    start = start_network(request)
-    if not request.recipe.trained:
-        return TrainedNetwork(start, [], key, seconds=time.perf_counter() - began)
+    metadata = {"request": request.inputs(), "request_key": key}
+    if gated:
+        model = request.model
+        start = None
+
+        def controller_for(net):
+            return ctl.NominalInverse(model) if net is None else ctl.GatedResidualGnn(net)
+
+        def refit(net, patterns):
+            fitted, record = fit_residual(model, patterns, units=plan.get("units", 40), metadata=metadata)
+            return fitted, record
+        residual_of = None
+    else:
+        start = start_network(request)
+        if not recipe.trained:
+            return TrainedNetwork(start, [], key, seconds=time.perf_counter() - began)
+        method = plan.get("method", "lm")
+        options = {"method": method, "seed": plan.get("seed", 0),
+                   # the paper's per-pattern descent fits the paper's own parameters
+                   "parameterization": None if method == "backprop" else recipe.parameterization,
+                   "min_speed": EXACT_SIGN_MIN_SPEED * request.model.sign_smoothing if recipe.exact_sign else 0.0}
+        kind = ctl.ResidualGnn if recipe.residual else ctl.GnnController
+
+        def controller_for(net):
+            return kind(network=net)
+
+        def refit(net, patterns):
+            result = fit(net, patterns, **options)
+            return result.network, result.summary()
+        residual_of = start.nominal if recipe.residual else None
     start_key = request.start_key()
     memo = {} if memo is None else memo
     patterns = memo.get(start_key)
@@ -195,24 +231,26 @@ def train(request: TrainingRequest, *, fmu, cache: Cache | None = None, memo: di
         path = cache.get("patterns", start_key, suffix=".npz", log=log)
         patterns = None if path is None else _patterns_from_file(path)
     if patterns is None:
-        patterns = collect_patterns(start, request.trajectory, params=request.params, fmu=fmu, dt=request.hold,
-                                    hold=request.hold_rule, interface=request.interface,
-                                    residual=request.recipe.residual, source="round 0")
+        controller = controller_for(start)
+        patterns = None
+        for i, motion in enumerate(request.trajectories):
+            part = collect_patterns(controller, motion, params=request.params, fmu=fmu, dt=request.hold,
+                                    hold=request.hold_rule, interface=request.interface, residual_of=residual_of,
+                                    source=f"round 0, motion {i}")
+            patterns = part if patterns is None else patterns.concatenate(part)
         if cache is not None:
-            cache.put("patterns", start_key, _patterns_to_bytes(patterns), suffix=".npz",
-                      record=request.inputs())
+            cache.put("patterns", start_key, _patterns_to_bytes(patterns), suffix=".npz", record=request.inputs())
     memo[start_key] = patterns
-    plan, recipe = request.plan, request.recipe
-    method = plan.get("method", "lm")
-    options = {"method": method, "seed": plan.get("seed", 0),
-               # the paper's per-pattern descent fits the paper's own parameters
-               "parameterization": None if method == "backprop" else recipe.parameterization,
-               "min_speed": EXACT_SIGN_MIN_SPEED * request.model.sign_smoothing if recipe.exact_sign else 0.0}
-    learned = learn(start, request.trajectory, params=request.params, rounds=plan.get("rounds", 1), fmu=fmu,
-                    dt=request.hold, hold=request.hold_rule, interface=request.interface, residual=recipe.residual,
-                    first_patterns=patterns, **options)
+    learned = teach(start, request.trajectories, refit=refit, controller_for=controller_for,
+                    rounds=plan.get("rounds", 1), params=request.params, fmu=fmu, dt=request.hold,
+                    hold=request.hold_rule, interface=request.interface, residual_of=residual_of,
+                    first_patterns=patterns)
+    network = learned.network
+    if not gated:  # the envelope of the patterns, in this network's own inputs (for coverage reports)
+        z = network.features(learned.patterns.q, learned.patterns.qd, learned.patterns.qdd)
+        envelope = Envelope.of(z, network.inputs, t=learned.patterns.t, valid=learned.patterns.valid)
+        network = network.with_joints(network.joints, rounds=plan.get("rounds", 1), envelope=envelope.to_dict())
     summary = learned.summary()
     if cache is not None:
-        cache.put_json("networks", key, {"network": learned.network.to_dict(), "summary": summary},
-                       record=request.inputs())
-    return TrainedNetwork(learned.network, summary, key, seconds=time.perf_counter() - began)
+        cache.put_json("networks", key, {"network": network.to_dict(), "summary": summary}, record=request.inputs())
+    return TrainedNetwork(network, summary, key, seconds=time.perf_counter() - began)

@@ -1,0 +1,143 @@
+"""Iterative learning control on the repeated contour: the baseline for pure trial repetition.
+
+Where the networks learn the arm from training motions and then command contours they
+never saw, iterative learning control (ILC) repeats the one test motion on the plant and
+corrects the command from each trial's error (Bristow, Tharayil & Alleyne, "A survey of
+iterative learning control", IEEE Control Systems 26(3), 2006). It needs no model of the
+friction or the coupling, only of the servo's linear response, but it learns one motion,
+trial by trial, on the arm itself.
+
+Norm-optimal ILC (Amann, Owens & Rogers 1996) with the nominal model: trial k + 1 commands
+``u_{k+1} = u_k + du``, with ``du`` minimizing ``|e_k - G du|^2 + weight |du|^2`` per joint,
+``e_k`` the joint error at the hold instants and ``G`` the lifted response of the joint's
+linear servo loop (paper eq. 3 without the interference and the Coulomb friction)::
+
+    M_jj qdd + (Kv Kt + D) qd + Kp Kv Kt q = Kp Kv Kt u,     u held over each period dt
+
+discretized exactly for the hold (zero-order hold), ``M_jj`` the joint's own inertia.
+``G`` is lower-triangular Toeplitz; the least-squares problem is solved by conjugate
+gradients on the normal equations with ``G`` and ``G^T`` applied as the discrete filter
+and its time reverse (:func:`scipy.signal.lfilter`), never formed. Trial 0 commands the
+nominal inverse dynamics (held as the scenario's hold rule says), so ILC refines the
+model-based feedforward.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from pycontrol.control.controllers import Command, Controller, ControllerError, NominalInverse
+from pycontrol.model.dynamics import NominalModel
+
+#: Default weight of the command change, relative to the servo's unit DC gain.
+DEFAULT_WEIGHT = 1e-6
+
+
+@dataclass
+class HeldCommandTable(Controller):
+    """A command given as its held samples (the result of ILC trials); it only drives the
+    trajectory it was made for (same hold grid)."""
+
+    t: np.ndarray = field(repr=False)
+    u: np.ndarray = field(repr=False)
+    label: str = "ILC"
+
+    def continuous(self, q, qd, qdd):
+        raise ControllerError(f"{self.label}: a held command table has no continuous form")
+
+    def command(self, trajectory, *, dt: float, hold: str = "average") -> Command:
+        grid = trajectory.grid(dt)
+        if grid.shape != self.t.shape or not np.allclose(grid, self.t, rtol=0, atol=1e-12):
+            raise ControllerError(f"{self.label}: the command table was learned on another trajectory or hold")
+        return Command(t=self.t, u=self.u, controller=self.label, hold=hold)
+
+
+def servo_filter(model: NominalModel, joint: int, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """(b, a) of the discrete transfer function from the held command to the joint angle at
+    the hold instants, for joint ``joint`` (0 or 1) of ``model`` (see the module docstring)."""
+    from scipy.signal import cont2discrete
+
+    p = model.parameters
+    j = joint + 1
+    gain = p[f"Kp{j}"] * p[f"Kv{j}"] * p[f"Kt{j}"]
+    inertia = model.linear_coefficients()[joint, 2] * gain  # M_jj
+    damping = p[f"Kv{j}"] * p[f"Kt{j}"] + p[f"D{j}"]
+    b, a, _ = cont2discrete(([gain], [inertia, damping, gain]), dt, method="zoh")
+    return np.ravel(b), np.ravel(a)
+
+
+def update(error: np.ndarray, filters, *, weight: float = DEFAULT_WEIGHT, tol: float = 1e-12) -> np.ndarray:
+    """The norm-optimal command change (N, 2) [rad] for the joint error (N, 2) [rad]."""
+    from scipy.signal import lfilter
+    from scipy.sparse.linalg import LinearOperator, cg
+
+    out = np.empty_like(error)
+    n = error.shape[0]
+    for j, (b, a) in enumerate(filters):
+        def g(x):
+            return lfilter(b, a, x)
+
+        def gt(y):
+            return lfilter(b, a, y[::-1])[::-1]
+
+        normal = LinearOperator((n, n), matvec=lambda x: gt(g(x)) + weight * x, dtype=float)
+        rhs = gt(error[:, j])
+        du, info = cg(normal, rhs, rtol=tol, atol=0.0, maxiter=2000)
+        if info < 0:
+            raise ControllerError(f"ILC: the update of joint {j + 1} failed (conjugate gradients: {info})")
+        out[:, j] = du
+    return out
+
+
+@dataclass
+class IlcResult:
+    """Trials of ILC on one motion.
+
+    Attributes
+    ----------
+    controller : the last trial's command, to drive the plant with.
+    e_rms_joint_rad : per trial (0 = the nominal inverse), the paper's E_rms on (q1, q2).
+    """
+
+    controller: HeldCommandTable
+    e_rms_joint_rad: list[float]
+
+    def summary(self) -> dict:
+        return {"trials": len(self.e_rms_joint_rad) - 1, "e_rms_joint_rad": self.e_rms_joint_rad}
+
+
+def iterate(trajectory, *, model: NominalModel, trials: int, params: dict | None = None, fmu=None, dt: float,
+            hold: str = "average", interface: str = "CoSimulation", weight: float = DEFAULT_WEIGHT) -> IlcResult:
+    """Run ``trials`` ILC trials on the plant along ``trajectory``, from the nominal inverse.
+
+    Parameters
+    ----------
+    trajectory : the repeated motion.
+    model : the nominal model (trial 0's command and the servo model ``G``).
+    trials : how many corrections (>= 1); the plant is driven ``trials`` times.
+    params, fmu, dt, hold, interface : as :func:`pycontrol.control.drive.drive`.
+    weight : the command-change weight.
+    """
+    from pycontrol.control.drive import drive
+    from pycontrol.experiment.metrics import e_rms
+
+    if not (isinstance(trials, int) and trials >= 1):
+        raise ControllerError(f"ILC: trials = {trials!r}: must be an integer >= 1")
+    if not (math.isfinite(weight) and weight > 0):
+        raise ControllerError(f"ILC: weight = {weight!r}: must be a finite number > 0")
+    command = NominalInverse(model).command(trajectory, dt=dt, hold=hold)
+    table = HeldCommandTable(t=command.t, u=command.u)
+    desired = trajectory(command.t, order=0).q
+    filters = [servo_filter(model, j, dt) for j in range(2)]
+    history = []
+    for trial in range(trials + 1):
+        run = drive(table, trajectory, params=params, fmu=fmu, dt=dt, hold=hold, interface=interface)
+        error = desired - run.result.q
+        history.append(e_rms(desired, run.result.q))
+        if trial == trials:
+            break
+        table = HeldCommandTable(t=command.t, u=table.u + update(error, filters, weight=weight))
+    return IlcResult(controller=table, e_rms_joint_rad=history)

@@ -1,0 +1,92 @@
+"""CasADi functions compiled to C once per machine and loaded from the cache.
+
+CasADi's virtual machine evaluates an SX function column by column; for the batch
+evaluations this project makes (a network over every quadrature node of a 10 s
+trajectory, the fit's normal equations over thousands of patterns) that costs seconds.
+:func:`compiled` generates the C code of the functions (CasADi code generation), compiles
+it with the system C compiler and loads it (``casadi.external``). CasADi 3.7.2's own shell
+JIT was not used: the same fit gave different results from run to run through it.
+
+Reproducible: optimized IEEE arithmetic (no ``-ffast-math``, no contraction into fused
+multiply-adds, the ABI's baseline instruction set, :data:`CFLAGS`), so one library gives
+the same bits for the same inputs in every process. The library is a cache entry
+(:class:`pycontrol.cache.Cache`, kind ``kernels``) keyed by the generated source, the
+compiler's version line and the flags: verified on load, rebuilt when altered or when it
+does not load (another machine's library).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import shutil
+import subprocess
+import tempfile
+from functools import lru_cache
+from pathlib import Path
+
+import casadi as ca
+
+from pycontrol.errors import ContourError
+
+#: Compiler flags of every kernel (see the module docstring).
+CFLAGS = ("-O2", "-fPIC", "-shared", "-std=c99", "-ffp-contract=off")
+
+
+class KernelError(ContourError):
+    """A kernel cannot be compiled or loaded."""
+
+
+@lru_cache(maxsize=None)
+def _compiler() -> tuple[str, str]:
+    """(path, first line of ``--version``) of the C compiler: ``$CC``, else ``cc``."""
+    name = os.environ.get("CC", "cc")
+    path = shutil.which(name)
+    if path is None:
+        raise KernelError(f"no C compiler {name!r} on PATH: pycontrol compiles its CasADi kernels "
+                          "(install gcc or set CC)")
+    version = subprocess.run([path, "--version"], capture_output=True, text=True).stdout
+    return path, (version.splitlines() or ["unknown"])[0]
+
+
+def compiled(functions, *, stem: str, cache=None) -> dict[str, ca.Function]:
+    """CasADi functions as one compiled shared library, built once per cache folder.
+
+    Parameters
+    ----------
+    functions : CasADi functions with distinct names (they become the C symbols).
+    stem : a name for messages.
+    cache : a :class:`pycontrol.cache.Cache`; default the environment's.
+
+    Returns
+    -------
+    name -> the loaded function (``casadi.external``).
+    """
+    from pycontrol.cache import Cache, digest
+
+    cache = cache if cache is not None else Cache()
+    generator = ca.CodeGenerator(f"{stem}.c", {"with_header": False})
+    for function in functions:
+        generator.add(function)
+    source = generator.dump()
+    cc, version = _compiler()
+    key = digest({"source": hashlib.sha256(source.encode()).hexdigest(), "compiler": version, "flags": CFLAGS})
+    names = [f.name() for f in functions]
+    library = cache.get("kernels", key, suffix=".so")
+    if library is not None:
+        try:
+            return {name: ca.external(name, str(library)) for name in names}
+        except RuntimeError:
+            pass  # intact bytes that do not load (another machine's library): rebuild
+    with tempfile.TemporaryDirectory(prefix="pycontrol-kernel-") as tmp:
+        c_file, built = Path(tmp) / f"{stem}.c", Path(tmp) / f"{stem}.so"
+        c_file.write_text(source)
+        run = subprocess.run([cc, *CFLAGS, str(c_file), "-o", str(built), "-lm"], capture_output=True, text=True)
+        if run.returncode != 0:
+            raise KernelError(f"compiling kernel {stem} with {cc} failed:\n{run.stderr[-2000:]}")
+        library = cache.put("kernels", key, built.read_bytes(), suffix=".so",
+                            record={"stem": stem, "functions": names, "compiler": version})
+    try:
+        return {name: ca.external(name, str(library)) for name in names}
+    except RuntimeError as exc:
+        raise KernelError(f"kernel {library} was rebuilt but does not load: {exc}") from None
