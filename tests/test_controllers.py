@@ -86,3 +86,140 @@ def test_bad_hold_rule_and_dt():
         ctl.TaughtData().command(CIRCLE, hold="late")
     with pytest.raises(ctl.ControllerError, match="dt = 0"):
         ctl.TaughtData().command(CIRCLE, dt=0)
+
+
+def _oracle_inverse(p, q, qd, qdd, v_fric):
+    """Eq. 12 from the independent NumPy arm (tests/arm_oracle.py): u = q + (Kv Kt qd +
+    M(q) qdd + velocity terms + friction) / (Kp Kv Kt), and the interference and friction
+    features; rows of (M, 2)."""
+    import arm_oracle
+
+    p = arm_oracle.params(**p, v_fric=v_fric)
+    a = p["m2"] * p["l1"] * p["lg2"]
+    u, inter, fric = (np.empty_like(q) for _ in range(3))
+    for k in range(q.shape[0]):
+        m = arm_oracle.mass_matrix(p, q[k])
+        own = arm_oracle.mass_matrix(p, np.array([q[k, 0], np.pi / 2]))  # cos q2 = 0: the own inertias
+        s2 = np.sin(q[k, 1])
+        velocity = np.array([-2 * a * qd[k, 0] * qd[k, 1] * s2 - a * qd[k, 1] ** 2 * s2, a * qd[k, 0] ** 2 * s2])
+        fric[k] = arm_oracle.friction(p, qd[k])
+        inter[k] = m @ qdd[k] - np.diag(own) * qdd[k] + velocity
+        kp = np.array([p["Kp1"], p["Kp2"]])
+        kvkt = np.array([p["Kv1"] * p["Kt1"], p["Kv2"] * p["Kt2"]])
+        u[k] = q[k] + (kvkt * qd[k] + m @ qdd[k] + velocity + fric[k]) / (kp * kvkt)
+    return u, inter, fric
+
+
+def _oracle_network(network, z):
+    """Eq. 16 written out unit by unit, z (M, 2, n)."""
+    out = np.zeros(z.shape[:2])
+    for j, joint in enumerate(network.joints):
+        r = (z[:, j, None, :] - joint.mu[None]) / joint.sigma[None]  # (M, U, n)
+        out[:, j] = np.exp(-0.5 * np.einsum("mut,utk,muk->mu", r, joint.h, r)) @ joint.w
+    return out
+
+
+def _perturbed_network(friction: bool):
+    """An appendix network with every parameter moved (full h), so nothing is at its
+    initial value by accident."""
+    from pycontrol.learning.network import JointNetwork
+
+    model = NominalModel(SMALL_FRICTION, sign_smoothing=1e-3)
+    net = initial_network(model, np.tile([3.0, 1.0, 2.0, 1.0, 0.05][:5 if friction else 4], (2, 1)), friction=friction)
+    rng = np.random.default_rng(5)
+    joints = []
+    for j in net.joints:
+        a = 0.1 * rng.normal(size=j.h.shape)
+        joints.append(JointNetwork(mu=j.mu + 0.05 * rng.normal(size=j.mu.shape), sigma=j.sigma * rng.uniform(0.8, 1.2, j.sigma.shape),
+                                   h=j.h + a @ np.swapaxes(a, 1, 2), w=j.w * rng.uniform(0.5, 1.5, j.w.shape)))
+    return net.with_joints(joints)
+
+
+@pytest.mark.parametrize("name", ["taught", "mtd", "nominal", "gnn_nfc", "gnn_fc", "gnn_residual"])
+def test_symbolic_form_is_the_controller_against_independent_definitions(name):
+    """Every registry controller's CasADi form (what the controller FMU compiles), evaluated
+    through continuous(), against the arm oracle's eq. 12 and eq. 16 written out, at random
+    desired motions; the function is (q, qd, qdd) -> u with (2,) each."""
+    from pycontrol.experiment.registry import kind
+
+    entry = kind(name)
+    model = NominalModel(SMALL_FRICTION, sign_smoothing=1e-3)
+    network = _perturbed_network(friction=entry.network.friction) if entry.learned else None
+    controller = entry.build(model, network)
+    f = controller.symbolic()
+    assert [f.size_in(i) for i in range(3)] == [(2, 1)] * 3 and f.size_out(0) == (2, 1)
+    rng = np.random.default_rng(11)
+    q = rng.uniform([-0.5, 0.3], [1.0, 2.5], (40, 2))
+    qd, qdd = rng.normal(scale=0.2, size=(40, 2)), rng.normal(scale=0.5, size=(40, 2))
+    qd[:5] = rng.normal(scale=1e-3, size=(5, 2))  # inside the Coulomb smoothing
+    u_nominal, inter, fric = _oracle_inverse(SMALL_FRICTION, q, qd, qdd, v_fric=1e-3)
+    if name == "taught":
+        expected = q
+    elif name == "mtd":
+        expected = q + qd / 25.0 + qdd * (np.diag(_own_inertia()) / (25 * 150 * np.array([0.104, 0.061])))
+    elif name == "nominal":
+        expected = u_nominal
+    else:
+        z = np.stack([q, qd, qdd, inter] + ([fric] if network.friction else []), axis=2)
+        expected = _oracle_network(network, z) + (u_nominal if name == "gnn_residual" else 0)
+    got = controller.continuous(q, qd, qdd)
+    np.testing.assert_allclose(got, expected, rtol=1e-12, atol=1e-14)
+    np.testing.assert_array_equal(got[3], np.asarray(f(q[3], qd[3], qdd[3])).ravel())  # one row, the same
+
+
+def _own_inertia():
+    import arm_oracle
+
+    return arm_oracle.mass_matrix(arm_oracle.PAPER, np.array([0.0, np.pi / 2]))
+
+
+def test_a_controller_is_its_symbolic_form_only():
+    """A new controller implements symbolic() alone: continuous(), command() and the hold
+    rules come with it; a malformed symbolic form is refused by name."""
+    import casadi as ca
+
+    class Doubled(ctl.Controller):
+        label = "doubled"
+
+        def symbolic(self):
+            q, qd, qdd = ca.SX.sym("q", 2), ca.SX.sym("qd", 2), ca.SX.sym("qdd", 2)
+            return ca.Function("doubled", [q, qd, qdd], [2 * q + 0 * qd * qdd])
+
+    np.testing.assert_allclose(Doubled().command(CIRCLE, hold="start").u, 2 * CIRCLE(CIRCLE.grid(1e-3)).q, rtol=1e-15)
+
+    class Malformed(ctl.Controller):
+        label = "malformed"
+
+        def symbolic(self):
+            q = ca.SX.sym("q", 3)
+            return ca.Function("malformed", [q], [q])
+
+    with pytest.raises(ctl.ControllerError, match=r"malformed: symbolic\(\) must give a function \(q, qd, qdd\) -> u"):
+        Malformed().continuous(np.zeros((1, 2)), np.zeros((1, 2)), np.zeros((1, 2)))
+    with pytest.raises(TypeError, match="symbolic"):
+        type("NoForm", (ctl.Controller,), {})()
+
+
+def test_hold_quadrature_nodes_and_weights():
+    """The average rule's nodes lie inside their hold and its weights add up to 1 per hold;
+    applied to the command at the nodes they give command() exactly (the controller FMU
+    sums the same products in the same order); midpoint and start rules are one node of
+    weight 1 at t_k + dt/2 and t_k."""
+    controller = ctl.NominalInverse(NominalModel(SMALL_FRICTION, sign_smoothing=1e-3))
+    dt = 1e-3
+    quadrature = controller.hold_quadrature(CIRCLE, dt=dt, hold="average")
+    k = quadrature.hold
+    assert quadrature.start[0] == 0 and quadrature.start[-1] == quadrature.time.size
+    assert np.all(quadrature.time > quadrature.t[k]) and np.all(quadrature.time < quadrature.t[k] + dt)
+    assert np.all(np.diff(quadrature.start) % 8 == 0)  # whole pieces of the 8-node rule
+    sums = np.bincount(k, quadrature.weight)
+    np.testing.assert_allclose(sums, 1.0, rtol=0, atol=1e-14)
+    assert quadrature.time.size == 8 * quadrature.t.size  # smooth at 1 ms: one piece per hold, no slivers
+    s = quadrature.sample
+    np.testing.assert_array_equal(quadrature.values, controller.continuous(s.q, s.qd, s.qdd))
+    np.testing.assert_array_equal(quadrature.apply().u, controller.command(CIRCLE, dt=dt).u)
+    for hold, offset in (("midpoint", dt / 2), ("start", 0.0)):
+        one = controller.hold_quadrature(CIRCLE, dt=dt, hold=hold)
+        np.testing.assert_array_equal(one.time, one.t + offset)
+        np.testing.assert_array_equal(one.weight, 1.0)
+        np.testing.assert_array_equal(one.apply().u, controller.command(CIRCLE, dt=dt, hold=hold).u)

@@ -1,13 +1,22 @@
 """Feedforward controllers behind one interface: objective trajectory in, held command out.
 
-Every controller defines its command for continuous time, ``u_c(t) = F(q_d, qd_d, qdd_d)``
-(:meth:`Controller.continuous`); the one shared :meth:`Controller.command` turns it into
-the samples ``u[k]`` the plant holds over ``[t_k, t_k + dt)`` (the semantics of
-:mod:`pycontrol.plant`). The hold rule is applied there, for every controller alike:
+Every controller defines its command for continuous time, ``u_c(t) = F(q_d, qd_d, qdd_d)``,
+once, as a CasADi function (:meth:`Controller.symbolic`, built from the same definitions
+as the rest of the toolkit: :attr:`pycontrol.model.dynamics.NominalModel.symbolic`, the
+network's :func:`pycontrol.learning.network.joint_function`). Everything else derives from
+it: :meth:`Controller.continuous` evaluates it on arrays, the controller FMU
+(:mod:`pycontrol.export.controller_fmu`) compiles it to C through CasADi's code generation.
+A new controller implements :meth:`~Controller.symbolic` (and, if it refuses some motions,
+:meth:`~Controller.check`), nothing else.
+
+The one shared :meth:`Controller.command` turns ``u_c`` into the samples ``u[k]`` the
+plant holds over ``[t_k, t_k + dt)`` (the semantics of :mod:`pycontrol.plant`). The hold
+rule is applied there, for every controller alike, through the nodes and weights of
+:func:`pycontrol.motion.trajectory.hold_quadrature` (which the controller FMU uses too):
 
 * ``"average"`` (default): ``u[k]`` is the mean of ``u_c`` over the hold interval
-  (:func:`pycontrol.motion.trajectory.hold_average`: Gauss-Legendre split at the time law's
-  switch times, refined where the smoothed Coulomb sign switches). The hold then delivers
+  (Gauss-Legendre split at the time law's switch times, refined where the smoothed
+  Coulomb sign switches). The hold then delivers
   the same impulse as the continuous command, which cancels the first-order effect of the
   hold on the motion;
 * ``"midpoint"``: ``u[k] = u_c(t_k + dt/2)``, the same to O(dt^2);
@@ -58,13 +67,14 @@ import math
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
 
+import casadi as ca
 import numpy as np
 
 from pycontrol.model.dynamics import NominalModel
 from pycontrol.errors import ContourError
-from pycontrol.learning.network import FEATURE_UNITS, GaussianNetwork
+from pycontrol.learning.network import FEATURE_UNITS, GaussianNetwork, joint_function
+from pycontrol.motion.trajectory import HOLD_RULES, HoldQuadrature, hold_quadrature
 
-HOLD_RULES = ("average", "midpoint", "start")
 DEFAULT_HOLD = "average"
 DEFAULT_DT = 1e-3
 
@@ -91,6 +101,14 @@ class Command:
     hold: str
 
 
+def _motion_symbols() -> tuple[ca.SX, ca.SX, ca.SX]:
+    return ca.SX.sym("q", 2), ca.SX.sym("qd", 2), ca.SX.sym("qdd", 2)
+
+
+def _function(name: str, q, qd, qdd, u) -> ca.Function:
+    return ca.Function(name, [q, qd, qdd], [u], ["q", "qd", "qdd"], ["u"])
+
+
 class Controller(ABC):
     """A feedforward controller: desired motion in, command out."""
 
@@ -98,35 +116,63 @@ class Controller(ABC):
     label: str = "controller"
 
     @abstractmethod
+    def symbolic(self) -> ca.Function:
+        """The continuous-time command as a CasADi function ``(q, qd, qdd) -> u``, each
+        (2,): joint angles [rad], velocities [rad/s], accelerations [rad/s^2] of the desired
+        motion in, the position command [rad] out; its parameters embedded as constants."""
+
+    def check(self, q, qd, qdd) -> None:
+        """Raise :class:`ControllerError` if the controller refuses the desired motion
+        (N, 2) arrays; the default accepts any."""
+
+    def function(self) -> ca.Function:
+        """:meth:`symbolic`, built once per controller and checked for its signature."""
+        f = self.__dict__.get("_function")
+        if f is None:
+            f = self.symbolic()
+            shapes = ([f.size_in(i) for i in range(f.n_in())], [f.size_out(i) for i in range(f.n_out())])
+            if shapes != ([(2, 1)] * 3, [(2, 1)]):
+                raise ControllerError(f"{self.label}: symbolic() must give a function (q, qd, qdd) -> u, each (2,); "
+                                      f"got inputs {shapes[0]} and outputs {shapes[1]}")
+            self.__dict__["_function"] = f
+        return f
+
     def continuous(self, q, qd, qdd) -> np.ndarray:
-        """The continuous-time command u_c (M, 2) [rad] for desired q, qd, qdd (M, 2)."""
+        """The continuous-time command u_c (M, 2) [rad] for desired q, qd, qdd (M, 2):
+        :meth:`symbolic` evaluated at every row, after :meth:`check`."""
+        q, qd, qdd = (np.atleast_2d(np.asarray(a, float)) for a in (q, qd, qdd))
+        for name, a in (("q", q), ("qd", qd), ("qdd", qdd)):
+            if a.ndim != 2 or a.shape[1] != 2 or a.shape != q.shape:
+                raise ControllerError(f"{self.label}: {name} must be (M, 2) like q {q.shape}, got {a.shape}")
+        self.check(q, qd, qdd)
+        # (2, M) inputs: CasADi evaluates column by column (a map(M) costs more to build)
+        return np.asarray(self.function()(q.T, qd.T, qdd.T)).T.reshape(q.shape)
+
+    def hold_quadrature(self, trajectory, *, dt: float = DEFAULT_DT, hold: str = DEFAULT_HOLD) -> HoldQuadrature:
+        """The nodes and weights of the hold rule along ``trajectory``, with the continuous
+        command at them (see :func:`pycontrol.motion.trajectory.hold_quadrature`; arguments
+        as :meth:`command`)."""
+        if hold not in HOLD_RULES:
+            raise ControllerError(f"hold must be one of {HOLD_RULES}, not {hold!r}")
+        if not (math.isfinite(dt) and 0 < dt <= trajectory.duration):
+            raise ControllerError(f"dt = {dt!r}: must be > 0 and at most the duration {trajectory.duration}")
+        return hold_quadrature(trajectory, lambda s: self.continuous(s.q, s.qd, s.qdd), dt=dt, rule=hold)
 
     def command(self, trajectory, *, dt: float = DEFAULT_DT, hold: str = DEFAULT_HOLD) -> Command:
         """Held commands over the whole trajectory.
 
         Parameters
         ----------
-        trajectory : object with ``duration`` [s] and ``trajectory(t, order=2)`` returning a
-            sample with ``q, qd, qdd`` (M, 2) (:class:`pycontrol.motion.trajectory.Trajectory`).
+        trajectory : object with ``duration`` [s], ``grid(dt)``, ``law.switch_times`` and
+            ``trajectory(t, order=2)`` returning a sample with ``q, qd, qdd`` (M, 2)
+            (:class:`pycontrol.motion.trajectory.Trajectory`).
         dt : hold period [s] (the plant's sample time).
         hold : hold rule, one of :data:`HOLD_RULES` (see the module docstring).
         """
-        if hold not in HOLD_RULES:
-            raise ControllerError(f"hold must be one of {HOLD_RULES}, not {hold!r}")
-        from pycontrol.motion.trajectory import hold_average
-
-        if not (math.isfinite(dt) and 0 < dt <= trajectory.duration):
-            raise ControllerError(f"dt = {dt!r}: must be > 0 and at most the duration {trajectory.duration}")
-        if hold == "average":
-            held = hold_average(trajectory, lambda s: self.continuous(s.q, s.qd, s.qdd), dt=dt)
-            t, u = held.t, held.u
-        else:
-            t = trajectory.grid(dt)
-            s = trajectory(t + (0.5 * dt if hold == "midpoint" else 0.0), order=2)
-            u = np.asarray(self.continuous(s.q, s.qd, s.qdd), float)
-        if not np.all(np.isfinite(u)):
+        held = self.hold_quadrature(trajectory, dt=dt, hold=hold).apply()
+        if not np.all(np.isfinite(held.u)):
             raise ControllerError(f"{self.label}: non-finite command")
-        return Command(t=t, u=u, controller=self.label, hold=hold)
+        return Command(t=held.t, u=held.u, controller=self.label, hold=hold)
 
 
 @dataclass
@@ -135,8 +181,9 @@ class TaughtData(Controller):
 
     label: str = "taught data"
 
-    def continuous(self, q, qd, qdd) -> np.ndarray:
-        return np.asarray(q, float)
+    def symbolic(self) -> ca.Function:
+        q, qd, qdd = _motion_symbols()
+        return _function("taught_data", q, qd, qdd, q)
 
 
 @dataclass
@@ -146,9 +193,10 @@ class ModifiedTaughtData(Controller):
     nominal: NominalModel = field(default_factory=NominalModel)
     label: str = "MTD"
 
-    def continuous(self, q, qd, qdd) -> np.ndarray:
-        a = self.nominal.linear_coefficients()
-        return a[:, 0] * np.asarray(q) + a[:, 1] * np.asarray(qd) + a[:, 2] * np.asarray(qdd)
+    def symbolic(self) -> ca.Function:
+        q, qd, qdd = _motion_symbols()
+        a = ca.DM(self.nominal.linear_coefficients())
+        return _function("mtd", q, qd, qdd, a[:, 0] * q + a[:, 1] * qd + a[:, 2] * qdd)
 
 
 @dataclass
@@ -158,8 +206,9 @@ class NominalInverse(Controller):
     nominal: NominalModel = field(default_factory=NominalModel)
     label: str = "nominal inverse"
 
-    def continuous(self, q, qd, qdd) -> np.ndarray:
-        return self.nominal.inverse(q, qd, qdd)["u"]
+    def symbolic(self) -> ca.Function:
+        q, qd, qdd = _motion_symbols()
+        return _function("nominal_inverse", q, qd, qdd, self.nominal.symbolic(q, qd, qdd, self.nominal.p)[0])
 
 
 def _check_range(network: GaussianNetwork, z: np.ndarray, label: str) -> None:
@@ -171,6 +220,19 @@ def _check_range(network: GaussianNetwork, z: np.ndarray, label: str) -> None:
         raise ControllerError(
             f"{label}: the desired motion leaves the network's input range: {name} of joint {j + 1} "
             f"reaches {peak[j, e]:.4g} {FEATURE_UNITS[name]}, Z_max is {network.z_max[j, e]:.4g}")
+
+
+def network_output(network: GaussianNetwork, q, qd, qdd):
+    """Eq. 16 on a desired motion, as CasADi expressions: the inputs ``Z_j`` of every joint's
+    network from the nominal model (:attr:`NominalModel.symbolic`), then
+    :func:`~pycontrol.learning.network.joint_function` with the network's parameters; (2,)."""
+    nominal = network.nominal
+    _, _, interference, friction = nominal.symbolic(q, qd, qdd, nominal.p)
+    outputs = []
+    for j, joint in enumerate(network.joints):
+        z = ca.vertcat(q[j], qd[j], qdd[j], interference[j], *([friction[j]] if network.friction else []))
+        outputs.append(joint_function(joint.n_units, joint.n_inputs)(z, joint.theta()))
+    return ca.vertcat(*outputs)
 
 
 @dataclass
@@ -189,10 +251,12 @@ class GnnController(Controller):
             raise ControllerError(f"{self.label}: network must be a GaussianNetwork, "
                                   f"got {type(self.network)}")
 
-    def continuous(self, q, qd, qdd) -> np.ndarray:
-        z = self.network.features(q, qd, qdd)
-        _check_range(self.network, z, self.label)
-        return self.network.evaluate(z)
+    def check(self, q, qd, qdd) -> None:
+        _check_range(self.network, self.network.features(q, qd, qdd), self.label)
+
+    def symbolic(self) -> ca.Function:
+        q, qd, qdd = _motion_symbols()
+        return _function("gnn", q, qd, qdd, network_output(self.network, q, qd, qdd))
 
 
 @dataclass
@@ -206,5 +270,8 @@ class ResidualGnn(GnnController):
 
     label: str = "nominal + GNN residual"
 
-    def continuous(self, q, qd, qdd) -> np.ndarray:
-        return self.network.nominal.inverse(q, qd, qdd)["u"] + super().continuous(q, qd, qdd)
+    def symbolic(self) -> ca.Function:
+        q, qd, qdd = _motion_symbols()
+        nominal = self.network.nominal
+        u = nominal.symbolic(q, qd, qdd, nominal.p)[0] + network_output(self.network, q, qd, qdd)
+        return _function("nominal_plus_gnn_residual", q, qd, qdd, u)
