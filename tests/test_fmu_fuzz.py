@@ -51,6 +51,7 @@ def fuzzer(request, tmp_path_factory):
         exe = work / "fuzz"
         cmd = [cc, "-std=c99", "-g", "-O1", *SANITIZERS, f"-DFMI_VERSION={version}", f"-I{fmi_headers_dir()}",
                f"-I{src}", HARNESS, str(src / f"fmi{version}_wrapper.c"), str(src / "model_core.c"),
+               str(src / "fmu_common.c"),
                str(src / "model_functions.c"), "-lm", "-o", str(exe)]
         proc = subprocess.run(cmd, capture_output=True, text=True)
         assert proc.returncode == 0, proc.stderr[-3000:]

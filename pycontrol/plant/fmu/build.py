@@ -40,6 +40,9 @@ MODEL_IDENTIFIER = "ServoArm"
 #: The FMI front end of each version, and the model core they share.
 FRONT_ENDS = {2: Path(__file__).with_name("fmi2_wrapper.c"), 3: Path(__file__).with_name("fmi3_wrapper.c")}
 CORE = [Path(__file__).with_name("model_core.c"), Path(__file__).with_name("model_core.h")]
+#: What every FMU of the project shares with the front ends: the core interface
+#: (``fmu_core.h``) and ``fmu_common.c`` (logging, state-machine checks, FMU states).
+COMMON = [Path(__file__).with_name("fmu_common.c"), Path(__file__).with_name("fmu_core.h")]
 #: Initial-state parameters: fixed (take effect at initialization only); the rest are tunable.
 FIXED_PARAMETERS = ("q1_0", "q2_0", "qd1_0", "qd2_0")
 DEFAULT_OUT = Path("fmus") / f"{MODEL_IDENTIFIER}.fmu"
@@ -268,7 +271,7 @@ def source_digest(model_dir: str | Path | None = None, model_name: str = TOP_MOD
     here = Path(__file__).parent
     h = hashlib.sha256(f"{model_name}|pymoca {pymoca.__version__}|casadi {ca.__version__}|".encode())
     files = sorted(p for p in root.rglob("*") if p.is_file() and (p.suffix == ".mo" or p.name == "package.order"))
-    code = list(FRONT_ENDS.values()) + CORE + [here / "build.py", here / "fmi2_description.py",
+    code = list(FRONT_ENDS.values()) + CORE + COMMON + [here / "build.py", here / "fmi2_description.py",
                                               here.parent / "modelica.py"]
     for path in files + code:
         h.update(str(path.relative_to(root) if path.is_relative_to(root) else path.name).encode() + b"\0")
@@ -301,15 +304,14 @@ def build_fmu(out: str | Path = DEFAULT_OUT, *, fmi_version: int = 3, model_dir:
         for f in funcs:
             cg.add(f)
         cg.generate(str(src) + "/")
-        for path in [front_end, *CORE]:
+        for path in [front_end, *CORE, *COMMON]:
             shutil.copy(path, src / path.name)
-        sources = [front_end.name, CORE[0].name, "model_functions.c"]
+        sources = [front_end.name, CORE[0].name, COMMON[0].name, "model_functions.c"]
         digest = hashlib.sha256()
-        for name in sources + [CORE[1].name]:
+        for name in sources + [CORE[1].name, COMMON[1].name]:
             digest.update((src / name).read_bytes())
         digest.update(repr([(v.name, v.start, v.min, v.positive) for v in model.parameters]).encode())
-        h = digest.hexdigest()
-        token = f"{{{h[:8]}-{h[8:12]}-{h[12:16]}-{h[16:20]}-{h[20:32]}}}"
+        token = instantiation_token(digest.hexdigest())
         (src / "model_info.h").write_text(_model_info(model, funcs, token))
         if fmi_version == 3:
             (src / "buildDescription.xml").write_text(_build_description(sources))
@@ -319,20 +321,39 @@ def build_fmu(out: str | Path = DEFAULT_OUT, *, fmi_version: int = 3, model_dir:
 
             description = model_description_fmi2(model, token, tool, sources)
         (tmp / "modelDescription.xml").write_text(description)
-        bindir = tmp / "binaries" / _platform(fmi_version)
-        bindir.mkdir(parents=True)
-        so = bindir / f"{MODEL_IDENTIFIER}{'.dll' if sys.platform == 'win32' else '.dylib' if sys.platform == 'darwin' else '.so'}"
-        cmd = [cc, "-shared", "-fPIC", "-O2", "-std=c99", "-fvisibility=hidden", "-Wall", "-Werror",
-               "-Wno-unused-function", "-Wno-unused-variable", "-Wno-unused-but-set-variable",
-               f"-I{fmi_headers_dir()}", f"-I{src}", "-o", str(so)] + [str(src / s) for s in sources] + ["-lm"]
-        proc = subprocess.run(cmd, capture_output=True, text=True)
-        if proc.returncode != 0:
-            raise ModelError(f"compiling the FMU failed ({' '.join(cmd)}):\n{proc.stdout}{proc.stderr}")
-        archive = io.BytesIO()
-        with zipfile.ZipFile(archive, "w", zipfile.ZIP_DEFLATED) as z:
-            for path in sorted(p for p in tmp.rglob("*") if p.is_file()):
-                info = zipfile.ZipInfo(str(path.relative_to(tmp)), date_time=(2001, 9, 10, 0, 0, 0))
-                info.compress_type = zipfile.ZIP_DEFLATED
-                info.external_attr = 0o644 << 16
-                z.writestr(info, path.read_bytes())
-    return atomic_write(out, archive.getvalue())
+        data = package_fmu(tmp, sources, fmi_version=fmi_version, cc=cc)
+    return atomic_write(out, data)
+
+
+def instantiation_token(hex_digest: str) -> str:
+    """An FMI instantiation token (GUID form, braces) from a hex digest of the sources."""
+    h = hex_digest
+    return f"{{{h[:8]}-{h[8:12]}-{h[12:16]}-{h[16:20]}-{h[20:32]}}}"
+
+
+def package_fmu(root: Path, sources: list[str], *, fmi_version: int, model_identifier: str = MODEL_IDENTIFIER,
+                cc: str = "cc") -> bytes:
+    """Compile ``root/sources/<sources>`` into ``root/binaries/<platform>/`` and zip ``root``
+    (modelDescription.xml, sources/, binaries/) with fixed member dates; returns the bytes.
+
+    Raises :class:`ModelError` with the compiler's output when compiling fails.
+    """
+    src = root / "sources"
+    bindir = root / "binaries" / _platform(fmi_version)
+    bindir.mkdir(parents=True)
+    suffix = ".dll" if sys.platform == "win32" else ".dylib" if sys.platform == "darwin" else ".so"
+    so = bindir / f"{model_identifier}{suffix}"
+    cmd = [cc, "-shared", "-fPIC", "-O2", "-std=c99", "-fvisibility=hidden", "-Wall", "-Werror",
+           "-Wno-unused-function", "-Wno-unused-variable", "-Wno-unused-but-set-variable",
+           f"-I{fmi_headers_dir()}", f"-I{src}", "-o", str(so)] + [str(src / s) for s in sources] + ["-lm"]
+    proc = subprocess.run(cmd, capture_output=True, text=True)
+    if proc.returncode != 0:
+        raise ModelError(f"compiling the FMU failed ({' '.join(cmd)}):\n{proc.stdout}{proc.stderr}")
+    archive = io.BytesIO()
+    with zipfile.ZipFile(archive, "w", zipfile.ZIP_DEFLATED) as z:
+        for path in sorted(p for p in root.rglob("*") if p.is_file()):
+            info = zipfile.ZipInfo(str(path.relative_to(root)), date_time=(2001, 9, 10, 0, 0, 0))
+            info.compress_type = zipfile.ZIP_DEFLATED
+            info.external_attr = 0o644 << 16
+            z.writestr(info, path.read_bytes())
+    return archive.getvalue()

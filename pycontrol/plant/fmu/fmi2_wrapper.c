@@ -1,5 +1,6 @@
 /*
- * FMI 2.0 front end (Model Exchange + Co-Simulation) of the model core (model_core.c).
+ * FMI 2.0 front end (Model Exchange + Co-Simulation) of a core (fmu_core.h: the plant's
+ * model_core.c, the controller's controller_core.c).
  *
  * Hand-written and model-independent: each function checks the call sequence against
  * the states FMI 2.0 allows it in (FMI 2.0.4, sec. 3.2.3 and 4.2.4; the masks below; a
@@ -14,7 +15,7 @@
 #include <string.h>
 
 #include "fmi2Functions.h"
-#include "model_core.h"
+#include "fmu_core.h"
 
 typedef char value_reference_is_32_bit[sizeof(fmi2ValueReference) == sizeof(ValueReference) ? 1 : -1];
 
@@ -31,15 +32,16 @@ typedef char value_reference_is_32_bit[sizeof(fmi2ValueReference) == sizeof(Valu
 
 /* FMI 2.0's logger takes a printf format: the message goes through it with '%' doubled. */
 static void emit(const Instance* c, Status status, const char* category, const char* message) {
+    const Common* common = COMMON(c);
     char escaped[2048];
     size_t i = 0;
-    if (c->callback == NULL) return;
+    if (common->callback == NULL) return;
     for (; *message && i + 2 < sizeof escaped; message++) {
         if (*message == '%') escaped[i++] = '%';
         escaped[i++] = *message;
     }
     escaped[i] = '\0';
-    ((fmi2CallbackLogger)c->callback)(c->env, c->name, (fmi2Status)status, category, escaped);
+    ((fmi2CallbackLogger)common->callback)(common->env, common->name, (fmi2Status)status, category, escaped);
 }
 
 /* ---- common functions ---------------------------------------------------------------- */
@@ -51,7 +53,7 @@ fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean loggingOn, size_t nC
                                const fmi2String categories[]) {
     REQUIRE(fmi2SetDebugLogging, ANY_MODE);
     if (!core_array_ok(I, "fmi2SetDebugLogging", "categories", categories, nCategories)) return fmi2Error;
-    I->logging_on = loggingOn != fmi2False;
+    COMMON(I)->logging_on = loggingOn != fmi2False;
     return fmi2OK;
 }
 
@@ -174,7 +176,7 @@ fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReferenc
 
 fmi2Status fmi2EnterEventMode(fmi2Component c) {
     REQUIRE_KIND(fmi2EnterEventMode, MODE_EVENT | MODE_CONTINUOUS_TIME, KIND_ME);
-    I->mode = MODE_EVENT;
+    COMMON(I)->mode = MODE_EVENT;
     return fmi2OK;
 }
 
@@ -192,7 +194,7 @@ fmi2Status fmi2NewDiscreteStates(fmi2Component c, fmi2EventInfo* eventInfo) {
 
 fmi2Status fmi2EnterContinuousTimeMode(fmi2Component c) {
     REQUIRE_KIND(fmi2EnterContinuousTimeMode, MODE_EVENT, KIND_ME);
-    I->mode = MODE_CONTINUOUS_TIME;
+    COMMON(I)->mode = MODE_CONTINUOUS_TIME;
     return fmi2OK;
 }
 
@@ -285,6 +287,6 @@ STATUS_FUNCTION(fmi2GetStatus, fmi2Status, )
 STATUS_FUNCTION(fmi2GetIntegerStatus, fmi2Integer, )
 STATUS_FUNCTION(fmi2GetStringStatus, fmi2String, )
 STATUS_FUNCTION(fmi2GetRealStatus, fmi2Real,
-                if (s == fmi2LastSuccessfulTime) { *value = I->s.time; return fmi2OK; })
+                if (s == fmi2LastSuccessfulTime) { *value = core_time(I); return fmi2OK; })
 STATUS_FUNCTION(fmi2GetBooleanStatus, fmi2Boolean,
-                if (s == fmi2Terminated) { *value = I->mode == MODE_ERROR; return fmi2OK; })
+                if (s == fmi2Terminated) { *value = COMMON(I)->mode == MODE_ERROR; return fmi2OK; })

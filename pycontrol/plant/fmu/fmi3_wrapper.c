@@ -1,5 +1,6 @@
 /*
- * FMI 3.0 front end (Model Exchange + Co-Simulation) of the model core (model_core.c).
+ * FMI 3.0 front end (Model Exchange + Co-Simulation) of a core (fmu_core.h: the plant's
+ * model_core.c, the controller's controller_core.c).
  *
  * Hand-written and model-independent: each function checks the call sequence against
  * the modes FMI 3.0 allows it in (the masks below; a call in another mode returns
@@ -10,7 +11,7 @@
 #include <string.h>
 
 #include "fmi3Functions.h"
-#include "model_core.h"
+#include "fmu_core.h"
 
 /* Allowed modes per function (FMI 3.0 state machine, restricted to the modes this model uses:
    no configuration, clocks or event mode in Co-Simulation). */
@@ -26,7 +27,8 @@
 #define REQUIRE_KIND(function, mask, kind) if (!core_allowed_kind(C, #function, (mask), (kind))) return fmi3Error
 
 static void emit(const Instance* c, Status status, const char* category, const char* message) {
-    if (c->callback) ((fmi3LogMessageCallback)c->callback)(c->env, (fmi3Status)status, category, message);
+    const Common* common = COMMON(c);
+    if (common->callback) ((fmi3LogMessageCallback)common->callback)(common->env, (fmi3Status)status, category, message);
 }
 
 /* ---- common functions ---------------------------------------------------------------- */
@@ -37,7 +39,7 @@ fmi3Status fmi3SetDebugLogging(fmi3Instance instance, fmi3Boolean loggingOn, siz
                                const fmi3String categories[]) {
     REQUIRE(fmi3SetDebugLogging, ANY_MODE);
     if (!core_array_ok(C, "fmi3SetDebugLogging", "categories", categories, nCategories)) return fmi3Error;
-    C->logging_on = loggingOn;
+    COMMON(C)->logging_on = loggingOn;
     return fmi3OK;
 }
 
@@ -101,7 +103,7 @@ fmi3Status fmi3ExitInitializationMode(fmi3Instance instance) {
 
 fmi3Status fmi3EnterEventMode(fmi3Instance instance) {
     REQUIRE_KIND(fmi3EnterEventMode, MODE_CONTINUOUS_TIME, KIND_ME);
-    C->mode = MODE_EVENT;
+    COMMON(C)->mode = MODE_EVENT;
     return fmi3OK;
 }
 
@@ -188,14 +190,9 @@ fmi3Status fmi3SetClock(fmi3Instance instance, const fmi3ValueReference vr[], si
 /* ---- dependencies and derivatives ---------------------------------------------------- */
 
 fmi3Status fmi3GetNumberOfVariableDependencies(fmi3Instance instance, fmi3ValueReference vr, size_t* n) {
-    int row, col;
     REQUIRE(fmi3GetNumberOfVariableDependencies, ANY_MODE);
     if (!core_pointer_ok(C, "fmi3GetNumberOfVariableDependencies", "nDependencies", n)) return fmi3Error;
-    row = core_unknown_row(vr);
-    if (row < 0) return S(core_error(C, "value reference %u is not a derivative or output", (unsigned)vr));
-    *n = 0;
-    for (col = 0; col < NX + NU; col++) *n += JAC_PATTERN[row][col];
-    return fmi3OK;
+    return S(core_dependencies(C, vr, NULL, 0, n));
 }
 
 fmi3Status fmi3GetVariableDependencies(fmi3Instance instance, fmi3ValueReference dependent,
@@ -203,22 +200,18 @@ fmi3Status fmi3GetVariableDependencies(fmi3Instance instance, fmi3ValueReference
                                        size_t elementIndicesOfIndependents[],
                                        fmi3DependencyKind dependencyKinds[], size_t nDependencies) {
     const char* fn = "fmi3GetVariableDependencies";
-    int row = core_unknown_row(dependent), col;
-    size_t k = 0;
+    size_t k, count;
     REQUIRE(fmi3GetVariableDependencies, ANY_MODE);
     if (!core_array_ok(C, fn, "elementIndicesOfDependent", elementIndicesOfDependent, nDependencies)
         || !core_array_ok(C, fn, "independents", independents, nDependencies)
         || !core_array_ok(C, fn, "elementIndicesOfIndependents", elementIndicesOfIndependents, nDependencies)
         || !core_array_ok(C, fn, "dependencyKinds", dependencyKinds, nDependencies))
         return fmi3Error;
-    if (row < 0) return S(core_error(C, "value reference %u is not a derivative or output", (unsigned)dependent));
-    for (col = 0; col < NX + NU && k < nDependencies; col++) {
-        if (!JAC_PATTERN[row][col]) continue;
+    if (core_dependencies(C, dependent, independents, nDependencies, &count) != STATUS_OK) return fmi3Error;
+    for (k = 0; k < count && k < nDependencies; k++) {
         elementIndicesOfDependent[k] = 0;
-        independents[k] = col < NX ? VR_X0 + col : VR_U0 + (col - NX);
         elementIndicesOfIndependents[k] = 0;
         dependencyKinds[k] = fmi3Dependent;
-        k++;
     }
     return fmi3OK;
 }
@@ -335,7 +328,7 @@ fmi3Status fmi3UpdateDiscreteStates(fmi3Instance instance, fmi3Boolean* discrete
 
 fmi3Status fmi3EnterContinuousTimeMode(fmi3Instance instance) {
     REQUIRE_KIND(fmi3EnterContinuousTimeMode, MODE_EVENT, KIND_ME);
-    C->mode = MODE_CONTINUOUS_TIME;
+    COMMON(C)->mode = MODE_CONTINUOUS_TIME;
     return fmi3OK;
 }
 
@@ -393,7 +386,7 @@ fmi3Status fmi3GetNumberOfEventIndicators(fmi3Instance instance, size_t* n) {
 fmi3Status fmi3GetNumberOfContinuousStates(fmi3Instance instance, size_t* n) {
     REQUIRE(fmi3GetNumberOfContinuousStates, ANY_MODE);
     if (!core_pointer_ok(C, "fmi3GetNumberOfContinuousStates", "nContinuousStates", n)) return fmi3Error;
-    *n = NX;
+    *n = core_state_count();
     return fmi3OK;
 }
 
@@ -403,7 +396,7 @@ fmi3Status fmi3EnterStepMode(fmi3Instance instance) {
     /* only from event mode, which this FMU's Co-Simulation does not use: initialization
        already ends in step mode */
     REQUIRE_KIND(fmi3EnterStepMode, MODE_EVENT, KIND_CS);
-    C->mode = MODE_STEP;
+    COMMON(C)->mode = MODE_STEP;
     return fmi3OK;
 }
 
@@ -432,7 +425,7 @@ fmi3Status fmi3DoStep(fmi3Instance instance, fmi3Float64 currentCommunicationPoi
     *eventHandlingNeeded = fmi3False;
     *earlyReturn = fmi3False;
     status = core_do_step(C, currentCommunicationPoint, communicationStepSize);
-    *terminateSimulation = C->mode == MODE_ERROR;
-    *lastSuccessfulTime = C->s.time;
+    *terminateSimulation = COMMON(C)->mode == MODE_ERROR;
+    *lastSuccessfulTime = core_time(C);
     return S(status);
 }

@@ -1,7 +1,7 @@
 /*
- * The model-independent core of the plant FMU, shared by the FMI 2.0 and FMI 3.0 front
- * ends (see model_core.h). Hand-written; the model comes in through model_info.h and the
- * CasADi-generated model_functions.c.
+ * The core of the plant FMU behind the FMI 2.0 and FMI 3.0 front ends (see model_core.h
+ * and fmu_core.h). Hand-written and independent of the model, which comes in through
+ * model_info.h and the CasADi-generated model_functions.c.
  *
  * Input semantics: the inputs u are held constant between the instants at which the
  * importer sets them (sample and hold). Co-Simulation integrates each step under the
@@ -31,90 +31,13 @@ extern int model_init(const double** arg, double** res, long long int* iw, doubl
 extern int model_jac(const double** arg, double** res, long long int* iw, double* w, int mem);
 
 #define STATE_MAGIC 0x53414d31u /* "SAM1" */
-/* More elements than any request of this model needs: a negative size passed as size_t. */
-#define MAX_ARRAY ((size_t)1 << 24)
-
-/* ---- logging and the state machine ---------------------------------------------------- */
-
-static void vlog(Instance* c, Status status, const char* category, const char* fmt, va_list ap) {
-    char buf[1024];
-    if (c == NULL || c->emit == NULL) return;
-    /* errors and warnings are always reported; the rest only with logging on */
-    if (status == STATUS_OK && !c->logging_on) return;
-    vsnprintf(buf, sizeof buf, fmt, ap);
-    c->emit(c, status, category, buf);
-}
-
-void core_log(Instance* c, Status status, const char* category, const char* fmt, ...) {
-    va_list ap;
-    va_start(ap, fmt);
-    vlog(c, status, category, fmt, ap);
-    va_end(ap);
-}
-
-Status core_error(Instance* c, const char* fmt, ...) {
-    va_list ap;
-    va_start(ap, fmt);
-    vlog(c, STATUS_ERROR, "logStatusError", fmt, ap);
-    va_end(ap);
-    return STATUS_ERROR;
-}
-
-const char* core_mode_name(Mode mode) {
-    switch (mode) {
-    case MODE_INSTANTIATED: return "instantiated";
-    case MODE_INITIALIZATION: return "initialization mode";
-    case MODE_EVENT: return "event mode";
-    case MODE_CONTINUOUS_TIME: return "continuous-time mode";
-    case MODE_STEP: return "step mode";
-    case MODE_TERMINATED: return "terminated";
-    case MODE_ERROR: return "error (after a failed call: reset or free the instance)";
-    }
-    return "unknown";
-}
-
-int core_allowed(Instance* c, const char* function, unsigned allowed) {
-    if (c == NULL) return 0; /* nothing to log to */
-    if ((unsigned)c->mode & allowed) return 1;
-    core_error(c, "%s: not allowed when the instance is %s", function, core_mode_name(c->mode));
-    return 0;
-}
-
-int core_allowed_kind(Instance* c, const char* function, unsigned allowed, Kind kind) {
-    if (c == NULL) return 0;
-    if (c->kind != kind) {
-        core_error(c, "%s is for %s; this instance is %s", function,
-                   kind == KIND_ME ? "Model Exchange" : "Co-Simulation",
-                   c->kind == KIND_ME ? "Model Exchange" : "Co-Simulation");
-        return 0;
-    }
-    return core_allowed(c, function, allowed);
-}
-
-int core_array_ok(Instance* c, const char* function, const char* what, const void* array, size_t n) {
-    if (n > MAX_ARRAY) {
-        core_error(c, "%s: %s has %zu elements (a negative size?)", function, what, n);
-        return 0;
-    }
-    if (n > 0 && array == NULL) {
-        core_error(c, "%s: %s is NULL but has %zu elements", function, what, n);
-        return 0;
-    }
-    return 1;
-}
-
-int core_pointer_ok(Instance* c, const char* function, const char* what, const void* pointer) {
-    if (pointer != NULL) return 1;
-    core_error(c, "%s: %s is NULL", function, what);
-    return 0;
-}
 
 static void invalidate(Instance* c) { c->y_valid = 0; c->xdot_valid = 0; }
 
 /* ---- model evaluation: every generated function's status checked ----------------------- */
 
 static Status failed(Instance* c, const char* function, int status) {
-    c->mode = MODE_ERROR;
+    c->common.mode = MODE_ERROR;
     return core_error(c, "the generated function %s failed (status %d) at t = %.17g s", function, status,
                       c->s.time);
 }
@@ -348,7 +271,7 @@ static Status integrate(Instance* c, double h_total) {
         if (c->s.time + h >= t_end - 1e-12 * fabs(t_end)) { h = t_end - c->s.time; last = 1; }
         /* a tiny remainder (an importer's rounding of communication points) is one tiny step */
         if ((!last && h <= 1e-14 * (1 + fabs(c->s.time))) || ++steps > 1000000) {
-            c->mode = MODE_ERROR;
+            c->common.mode = MODE_ERROR;
             return core_error(c, "integrator step size underflow at t = %.17g s (h = %g s)", c->s.time, h);
         }
         if (c->s.stiff) {
@@ -360,7 +283,7 @@ static Status integrate(Instance* c, double h_total) {
             factor = err == 0 ? 5.0 : fmin(5.0, fmax(0.2, 0.9 * pow(err, -0.2)));
         }
         if (!isfinite(err)) {
-            c->mode = MODE_ERROR;
+            c->common.mode = MODE_ERROR;
             return core_error(c, "the state became non-finite at t = %.17g s", c->s.time);
         }
         if (err > 1.0) { h *= factor; continue; } /* rejected: retry smaller */
@@ -399,37 +322,17 @@ static void start_values(Instance* c) {
     c->tolerance = DEFAULT_TOLERANCE;
     c->stop_time_defined = 0;
     c->stop_time = 0;
-    c->mode = MODE_INSTANTIATED;
+    c->common.mode = MODE_INSTANTIATED;
 }
 
 Instance* core_instantiate(Kind kind, const char* name, const char* token, int logging_on, Emit emit,
                            void* env, void (*callback)(void)) {
-    Instance probe, *c;
-    memset(&probe, 0, sizeof probe);
-    probe.name = (char*)(name ? name : "");
-    probe.emit = emit; probe.env = env; probe.callback = callback;
-    if (token == NULL || strcmp(token, INSTANTIATION_TOKEN) != 0) {
-        core_error(&probe, "instantiation token %s does not match this binary (" INSTANTIATION_TOKEN ")",
-                   token ? token : "(null)");
-        return NULL;
-    }
-    c = (Instance*)calloc(1, sizeof(Instance));
-    if (c == NULL) { core_error(&probe, "out of memory"); return NULL; }
-    c->name = (char*)malloc(strlen(probe.name) + 1);
-    if (c->name == NULL) { free(c); core_error(&probe, "out of memory"); return NULL; }
-    strcpy(c->name, probe.name);
-    c->kind = kind;
-    c->logging_on = logging_on;
-    c->emit = emit; c->env = env; c->callback = callback;
+    Instance* c = core_new(sizeof(Instance), kind, name, token, INSTANTIATION_TOKEN, logging_on, emit, env,
+                           callback);
+    if (c == NULL) return NULL;
     start_values(c);
     if (initial_states(c) != STATUS_OK) { core_free(c); return NULL; }
     return c;
-}
-
-void core_free(Instance* c) {
-    if (c == NULL) return;
-    free(c->name);
-    free(c);
 }
 
 Status core_reset(Instance* c) {
@@ -454,7 +357,7 @@ Status core_setup(Instance* c, int tolerance_defined, double tolerance, double s
 }
 
 Status core_enter_initialization(Instance* c) {
-    c->mode = MODE_INITIALIZATION;
+    c->common.mode = MODE_INITIALIZATION;
     return initial_states(c);
 }
 
@@ -468,16 +371,18 @@ Status core_exit_initialization(Instance* c) {
         if (!isfinite(c->s.x[i])) return core_error(c, "initial state %s is not finite", STATE_NAMES[i]);
     c->s.h_last = 0;
     c->s.stiff = c->s.stiff_count = c->s.nonstiff_count = 0;
-    c->mode = c->kind == KIND_ME ? MODE_EVENT : MODE_STEP;
+    c->common.mode = c->common.kind == KIND_ME ? MODE_EVENT : MODE_STEP;
     return STATUS_OK;
 }
 
 Status core_terminate(Instance* c) {
-    c->mode = MODE_TERMINATED;
+    c->common.mode = MODE_TERMINATED;
     return STATUS_OK;
 }
 
 /* ---- value references ----------------------------------------------------------------- */
+
+double core_time(const Instance* c) { return c->s.time; }
 
 static Status get_one(Instance* c, ValueReference vr, double* value) {
     const double* v;
@@ -509,12 +414,12 @@ static Status set_one(Instance* c, ValueReference vr, double value) {
     }
     if (vr >= VR_P0 && vr < VR_P0 + NP) {
         int i = (int)(vr - VR_P0);
-        int initializing = c->mode == MODE_INSTANTIATED || c->mode == MODE_INITIALIZATION;
+        int initializing = c->common.mode == MODE_INSTANTIATED || c->common.mode == MODE_INITIALIZATION;
         if (!initializing) {
             if (PARAM_FIXED[i])
                 return core_error(c, "parameter %s is fixed: it can only be set before initialization ends",
                                   PARAM_NAMES[i]);
-            if (c->mode != MODE_EVENT && c->mode != MODE_STEP)
+            if (c->common.mode != MODE_EVENT && c->common.mode != MODE_STEP)
                 return core_error(c, "tunable parameter %s can only be changed in event or step mode",
                                   PARAM_NAMES[i]);
             if (check_parameter(c, i, value) != STATUS_OK) return STATUS_ERROR;
@@ -552,14 +457,9 @@ Status core_set_real(Instance* c, const ValueReference vr[], size_t nvr, const d
     return STATUS_OK;
 }
 
-Status core_no_variables(Instance* c, const char* function, const ValueReference vr[], size_t nvr) {
-    if (!core_array_ok(c, function, "the value references", vr, nvr)) return STATUS_ERROR;
-    if (nvr == 0) return STATUS_OK;
-    return core_error(c, "%s: the model has no variable of this type (value reference %u)", function,
-                      (unsigned)vr[0]);
-}
-
 /* ---- Model Exchange ------------------------------------------------------------------- */
+
+size_t core_state_count(void) { return NX; }
 
 Status core_set_time(Instance* c, double time) {
     if (!isfinite(time)) return core_error(c, "time = %g is not finite", time);
@@ -626,16 +526,32 @@ Status core_do_step(Instance* c, double current_time, double step) {
 
 /* ---- partial derivatives -------------------------------------------------------------- */
 
-int core_unknown_row(ValueReference vr) {
+/* Row of d[xdot; y]/d[x; u] of an unknown, or -1. */
+static int unknown_row(ValueReference vr) {
     if (vr >= VR_DX0 && vr < VR_DX0 + NX) return (int)(vr - VR_DX0);
     if (vr >= VR_Y0 && vr < VR_Y0 + NY) return NX + (int)(vr - VR_Y0);
     return -1;
 }
 
-int core_known_col(ValueReference vr) {
+/* Column of d[xdot; y]/d[x; u] of a known, or -1. */
+static int known_col(ValueReference vr) {
     if (vr >= VR_X0 && vr < VR_X0 + NX) return (int)(vr - VR_X0);
     if (vr >= VR_U0 && vr < VR_U0 + NU) return NX + (int)(vr - VR_U0);
     return -1;
+}
+
+Status core_dependencies(Instance* c, ValueReference vr, ValueReference independents[], size_t capacity,
+                         size_t* count) {
+    int row = unknown_row(vr), col;
+    size_t k = 0;
+    if (row < 0) return core_error(c, "value reference %u is not a derivative or output", (unsigned)vr);
+    for (col = 0; col < NX + NU; col++) {
+        if (!JAC_PATTERN[row][col]) continue;
+        if (k < capacity) independents[k] = col < NX ? VR_X0 + col : VR_U0 + (col - NX);
+        k++;
+    }
+    *count = k;
+    return STATUS_OK;
 }
 
 Status core_derivative_product(Instance* c, const ValueReference unknowns[], size_t n_unknowns,
@@ -650,10 +566,10 @@ Status core_derivative_product(Instance* c, const ValueReference unknowns[], siz
         || !core_array_ok(c, fn, "the sensitivity", sensitivity, adjoint ? n_knowns : n_unknowns))
         return STATUS_ERROR;
     for (i = 0; i < n_unknowns; i++)
-        if (core_unknown_row(unknowns[i]) < 0)
+        if (unknown_row(unknowns[i]) < 0)
             return core_error(c, "%s: value reference %u is not a derivative or output", fn, (unsigned)unknowns[i]);
     for (j = 0; j < n_knowns; j++)
-        if (core_known_col(knowns[j]) < 0)
+        if (known_col(knowns[j]) < 0)
             return core_error(c, "%s: value reference %u is not a state or input", fn, (unsigned)knowns[j]);
     if (jacobian(c, jac) != STATUS_OK) return STATUS_ERROR;
     for (i = 0; i < (size_t)((NX + NY) * (NX + NU)); i++)
@@ -666,14 +582,14 @@ Status core_derivative_product(Instance* c, const ValueReference unknowns[], siz
         for (i = 0; i < n_unknowns; i++) {
             double acc = 0;
             for (j = 0; j < n_knowns; j++)
-                acc += jac[core_known_col(knowns[j]) * (NX + NY) + core_unknown_row(unknowns[i])] * seed[j];
+                acc += jac[known_col(knowns[j]) * (NX + NY) + unknown_row(unknowns[i])] * seed[j];
             sensitivity[i] = acc;
         }
     } else {
         for (j = 0; j < n_knowns; j++) {
             double acc = 0;
             for (i = 0; i < n_unknowns; i++)
-                acc += jac[core_known_col(knowns[j]) * (NX + NY) + core_unknown_row(unknowns[i])] * seed[i];
+                acc += jac[known_col(knowns[j]) * (NX + NY) + unknown_row(unknowns[i])] * seed[i];
             sensitivity[j] = acc;
         }
     }
@@ -683,7 +599,8 @@ Status core_derivative_product(Instance* c, const ValueReference unknowns[], siz
 /* ---- FMU state ------------------------------------------------------------------------ */
 
 /* A state the instance can take: this model's, every value finite, parameters in range. */
-static Status check_state(Instance* c, const State* s) {
+Status core_check_state(Instance* c, const void* state) {
+    const State* s = (const State*)state;
     int i;
     if (s->magic != STATE_MAGIC) return core_error(c, "the FMU state is not one of this model's");
     if (!isfinite(s->time) || !isfinite(s->h_last) || s->h_last < 0 || (s->stiff != 0 && s->stiff != 1)
@@ -696,52 +613,6 @@ static Status check_state(Instance* c, const State* s) {
     return check_all_parameters(c, s->p);
 }
 
-Status core_get_state(Instance* c, void** state) {
-    State* s;
-    if (!core_pointer_ok(c, "get FMU state", "the state pointer", state)) return STATUS_ERROR;
-    s = *state ? (State*)*state : (State*)malloc(sizeof(State));
-    if (s == NULL) return core_error(c, "out of memory");
-    *s = c->s;
-    *state = s;
-    return STATUS_OK;
-}
-
-Status core_set_state(Instance* c, const void* state) {
-    if (!core_pointer_ok(c, "set FMU state", "the state", state)) return STATUS_ERROR;
-    if (check_state(c, (const State*)state) != STATUS_OK) return STATUS_ERROR;
-    c->s = *(const State*)state;
-    invalidate(c);
-    if (c->mode == MODE_ERROR) c->mode = c->kind == KIND_ME ? MODE_EVENT : MODE_STEP;
-    return STATUS_OK;
-}
-
-Status core_free_state(Instance* c, void** state) {
-    (void)c;
-    if (state) { free(*state); *state = NULL; }
-    return STATUS_OK;
-}
-
 size_t core_state_size(void) { return sizeof(State); }
-
-Status core_serialize_state(Instance* c, const void* state, unsigned char* bytes, size_t size) {
-    if (!core_pointer_ok(c, "serialize FMU state", "the state", state)
-        || !core_array_ok(c, "serialize FMU state", "the byte array", bytes, size))
-        return STATUS_ERROR;
-    if (size != sizeof(State)) return core_error(c, "serialized state has %zu bytes, not %zu", size, sizeof(State));
-    memcpy(bytes, state, sizeof(State));
-    return STATUS_OK;
-}
-
-Status core_deserialize_state(Instance* c, const unsigned char* bytes, size_t size, void** state) {
-    State s;
-    if (!core_pointer_ok(c, "deserialize FMU state", "the state pointer", state)
-        || !core_array_ok(c, "deserialize FMU state", "the byte array", bytes, size))
-        return STATUS_ERROR;
-    if (size != sizeof(State)) return core_error(c, "serialized state has %zu bytes, not %zu", size, sizeof(State));
-    memcpy(&s, bytes, sizeof s);
-    if (check_state(c, &s) != STATUS_OK) return STATUS_ERROR;
-    if (*state == NULL) *state = malloc(sizeof(State));
-    if (*state == NULL) return core_error(c, "out of memory");
-    memcpy(*state, &s, sizeof s);
-    return STATUS_OK;
-}
+void* core_state(Instance* c) { return &c->s; }
+void core_state_restored(Instance* c) { invalidate(c); }
