@@ -96,8 +96,10 @@ else
 fi
 command -v cc >/dev/null 2>&1 || apt_install gcc "building the FMUs"
 
-# fmi-sim 0.7.0 prints its version on stderr
-if [ -x .tools/bin/fmi-sim ] && .tools/bin/fmi-sim --version 2>&1 | grep -q "fmi-sim $FMI_SIM_VERSION"; then
+# fmi-sim 0.7.0 prints its version on stderr, as an error (exit code 1): read the text only,
+# or pipefail fails the check whatever it printed
+fmi_sim_version() { .tools/bin/fmi-sim --version 2>&1 || true; }
+if [ -x .tools/bin/fmi-sim ] && fmi_sim_version | grep -q "fmi-sim $FMI_SIM_VERSION"; then
   say "fmi-sim $FMI_SIM_VERSION: .tools/bin/fmi-sim"
   exit 0
 fi
@@ -105,6 +107,6 @@ command -v cargo >/dev/null 2>&1 || { echo "install-tools: building fmi-sim need
 ensure_libclang
 say "building fmi-sim $FMI_SIM_VERSION from crates.io into .tools/ (a few minutes, once)"
 cargo install --quiet --locked fmi-sim --version "$FMI_SIM_VERSION" --root .tools
-.tools/bin/fmi-sim --version 2>&1 | grep -q "fmi-sim $FMI_SIM_VERSION" \
+fmi_sim_version | grep -q "fmi-sim $FMI_SIM_VERSION" \
   || { echo "install-tools: .tools/bin/fmi-sim does not report version $FMI_SIM_VERSION" >&2; exit 1; }
 say "fmi-sim $FMI_SIM_VERSION: .tools/bin/fmi-sim"
