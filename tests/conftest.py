@@ -83,3 +83,23 @@ def any_fmu_path(request, fmi_version) -> Path:
 @pytest.fixture(scope="session")
 def any_fmu(request, fmi_version):
     return request.getfixturevalue("fmu" if fmi_version == 3 else "fmu2")
+
+
+@pytest.fixture(scope="session")
+def small_controller(tmp_path_factory):
+    """A controller FMU of each FMI version small enough for the fuzz test and the call-level
+    checks: the nominal inverse (small friction) along a 2 cm circle in 1 s, averaged over
+    1 ms holds. Returns ``(controller, quadrature, {3: path, 2: path})``."""
+    from pycontrol.control.controllers import NominalInverse
+    from pycontrol.export.controller_fmu import build_controller_fmu
+    from pycontrol.model.dynamics import NominalModel
+    from pycontrol.motion.paths import Circle
+    from pycontrol.motion.trajectory import fixed_period
+
+    controller = NominalInverse(NominalModel({"D1": 0.008, "D2": 0.008, "mu1": 0.0008, "mu2": 0.0008},
+                                             sign_smoothing=1e-3))
+    quadrature = controller.hold_quadrature(fixed_period(Circle((0.28, 0.12), 0.02), period=1.0), dt=1e-3)
+    folder = tmp_path_factory.mktemp("controller")
+    paths = {v: build_controller_fmu(folder / f"Controller-fmi{v}.fmu", controller, quadrature, fmi_version=v,
+                                     about="a 1 s circle") for v in (3, 2)}
+    return controller, quadrature, paths

@@ -1,9 +1,10 @@
 /*
- * Random FMI call sequences with random values, through the plant FMU's own C sources
- * (model core + one front end), for tests/test_fmu_fuzz.py. Built twice, with
- * -DFMI_VERSION=2 and -DFMI_VERSION=3, under AddressSanitizer, UndefinedBehaviorSanitizer
- * and LeakSanitizer: any invalid access, undefined behaviour or leak ends the run with a
- * sanitizer report and a non-zero exit.
+ * Random FMI call sequences with random values, through an FMU's own C sources (a core +
+ * one front end: the plant's model core, or the controller's core), for
+ * tests/test_fmu_fuzz.py. Built with -DFMI_VERSION=2 or 3 (and -DINFO_HEADER=
+ * "controller_info.h" for the controller; default the plant's "model_info.h"), under
+ * AddressSanitizer, UndefinedBehaviorSanitizer and LeakSanitizer: any invalid access,
+ * undefined behaviour or leak ends the run with a sanitizer report and a non-zero exit.
  *
  *   fmu_fuzz SEED SEQUENCES CALLS    run; prints one line of figures
  *   fmu_fuzz canary-leak             leaks one block (the test checks LeakSanitizer sees it)
@@ -46,7 +47,10 @@ typedef fmi2FMUstate FmuState;
 #else
 #error FMI_VERSION must be 2 or 3
 #endif
-#include "model_info.h"
+#ifndef INFO_HEADER
+#define INFO_HEADER "model_info.h"
+#endif
+#include INFO_HEADER
 
 /* ---- random numbers (xorshift64*) ---- */
 static uint64_t rng_state;
@@ -54,7 +58,7 @@ static uint64_t rnd(void) {
     rng_state ^= rng_state >> 12; rng_state ^= rng_state << 25; rng_state ^= rng_state >> 27;
     return rng_state * 2685821657736338717ULL;
 }
-static int pick(int n) { return (int)(rnd() % (uint64_t)n); }
+static int pick(int n) { return n > 0 ? (int)(rnd() % (uint64_t)n) : 0; } /* 0 .. n-1; 0 when n = 0 */
 static int chance(double p) { return (double)(rnd() >> 11) / 9007199254740992.0 < p; }
 static double uniform(double a, double b) { return a + (b - a) * ((double)(rnd() >> 11) / 9007199254740992.0); }
 

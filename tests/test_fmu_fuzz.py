@@ -1,9 +1,10 @@
-"""The FMU survives its importer: random FMI call sequences with random values through both
-FMI versions, under AddressSanitizer, UndefinedBehaviorSanitizer and LeakSanitizer (issue 12).
+"""The FMUs survive their importer: random FMI call sequences with random values through both
+FMI versions of the plant and of a controller FMU, under AddressSanitizer,
+UndefinedBehaviorSanitizer and LeakSanitizer (issue 12).
 
 ``tests/fmu_fuzz_harness.c`` (its header says what it draws) is compiled with the FMU's own
-C sources, taken from the archive (``sources/``: front end, model core, CasADi's generated
-code), with ``gcc -fsanitize=address,undefined -fno-sanitize-recover=undefined``: an invalid
+C sources, taken from the archive (``sources/``: front end, shared core code, the plant's
+model core or the controller's core, CasADi's generated code and the controller's table), with ``gcc -fsanitize=address,undefined -fno-sanitize-recover=undefined``: an invalid
 access, undefined behaviour or a leak ends the run with a report and a non-zero exit code.
 The harness itself checks that every status is an FMI status and that every error status
 comes with a logged error message. Seeded: the same seed gives the same sequences.
@@ -35,12 +36,13 @@ REPORT = re.compile(r"ERROR: (AddressSanitizer|LeakSanitizer)|runtime error:")
 
 @pytest.fixture(scope="module")
 def fuzzer(request, tmp_path_factory):
-    """Build the harness for one FMI version; returns a function running it."""
+    """Build the harness for an FMU (the plant's or a controller's, told by its sources) and
+    one FMI version; returns the executable."""
     cache = {}
 
     def build(fmu_path, version):
-        if version in cache:
-            return cache[version]
+        if (fmu_path, version) in cache:
+            return cache[fmu_path, version]
         cc = shutil.which("gcc")
         if cc is None:
             pytest.fail("gcc is needed for the sanitizer build")
@@ -48,17 +50,38 @@ def fuzzer(request, tmp_path_factory):
         with zipfile.ZipFile(fmu_path) as z:
             z.extractall(work)
         src = work / "sources"
+        if (src / "controller_core.c").exists():
+            core = ["controller_core.c", "controller_functions.c", "controller_table.c"]
+            info = ['-DINFO_HEADER="controller_info.h"']
+        else:
+            core, info = ["model_core.c", "model_functions.c"], []
         exe = work / "fuzz"
-        cmd = [cc, "-std=c99", "-g", "-O1", *SANITIZERS, f"-DFMI_VERSION={version}", f"-I{fmi_headers_dir()}",
-               f"-I{src}", HARNESS, str(src / f"fmi{version}_wrapper.c"), str(src / "model_core.c"),
-               str(src / "fmu_common.c"),
-               str(src / "model_functions.c"), "-lm", "-o", str(exe)]
+        cmd = [cc, "-std=c99", "-g", "-O1", *SANITIZERS, f"-DFMI_VERSION={version}", *info, f"-I{fmi_headers_dir()}",
+               f"-I{src}", HARNESS, str(src / f"fmi{version}_wrapper.c"), str(src / "fmu_common.c"),
+               *(str(src / name) for name in core), "-lm", "-o", str(exe)]
         proc = subprocess.run(cmd, capture_output=True, text=True)
         assert proc.returncode == 0, proc.stderr[-3000:]
-        cache[version] = exe
+        cache[fmu_path, version] = exe
         return exe
 
     return build
+
+
+def _run(exe) -> dict:
+    """Run the harness on the seeded sequences; checks no sanitizer report and no silent
+    error; returns its figures."""
+    proc = subprocess.run([str(exe), str(SEED), str(SEQUENCES), str(CALLS)], capture_output=True, text=True,
+                          timeout=600, env={"ASAN_OPTIONS": "detect_leaks=1:abort_on_error=0",
+                                            "UBSAN_OPTIONS": "print_stacktrace=1"})
+    report = REPORT.search(proc.stderr)
+    print(proc.stdout.strip(), "| sanitizers:", "no report" if report is None and not proc.stderr.strip()
+          else proc.stderr[-2000:])
+    assert proc.returncode == 0, proc.stdout + proc.stderr[-4000:]
+    assert report is None and not proc.stderr.strip(), proc.stderr[-4000:]
+    figures = {k: int(v) for k, v in re.findall(r"(\w+) (\d+)", proc.stdout)}
+    assert figures["sequences"] == SEQUENCES and figures["calls"] > SEQUENCES * CALLS // 3
+    assert figures["message"] == 0  # "errors without a logged message 0"
+    return figures
 
 
 def test_sanitizers_are_live(fuzzer, fmu_path):
@@ -72,17 +95,17 @@ def test_sanitizers_are_live(fuzzer, fmu_path):
 
 
 def test_random_call_sequences_neither_crash_nor_leak(fuzzer, any_fmu_path, fmi_version):
-    exe = fuzzer(any_fmu_path, fmi_version)
-    proc = subprocess.run([str(exe), str(SEED), str(SEQUENCES), str(CALLS)], capture_output=True, text=True,
-                          timeout=600, env={"ASAN_OPTIONS": "detect_leaks=1:abort_on_error=0",
-                                            "UBSAN_OPTIONS": "print_stacktrace=1"})
-    report = REPORT.search(proc.stderr)
-    print(proc.stdout.strip(), "| sanitizers:", "no report" if report is None and not proc.stderr.strip()
-          else proc.stderr[-2000:])
-    assert proc.returncode == 0, proc.stdout + proc.stderr[-4000:]
-    assert report is None and not proc.stderr.strip(), proc.stderr[-4000:]
-    figures = {k: int(v) for k, v in re.findall(r"(\w+) (\d+)", proc.stdout)}
-    assert figures["sequences"] == SEQUENCES and figures["calls"] > SEQUENCES * CALLS // 2
-    assert figures["message"] == 0  # "errors without a logged message 0"
+    figures = _run(fuzzer(any_fmu_path, fmi_version))
+    assert figures["calls"] > SEQUENCES * CALLS // 2
     # the sequences went deep: steps taken, results and refusals both plentiful
+    assert figures["taken"] > 1000 and figures["OK"] > 0.1 * figures["calls"] and figures["Error"] > 0
+
+
+@pytest.mark.parametrize("version", [3, 2], ids=["fmi3", "fmi2"])
+def test_random_call_sequences_through_the_controller_fmu(fuzzer, small_controller, version):
+    """The controller FMU's core (controller_core.c) through the same front ends: half the
+    sequences ask for Model Exchange, which it refuses at instantiation; the others step
+    it with good and bad times and sizes, read and try to set its variables, keep states."""
+    figures = _run(fuzzer(small_controller[2][version], version))
+    assert figures["instantiations"] > 0.4 * SEQUENCES  # Model Exchange and wrong tokens refused
     assert figures["taken"] > 1000 and figures["OK"] > 0.1 * figures["calls"] and figures["Error"] > 0

@@ -43,6 +43,7 @@ def test_the_wheel_carries_the_modelica_source_and_the_scenarios(installed):
     assert "pycontrol/data/scenarios/table1_case1.toml" in names
     assert "pycontrol/data/scenarios/data/pentagon.csv" in names
     assert "pycontrol/plant/fmu/fmi3_wrapper.c" in names
+    assert "pycontrol/plant/fmu/fmu_common.c" in names and "pycontrol/export/controller_core.c" in names
 
 
 def test_commands_work_from_an_empty_folder(installed, tmp_path):

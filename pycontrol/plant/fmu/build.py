@@ -240,10 +240,11 @@ def model_description(model: ExplicitModel, token: str, tool: str) -> str:
     return "\n".join(out)
 
 
-def _build_description(sources: list[str]) -> str:
+def build_description(sources: list[str], model_identifier: str = MODEL_IDENTIFIER) -> str:
+    """sources/buildDescription.xml (FMI 3.0) naming the C ``sources`` to compile."""
     files = "\n".join(f'      <SourceFile name="{s}"/>' for s in sources)
     return ('<?xml version="1.0" encoding="UTF-8"?>\n<fmiBuildDescription fmiVersion="3.0">\n'
-            f'  <BuildConfiguration modelIdentifier="{MODEL_IDENTIFIER}">\n'
+            f'  <BuildConfiguration modelIdentifier="{model_identifier}">\n'
             '    <SourceFileSet language="C99">\n'
             f"{files}\n    </SourceFileSet>\n  </BuildConfiguration>\n</fmiBuildDescription>\n")
 
@@ -314,7 +315,7 @@ def build_fmu(out: str | Path = DEFAULT_OUT, *, fmi_version: int = 3, model_dir:
         token = instantiation_token(digest.hexdigest())
         (src / "model_info.h").write_text(_model_info(model, funcs, token))
         if fmi_version == 3:
-            (src / "buildDescription.xml").write_text(_build_description(sources))
+            (src / "buildDescription.xml").write_text(build_description(sources))
             description = model_description(model, token, tool)
         else:
             from pycontrol.plant.fmu.fmi2_description import model_description_fmi2
