@@ -170,6 +170,27 @@ def _train(args) -> int:
     return 0
 
 
+def _export(args) -> int:
+    from pycontrol.cache import Cache
+    from pycontrol.export.system import export_scenario
+    from pycontrol.plant import default_fmu
+
+    fmu_cache = Cache(args.cache)
+    scenarios, problems = _load_all([args.file], default_fmu(fmu_cache, log=_say))
+    if problems:
+        print("\n".join(problems), file=sys.stderr)
+        return 2
+    base_dir, scenario, _ = scenarios[0]
+    export = export_scenario(scenario, out_dir=args.out, base_dir=base_dir, controller=args.controller,
+                             fmu_cache=fmu_cache, network_cache=_cache(args), log=_say)
+    for path in export.files.values():
+        print(f"wrote {path}")
+    print(f"{scenario.name}: {export.controller} over {export.t.size} holds of {export.step:g} s "
+          f"(0 .. {export.stop_time:g} s); run system.ssp in an FMI 2.0 master, e.g. fmpy's SSP runner or libcosim "
+          "(README: Using the FMUs elsewhere)")
+    return 0
+
+
 def _table1(args) -> int:
     from pycontrol.experiment.table1 import run_all
 
@@ -250,6 +271,22 @@ def _parser() -> argparse.ArgumentParser:
     fmu_option(p)
     cache_options(p)
     p.set_defaults(run=_train)
+
+    p = sub.add_parser("export", help="a scenario's controller and plant as FMUs and an SSP system",
+                       description="Write DIR/ServoArm.fmu (FMI 3.0) and DIR/ServoArm-fmi2.fmu (the plant), "
+                                   "DIR/Controller.fmu and DIR/Controller-fmi2.fmu (the scenario's objective "
+                                   "trajectory and the controller as generated C, Co-Simulation, outputs u1, u2 "
+                                   "held per step), DIR/system.ssp (SSP 1.0: the FMI 2.0 controller into the FMI 2.0 "
+                                   "plant, the scenario's plant parameters and initial state as parameter bindings) "
+                                   "and DIR/export.json. The network comes from the cache, a saved file the "
+                                   "scenario names, or is trained.")
+    p.add_argument("file", metavar="SCENARIO", help="scenario TOML file or shipped scenario name")
+    p.add_argument("--out", required=True, metavar="DIR", help="output folder")
+    p.add_argument("--controller", default="gnn_fc", metavar="NAME",
+                   help="controller to export, any registry name (default: %(default)s; `pycontrol run` compares "
+                        "them)")
+    cache_options(p)
+    p.set_defaults(run=_export)
 
     p = sub.add_parser("table1", help="the paper's Table 1 (and Fig. 9, and a mismatched plant): GNN vs baselines",
                        description="Run the scenario files of Table 1's cases (train the Gaussian networks FC and "

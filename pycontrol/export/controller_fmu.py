@@ -41,7 +41,7 @@ import numpy as np
 from pycontrol.cache import atomic_write
 from pycontrol.errors import ContourError
 from pycontrol.plant.fmu.build import (COMMON, FRONT_ENDS, UNIT_TYPES, _attr, _fmt, build_description,
-                                       instantiation_token, package_fmu)
+                                       generate_c, instantiation_token, package_fmu)
 
 MODEL_IDENTIFIER = "Controller"
 CORE = Path(__file__).with_name("controller_core.c")
@@ -120,14 +120,7 @@ def _fmi3_description(token: str, tool: str, text: str, quadrature) -> str:
     out = ['<?xml version="1.0" encoding="UTF-8"?>',
            f'<fmiModelDescription fmiVersion="3.0" {_attr(modelName=MODEL_IDENTIFIER, description=text, instantiationToken=token, generationTool=tool, variableNamingConvention="structured")}>',
            f'  <CoSimulation modelIdentifier="{MODEL_IDENTIFIER}" {caps}/>',
-           "  <UnitDefinitions>"]
-    for unit in ("rad", "s"):
-        base = " ".join(f'{k}="{e}"' for k, e in UNIT_TYPES[unit][1].items())
-        out.append(f'    <Unit name="{unit}"><BaseUnit {base}/></Unit>')
-    out += ["  </UnitDefinitions>", "  <TypeDefinitions>"]
-    for unit in ("rad", "s"):
-        out.append(f'    <Float64Type name="{UNIT_TYPES[unit][0]}" quantity="{UNIT_TYPES[unit][0]}" unit="{unit}"/>')
-    out += ["  </TypeDefinitions>", *_log_categories(),
+           *_units(3), *_log_categories(),
             f'  <DefaultExperiment startTime="0.0" stopTime="{_fmt(quadrature.t[-1])}" stepSize="{_fmt(quadrature.dt)}"/>',
             "  <ModelVariables>",
             f'    <Float64 {_attr(name="time", valueReference=0, causality="independent", variability="continuous", description="Simulation time", declaredType="Time")}/>']
@@ -148,15 +141,7 @@ def _fmi2_description(token: str, tool: str, text: str, quadrature, sources: lis
            'canInterpolateInputs="false" maxOutputDerivativeOrder="0" canGetAndSetFMUstate="true" '
            f'canSerializeFMUstate="true" canNotUseMemoryManagementFunctions="true"><SourceFiles>{files}</SourceFiles>'
            '</CoSimulation>',
-           "  <UnitDefinitions>"]
-    for unit in ("rad", "s"):
-        base = " ".join(f'{k}="{e}"' for k, e in UNIT_TYPES[unit][1].items())
-        out.append(f'    <Unit name="{unit}"><BaseUnit {base}/></Unit>')
-    out += ["  </UnitDefinitions>", "  <TypeDefinitions>"]
-    for unit in ("rad", "s"):
-        name = UNIT_TYPES[unit][0]
-        out.append(f'    <SimpleType name="{name}"><Real quantity="{name}" unit="{unit}"/></SimpleType>')
-    out += ["  </TypeDefinitions>", *_log_categories(),
+           *_units(2), *_log_categories(),
             f'  <DefaultExperiment startTime="0.0" stopTime="{_fmt(quadrature.t[-1])}" stepSize="{_fmt(quadrature.dt)}"/>',
             "  <ModelVariables>",
             f'    <!-- 1 --><ScalarVariable {_attr(name="time", valueReference=0, causality="independent", variability="continuous", description="Simulation time")}><Real declaredType="Time"/></ScalarVariable>']
@@ -168,6 +153,20 @@ def _fmi2_description(token: str, tool: str, text: str, quadrature, sources: lis
     out += [f'      <Unknown index="{2 + i}" dependencies=""/>' for i in range(len(OUTPUTS))]
     out += ["    </InitialUnknowns>", "  </ModelStructure>", "</fmiModelDescription>", ""]
     return "\n".join(out)
+
+
+def _units(fmi_version: int) -> list[str]:
+    """UnitDefinitions and TypeDefinitions of the angle [rad] and time [s] types."""
+    out = ["  <UnitDefinitions>"]
+    for unit in ("rad", "s"):
+        base = " ".join(f'{k}="{e}"' for k, e in UNIT_TYPES[unit][1].items())
+        out.append(f'    <Unit name="{unit}"><BaseUnit {base}/></Unit>')
+    out += ["  </UnitDefinitions>", "  <TypeDefinitions>"]
+    for unit in ("rad", "s"):
+        name = UNIT_TYPES[unit][0]
+        out.append(f'    <Float64Type name="{name}" quantity="{name}" unit="{unit}"/>' if fmi_version == 3 else
+                   f'    <SimpleType name="{name}"><Real quantity="{name}" unit="{unit}"/></SimpleType>')
+    return out + ["  </TypeDefinitions>"]
 
 
 def _log_categories() -> list[str]:
@@ -211,10 +210,7 @@ def build_controller_fmu(out: str | Path, controller, quadrature, *, fmi_version
         tmp = Path(tmp)
         src = tmp / "sources"
         src.mkdir()
-        cg = ca.CodeGenerator("controller_functions.c", {"with_header": False, "casadi_real": "double",
-                                                         "casadi_int": "long long int"})
-        cg.add(f)
-        cg.generate(str(src) + "/")
+        generate_c([f], "controller_functions.c", src)
         for path in [front_end, CORE, *COMMON]:
             shutil.copy(path, src / path.name)
         (src / "controller_table.c").write_text(_table(quadrature))

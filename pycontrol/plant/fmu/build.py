@@ -300,11 +300,7 @@ def build_fmu(out: str | Path = DEFAULT_OUT, *, fmi_version: int = 3, model_dir:
         tmp = Path(tmp)
         src = tmp / "sources"
         src.mkdir()
-        cg = ca.CodeGenerator("model_functions.c", {"with_header": False, "casadi_real": "double",
-                                                    "casadi_int": "long long int"})
-        for f in funcs:
-            cg.add(f)
-        cg.generate(str(src) + "/")
+        generate_c(funcs, "model_functions.c", src)
         for path in [front_end, *CORE, *COMMON]:
             shutil.copy(path, src / path.name)
         sources = [front_end.name, CORE[0].name, COMMON[0].name, "model_functions.c"]
@@ -324,6 +320,15 @@ def build_fmu(out: str | Path = DEFAULT_OUT, *, fmi_version: int = 3, model_dir:
         (tmp / "modelDescription.xml").write_text(description)
         data = package_fmu(tmp, sources, fmi_version=fmi_version, cc=cc)
     return atomic_write(out, data)
+
+
+def generate_c(functions: list[ca.Function], name: str, folder: Path) -> None:
+    """CasADi's C code of ``functions`` into ``folder/name`` (doubles, ``long long int``
+    indices, no header: the cores declare what they call)."""
+    cg = ca.CodeGenerator(name, {"with_header": False, "casadi_real": "double", "casadi_int": "long long int"})
+    for f in functions:
+        cg.add(f)
+    cg.generate(str(folder) + "/")
 
 
 def instantiation_token(hex_digest: str) -> str:

@@ -7,6 +7,7 @@
  */
 #include "fmu_core.h"
 
+#include <math.h>
 #include <stdarg.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -95,6 +96,22 @@ Status core_no_variables(Instance* c, const char* function, const ValueReference
     if (nvr == 0) return STATUS_OK;
     return core_error(c, "%s: the model has no variable of this type (value reference %u)", function,
                       (unsigned)vr[0]);
+}
+
+Status core_check_step(Instance* c, double now, int stop_time_defined, double stop_time, double current_time,
+                       double step, double* t_end) {
+    if (!(step > 0) || !isfinite(step))
+        return core_error(c, "communicationStepSize = %g must be finite and > 0", step);
+    if (!isfinite(current_time) || fabs(current_time - now) > 1e-9 * (1 + fabs(now)))
+        return core_error(c, "currentCommunicationPoint = %.17g s but the FMU is at %.17g s", current_time, now);
+    *t_end = current_time + step;
+    if (!isfinite(*t_end))
+        return core_error(c, "the step from %g s by %g s ends beyond any time", current_time, step);
+    /* stopTime given at initialization: stepping past it is an error (FMI 2.0 sec. 2.1.6,
+       FMI 3.0 fmi3EnterInitializationMode), beyond an importer's rounding */
+    if (stop_time_defined && *t_end > stop_time + 1e-9 * (1 + fabs(stop_time)))
+        return core_error(c, "the step to %.17g s goes past stopTime = %.17g s", *t_end, stop_time);
+    return STATUS_OK;
 }
 
 /* ---- instance life -------------------------------------------------------------------- */

@@ -78,6 +78,11 @@ int core_pointer_ok(Instance* c, const char* function, const char* what, const v
 const char* core_mode_name(Mode mode);
 /* Accesses to a type the model has no variable of: OK for nvr == 0, else an error naming vr[0]. */
 Status core_no_variables(Instance* c, const char* function, const ValueReference vr[], size_t nvr);
+/* A Co-Simulation step from current_time by step, for an instance at time `now` with an
+   optional stopTime: STATUS_OK with its end in *t_end, or a logged refusal (step not finite
+   and > 0, current_time not the instance's time, the end past stopTime). */
+Status core_check_step(Instance* c, double now, int stop_time_defined, double stop_time, double current_time,
+                       double step, double* t_end);
 
 /* ---- instance life ---- */
 /* A zeroed instance of `size` bytes (a core's struct Instance) with its Common filled, mode

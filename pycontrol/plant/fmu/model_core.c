@@ -509,17 +509,8 @@ Status core_get_nominals(Instance* c, double nominals[], size_t nx) {
 
 Status core_do_step(Instance* c, double current_time, double step) {
     double t_end;
-    if (!(step > 0) || !isfinite(step))
-        return core_error(c, "communicationStepSize = %g must be finite and > 0", step);
-    if (!isfinite(current_time) || fabs(current_time - c->s.time) > 1e-9 * (1 + fabs(c->s.time)))
-        return core_error(c, "currentCommunicationPoint = %.17g s but the FMU is at %.17g s", current_time,
-                          c->s.time);
-    t_end = current_time + step;
-    if (!isfinite(t_end)) return core_error(c, "the step from %g s by %g s ends beyond any time", current_time, step);
-    /* stopTime given at initialization: stepping past it is an error (FMI 2.0 sec. 2.1.6,
-       FMI 3.0 fmi3EnterInitializationMode), beyond an importer's rounding */
-    if (c->stop_time_defined && t_end > c->stop_time + 1e-9 * (1 + fabs(c->stop_time)))
-        return core_error(c, "the step to %.17g s goes past stopTime = %.17g s", t_end, c->stop_time);
+    if (core_check_step(c, c->s.time, c->stop_time_defined, c->stop_time, current_time, step, &t_end) != STATUS_OK)
+        return STATUS_ERROR;
     c->s.time = current_time;
     return integrate(c, step);
 }

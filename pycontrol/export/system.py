@@ -1,0 +1,209 @@
+"""A scenario's controller and plant as FMUs and an SSP system (``pycontrol export``).
+
+:func:`export_scenario` writes into one folder:
+
+* ``ServoArm.fmu`` (FMI 3.0) and ``ServoArm-fmi2.fmu`` (FMI 2.0): the plant, built from the
+  shipped Modelica source (the cached default FMUs, :func:`pycontrol.plant.default_fmu`);
+* ``Controller.fmu`` (FMI 3.0) and ``Controller-fmi2.fmu`` (FMI 2.0): the scenario's objective
+  trajectory and one controller (:mod:`pycontrol.export.controller_fmu`), its network from
+  the cache, a saved network file the scenario names, or trained;
+* ``system.ssp`` (SSP 1.0, :func:`write_system_ssp`): the FMI 2.0 controller into the FMI 2.0
+  plant, ``controller.u1 -> plant.u1``, ``controller.u2 -> plant.u2``, the scenario's plant
+  parameters and the initial state ``q1_0 q2_0 qd1_0 qd2_0`` (the trajectory's start, as
+  :func:`pycontrol.control.drive.drive` sets it) as parameter bindings, and a default
+  experiment from 0 to the last hold instant at the hold period;
+* ``export.json``: what was exported (scenario, controller, hold rule and period, the
+  parameters, the files and their SHA-256).
+
+The SSP carries the FMI 2.0 archives because its readers are FMI 1.0/2.0 masters (SSP 1.0
+predates FMI 3.0). Each binding is written twice, with the same values, because the two
+readers tried take different ones: fmpy 0.3.32's runner applies a system-level binding
+(names ``plant.D1``), when passed as ``parameter_set``; libcosim (libcosimpy 0.0.6) applies
+component-level bindings (names ``D1``) and ignores system-level ones and the ``prefix``
+attribute. The step size is in the default experiment's OSP annotation
+(``osp:FixedStepAlgorithm baseStepSize``), which libcosim reads, so libcosim runs the
+``.ssp`` archive as it is: no OspSystemStructure.xml is needed (and none is written).
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import zipfile
+from dataclasses import dataclass
+from pathlib import Path
+from xml.sax.saxutils import quoteattr
+
+import numpy as np
+
+from pycontrol.cache import atomic_write, file_digest
+from pycontrol.export.controller_fmu import ExportError, build_controller_fmu
+
+#: The plant's connectors in the SSD: its inputs, then the outputs a user reads.
+PLANT_INPUTS = ("u1", "u2")
+PLANT_OUTPUTS = ("q1", "q2", "qd1", "qd2", "tau1", "tau2", "x", "y")
+#: The files :func:`export_scenario` writes, by role.
+FILES = {"plant": "ServoArm.fmu", "plant_fmi2": "ServoArm-fmi2.fmu", "controller": "Controller.fmu",
+         "controller_fmi2": "Controller-fmi2.fmu", "system": "system.ssp", "manifest": "export.json"}
+#: The controller exported when none is named: the paper's.
+DEFAULT_CONTROLLER = "gnn_fc"
+
+_NAMESPACES = ('xmlns:ssc="http://ssp-standard.org/SSP1/SystemStructureCommon" '
+               'xmlns:ssd="http://ssp-standard.org/SSP1/SystemStructureDescription" '
+               'xmlns:ssv="http://ssp-standard.org/SSP1/SystemStructureParameterValues" '
+               'xmlns:osp="http://opensimulationplatform.com/SSP/OSPAnnotations"')
+
+
+def _parameter_binding(params: dict[str, float], prefix: str, indent: str) -> str:
+    rows = "\n".join(f'{indent}        <ssv:Parameter name={quoteattr(prefix + k)}><ssv:Real value="{float(v)!r}"/>'
+                     "</ssv:Parameter>" for k, v in params.items())
+    return (f"{indent}<ssd:ParameterBindings>\n{indent}  <ssd:ParameterBinding>\n{indent}    <ssd:ParameterValues>\n"
+            f'{indent}      <ssv:ParameterSet version="1.0" name="plant">\n{indent}       <ssv:Parameters>\n{rows}\n'
+            f"{indent}       </ssv:Parameters>\n{indent}      </ssv:ParameterSet>\n{indent}    </ssd:ParameterValues>\n"
+            f"{indent}  </ssd:ParameterBinding>\n{indent}</ssd:ParameterBindings>")
+
+
+def _connectors(names, kind: str, indent: str) -> str:
+    return "\n".join(f'{indent}<ssd:Connector name="{n}" kind="{kind}"><ssc:Real/></ssd:Connector>' for n in names)
+
+
+def system_structure(*, name: str, description: str, params: dict[str, float], stop_time: float, step: float,
+                     plant_source: str, controller_source: str) -> str:
+    """SystemStructure.ssd (SSP 1.0) of the controller driving the plant (see the module
+    docstring); ``params`` are the plant's parameter values, ``*_source`` the FMUs' paths
+    inside the archive."""
+    i = "      "
+    return f"""<?xml version="1.0" encoding="UTF-8"?>
+<ssd:SystemStructureDescription {_NAMESPACES}
+    version="1.0" name={quoteattr(name)} generationTool="pycontrol export">
+  <ssd:System name="system" description={quoteattr(description)}>
+{_parameter_binding(params, "plant.", "    ")}
+    <ssd:Elements>
+      <ssd:Component name="controller" source={quoteattr(controller_source)} type="application/x-fmu-sharedlibrary">
+        <ssd:Connectors>
+{_connectors(PLANT_INPUTS, "output", i + "    ")}
+        </ssd:Connectors>
+      </ssd:Component>
+      <ssd:Component name="plant" source={quoteattr(plant_source)} type="application/x-fmu-sharedlibrary">
+        <ssd:Connectors>
+{_connectors(PLANT_INPUTS, "input", i + "    ")}
+{_connectors(PLANT_OUTPUTS, "output", i + "    ")}
+        </ssd:Connectors>
+{_parameter_binding(params, "", i + "  ")}
+      </ssd:Component>
+    </ssd:Elements>
+    <ssd:Connections>
+{chr(10).join(f'      <ssd:Connection startElement="controller" startConnector="{n}" endElement="plant" endConnector="{n}"/>' for n in PLANT_INPUTS)}
+    </ssd:Connections>
+  </ssd:System>
+  <ssd:DefaultExperiment startTime="0.0" stopTime="{float(stop_time)!r}">
+    <ssd:Annotations>
+      <ssc:Annotation type="com.opensimulationplatform">
+        <osp:Algorithm><osp:FixedStepAlgorithm baseStepSize="{float(step)!r}"/></osp:Algorithm>
+      </ssc:Annotation>
+    </ssd:Annotations>
+  </ssd:DefaultExperiment>
+</ssd:SystemStructureDescription>
+"""
+
+
+def write_system_ssp(path: str | Path, *, plant_fmu: str | Path, controller_fmu: str | Path, params: dict[str, float],
+                     stop_time: float, step: float, name: str = "system", description: str = "") -> Path:
+    """Write an SSP 1.0 archive: ``SystemStructure.ssd`` (:func:`system_structure`) and the two
+    FMI 2.0 FMUs under ``resources/``. Returns the path."""
+    plant_source, controller_source = f"resources/{Path(plant_fmu).name}", f"resources/{Path(controller_fmu).name}"
+    ssd = system_structure(name=name, description=description, params=params, stop_time=stop_time, step=step,
+                           plant_source=plant_source, controller_source=controller_source)
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.part")
+    with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as z:
+        z.writestr(zipfile.ZipInfo("SystemStructure.ssd", date_time=(2001, 9, 10, 0, 0, 0)), ssd)
+        for source, fmu in ((controller_source, controller_fmu), (plant_source, plant_fmu)):
+            z.writestr(zipfile.ZipInfo(source, date_time=(2001, 9, 10, 0, 0, 0)), Path(fmu).read_bytes())
+    tmp.replace(path)
+    return path
+
+
+@dataclass
+class Export:
+    """What :func:`export_scenario` wrote.
+
+    Attributes
+    ----------
+    files : role (:data:`FILES`) -> path.
+    controller : the registry name of the exported controller.
+    t, u : the held commands the controller FMU gives: (N,) [s] hold instants, (N, 2) [rad].
+    params : the plant's parameter values in the system (scenario plant, initial state).
+    step, stop_time : the hold period and the last hold instant [s].
+    """
+
+    files: dict[str, Path]
+    controller: str
+    t: np.ndarray
+    u: np.ndarray
+    params: dict[str, float]
+    step: float
+    stop_time: float
+
+
+def export_scenario(scenario, *, out_dir: str | Path, base_dir: str | Path = ".", controller: str = DEFAULT_CONTROLLER,
+                    fmu_cache=None, network_cache=None, log=None) -> Export:
+    """Write the FMUs, ``system.ssp`` and ``export.json`` of ``scenario`` into ``out_dir``.
+
+    Parameters
+    ----------
+    scenario : a validated :class:`pycontrol.experiment.scenario.Scenario`.
+    out_dir : the folder to write (created).
+    base_dir : the scenario file's folder (CSV paths, saved network files).
+    controller : the registry name of the controller to export (any of
+        :data:`pycontrol.experiment.registry.REGISTRY`; default the paper's GNN-FC).
+    fmu_cache : the :class:`pycontrol.cache.Cache` of the plant FMUs (default the environment's).
+    network_cache : a :class:`pycontrol.cache.Cache` for trained networks, or None (train).
+    log : callable taking progress lines, or None.
+    """
+    from pycontrol.cache import Cache
+    from pycontrol.experiment import registry
+    from pycontrol.experiment.runner import Session
+    from pycontrol.plant import Fmu, default_fmu
+
+    if controller not in registry.REGISTRY:
+        raise ExportError(f"unknown controller {controller!r}; known: {', '.join(registry.REGISTRY)}")
+    kind = registry.kind(controller)
+    fmu_cache = fmu_cache if fmu_cache is not None else Cache()
+    plants = {version: default_fmu(fmu_cache, fmi_version=version, log=log) for version in (3, 2)}
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    files = {role: out / name for role, name in FILES.items()}
+    with Fmu(plants[3]) as fmu:
+        session = Session(scenario, base_dir=Path(base_dir), fmu=fmu, cache=network_cache, log=log)
+        network = session.network(controller)[0] if kind.learned else None
+    built = kind.build(session.model, network)
+    sim = scenario.simulation
+    if log:
+        log(f"evaluating {kind.label} along the trajectory ({sim.hold_rule} over {sim.hold:g} s holds)")
+    quadrature = built.hold_quadrature(session.trajectory, dt=sim.hold, hold=sim.hold_rule)
+    held = quadrature.apply()
+    about = f"scenario {scenario.name}"
+    for role, version in (("controller", 3), ("controller_fmi2", 2)):
+        if log:
+            log(f"building {files[role].name} (FMI {version}.0)")
+        build_controller_fmu(files[role], built, quadrature, fmi_version=version, about=about)
+    shutil.copyfile(plants[3], files["plant"])
+    shutil.copyfile(plants[2], files["plant_fmi2"])
+    params = {**session.params, **session.trajectory.initial_state}
+    params = {k: float(v) for k, v in params.items()}
+    stop_time, step = float(held.t[-1]), float(sim.hold)
+    write_system_ssp(files["system"], plant_fmu=files["plant_fmi2"], controller_fmu=files["controller_fmi2"],
+                     params=params, stop_time=stop_time, step=step, name=scenario.name,
+                     description=f"{kind.label} (Controller-fmi2.fmu) drives the plant (ServoArm-fmi2.fmu) along the "
+                                 f"objective trajectory of {about}")
+    manifest = {"scenario": scenario.name, "controller": controller, "label": kind.label,
+                "hold_rule": sim.hold_rule, "hold_s": step, "stop_time_s": stop_time, "holds": int(held.t.size),
+                "plant_parameters": params,
+                "files": {role: {"name": p.name, "sha256": file_digest(p)} for role, p in files.items()
+                          if role != "manifest"}}
+    atomic_write(files["manifest"], (json.dumps(manifest, indent=1, sort_keys=True) + "\n").encode())
+    for path in files.values():
+        path.chmod(0o644)  # for other users' tools too (atomic_write's temporary files are private)
+    return Export(files=files, controller=controller, t=held.t, u=held.u, params=params, step=step,
+                  stop_time=stop_time)
