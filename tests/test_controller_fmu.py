@@ -65,6 +65,18 @@ def test_fmpy_steps_it_to_the_command_to_the_last_bit(small_controller, version)
     np.testing.assert_array_equal(np.column_stack([r["u1"], r["u2"]]), controller.command(_trajectory(), dt=1e-3).u)
 
 
+@pytest.mark.parametrize("rule", ["midpoint", "start"])
+def test_the_other_hold_rules_too(small_controller, rule, tmp_path):
+    from pycontrol.export.controller_fmu import build_controller_fmu
+
+    controller = small_controller[0]
+    trajectory = _trajectory()
+    path = build_controller_fmu(tmp_path / "c.fmu", controller, controller.hold_quadrature(trajectory, hold=rule))
+    r = fmpy.simulate_fmu(str(path), stop_time=1.0, output_interval=1e-3, step_size=1e-3)
+    np.testing.assert_array_equal(np.column_stack([r["u1"], r["u2"]]), controller.command(trajectory, hold=rule).u)
+    assert f"(hold rule {rule!r})" in fmpy.read_model_description(str(path)).description
+
+
 def _trajectory():
     from pycontrol.motion.paths import Circle
     from pycontrol.motion.trajectory import fixed_period

@@ -211,4 +211,6 @@ def test_export_refuses_what_it_cannot_do(capsys, tmp_path):
     broken.write_text('[path]\nkind = "circle"\n')
     assert main(["export", str(broken), "--out", str(tmp_path / "b")]) == 2
     assert "broken.toml" in capsys.readouterr().err
-    assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists()
+    assert main(["export", "fig7_corner", "--controller", "gnn_fc", "--out", str(tmp_path / "c")]) == 2
+    assert "GNN-FC needs a network, and the scenario has no [training] table" in capsys.readouterr().err
+    assert not any((tmp_path / d).exists() for d in "abc")

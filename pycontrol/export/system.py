@@ -169,6 +169,9 @@ def export_scenario(scenario, *, out_dir: str | Path, base_dir: str | Path = "."
     if controller not in registry.REGISTRY:
         raise ExportError(f"unknown controller {controller!r}; known: {', '.join(registry.REGISTRY)}")
     kind = registry.kind(controller)
+    if kind.learned and controller not in scenario.controllers.networks and scenario.training is None:
+        raise ExportError(f"{scenario.name}: {kind.label} needs a network, and the scenario has no [training] table "
+                          f"to train one (nor controllers.networks.{controller} naming a saved network)")
     fmu_cache = fmu_cache if fmu_cache is not None else Cache()
     plants = {version: default_fmu(fmu_cache, fmi_version=version, log=log) for version in (3, 2)}
     out = Path(out_dir)
