@@ -45,7 +45,7 @@ from pycontrol.plant.fmu.build import (COMMON, FRONT_ENDS, UNIT_TYPES, _attr, _f
 
 MODEL_IDENTIFIER = "Controller"
 CORE = Path(__file__).with_name("controller_core.c")
-#: Output names, units and value references (time is 0).
+#: The outputs, value references 1 and 2 (time is 0), angles [rad].
 OUTPUTS = ("u1", "u2")
 #: A communication point this many hold periods before a hold instant counts as that
 #: instant (masters accumulate their clocks: ``time += step``).
@@ -121,9 +121,9 @@ def _fmi3_description(token: str, tool: str, text: str, quadrature) -> str:
            f'<fmiModelDescription fmiVersion="3.0" {_attr(modelName=MODEL_IDENTIFIER, description=text, instantiationToken=token, generationTool=tool, variableNamingConvention="structured")}>',
            f'  <CoSimulation modelIdentifier="{MODEL_IDENTIFIER}" {caps}/>',
            *_units(3), *_log_categories(),
-            f'  <DefaultExperiment startTime="0.0" stopTime="{_fmt(quadrature.t[-1])}" stepSize="{_fmt(quadrature.dt)}"/>',
-            "  <ModelVariables>",
-            f'    <Float64 {_attr(name="time", valueReference=0, causality="independent", variability="continuous", description="Simulation time", declaredType="Time")}/>']
+           f'  <DefaultExperiment startTime="0.0" stopTime="{_fmt(quadrature.t[-1])}" stepSize="{_fmt(quadrature.dt)}"/>',
+           "  <ModelVariables>",
+           f'    <Float64 {_attr(name="time", valueReference=0, causality="independent", variability="continuous", description="Simulation time", declaredType="Time")}/>']
     for i, name in enumerate(OUTPUTS):
         out.append(f'    <Float64 {_attr(name=name, valueReference=1 + i, causality="output", variability="discrete", initial="calculated", description=_output_text(i), declaredType="Angle")}/>')
     out += ["  </ModelVariables>", "  <ModelStructure>"]
@@ -142,9 +142,9 @@ def _fmi2_description(token: str, tool: str, text: str, quadrature, sources: lis
            f'canSerializeFMUstate="true" canNotUseMemoryManagementFunctions="true"><SourceFiles>{files}</SourceFiles>'
            '</CoSimulation>',
            *_units(2), *_log_categories(),
-            f'  <DefaultExperiment startTime="0.0" stopTime="{_fmt(quadrature.t[-1])}" stepSize="{_fmt(quadrature.dt)}"/>',
-            "  <ModelVariables>",
-            f'    <!-- 1 --><ScalarVariable {_attr(name="time", valueReference=0, causality="independent", variability="continuous", description="Simulation time")}><Real declaredType="Time"/></ScalarVariable>']
+           f'  <DefaultExperiment startTime="0.0" stopTime="{_fmt(quadrature.t[-1])}" stepSize="{_fmt(quadrature.dt)}"/>',
+           "  <ModelVariables>",
+           f'    <!-- 1 --><ScalarVariable {_attr(name="time", valueReference=0, causality="independent", variability="continuous", description="Simulation time")}><Real declaredType="Time"/></ScalarVariable>']
     for i, name in enumerate(OUTPUTS):
         out.append(f'    <!-- {2 + i} --><ScalarVariable {_attr(name=name, valueReference=1 + i, causality="output", variability="discrete", initial="calculated", description=_output_text(i))}><Real declaredType="Angle"/></ScalarVariable>')
     out += ["  </ModelVariables>", "  <ModelStructure>", "    <Outputs>"]
