@@ -1,13 +1,25 @@
 """Feedforward controllers behind one interface: objective trajectory in, held command out.
 
-Every controller defines its command for continuous time, ``u_c(t) = F(q_d, qd_d, qdd_d)``
-(:meth:`Controller.continuous`); the one shared :meth:`Controller.command` turns it into
-the samples ``u[k]`` the plant holds over ``[t_k, t_k + dt)`` (the semantics of
-:mod:`pycontrol.plant`). The hold rule is applied there, for every controller alike:
+Every controller defines its command for continuous time, ``u_c(t) = F(q_d, qd_d, qdd_d)``,
+once, as a CasADi function of the motion and its parameters (:meth:`Controller.parametric`,
+built from the same definitions as the rest of the toolkit:
+:attr:`pycontrol.model.dynamics.NominalModel.symbolic`, the networks' ``joint_function``).
+Everything else derives from it: :meth:`Controller.continuous` evaluates it on arrays
+through a kernel compiled once per controller structure (:mod:`pycontrol.kernels`; the
+parameters are an input, so every network of a shape shares it), and the controller FMU
+(:mod:`pycontrol.export.controller_fmu`) compiles :meth:`Controller.symbolic` (the same
+function, parameters as constants) to C through CasADi's code generation. A new
+controller implements :meth:`~Controller.parametric` (and, if it refuses some motions,
+:meth:`~Controller.check`), nothing else.
+
+The one shared :meth:`Controller.command` turns ``u_c`` into the samples ``u[k]`` the
+plant holds over ``[t_k, t_k + dt)`` (the semantics of :mod:`pycontrol.plant`). The hold
+rule is applied there, for every controller alike, through the nodes and weights of
+:func:`pycontrol.motion.trajectory.hold_quadrature` (which the controller FMU uses too):
 
 * ``"average"`` (default): ``u[k]`` is the mean of ``u_c`` over the hold interval
-  (:func:`pycontrol.motion.trajectory.hold_average`: Gauss-Legendre split at the time law's
-  switch times, refined where the smoothed Coulomb sign switches). The hold then delivers
+  (Gauss-Legendre split at the time law's switch times, refined where the smoothed
+  Coulomb sign switches). The hold then delivers
   the same impulse as the continuous command, which cancels the first-order effect of the
   hold on the motion;
 * ``"midpoint"``: ``u[k] = u_c(t_k + dt/2)``, the same to O(dt^2);
@@ -58,13 +70,14 @@ import math
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
 
+import casadi as ca
 import numpy as np
 
 from pycontrol.model.dynamics import NominalModel
 from pycontrol.errors import ContourError
-from pycontrol.learning.network import FEATURE_UNITS, GaussianNetwork
+from pycontrol.learning.network import FEATURE_UNITS, GaussianNetwork, joint_function
+from pycontrol.motion.trajectory import HOLD_RULES, HoldQuadrature, hold_quadrature
 
-HOLD_RULES = ("average", "midpoint", "start")
 DEFAULT_HOLD = "average"
 DEFAULT_DT = 1e-3
 
@@ -91,6 +104,19 @@ class Command:
     hold: str
 
 
+#: Parameters of the nominal model (:data:`pycontrol.model.dynamics.PARAMETER_NAMES`).
+_NP = 20
+
+
+def _motion_symbols(n_theta: int):
+    """(q, qd, qdd) (2,) each and the parameter vector theta (n_theta,)."""
+    return ca.SX.sym("q", 2), ca.SX.sym("qd", 2), ca.SX.sym("qdd", 2), ca.SX.sym("theta", n_theta)
+
+
+def _function(name: str, q, qd, qdd, theta, u) -> ca.Function:
+    return ca.Function(name, [q, qd, qdd, theta], [u], ["q", "qd", "qdd", "theta"], ["u"])
+
+
 class Controller(ABC):
     """A feedforward controller: desired motion in, command out."""
 
@@ -98,35 +124,83 @@ class Controller(ABC):
     label: str = "controller"
 
     @abstractmethod
+    def parametric(self) -> tuple[ca.Function, np.ndarray]:
+        """``(f, theta)``: the continuous-time command as a CasADi function
+        ``f(q, qd, qdd, theta) -> u`` (joint angles [rad], velocities [rad/s], accelerations
+        [rad/s^2] of the desired motion, each (2,); the position command [rad], (2,)) and
+        this controller's parameters ``theta`` (P,). ``f`` depends on the controller's
+        structure only, and its name says which (one compiled kernel serves every network
+        of a shape)."""
+
+    def check(self, q, qd, qdd) -> None:
+        """Raise :class:`ControllerError` if the controller refuses the desired motion
+        (N, 2) arrays; the default accepts any."""
+
+    def _parametric(self) -> tuple[ca.Function, np.ndarray]:
+        cached = self.__dict__.get("_parametric_cache")
+        if cached is None:
+            f, theta = self.parametric()
+            theta = np.ascontiguousarray(theta, dtype=float).ravel()
+            shapes = ([f.size_in(i) for i in range(f.n_in())], [f.size_out(i) for i in range(f.n_out())])
+            if shapes != ([(2, 1)] * 3 + [(theta.size, 1)], [(2, 1)]):
+                raise ControllerError(f"{self.label}: parametric() must give a function (q, qd, qdd, theta) -> u, "
+                                      f"each (2,), theta ({theta.size},); got inputs {shapes[0]}, outputs {shapes[1]}")
+            cached = self.__dict__["_parametric_cache"] = (f, theta)
+        return cached
+
+    def symbolic(self) -> ca.Function:
+        """The continuous-time command as a CasADi function ``(q, qd, qdd) -> u``, each (2,),
+        with this controller's parameters as constants (for code generation)."""
+        f, theta = self._parametric()
+        q, qd, qdd, _ = _motion_symbols(0)
+        return ca.Function(f.name(), [q, qd, qdd], [f(q, qd, qdd, ca.DM(theta))], ["q", "qd", "qdd"], ["u"])
+
+    def function(self) -> ca.Function:
+        """:meth:`symbolic`, built once per controller."""
+        f = self.__dict__.get("_function")
+        if f is None:
+            f = self.__dict__["_function"] = self.symbolic()
+        return f
+
     def continuous(self, q, qd, qdd) -> np.ndarray:
-        """The continuous-time command u_c (M, 2) [rad] for desired q, qd, qdd (M, 2)."""
+        """The continuous-time command u_c (M, 2) [rad] for desired q, qd, qdd (M, 2):
+        :meth:`parametric` evaluated at every row (compiled, :mod:`pycontrol.kernels`),
+        after :meth:`check`."""
+        from pycontrol.kernels import evaluate_rows
+
+        q, qd, qdd = (np.atleast_2d(np.asarray(a, float)) for a in (q, qd, qdd))
+        for name, a in (("q", q), ("qd", qd), ("qdd", qdd)):
+            if a.ndim != 2 or a.shape[1] != 2 or a.shape != q.shape:
+                raise ControllerError(f"{self.label}: {name} must be (M, 2) like q {q.shape}, got {a.shape}")
+        self.check(q, qd, qdd)
+        f, theta = self._parametric()
+        return evaluate_rows(f, [q, qd, qdd], theta)[0]
+
+    def hold_quadrature(self, trajectory, *, dt: float = DEFAULT_DT, hold: str = DEFAULT_HOLD) -> HoldQuadrature:
+        """The nodes and weights of the hold rule along ``trajectory``, with the continuous
+        command at them (see :func:`pycontrol.motion.trajectory.hold_quadrature`; arguments
+        as :meth:`command`)."""
+        if hold not in HOLD_RULES:
+            raise ControllerError(f"hold must be one of {HOLD_RULES}, not {hold!r}")
+        if not (math.isfinite(dt) and 0 < dt <= trajectory.duration):
+            raise ControllerError(f"dt = {dt!r}: must be > 0 and at most the duration {trajectory.duration}")
+        return hold_quadrature(trajectory, lambda s: self.continuous(s.q, s.qd, s.qdd), dt=dt, rule=hold)
 
     def command(self, trajectory, *, dt: float = DEFAULT_DT, hold: str = DEFAULT_HOLD) -> Command:
         """Held commands over the whole trajectory.
 
         Parameters
         ----------
-        trajectory : object with ``duration`` [s] and ``trajectory(t, order=2)`` returning a
-            sample with ``q, qd, qdd`` (M, 2) (:class:`pycontrol.motion.trajectory.Trajectory`).
+        trajectory : object with ``duration`` [s], ``grid(dt)``, ``law.switch_times`` and
+            ``trajectory(t, order=2)`` returning a sample with ``q, qd, qdd`` (M, 2)
+            (:class:`pycontrol.motion.trajectory.Trajectory`).
         dt : hold period [s] (the plant's sample time).
         hold : hold rule, one of :data:`HOLD_RULES` (see the module docstring).
         """
-        if hold not in HOLD_RULES:
-            raise ControllerError(f"hold must be one of {HOLD_RULES}, not {hold!r}")
-        from pycontrol.motion.trajectory import hold_average
-
-        if not (math.isfinite(dt) and 0 < dt <= trajectory.duration):
-            raise ControllerError(f"dt = {dt!r}: must be > 0 and at most the duration {trajectory.duration}")
-        if hold == "average":
-            held = hold_average(trajectory, lambda s: self.continuous(s.q, s.qd, s.qdd), dt=dt)
-            t, u = held.t, held.u
-        else:
-            t = trajectory.grid(dt)
-            s = trajectory(t + (0.5 * dt if hold == "midpoint" else 0.0), order=2)
-            u = np.asarray(self.continuous(s.q, s.qd, s.qdd), float)
-        if not np.all(np.isfinite(u)):
+        held = self.hold_quadrature(trajectory, dt=dt, hold=hold).apply()
+        if not np.all(np.isfinite(held.u)):
             raise ControllerError(f"{self.label}: non-finite command")
-        return Command(t=t, u=u, controller=self.label, hold=hold)
+        return Command(t=held.t, u=held.u, controller=self.label, hold=hold)
 
 
 @dataclass
@@ -135,8 +209,9 @@ class TaughtData(Controller):
 
     label: str = "taught data"
 
-    def continuous(self, q, qd, qdd) -> np.ndarray:
-        return np.asarray(q, float)
+    def parametric(self):
+        q, qd, qdd, theta = _motion_symbols(0)
+        return _function("taught_data", q, qd, qdd, theta, q), np.zeros(0)
 
 
 @dataclass
@@ -146,9 +221,11 @@ class ModifiedTaughtData(Controller):
     nominal: NominalModel = field(default_factory=NominalModel)
     label: str = "MTD"
 
-    def continuous(self, q, qd, qdd) -> np.ndarray:
-        a = self.nominal.linear_coefficients()
-        return a[:, 0] * np.asarray(q) + a[:, 1] * np.asarray(qd) + a[:, 2] * np.asarray(qdd)
+    def parametric(self):
+        q, qd, qdd, theta = _motion_symbols(6)
+        a = ca.reshape(theta, 2, 3)
+        u = a[:, 0] * q + a[:, 1] * qd + a[:, 2] * qdd
+        return _function("mtd", q, qd, qdd, theta, u), self.nominal.linear_coefficients()[:, :3].ravel(order="F")
 
 
 @dataclass
@@ -158,8 +235,10 @@ class NominalInverse(Controller):
     nominal: NominalModel = field(default_factory=NominalModel)
     label: str = "nominal inverse"
 
-    def continuous(self, q, qd, qdd) -> np.ndarray:
-        return self.nominal.inverse(q, qd, qdd)["u"]
+    def parametric(self):
+        q, qd, qdd, theta = _motion_symbols(_NP)
+        u = self.nominal.symbolic(q, qd, qdd, theta)[0]
+        return _function(f"nominal_inverse_s{self.nominal.sign_smoothing!r}", q, qd, qdd, theta, u), self.nominal.p
 
 
 def _check_range(network: GaussianNetwork, z: np.ndarray, label: str) -> None:
@@ -171,6 +250,33 @@ def _check_range(network: GaussianNetwork, z: np.ndarray, label: str) -> None:
         raise ControllerError(
             f"{label}: the desired motion leaves the network's input range: {name} of joint {j + 1} "
             f"reaches {peak[j, e]:.4g} {FEATURE_UNITS[name]}, Z_max is {network.z_max[j, e]:.4g}")
+
+
+def _gnn_shape(network: GaussianNetwork) -> str:
+    return "_".join(f"{joint.n_units}x{joint.n_inputs}" for joint in network.joints)
+
+
+def _gnn_size(network: GaussianNetwork) -> int:
+    return _NP + sum(joint.theta().size for joint in network.joints)
+
+
+def _gnn_theta(network: GaussianNetwork) -> np.ndarray:
+    return np.concatenate([network.nominal.p, *(joint.theta() for joint in network.joints)])
+
+
+def network_output(network: GaussianNetwork, q, qd, qdd, p, theta):
+    """Eq. 16 on a desired motion, as CasADi expressions: the inputs ``Z_j`` of every joint's
+    network from the nominal model (:attr:`NominalModel.symbolic` with parameters ``p``),
+    then :func:`~pycontrol.learning.network.joint_function` with the networks' parameters
+    ``theta`` (both joints' :meth:`JointNetwork.theta`, concatenated); (2,)."""
+    _, _, interference, friction = network.nominal.symbolic(q, qd, qdd, p)
+    outputs, offset = [], 0
+    for j, joint in enumerate(network.joints):
+        size = joint.theta().size
+        z = ca.vertcat(q[j], qd[j], qdd[j], interference[j], *([friction[j]] if network.friction else []))
+        outputs.append(joint_function(joint.n_units, joint.n_inputs)(z, theta[offset:offset + size]))
+        offset += size
+    return ca.vertcat(*outputs)
 
 
 @dataclass
@@ -189,10 +295,14 @@ class GnnController(Controller):
             raise ControllerError(f"{self.label}: network must be a GaussianNetwork, "
                                   f"got {type(self.network)}")
 
-    def continuous(self, q, qd, qdd) -> np.ndarray:
-        z = self.network.features(q, qd, qdd)
-        _check_range(self.network, z, self.label)
-        return self.network.evaluate(z)
+    def check(self, q, qd, qdd) -> None:
+        _check_range(self.network, self.network.features(q, qd, qdd), self.label)
+
+    def parametric(self):
+        q, qd, qdd, theta = _motion_symbols(_gnn_size(self.network))
+        u = network_output(self.network, q, qd, qdd, theta[:_NP], theta[_NP:])
+        name = f"gnn_{_gnn_shape(self.network)}_s{self.network.sign_smoothing!r}"
+        return _function(name, q, qd, qdd, theta, u), _gnn_theta(self.network)
 
 
 @dataclass
@@ -206,8 +316,13 @@ class ResidualGnn(GnnController):
 
     label: str = "nominal + GNN residual"
 
-    def continuous(self, q, qd, qdd) -> np.ndarray:
-        return self.network.nominal.inverse(q, qd, qdd)["u"] + super().continuous(q, qd, qdd)
+    def parametric(self):
+        q, qd, qdd, theta = _motion_symbols(_gnn_size(self.network))
+        p, network = theta[:_NP], theta[_NP:]
+        nominal = self.network.nominal
+        u = nominal.symbolic(q, qd, qdd, p)[0] + network_output(self.network, q, qd, qdd, p, network)
+        name = f"gnn_residual_{_gnn_shape(self.network)}_s{nominal.sign_smoothing!r}"
+        return _function(name, q, qd, qdd, theta, u), _gnn_theta(self.network)
 
 
 @dataclass
@@ -220,6 +335,19 @@ class GatedResidualGnn(Controller):
     network: object
     label: str = "GNN, gated residual"
 
-    def continuous(self, q, qd, qdd) -> np.ndarray:
-        nominal = self.network.nominal
-        return nominal.inverse(q, qd, qdd)["u"] + self.network.correction(self.network.features(q, qd, qdd))
+    def parametric(self):
+        from pycontrol.learning.residual import joint_function as correction
+
+        net = self.network
+        n, units, cells = len(net.envelope.inputs), net.units, net.envelope.cells
+        per_joint = [net.joint_theta(j) for j in range(2)]
+        q, qd, qdd, theta = _motion_symbols(_NP + 2 * per_joint[0].size)
+        nominal = net.nominal
+        u_nom, _, interference, friction = nominal.symbolic(q, qd, qdd, theta[:_NP])
+        out = []
+        for j in range(2):
+            start = _NP + j * per_joint[0].size
+            z = ca.vertcat(q[j], qd[j], qdd[j], interference[j], friction[j])
+            out.append(correction(n, units, cells)(z, theta[start:start + per_joint[0].size])[0])
+        name = f"gated_residual_{n}x{units}x{cells}_s{nominal.sign_smoothing!r}"
+        return _function(name, q, qd, qdd, theta, u_nom + ca.vertcat(*out)), np.concatenate([nominal.p, *per_joint])
