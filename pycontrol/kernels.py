@@ -26,6 +26,7 @@ from functools import lru_cache
 from pathlib import Path
 
 import casadi as ca
+import numpy as np
 
 from pycontrol.errors import ContourError
 
@@ -90,3 +91,51 @@ def compiled(functions, *, stem: str, cache=None) -> dict[str, ca.Function]:
         return {name: ca.external(name, str(library)) for name in names}
     except RuntimeError as exc:
         raise KernelError(f"kernel {library} was rebuilt but does not load: {exc}") from None
+
+
+#: Samples per call of a row-evaluation kernel (:func:`evaluate_rows`).
+BLOCK = 1024
+_row_kernels: dict[str, ca.Function] = {}
+
+
+def row_kernel(f: ca.Function, *, cache=None) -> ca.Function:
+    """``f`` mapped over :data:`BLOCK` columns (all inputs but the last, the parameters,
+    one column per sample), compiled (:func:`compiled`); loaded once per process."""
+    tag = hashlib.sha256(f.serialize().encode()).hexdigest()[:16]
+    kernel = _row_kernels.get(tag)
+    if kernel is None:
+        name = f"{f.name()}_rows_{tag}"
+        mapped = f.map(name, "serial", BLOCK, [f.n_in() - 1], [])
+        kernel = _row_kernels[tag] = compiled([mapped], stem=name, cache=cache)[name]
+    return kernel
+
+
+def evaluate_rows(f: ca.Function, rows, theta, *, cache=None) -> list:
+    """``f(x_1[k], ..., x_m[k], theta)`` for every row k, compiled.
+
+    Parameters
+    ----------
+    f : CasADi function of column-vector inputs, the last one the parameters.
+    rows : m arrays (N, n_i), row k holding sample k of input i.
+    theta : the parameters (P,).
+
+    Returns
+    -------
+    one array (N, size of output o) per output of ``f``.
+    """
+    kernel = row_kernel(f, cache=cache)
+    count = len(rows[0])
+    padded = -(-count // BLOCK) * BLOCK
+    columns = []
+    for x in rows:
+        x = np.asarray(x, float)
+        block = np.zeros((x.shape[1], padded))
+        block[:, :count] = x.T
+        columns.append(block)
+    parts = [[] for _ in range(f.n_out())]
+    for start in range(0, padded, BLOCK):
+        result = kernel(*(c[:, start:start + BLOCK] for c in columns), theta)
+        result = result if isinstance(result, (list, tuple)) else [result]
+        for i, value in enumerate(result):
+            parts[i].append(np.asarray(value))
+    return [np.concatenate(p, axis=1)[:, :count].T for p in parts]

@@ -173,30 +173,32 @@ def _own_inertia():
     return arm_oracle.mass_matrix(arm_oracle.PAPER, np.array([0.0, np.pi / 2]))
 
 
-def test_a_controller_is_its_symbolic_form_only():
-    """A new controller implements symbolic() alone: continuous(), command() and the hold
-    rules come with it; a malformed symbolic form is refused by name."""
+def test_a_controller_is_its_parametric_form_only():
+    """A new controller implements parametric() alone: continuous(), symbolic(), command()
+    and the hold rules come with it; a malformed form is refused by name."""
     import casadi as ca
 
-    class Doubled(ctl.Controller):
-        label = "doubled"
+    class Scaled(ctl.Controller):
+        label = "scaled"
 
-        def symbolic(self):
-            q, qd, qdd = ca.SX.sym("q", 2), ca.SX.sym("qd", 2), ca.SX.sym("qdd", 2)
-            return ca.Function("doubled", [q, qd, qdd], [2 * q + 0 * qd * qdd])
+        def parametric(self):
+            q, qd, qdd, k = ca.SX.sym("q", 2), ca.SX.sym("qd", 2), ca.SX.sym("qdd", 2), ca.SX.sym("k", 1)
+            return ca.Function("scaled", [q, qd, qdd, k], [k * q + 0 * qd * qdd]), np.array([2.0])
 
-    np.testing.assert_allclose(Doubled().command(CIRCLE, hold="start").u, 2 * CIRCLE(CIRCLE.grid(1e-3)).q, rtol=1e-15)
+    np.testing.assert_allclose(Scaled().command(CIRCLE, hold="start").u, 2 * CIRCLE(CIRCLE.grid(1e-3)).q, rtol=1e-15)
+    q = np.array([0.3, -0.2])
+    np.testing.assert_allclose(np.asarray(Scaled().symbolic()(q, q, q)).ravel(), 2 * q, rtol=1e-15)
 
     class Malformed(ctl.Controller):
         label = "malformed"
 
-        def symbolic(self):
+        def parametric(self):
             q = ca.SX.sym("q", 3)
-            return ca.Function("malformed", [q], [q])
+            return ca.Function("malformed", [q], [q]), np.zeros(0)
 
-    with pytest.raises(ctl.ControllerError, match=r"malformed: symbolic\(\) must give a function \(q, qd, qdd\) -> u"):
+    with pytest.raises(ctl.ControllerError, match=r"malformed: parametric\(\) must give a function \(q, qd, qdd, theta\)"):
         Malformed().continuous(np.zeros((1, 2)), np.zeros((1, 2)), np.zeros((1, 2)))
-    with pytest.raises(TypeError, match="symbolic"):
+    with pytest.raises(TypeError, match="parametric"):
         type("NoForm", (ctl.Controller,), {})()
 
 

@@ -113,6 +113,11 @@ def _motion_symbols(n_theta: int):
     return ca.SX.sym("q", 2), ca.SX.sym("qd", 2), ca.SX.sym("qdd", 2), ca.SX.sym("theta", n_theta)
 
 
+def _tag(value: float) -> str:
+    """A float as part of a CasADi function name (letters, digits, single underscores)."""
+    return repr(float(value)).replace(".", "p").replace("-", "m").replace("+", "")
+
+
 def _function(name: str, q, qd, qdd, theta, u) -> ca.Function:
     return ca.Function(name, [q, qd, qdd, theta], [u], ["q", "qd", "qdd", "theta"], ["u"])
 
@@ -238,7 +243,7 @@ class NominalInverse(Controller):
     def parametric(self):
         q, qd, qdd, theta = _motion_symbols(_NP)
         u = self.nominal.symbolic(q, qd, qdd, theta)[0]
-        return _function(f"nominal_inverse_s{self.nominal.sign_smoothing!r}", q, qd, qdd, theta, u), self.nominal.p
+        return _function(f"nominal_inverse_s{_tag(self.nominal.sign_smoothing)}", q, qd, qdd, theta, u), self.nominal.p
 
 
 def _check_range(network: GaussianNetwork, z: np.ndarray, label: str) -> None:
@@ -301,7 +306,7 @@ class GnnController(Controller):
     def parametric(self):
         q, qd, qdd, theta = _motion_symbols(_gnn_size(self.network))
         u = network_output(self.network, q, qd, qdd, theta[:_NP], theta[_NP:])
-        name = f"gnn_{_gnn_shape(self.network)}_s{self.network.sign_smoothing!r}"
+        name = f"gnn_{_gnn_shape(self.network)}_s{_tag(self.network.sign_smoothing)}"
         return _function(name, q, qd, qdd, theta, u), _gnn_theta(self.network)
 
 
@@ -321,7 +326,7 @@ class ResidualGnn(GnnController):
         p, network = theta[:_NP], theta[_NP:]
         nominal = self.network.nominal
         u = nominal.symbolic(q, qd, qdd, p)[0] + network_output(self.network, q, qd, qdd, p, network)
-        name = f"gnn_residual_{_gnn_shape(self.network)}_s{nominal.sign_smoothing!r}"
+        name = f"gnn_residual_{_gnn_shape(self.network)}_s{_tag(nominal.sign_smoothing)}"
         return _function(name, q, qd, qdd, theta, u), _gnn_theta(self.network)
 
 
@@ -336,18 +341,7 @@ class GatedResidualGnn(Controller):
     label: str = "GNN, gated residual"
 
     def parametric(self):
-        from pycontrol.learning.residual import joint_function as correction
-
-        net = self.network
-        n, units, cells = len(net.envelope.inputs), net.units, net.envelope.cells
-        per_joint = [net.joint_theta(j) for j in range(2)]
-        q, qd, qdd, theta = _motion_symbols(_NP + 2 * per_joint[0].size)
-        nominal = net.nominal
-        u_nom, _, interference, friction = nominal.symbolic(q, qd, qdd, theta[:_NP])
-        out = []
-        for j in range(2):
-            start = _NP + j * per_joint[0].size
-            z = ca.vertcat(q[j], qd[j], qdd[j], interference[j], friction[j])
-            out.append(correction(n, units, cells)(z, theta[start:start + per_joint[0].size])[0])
-        name = f"gated_residual_{n}x{units}x{cells}_s{nominal.sign_smoothing!r}"
-        return _function(name, q, qd, qdd, theta, u_nom + ca.vertcat(*out)), np.concatenate([nominal.p, *per_joint])
+        f, theta = self.network.function(), self.network.theta()
+        q, qd, qdd, symbol = _motion_symbols(theta.size)
+        u_nominal, correction, _, _ = f(q, qd, qdd, symbol)
+        return _function(f"{f.name()}_command", q, qd, qdd, symbol, u_nominal + correction), theta

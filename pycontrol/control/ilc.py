@@ -45,7 +45,7 @@ class HeldCommandTable(Controller):
     u: np.ndarray = field(repr=False)
     label: str = "ILC"
 
-    def continuous(self, q, qd, qdd):
+    def parametric(self):
         raise ControllerError(f"{self.label}: a held command table has no continuous form")
 
     def command(self, trajectory, *, dt: float, hold: str = "average") -> Command:

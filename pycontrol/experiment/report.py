@@ -114,3 +114,41 @@ def save(fig, path: str | Path) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=120)
     return path
+
+
+def coverage_figure(t: np.ndarray, errors: dict[str, np.ndarray], distance: np.ndarray, *, gate=None,
+                    margin: float | None = None, title: str = ""):
+    """Where a learned controller can be trusted, along the motion.
+
+    Parameters
+    ----------
+    t : (N,) [s] sample times.
+    errors : controller name -> (N,) contour error [mm].
+    distance : (N,) the motion's distance from the training envelope (the largest over
+        inputs and joints, in half-ranges of the input; 0 inside).
+    gate : (N, 2) the gated network's gate per joint (1: full correction), or None.
+    margin : the gate's margin [half-ranges], drawn on the distance axis.
+    """
+    fig = Figure(figsize=(7.5, 5.2))
+    top, bottom = fig.subplots(2, 1, sharex=True, gridspec_kw={"height_ratios": [3, 2]})
+    for name, e in errors.items():
+        top.semilogy(t, np.maximum(np.abs(e), 1e-9), lw=1, label=name)
+    top.set_ylabel("contour error [mm]")
+    top.grid(alpha=0.3, which="both")
+    top.legend(fontsize=8)
+    top.set_title(title)
+    inside = distance <= 0
+    bottom.fill_between(t, 0, 1, where=inside, color="tab:green", alpha=0.15, lw=0,
+                        transform=bottom.get_xaxis_transform(), label="inside the envelope")
+    bottom.plot(t, distance, color="k", lw=1, label="distance outside [training ranges]")
+    if margin is not None:
+        bottom.axhline(margin, color="k", ls=":", lw=0.8, label=f"margin {margin:g}")
+    if gate is not None:
+        for j in range(gate.shape[1]):
+            bottom.plot(t, gate[:, j], lw=1, ls="--", label=f"gate, joint {j + 1}")
+    bottom.set_xlabel("t [s]")
+    bottom.set_ylabel("envelope")
+    bottom.grid(alpha=0.3)
+    bottom.legend(fontsize=7, loc="upper right")
+    fig.tight_layout()
+    return fig

@@ -156,6 +156,15 @@ class ScenarioResult:
         written.append(report.save(report.torque_figure(first.result.t, {k: r.result.tau for k, r in runs.items()},
                                                         self.tau_max, title=f"{title}: motor torque"),
                                    folder / "torque.png"))
+        gated = next((n for n, r in ok.items() if n in self.networks and hasattr(self.networks[n], "margin")), None)
+        if gated is not None:  # the default learned controller: where it holds, along the motion
+            net, desired = self.networks[gated], ok[gated].run.desired
+            distance = net.envelope.distance(net.features(desired.q, desired.qd, desired.qdd)).max(axis=(1, 2))
+            shown = {registry.label(n): errors[registry.label(n)] for n in ("nominal", gated) if n in ok}
+            written.append(report.save(report.coverage_figure(
+                desired.t, shown, distance, gate=net.evaluate(desired.q, desired.qd, desired.qdd)["gate"],
+                margin=net.margin, title=f"{title}: {registry.label(gated)} and its training envelope"),
+                folder / "coverage.png"))
         return written
 
 

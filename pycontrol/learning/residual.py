@@ -1,38 +1,44 @@
 """The gated residual network: what the nominal model gets wrong, learned where there is data.
 
 The project's default learned controller (scenario key ``gnn``) commands the nominal
-inverse dynamics plus a learned correction, ``u = u_nominal(q_d, qd_d, qdd_d) + c(z)``,
-with ``z`` the paper's network inputs (``q, qd, qdd, i, f`` per joint, the nominal model's
-interference and friction features, eq. 16). Per joint j the correction is a Gaussian
-network of the appendix's kind, one-input units on a grid over each input's training
-range, times a gate::
+inverse dynamics plus a learned correction, ``u = u_nominal(q_d, qd_d, qdd_d) + c``. Per
+joint j the correction has two parts, both linear in their weights, times a gate::
 
-    c_j(z) = g_j(z) * sum_t sum_k w[t, k] exp(-(x_t - m_k)^2 / (2 s^2)),
+    c_j = g_j * ( sum_i v[i] R_ji / r_i  +  sum_t sum_k w[t, k] exp(-(x_t - m_k)^2 / (2 s^2)) )
     x_t = clip((z_t - centre_t) / half_range_t, -1, 1)
-    g_j(z) = prod_t exp(-(max(d_t(z) - margin, 0) / fade)^2 / 2)
+    g_j = prod_t exp(-(max(d_t - margin, 0) / fade)^2 / 2)
 
-``m_k`` are ``units`` points evenly spaced over [-1, 1] (the training range), ``s`` their
-spacing, ``d_t`` the distance of input t from the values the patterns covered
-(:class:`pycontrol.learning.envelope.Envelope`, in half-ranges). Where the patterns were,
-the gate is 1 and the network is a sum of one-input functions of the features; up to
-``margin`` outside (:data:`DEFAULT_MARGIN`) each function holds its edge value (a test
-motion a little beyond the training range, as the paper's test circle is beyond its
-training curve in q, keeps the correction); further out the correction falls to zero
-over ``fade`` (:data:`DEFAULT_FADE`) and the command is the nominal inverse's: the learned
-controller is never worse than the model it started from there. Sums of one-input functions, unlike
-units in the joint input space, carry what they learned on one motion to another that
-visits the same input values (the paper's test circle from its training curve).
+* ``R_ji = d u_nominal,j / d p_i``: how the nominal inverse dynamics (eq. 12) change with
+  each of the model's 20 parameters (masses, lengths, inertias, gains, friction), from the
+  one CasADi definition (:attr:`pycontrol.model.dynamics.NominalModel.symbolic`), scaled
+  by their RMS ``r_i`` over the patterns. A plant whose parameters differ from the model's
+  has, to first order, a residual in their span: that part carries over to any motion
+  (it is the nominal model's own structure: coupling through cos q2, the servo gains).
+* One-input Gaussian units of the appendix's kind on ``units`` points ``m_k`` evenly
+  spaced over each input's training range (``z = [q, qd, qdd, i, f]``, the paper's
+  network inputs of eq. 16, ``s`` the spacing): what the model lacks in form, such as a
+  Stribeck excess near zero speed (a function of ``qd``, resolved through the friction
+  input ``f``, which spreads the velocity reversal over its Coulomb jump).
+* The gate: ``d_t`` is the distance of input t from the values the patterns covered
+  (:class:`pycontrol.learning.envelope.Envelope`, in half-ranges of the input). Inside,
+  the gate is 1; up to ``margin`` outside (:data:`DEFAULT_MARGIN`) the correction holds
+  (the units at their edge value, the regressors linear); further out it falls to zero
+  over ``fade`` (:data:`DEFAULT_FADE`) and the command is the nominal inverse's: the
+  learned controller is never worse than the model it started from there.
 
 The weights are linear: :func:`fit_residual` solves ridge-regularized least squares on the
 teaching patterns' residuals ``u_applied - u_nominal(actual motion)`` (a Cholesky solve,
-deterministic). The formula is defined once, in CasADi (:func:`joint_function`): the
-evaluation along a motion and the fit's design matrix come from the same function,
-compiled (:mod:`pycontrol.kernels`), and it is what a controller FMU's C code is
-generated from.
+deterministic). The formula is defined once, in CasADi (:func:`correction_function`): the
+evaluation along a motion, the fit's design matrix and a controller FMU's C code all come
+from it (compiled: :mod:`pycontrol.kernels`).
 
-Measured on ``scenarios/mismatch.toml`` (nominal inverse 0.346 mm on the test circle,
-training curve at the same centre, one round, the default sizes): 0.0028 mm (25 units,
-120x), 0.00083 mm (40 units, 414x); the paper's GNN-FC reaches 0.033 mm there.
+Measured (Cartesian E_rms on the test motion, one round, ``bench/learning.py`` prints the
+whole set): on ``scenarios/mismatch.toml`` (the paper's training curve only; nominal
+inverse 0.346 mm) units alone gave 0.00048 mm; on the shipped square of plant B, where the
+nominal model is wrong in the centre of gravity of link 2 and the motor inertias only,
+units alone 0.0068 mm (nominal 0.0064 mm: nothing learned), units with the regressors
+2.2e-5 mm with a margin of 0.5, 7.5e-4 mm with 0.25 (the square's corners reach 0.36
+training ranges beyond the plan's largest accelerations).
 """
 
 from __future__ import annotations
@@ -49,78 +55,94 @@ import numpy as np
 from pycontrol.errors import ContourError
 from pycontrol.learning.envelope import Envelope, EnvelopeError
 from pycontrol.learning.network import FEATURES, features
-from pycontrol.model.dynamics import NominalModel, check_parameters
+from pycontrol.model.dynamics import PARAMETER_NAMES, NominalModel, check_parameters
 
 #: Units per input and joint (grid points over the training range).
 DEFAULT_UNITS = 40
 #: How far outside the covered values the correction holds, in half-ranges of the input.
-DEFAULT_MARGIN = 0.25
+DEFAULT_MARGIN = 0.5
 #: Fade distance of the gate beyond the margin, in half-ranges (0.1: the correction is down
 #: to exp(-1/2) at margin + 0.1 and to 1e-4 at margin + 0.43).
 DEFAULT_FADE = 0.1
 #: Ridge weight, relative: ``ridge * (number of patterns)`` is added to the normal matrix
-#: of the unit outputs (each of order 1).
+#: of the (unit-scaled) columns.
 DEFAULT_RIDGE = 1e-10
-#: Samples per call of the compiled evaluation kernel.
-BLOCK = 512
-FILE_FORMAT = "pycontrol.residual/1"
+#: The nominal model's parameters (regressors per joint).
+N_PARAMETERS = len(PARAMETER_NAMES)
+FILE_FORMAT = "pycontrol.residual/2"
 
 
 class ResidualError(ContourError):
     """A residual network is malformed, cannot be fitted, or a file is not one."""
 
 
+def joint_theta_size(units: int, cells: int) -> int:
+    """Length of one joint's block in :func:`correction_function`'s parameters."""
+    n = len(FEATURES)
+    return n * units + 2 * N_PARAMETERS + 2 * n + n * cells + 2
+
+
+def basis_size(units: int) -> int:
+    """Columns of one joint's design matrix: the regressors, then the units."""
+    return N_PARAMETERS + len(FEATURES) * units
+
+
 @lru_cache(maxsize=None)
-def joint_function(n: int, units: int, cells: int) -> ca.Function:
-    """One joint's correction as a CasADi function, the formula of the module docstring:
-    ``(z (n,), w (n*units,), centre (n,), half_range (n,), support (n*cells,), margin, fade)
-    -> (c, gate, dc/dw (n*units,))``; ``support`` is 1 for a supported envelope cell, else 0."""
-    z, w = ca.SX.sym("z", n), ca.SX.sym("w", n * units)
-    centre, half, support = ca.SX.sym("centre", n), ca.SX.sym("half_range", n), ca.SX.sym("support", n * cells)
-    margin, fade = ca.SX.sym("margin"), ca.SX.sym("fade")
+def _nominal_terms(sign_smoothing: float) -> ca.Function:
+    """``(q, qd, qdd, p) -> (u, i, f, du/dp (2, 20))`` of the nominal model (eq. 12)."""
+    q, qd, qdd, p = ca.SX.sym("q", 2), ca.SX.sym("qd", 2), ca.SX.sym("qdd", 2), ca.SX.sym("p", N_PARAMETERS)
+    u, _, interference, friction = NominalModel(sign_smoothing=sign_smoothing).symbolic(q, qd, qdd, p)
+    return ca.Function("nominal_terms", [q, qd, qdd, p], [u, interference, friction, ca.jacobian(u, p)])
+
+
+def _tag(value: float) -> str:
+    return repr(float(value)).replace(".", "p").replace("-", "m").replace("+", "")
+
+
+@lru_cache(maxsize=None)
+def correction_function(units: int, cells: int, sign_smoothing: float) -> ca.Function:
+    """Both joints' correction as a CasADi function, the formula of the module docstring:
+    ``(q, qd, qdd (2,) each, theta) -> (u_nominal (2,), c (2,), gate (2,), basis (2 B,))``
+    with ``B`` = :func:`basis_size` (joint 1's columns, then joint 2's: the gated regressors
+    and units, what ``c`` weights). ``theta`` is the model's 20 parameters, then per joint
+    the weights ``v`` (20) and ``w`` (5 units, input by input), the regressor scales
+    ``r`` (20), the envelope's ``centre`` (5), ``half_range`` (5) and ``support`` (5 cells,
+    1 for a supported cell), ``margin`` and ``fade``."""
+    n = len(FEATURES)
+    q, qd, qdd = ca.SX.sym("q", 2), ca.SX.sym("qd", 2), ca.SX.sym("qdd", 2)
+    theta = ca.SX.sym("theta", N_PARAMETERS + 2 * joint_theta_size(units, cells))
+    u_nom, interference, friction, regressors = _nominal_terms(sign_smoothing)(q, qd, qdd, theta[:N_PARAMETERS])
     grid = np.linspace(-1.0, 1.0, units)
     spacing = grid[1] - grid[0]
     width = 2.0 / cells
     left = -1.0 + width * np.arange(cells)
-    x = (z - centre) / half
-    phi, log_gate = [], 0
-    for t in range(n):
-        held = ca.fmin(ca.fmax(x[t], -1.0), 1.0)
-        phi += [ca.exp(-0.5 * ((held - m) / spacing) ** 2) for m in grid]
-        # distance to each cell, and a large one for the unsupported cells
-        to_cell = [ca.fmax(a - x[t], 0) + ca.fmax(x[t] - a - width, 0) + 1e3 * (1 - support[t * cells + c])
-                   for c, a in enumerate(left)]
-        d = ca.fmax(ca.mmin(ca.vertcat(*to_cell)) - margin, 0)
-        log_gate = log_gate - 0.5 * (d / fade) ** 2
-    gate = ca.exp(log_gate)
-    basis = gate * ca.vertcat(*phi)
-    return ca.Function("gated_residual", [z, w, centre, half, support, margin, fade],
-                       [ca.dot(w, basis), gate, basis],
-                       ["z", "w", "centre", "half_range", "support", "margin", "fade"], ["c", "gate", "basis"])
-
-
-@lru_cache(maxsize=None)
-def _kernel(n: int, units: int, cells: int) -> ca.Function:
-    from pycontrol.kernels import compiled
-
-    one = joint_function(n, units, cells)
-    name = f"gated_residual_{n}x{units}x{cells}_b{BLOCK}"
-    mapped = one.map(name, "serial", BLOCK, [1, 2, 3, 4, 5, 6], [])
-    return compiled([mapped], stem=name)[name]
-
-
-def _evaluate(n, units, cells, z, *args) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The kernel over the rows of ``z`` (N, n): (c (N,), gate (N,), basis (N, n*units))."""
-    kernel = _kernel(n, units, cells)
-    count = len(z)
-    padded = np.zeros((n, -(-count // BLOCK) * BLOCK))
-    padded[:, :count] = z.T
-    out = [[], [], []]
-    for start in range(0, padded.shape[1], BLOCK):
-        for i, value in enumerate(kernel(padded[:, start:start + BLOCK], *args)):
-            out[i].append(np.asarray(value))
-    c, gate, basis = (np.concatenate(parts, axis=1) for parts in out)
-    return c[0, :count], gate[0, :count], basis[:, :count].T
+    corrections, gates, bases = [], [], []
+    offset = N_PARAMETERS
+    for j in range(2):
+        parts = []
+        for size in (N_PARAMETERS, n * units, N_PARAMETERS, n, n, n * cells, 1, 1):
+            parts.append(theta[offset:offset + size])
+            offset += size
+        v, w, scale, centre, half, support, margin, fade = parts
+        z = ca.vertcat(q[j], qd[j], qdd[j], interference[j], friction[j])
+        x = (z - centre) / half
+        phi, log_gate = [], 0
+        for t in range(n):
+            held = ca.fmin(ca.fmax(x[t], -1.0), 1.0)
+            phi += [ca.exp(-0.5 * ((held - m) / spacing) ** 2) for m in grid]
+            # distance to each cell, and a large one for the unsupported cells
+            to_cell = [ca.fmax(a - x[t], 0) + ca.fmax(x[t] - a - width, 0) + 1e3 * (1 - support[t * cells + c])
+                       for c, a in enumerate(left)]
+            d = ca.fmax(ca.mmin(ca.vertcat(*to_cell)) - margin, 0)
+            log_gate = log_gate - 0.5 * (d / fade) ** 2
+        gate = ca.exp(log_gate)
+        basis = gate * ca.vertcat(regressors[j, :].T / scale, *phi)
+        corrections.append(ca.dot(ca.vertcat(v, w), basis))
+        gates.append(gate)
+        bases.append(basis)
+    return ca.Function(f"gated_residual_{units}x{cells}_s{_tag(sign_smoothing)}", [q, qd, qdd, theta],
+                       [u_nom, ca.vertcat(*corrections), ca.vertcat(*gates), ca.vertcat(*bases)],
+                       ["q", "qd", "qdd", "theta"], ["u_nominal", "c", "gate", "basis"])
 
 
 @dataclass(frozen=True)
@@ -130,7 +152,9 @@ class GatedResidualNetwork:
     Attributes
     ----------
     envelope : the teaching patterns' envelope (scaling, supported cells).
-    weights : (2, n, units) unit weights [rad].
+    regressor_weights : (2, 20) weights ``v`` of the scaled regressors [rad].
+    regressor_scales : (2, 20) RMS of each regressor over the patterns (1 where zero).
+    unit_weights : (2, 5, units) unit weights ``w`` [rad].
     margin, fade : how far outside the covered values the correction holds, and its fade
         distance beyond [half-ranges].
     nominal_parameters, sign_smoothing : the nominal model the features and ``u_nominal`` use.
@@ -138,7 +162,9 @@ class GatedResidualNetwork:
     """
 
     envelope: Envelope
-    weights: np.ndarray
+    regressor_weights: np.ndarray
+    regressor_scales: np.ndarray
+    unit_weights: np.ndarray
     nominal_parameters: dict[str, float]
     sign_smoothing: float = 0.0
     margin: float = DEFAULT_MARGIN
@@ -146,56 +172,70 @@ class GatedResidualNetwork:
     metadata: dict = field(default_factory=dict)
 
     def __post_init__(self):
-        w = np.array(self.weights, float)
-        n = len(self.envelope.inputs)
         if tuple(self.envelope.inputs) != FEATURES:
             raise ResidualError(f"the inputs must be {FEATURES}, got {self.envelope.inputs}")
-        if w.ndim != 3 or w.shape[:2] != (2, n) or w.shape[2] < 2 or not np.all(np.isfinite(w)):
-            raise ResidualError(f"weights must be finite, shape (2, {n}, units >= 2), got {w.shape}")
-        if not (math.isfinite(self.fade) and self.fade > 0):
-            raise ResidualError(f"fade = {self.fade!r}: must be a finite number > 0")
-        if not (math.isfinite(self.margin) and self.margin >= 0):
-            raise ResidualError(f"margin = {self.margin!r}: must be a finite number >= 0")
-        w.setflags(write=False)
-        object.__setattr__(self, "weights", w)
+        arrays = {}
+        for name, shape in (("regressor_weights", (2, N_PARAMETERS)), ("regressor_scales", (2, N_PARAMETERS))):
+            a = np.array(getattr(self, name), float)
+            if a.shape != shape or not np.all(np.isfinite(a)):
+                raise ResidualError(f"{name} must be finite, shape {shape}, got {a.shape}")
+            arrays[name] = a
+        if np.any(arrays["regressor_scales"] <= 0):
+            raise ResidualError("regressor_scales must be > 0")
+        w = np.array(self.unit_weights, float)
+        if w.ndim != 3 or w.shape[:2] != (2, len(FEATURES)) or w.shape[2] < 2 or not np.all(np.isfinite(w)):
+            raise ResidualError(f"unit_weights must be finite, shape (2, {len(FEATURES)}, units >= 2), got {w.shape}")
+        arrays["unit_weights"] = w
+        for name, value in (("fade", self.fade), ("margin", self.margin)):
+            if not (math.isfinite(value) and (value > 0 if name == "fade" else value >= 0)):
+                raise ResidualError(f"{name} = {value!r}: must be a finite number {'> 0' if name == 'fade' else '>= 0'}")
+        for name, a in arrays.items():
+            a.setflags(write=False)
+            object.__setattr__(self, name, a)
         object.__setattr__(self, "nominal_parameters",
                            check_parameters(self.nominal_parameters, where="nominal_parameters"))
         object.__setattr__(self, "metadata", json.loads(json.dumps(self.metadata)))
 
     @property
     def units(self) -> int:
-        return self.weights.shape[2]
+        return self.unit_weights.shape[2]
 
     @property
     def nominal(self) -> NominalModel:
         return NominalModel(self.nominal_parameters, sign_smoothing=self.sign_smoothing)
 
+    def function(self) -> ca.Function:
+        """:func:`correction_function` for this network's sizes."""
+        return correction_function(self.units, self.envelope.cells, self.sign_smoothing)
+
+    def theta(self) -> np.ndarray:
+        """The parameter vector of :meth:`function`."""
+        env = self.envelope
+        blocks = [self.nominal.p]
+        for j in range(2):
+            blocks += [self.regressor_weights[j], self.unit_weights[j].ravel(), self.regressor_scales[j],
+                       env.centre()[j], env.half_range()[j], env.support[j].ravel().astype(float),
+                       [self.margin, self.fade]]
+        return np.concatenate(blocks)
+
     def features(self, q, qd, qdd) -> np.ndarray:
-        """Network inputs (N, 2, 5) along a motion."""
+        """The paper's network inputs (N, 2, 5) along a motion (the envelope's inputs)."""
         return features(self.nominal, q, qd, qdd, friction=True)
 
-    def _joint_args(self, j: int) -> list:
-        env = self.envelope
-        return [self.weights[j].ravel(), env.centre()[j], env.half_range()[j],
-                env.support[j].ravel().astype(float), self.margin, self.fade]
+    def evaluate(self, q, qd, qdd) -> dict[str, np.ndarray]:
+        """Along a desired motion (N, 2) arrays: ``u_nominal``, ``c`` and ``gate`` (N, 2) and
+        ``basis`` (N, 2 B)."""
+        from pycontrol.kernels import evaluate_rows
 
-    def correction(self, z) -> np.ndarray:
-        """The correction c (N, 2) [rad] at network inputs ``z`` (N, 2, 5)."""
-        z = np.asarray(z, float)
-        n, cells = len(FEATURES), self.envelope.cells
-        return np.column_stack([_evaluate(n, self.units, cells, z[:, j, :], *self._joint_args(j))[0]
-                                for j in range(2)])
-
-    def gate(self, z) -> np.ndarray:
-        """The gate g (N, 2) in [0, 1] at network inputs ``z`` (N, 2, 5)."""
-        z = np.asarray(z, float)
-        n, cells = len(FEATURES), self.envelope.cells
-        return np.column_stack([_evaluate(n, self.units, cells, z[:, j, :], *self._joint_args(j))[1]
-                                for j in range(2)])
+        out = evaluate_rows(self.function(), [q, qd, qdd], self.theta())
+        return dict(zip(("u_nominal", "c", "gate", "basis"), out))
 
     def to_dict(self) -> dict:
-        return {"format": FILE_FORMAT, "envelope": self.envelope.to_dict(), "weights": self.weights.tolist(),
-                "margin": self.margin, "fade": self.fade, "nominal_parameters": dict(sorted(self.nominal_parameters.items())),
+        return {"format": FILE_FORMAT, "envelope": self.envelope.to_dict(),
+                "regressor_weights": self.regressor_weights.tolist(),
+                "regressor_scales": self.regressor_scales.tolist(), "unit_weights": self.unit_weights.tolist(),
+                "margin": self.margin, "fade": self.fade,
+                "nominal_parameters": dict(sorted(self.nominal_parameters.items())),
                 "sign_smoothing": self.sign_smoothing, "metadata": self.metadata}
 
     @classmethod
@@ -205,10 +245,11 @@ class GatedResidualNetwork:
                                 f"expected {FILE_FORMAT!r}")
         try:
             return cls(envelope=Envelope.from_dict(data["envelope"], where=f"{where}: envelope"),
-                       weights=np.asarray(data["weights"], float), margin=float(data["margin"]),
-                       fade=float(data["fade"]),
-                       nominal_parameters=data["nominal_parameters"], sign_smoothing=float(data["sign_smoothing"]),
-                       metadata=data.get("metadata", {}))
+                       regressor_weights=np.asarray(data["regressor_weights"], float),
+                       regressor_scales=np.asarray(data["regressor_scales"], float),
+                       unit_weights=np.asarray(data["unit_weights"], float), margin=float(data["margin"]),
+                       fade=float(data["fade"]), nominal_parameters=data["nominal_parameters"],
+                       sign_smoothing=float(data["sign_smoothing"]), metadata=data.get("metadata", {}))
         except (ContourError, EnvelopeError) as exc:
             raise ResidualError(f"{where}: {exc}") from None
         except (KeyError, TypeError, ValueError) as exc:
@@ -219,69 +260,6 @@ class GatedResidualNetwork:
         path.parent.mkdir(parents=True, exist_ok=True)
         path.write_text(json.dumps(self.to_dict(), indent=1, sort_keys=True) + "\n")
         return path
-
-    def with_metadata(self, **entries) -> "GatedResidualNetwork":
-        return replace(self, metadata={**self.metadata, **entries})
-
-
-def zero_network(model: NominalModel, envelope: Envelope, *, units: int = DEFAULT_UNITS,
-                 margin: float = DEFAULT_MARGIN, fade: float = DEFAULT_FADE,
-                 metadata: dict | None = None) -> GatedResidualNetwork:
-    """A network whose correction is zero: the nominal inverse alone."""
-    return GatedResidualNetwork(envelope=envelope, weights=np.zeros((2, len(FEATURES), units)),
-                                nominal_parameters=model.parameters, sign_smoothing=model.sign_smoothing,
-                                margin=margin, fade=fade, metadata=dict(metadata or {}))
-
-
-def fit_residual(model: NominalModel, patterns, *, units: int = DEFAULT_UNITS, margin: float = DEFAULT_MARGIN,
-                 fade: float = DEFAULT_FADE, ridge: float = DEFAULT_RIDGE, cells: int | None = None,
-                 metadata: dict | None = None):
-    """Fit the correction to teaching patterns.
-
-    Parameters
-    ----------
-    model : the nominal model (features and ``u_nominal``).
-    patterns : :class:`pycontrol.learning.fit.TeachingPatterns` of the actual plant (their
-        ``u`` the applied command); saturated samples (``valid`` False) are left out.
-    units, margin, fade, ridge : see the module docstring.
-    cells : envelope cells per input (default :data:`pycontrol.learning.envelope.DEFAULT_CELLS`).
-
-    Returns
-    -------
-    (network, record): the record has, per joint, the RMS of the residual target and of
-    what is left of it on the patterns [rad], and the pattern count.
-    """
-    from scipy.linalg import LinAlgError, cho_factor, cho_solve
-
-    from pycontrol.learning.envelope import DEFAULT_CELLS
-
-    if not (isinstance(units, int) and units >= 2):
-        raise ResidualError(f"units = {units!r}: must be an integer >= 2")
-    if not (math.isfinite(ridge) and ridge > 0):
-        raise ResidualError(f"ridge = {ridge!r}: must be a finite number > 0")
-    z = features(model, patterns.q, patterns.qd, patterns.qdd, friction=True)
-    target = patterns.u - model.inverse(patterns.q, patterns.qd, patterns.qdd)["u"]
-    try:
-        envelope = Envelope.of(z, FEATURES, t=patterns.t, valid=patterns.valid, cells=cells or DEFAULT_CELLS)
-    except EnvelopeError as exc:
-        raise ResidualError(f"teaching patterns: {exc}") from None
-    start = zero_network(model, envelope, units=units, margin=margin, fade=fade, metadata=metadata)
-    weights, record = np.zeros(start.weights.shape), {"joints": []}
-    for j in range(2):
-        rows = np.flatnonzero(patterns.valid[:, j])
-        _, _, basis = _evaluate(len(FEATURES), units, envelope.cells, z[rows, j, :], *start._joint_args(j))
-        y = target[rows, j]
-        normal = basis.T @ basis + ridge * len(rows) * np.eye(basis.shape[1])
-        try:
-            w = cho_solve(cho_factor(normal), basis.T @ y)
-        except LinAlgError as exc:
-            raise ResidualError(f"joint {j + 1}: the residual fit's normal equations are singular: {exc}") from None
-        if not np.all(np.isfinite(w)):
-            raise ResidualError(f"joint {j + 1}: the residual fit gave non-finite weights")
-        weights[j] = w.reshape(len(FEATURES), units)
-        record["joints"].append({"patterns": int(len(rows)), "rms_target": float(np.sqrt(np.mean(y ** 2))),
-                                 "rms_left": float(np.sqrt(np.mean((basis @ w - y) ** 2)))})
-    return replace(start, weights=weights), record
 
 
 def load_residual_network(path: str | Path) -> GatedResidualNetwork:
@@ -294,3 +272,66 @@ def load_residual_network(path: str | Path) -> GatedResidualNetwork:
     except json.JSONDecodeError as exc:
         raise ResidualError(f"{path}: not JSON: {exc}") from None
     return GatedResidualNetwork.from_dict(data, where=str(path))
+
+
+def fit_residual(model: NominalModel, patterns, *, units: int = DEFAULT_UNITS, margin: float = DEFAULT_MARGIN,
+                 fade: float = DEFAULT_FADE, ridge: float = DEFAULT_RIDGE, cells: int | None = None,
+                 metadata: dict | None = None):
+    """Fit the correction to teaching patterns.
+
+    Parameters
+    ----------
+    model : the nominal model (features, regressors and ``u_nominal``).
+    patterns : :class:`pycontrol.learning.fit.TeachingPatterns` of the actual plant (their
+        ``u`` the applied command); saturated samples (``valid`` False) are left out.
+    units, margin, fade, ridge : see the module docstring.
+    cells : envelope cells per input (default :data:`pycontrol.learning.envelope.DEFAULT_CELLS`).
+
+    Returns
+    -------
+    (network, record): the record has, per joint, the pattern count and the RMS of the
+    residual target and of what is left of it on the patterns [rad].
+    """
+    from scipy.linalg import LinAlgError, cho_factor, cho_solve
+
+    from pycontrol.learning.envelope import DEFAULT_CELLS
+
+    if not (isinstance(units, int) and units >= 2):
+        raise ResidualError(f"units = {units!r}: must be an integer >= 2")
+    if not (math.isfinite(ridge) and ridge > 0):
+        raise ResidualError(f"ridge = {ridge!r}: must be a finite number > 0")
+    z = features(model, patterns.q, patterns.qd, patterns.qdd, friction=True)
+    try:
+        envelope = Envelope.of(z, FEATURES, t=patterns.t, valid=patterns.valid, cells=cells or DEFAULT_CELLS)
+    except EnvelopeError as exc:
+        raise ResidualError(f"teaching patterns: {exc}") from None
+    zeros = np.zeros((2, N_PARAMETERS))
+    network = GatedResidualNetwork(envelope=envelope, regressor_weights=zeros, regressor_scales=np.ones_like(zeros),
+                                   unit_weights=np.zeros((2, len(FEATURES), units)),
+                                   nominal_parameters=model.parameters, sign_smoothing=model.sign_smoothing,
+                                   margin=margin, fade=fade, metadata=dict(metadata or {}))
+    raw = network.evaluate(patterns.q, patterns.qd, patterns.qdd)
+    size = basis_size(units)
+    scales = np.ones((2, N_PARAMETERS))
+    for j in range(2):
+        rows = patterns.valid[:, j]
+        rms = np.sqrt(np.mean(raw["basis"][rows, j * size:j * size + N_PARAMETERS] ** 2, axis=0))
+        scales[j] = np.where(rms > 0, rms, 1.0)
+    network = replace(network, regressor_scales=scales)
+    evaluated = network.evaluate(patterns.q, patterns.qd, patterns.qdd)
+    target = patterns.u - evaluated["u_nominal"]
+    v, w, record = np.zeros((2, N_PARAMETERS)), np.zeros((2, len(FEATURES), units)), {"joints": []}
+    for j in range(2):
+        rows = np.flatnonzero(patterns.valid[:, j])
+        basis, y = evaluated["basis"][rows, j * size:(j + 1) * size], target[rows, j]
+        normal = basis.T @ basis + ridge * len(rows) * np.eye(size)
+        try:
+            weights = cho_solve(cho_factor(normal), basis.T @ y)
+        except LinAlgError as exc:
+            raise ResidualError(f"joint {j + 1}: the residual fit's normal equations are singular: {exc}") from None
+        if not np.all(np.isfinite(weights)):
+            raise ResidualError(f"joint {j + 1}: the residual fit gave non-finite weights")
+        v[j], w[j] = weights[:N_PARAMETERS], weights[N_PARAMETERS:].reshape(len(FEATURES), units)
+        record["joints"].append({"patterns": int(len(rows)), "rms_target": float(np.sqrt(np.mean(y ** 2))),
+                                 "rms_left": float(np.sqrt(np.mean((basis @ weights - y) ** 2)))})
+    return replace(network, regressor_weights=v, unit_weights=w), record
