@@ -247,9 +247,7 @@ class Session:
         given = self.trained.get(request.key()) if kind.network.trained else None
         if given is not None:
             return given.network, given.summary, True
-        if self.log:
-            self.log(f"training {kind.label}")
-        trained = train(request, fmu=self.fmu, cache=self.cache, memo=self._memo, log=self.log)
+        trained = train(request, fmu=self.fmu, cache=self.cache, memo=self._memo, log=self.log, label=kind.label)
         return trained.network, trained.summary, trained.cached
 
     def ilc(self):

@@ -166,7 +166,7 @@ def _patterns_from_file(path: Path) -> TeachingPatterns:
 
 
 def train(request: TrainingRequest, *, fmu, cache: Cache | None = None, memo: dict | None = None,
-          log: Callable[[str], None] | None = None) -> TrainedNetwork:
+          log: Callable[[str], None] | None = None, label: str = "a network") -> TrainedNetwork:
     """The network ``request`` asks for: from the cache, or trained on the plant and stored.
 
     Parameters
@@ -176,7 +176,8 @@ def train(request: TrainingRequest, *, fmu, cache: Cache | None = None, memo: di
     cache : where networks and patterns are kept (None: train, keep nothing on disk).
     memo : a dict shared by the requests of one run: round-0 patterns by start key, so
         fits from the same start drive the plant once even without a cache.
-    log : callable taking one progress line.
+    log : callable taking one progress line (``training <label>`` when it trains).
+    label : what is trained, for ``log``.
     """
     from pycontrol.control import controllers as ctl
     from pycontrol.control.teaching import collect_patterns, teach
@@ -194,6 +195,8 @@ def train(request: TrainingRequest, *, fmu, cache: Cache | None = None, memo: di
             network = (GatedResidualNetwork.from_dict(entry["network"], where=where) if gated
                        else GaussianNetwork.from_dict(entry["network"], where=where))
             return TrainedNetwork(network, entry["summary"], key, cached=True, seconds=time.perf_counter() - began)
+    if log and recipe.trained:
+        log(f"training {label}")
     metadata = {"request": request.inputs(), "request_key": key}
     if gated:
         model = request.model
