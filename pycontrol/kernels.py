@@ -94,7 +94,7 @@ def compiled(functions, *, stem: str, cache=None) -> dict[str, ca.Function]:
 
 
 #: Samples per call of a row-evaluation kernel (:func:`evaluate_rows`).
-BLOCK = 1024
+BLOCK = 4096
 _row_kernels: dict[str, ca.Function] = {}
 
 
@@ -122,20 +122,30 @@ def evaluate_rows(f: ca.Function, rows, theta, *, cache=None) -> list:
     Returns
     -------
     one array (N, size of output o) per output of ``f``.
+
+    The kernel reads and writes NumPy memory through CasADi's buffer interface: a block of
+    rows of a C-ordered (N, n) array is the column-major (n, B) matrix the kernel takes, so
+    nothing is copied or converted but the last, padded block.
     """
     kernel = row_kernel(f, cache=cache)
-    count = len(rows[0])
-    padded = -(-count // BLOCK) * BLOCK
-    columns = []
-    for x in rows:
-        x = np.asarray(x, float)
-        block = np.zeros((x.shape[1], padded))
-        block[:, :count] = x.T
-        columns.append(block)
-    parts = [[] for _ in range(f.n_out())]
-    for start in range(0, padded, BLOCK):
-        result = kernel(*(c[:, start:start + BLOCK] for c in columns), theta)
-        result = result if isinstance(result, (list, tuple)) else [result]
-        for i, value in enumerate(result):
-            parts[i].append(np.asarray(value))
-    return [np.concatenate(p, axis=1)[:, :count].T for p in parts]
+    rows = [np.ascontiguousarray(x, dtype=float) for x in rows]
+    count = rows[0].shape[0]
+    theta = np.ascontiguousarray(theta, dtype=float).ravel()
+    outputs = [np.empty((-(-count // BLOCK) * BLOCK, f.size1_out(i) * f.size2_out(i))) for i in range(f.n_out())]
+    inputs = [np.zeros((BLOCK, x.shape[1])) for x in rows]  # the padded last block
+    buf, trigger = kernel.buffer()
+    buf.set_arg(len(rows), memoryview(theta))
+    for start in range(0, count, BLOCK):
+        stop = start + BLOCK
+        if stop <= count:
+            blocks = [x[start:stop] for x in rows]
+        else:
+            for pad, x in zip(inputs, rows):
+                pad[:count - start] = x[start:]
+            blocks = inputs
+        for i, block in enumerate(blocks):
+            buf.set_arg(i, memoryview(block))
+        for i, out in enumerate(outputs):
+            buf.set_res(i, memoryview(out[start:stop]))
+        trigger()
+    return [out[:count] for out in outputs]

@@ -70,7 +70,7 @@ def contour_figure(objective: np.ndarray, runs: dict[str, np.ndarray], *, title:
         ax.set_visible(False)
     axes[0, 0].legend(fontsize=7)
     fig.suptitle(f"{title}: objective vs actual contour".strip(": "), fontsize=10)
-    fig.tight_layout()
+    fig.subplots_adjust(left=0.08, right=0.98, bottom=0.08, top=0.86, wspace=0.35, hspace=0.45)  # fixed margins: tight_layout costs 0.3 s a figure
     return fig
 
 
@@ -86,7 +86,7 @@ def error_figure(t: np.ndarray, errors: dict[str, np.ndarray], *, title: str = "
     ax.set_title(title)
     ax.grid(alpha=0.3, which="both")
     ax.legend(fontsize=8)
-    fig.tight_layout()
+    fig.subplots_adjust(left=0.11, right=0.97, bottom=0.13, top=0.91)  # fixed margins: tight_layout costs 0.3 s a figure
     return fig
 
 
@@ -104,7 +104,7 @@ def torque_figure(t: np.ndarray, torques: dict[str, np.ndarray], tau_max, *, tit
     axes[0].set_title(title)
     axes[0].legend(fontsize=8)
     axes[1].set_xlabel("t [s]")
-    fig.tight_layout()
+    fig.subplots_adjust(left=0.11, right=0.97, bottom=0.10, top=0.93, hspace=0.12)  # fixed margins: tight_layout costs 0.3 s a figure
     return fig
 
 
@@ -150,5 +150,5 @@ def coverage_figure(t: np.ndarray, errors: dict[str, np.ndarray], distance: np.n
     bottom.set_ylabel("envelope")
     bottom.grid(alpha=0.3)
     bottom.legend(fontsize=7, loc="upper right")
-    fig.tight_layout()
+    fig.subplots_adjust(left=0.10, right=0.97, bottom=0.10, top=0.93, hspace=0.10)  # fixed margins: tight_layout costs 0.3 s a figure
     return fig

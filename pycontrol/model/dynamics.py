@@ -172,11 +172,15 @@ class NominalModel:
         dict with ``u`` [rad] (the command), ``torque`` [N.m] (motor torque demanded),
         ``interference`` and ``friction`` [N.m] (the features i_d, f_d); each (N, 2).
         """
+        from pycontrol.kernels import evaluate_rows
+
         q, qd, qdd = (np.atleast_2d(np.asarray(a, dtype=float)) for a in (q, qd, qdd))
-        # CasADi evaluates column by column when given (2, N) inputs; building a map(N)
-        # function instead costs more than the evaluation itself
-        out = self.symbolic(q.T, qd.T, qdd.T, self.p)
-        return {k: np.asarray(v).T for k, v in zip(("u", "torque", "interference", "friction"), out)}
+        if not (q.shape == qd.shape == qdd.shape and q.ndim == 2 and q.shape[1] == 2):
+            raise ParameterError(f"q, qd, qdd must be (N, 2) alike, got {q.shape}, {qd.shape}, {qdd.shape}")
+        # compiled once per machine (pycontrol.kernels): CasADi's virtual machine evaluates
+        # column by column, seconds for the quadrature nodes of a 10 s trajectory
+        out = evaluate_rows(self.symbolic, [q, qd, qdd], self.p)
+        return dict(zip(("u", "torque", "interference", "friction"), out))
 
     def mass_matrix(self, q) -> np.ndarray:
         """M(q), shape (2, 2), for one configuration q (2,) [rad]."""
