@@ -25,6 +25,7 @@ from __future__ import annotations
 import json
 import time
 from dataclasses import dataclass, field
+from functools import cached_property
 from pathlib import Path
 
 import numpy as np
@@ -178,8 +179,13 @@ class Session:
     fmu : the open plant :class:`pycontrol.plant.Fmu`.
     cache : a :class:`pycontrol.cache.Cache` for trained networks, or None.
     trained : networks trained elsewhere (a sweep's training tasks), by request key:
-        :class:`~pycontrol.experiment.stages.TrainedNetwork` objects used before the cache.
+        :class:`~pycontrol.experiment.stages.TrainedNetwork` objects used before the cache,
+        or a :class:`~pycontrol.errors.ContourError` for a training that failed there (the
+        controller then fails with it instead of training here).
     log : callable taking progress lines, or None.
+
+    The objective trajectory is built when first used (:attr:`trajectory`), so asking for
+    the training requests alone does not time the test path.
     """
 
     def __init__(self, scenario, *, base_dir: Path, fmu, cache=None, trained=None, log=None):
@@ -187,10 +193,14 @@ class Session:
         self.trained = dict(trained or {})
         self.params = builders.plant_parameters(scenario)
         self.model = builders.controller_model(scenario, fmu)
-        self.trajectory = builders.objective_trajectory(scenario, base_dir=self.base_dir, model=self.model)
         self.tau_max = torque_limits(fmu, self.params)
         self._training_motion = None
         self._memo: dict = {}
+
+    @cached_property
+    def trajectory(self):
+        """The scenario's objective trajectory (built on first use)."""
+        return builders.objective_trajectory(self.scenario, base_dir=self.base_dir, model=self.model)
 
     def training_request(self, recipe):
         """The :class:`~pycontrol.experiment.stages.TrainingRequest` of a network recipe."""
@@ -231,6 +241,8 @@ class Session:
             return network, [], True
         request = self.training_request(kind.network)
         given = self.trained.get(request.key()) if kind.network.trained else None
+        if isinstance(given, ContourError):
+            raise given
         if given is not None:
             return given.network, given.summary, True
         if self.log:
@@ -293,6 +305,7 @@ def run_scenario(scenario, *, base_dir: str | Path = ".", fmu=None, cache=None, 
     try:
         began = time.perf_counter()
         session = Session(scenario, base_dir=Path(base_dir), fmu=owner, cache=cache, trained=trained, log=log)
+        trajectory = session.trajectory  # a path no law can time fails the whole run, here
         seconds["trajectory"] = time.perf_counter() - began
         results, training, networks = {}, {}, {}
         for name in scenario.controllers.compare:
@@ -318,5 +331,5 @@ def run_scenario(scenario, *, base_dir: str | Path = ".", fmu=None, cache=None, 
     finally:
         if owner is not fmu:
             owner.close()
-    return ScenarioResult(scenario=scenario, trajectory=session.trajectory, controllers=results, training=training,
+    return ScenarioResult(scenario=scenario, trajectory=trajectory, controllers=results, training=training,
                           networks=networks, tau_max=tuple(float(v) for v in session.tau_max), seconds=seconds)

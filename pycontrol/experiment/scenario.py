@@ -14,7 +14,7 @@ import difflib
 import math
 import tomllib
 from pathlib import Path
-from typing import Annotated, Literal, Union
+from typing import Annotated, Literal, Union, get_args, get_origin
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
@@ -198,45 +198,64 @@ class Scenario(_Table):
         return value
 
 
-def _key(loc: tuple) -> str:
+#: Discriminated-union tags pydantic puts in error locations, and the table each stands for.
+PATH_TAGS = {"circle": CirclePath, "training_curve": TrainingCurvePath, "polyline": PolylinePath, "csv": CsvPath}
+
+
+def _key(loc: tuple, tags=PATH_TAGS) -> str:
+    """A TOML key path of an error location: tags left out, dotted names quoted."""
     parts = []
     for item in loc:
         if isinstance(item, int):
             parts.append(f"[{item}]")
-        elif item in ("circle", "training_curve", "polyline", "csv"):
+        elif item in tags:
             continue  # discriminated-union tag, not a key
         else:
-            parts.append(("." if parts else "") + str(item))
+            text = f'"{item}"' if "." in str(item) else str(item)
+            parts.append(("." if parts else "") + text)
     return "".join(parts) or "(top level)"
 
 
-def _allowed_keys(loc: tuple) -> list[str]:
+def _tables_in(annotation) -> list[type[BaseModel]]:
+    """The tables (pydantic models) an annotation may hold (through Annotated, unions)."""
+    if isinstance(annotation, type) and issubclass(annotation, BaseModel):
+        return [annotation]
+    return [m for a in get_args(annotation) for m in _tables_in(a)]
+
+
+def _allowed_keys(loc: tuple, root: type[BaseModel] = Scenario, tags=PATH_TAGS) -> list[str]:
     """Field names of the table at ``loc`` (for 'did you mean' hints)."""
-    model: type[BaseModel] | None = Scenario
+    model: type[BaseModel] | None = root
+    dict_key = False  # the next item is a key of a table of tables (``dict[str, Model]``)
     for item in loc[:-1]:
         if model is None:
             return []
-        if item in ("circle", "training_curve", "polyline", "csv"):
-            model = {"circle": CirclePath, "training_curve": TrainingCurvePath,
-                     "polyline": PolylinePath, "csv": CsvPath}[item]
-            continue
-        field = model.model_fields.get(item) if isinstance(item, str) else None
-        if field is None:
-            return []
-        ann = field.annotation
-        model = next((a for a in getattr(ann, "__args__", (ann,))
-                      if isinstance(a, type) and issubclass(a, BaseModel)), None)
+        if item in tags:
+            model = tags[item]
+        elif dict_key:
+            dict_key = False
+        else:
+            field = model.model_fields.get(item) if isinstance(item, str) else None
+            if field is None:
+                return []
+            annotation = field.annotation
+            if get_origin(annotation) is dict:
+                annotation, dict_key = get_args(annotation)[1], True
+            model = next(iter(_tables_in(annotation)), None)
     return list(model.model_fields) if model is not None else []
 
 
-def _problems_from(exc: ValidationError, source: str) -> list[str]:
+def problems_from(exc: ValidationError, source: str, *, root: type[BaseModel] = Scenario, prefix: tuple = (),
+                  tags=PATH_TAGS) -> list[str]:
+    """Every error of a pydantic validation of ``root`` as a line ``source: key ...``;
+    ``prefix`` is the location of ``root``'s table in the file (for tables within files)."""
     out = []
     for err in exc.errors(include_url=False):
         loc = err["loc"]
-        key = _key(loc)
+        key = _key(prefix + loc, tags)
         if err["type"] == "extra_forbidden":
-            hint = difflib.get_close_matches(str(loc[-1]), _allowed_keys(loc), n=1)
-            allowed = _allowed_keys(loc)
+            allowed = _allowed_keys(loc, root, tags)
+            hint = difflib.get_close_matches(str(loc[-1]), allowed, n=1)
             msg = "unknown key" + (f" (did you mean {hint[0]!r}?)" if hint else "")
             if allowed:
                 msg += f"; allowed here: {', '.join(allowed)}"
@@ -329,16 +348,16 @@ def parse(document: dict, *, source: str = "<scenario>", base_dir: str | Path = 
     try:
         scenario = Scenario.model_validate(document)
     except ValidationError as exc:
-        raise ScenarioError(_problems_from(exc, source)) from None
+        raise ScenarioError(problems_from(exc, source)) from None
     problems = _model_checks(scenario, source, Path(base_dir), parameter_info(fmu))
     if problems:
         raise ScenarioError(problems)
     return scenario
 
 
-def load(path: str | Path, *, fmu=None) -> Scenario:
-    """Read and validate one scenario file (a path, or a shipped scenario's name); raises
-    :class:`ScenarioError` listing every problem. ``fmu``: see :func:`parse`."""
+def read_toml(path: str | Path) -> tuple[Path, dict]:
+    """The file ``path`` (or the shipped scenario of that name) and its parsed TOML;
+    raises :class:`ScenarioError` when it cannot be found, read or parsed."""
     from pycontrol.resources import ResourceError, scenario_file
 
     try:
@@ -353,10 +372,16 @@ def load(path: str | Path, *, fmu=None) -> Scenario:
     except UnicodeDecodeError as exc:
         raise ScenarioError([f"{source}: not UTF-8 text: {exc.reason}"]) from None
     try:
-        document = tomllib.loads(text)
+        return path, tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError([f"{source}: bad TOML: {exc}"]) from None
-    scenario = parse(document, source=source, base_dir=path.parent, fmu=fmu)
+
+
+def load(path: str | Path, *, fmu=None) -> Scenario:
+    """Read and validate one scenario file (a path, or a shipped scenario's name); raises
+    :class:`ScenarioError` listing every problem. ``fmu``: see :func:`parse`."""
+    path, document = read_toml(path)
+    scenario = parse(document, source=str(path), base_dir=path.parent, fmu=fmu)
     if scenario.name is None:
         scenario = scenario.model_copy(update={"name": path.stem})
     return scenario
@@ -364,12 +389,17 @@ def load(path: str | Path, *, fmu=None) -> Scenario:
 
 def schema_markdown() -> str:
     """Every scenario key as Markdown tables, one per table of the file (for the README)."""
-    tables = [("(top level)", Scenario), ("[path], kind = \"circle\"", CirclePath),
-              ("[path], kind = \"training_curve\"", TrainingCurvePath),
-              ("[path], kind = \"polyline\"", PolylinePath), ("[path], kind = \"csv\"", CsvPath),
-              ("path.corner", CornerRule), ("[timing]", Timing), ("[limits]", Limits),
-              ("[plant]", None), ("[nominal]", Nominal), ("[simulation]", Simulation),
-              ("[controllers]", Controllers), ("[training]", Training)]
+    return tables_markdown([
+        ("(top level)", Scenario), ("[path], kind = \"circle\"", CirclePath),
+        ("[path], kind = \"training_curve\"", TrainingCurvePath),
+        ("[path], kind = \"polyline\"", PolylinePath), ("[path], kind = \"csv\"", CsvPath),
+        ("path.corner", CornerRule), ("[timing]", Timing), ("[limits]", Limits),
+        ("[plant]", None), ("[nominal]", Nominal), ("[simulation]", Simulation),
+        ("[controllers]", Controllers), ("[training]", Training)])
+
+
+def tables_markdown(tables: list[tuple[str, type[BaseModel] | None]]) -> str:
+    """Markdown tables of the keys of ``(title, model)`` pairs (None: the ``[plant]`` text)."""
     out = []
     for title, model in tables:
         out.append(f"**{title}**")

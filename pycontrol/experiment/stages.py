@@ -183,8 +183,8 @@ def train(request: TrainingRequest, *, fmu, cache: Cache | None = None, memo: di
     if cache is not None:
         entry = cache.get_json("networks", key, log=log)
         if entry is not None:
-            network = GaussianNetwork.from_dict(entry["network"], where=f"cache entry networks/{key[:16]}")
-            return TrainedNetwork(network, entry["summary"], key, cached=True, seconds=time.perf_counter() - began)
+            return from_entry(entry, key, where=f"cache entry networks/{key[:16]}", cached=True,
+                              seconds=time.perf_counter() - began)
     start = start_network(request)
     if not request.recipe.trained:
         return TrainedNetwork(start, [], key, seconds=time.perf_counter() - began)
@@ -211,8 +211,19 @@ def train(request: TrainingRequest, *, fmu, cache: Cache | None = None, memo: di
     learned = learn(start, request.trajectory, params=request.params, rounds=plan.get("rounds", 1), fmu=fmu,
                     dt=request.hold, hold=request.hold_rule, interface=request.interface, residual=recipe.residual,
                     first_patterns=patterns, **options)
-    summary = learned.summary()
+    trained = TrainedNetwork(learned.network, learned.summary(), key, seconds=time.perf_counter() - began)
     if cache is not None:
-        cache.put_json("networks", key, {"network": learned.network.to_dict(), "summary": summary},
-                       record=request.inputs())
-    return TrainedNetwork(learned.network, summary, key, seconds=time.perf_counter() - began)
+        cache.put_json("networks", key, entry_of(trained), record=request.inputs())
+    return trained
+
+
+def entry_of(trained: TrainedNetwork) -> dict:
+    """A trained network as JSON (what the cache stores and sweep tasks pass on):
+    ``{"network": ..., "summary": ...}``."""
+    return {"network": trained.network.to_dict(), "summary": trained.summary}
+
+
+def from_entry(entry: dict, key: str, *, where: str, cached: bool = False, seconds: float = 0.0) -> TrainedNetwork:
+    """Inverse of :func:`entry_of`; a malformed network is refused naming ``where``."""
+    network = GaussianNetwork.from_dict(entry["network"], where=where)
+    return TrainedNetwork(network, entry["summary"], key, cached=cached, seconds=seconds)
