@@ -170,6 +170,31 @@ def _train(args) -> int:
     return 0
 
 
+def _sweep(args) -> int:
+    from pycontrol.experiment.scenario import ScenarioError
+    from pycontrol.experiment.sweep import run_sweep
+    from pycontrol.experiment.sweep_spec import load_sweep
+
+    fmu_path = _fmu_path(args)
+    try:
+        spec = load_sweep(args.file, fmu=fmu_path)
+    except ScenarioError as exc:
+        print("\n".join(exc.problems), file=sys.stderr)
+        return 2
+    try:
+        result = run_sweep(spec, out=args.out, fmu_path=fmu_path, scheduler=args.scheduler, workers=args.workers,
+                           resume=args.resume, cache=_cache(args), log=None if sys.stderr.isatty() else _say)
+    except KeyboardInterrupt:
+        print(f"pycontrol sweep: interrupted; the points done are kept in {args.out}/points/ "
+              f"(--resume computes the others)", file=sys.stderr)
+        return 130
+    failed = result.failed
+    print(f"{spec.name}: {len(spec.points)} points ({len(result.computed)} computed, "
+          f"{len(spec.points) - len(result.computed)} resumed), {len(failed)} with failures"
+          + (f" ({', '.join(failed)})" if failed else "") + f" -> {result.files[0]}")
+    return 1 if failed else 0
+
+
 def _table1(args) -> int:
     from pycontrol.experiment.table1 import run_all
 
@@ -248,6 +273,27 @@ def _parser() -> argparse.ArgumentParser:
     fmu_option(p)
     cache_options(p)
     p.set_defaults(run=_train)
+
+    p = sub.add_parser("sweep", help="run a sweep file's points on Dask: sweep.csv, plots, per-point outputs",
+                       description="Run every point of a sweep file (a scenario file with a [sweep] table; all "
+                                   "points are validated first) as tasks on Dask distributed: a local cluster of "
+                                   "worker processes, or an existing one (--scheduler). Trainings are tasks keyed by "
+                                   "their content, so points that share one train it once. Writes DIR/sweep.csv "
+                                   "(a row per point and controller), plots, and DIR/points/<point>/ (each point's "
+                                   "scenario outputs). Exit 1 if a point or controller failed (its message is in "
+                                   "sweep.csv; the others ran).")
+    p.add_argument("file", metavar="SWEEP", help="sweep TOML file or shipped name (e.g. sweep_friction)")
+    p.add_argument("--out", required=True, metavar="DIR", help="output folder")
+    p.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                   help="an existing Dask scheduler (tcp://HOST:PORT; tls:// with the TLS settings of the Dask "
+                        "configuration); default: a local cluster")
+    p.add_argument("--workers", type=int, default=None, metavar="N",
+                   help="worker processes of the local cluster (default: the CPU count)")
+    p.add_argument("--resume", action="store_true",
+                   help="keep the points DIR already holds for this sweep and FMU, compute the missing ones")
+    fmu_option(p)
+    cache_options(p)
+    p.set_defaults(run=_sweep)
 
     p = sub.add_parser("table1", help="the paper's Table 1 (and Fig. 9, and a mismatched plant): GNN vs baselines",
                        description="Run the scenario files of Table 1's cases (train the Gaussian networks FC and "
