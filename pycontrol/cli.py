@@ -76,7 +76,24 @@ def _load_all(files, fmu) -> tuple[list, list[str]]:
 
 
 def _validate(args) -> int:
-    scenarios, problems = _load_all(args.files, _fmu_path(args))
+    from pycontrol.experiment.scenario import ScenarioError, read_toml
+    from pycontrol.experiment.sweep_spec import load_sweep
+
+    fmu_path = _fmu_path(args)
+    plain, problems = [], []
+    for name in args.files:
+        try:
+            is_sweep = "sweep" in read_toml(name)[1]
+            if is_sweep:
+                spec = load_sweep(name, fmu=fmu_path)
+                print(f"{name}: ok (sweep {spec.name}: {len(spec.points)} points over {', '.join(spec.axes)})")
+        except ScenarioError as exc:
+            problems += exc.problems
+        else:
+            if not is_sweep:
+                plain.append(name)
+    scenarios, more = _load_all(plain, fmu_path)
+    problems += more
     for _, scenario, name in scenarios:
         print(f"{name}: ok ({scenario.name}: {scenario.path.kind}, {scenario.timing.law}; "
               f"{', '.join(scenario.controllers.compare)})")
@@ -92,9 +109,11 @@ def _scenarios(args) -> int:
     from pycontrol.resources import shipped_scenarios
 
     for name, path in shipped_scenarios().items():
-        description = tomllib.loads(path.read_text(encoding="utf-8")).get("description", "")
-        print(f"{name:20s} {description}")
-    print(f"(in {next(iter(shipped_scenarios().values())).parent}; run one with `pycontrol run NAME`)")
+        document = tomllib.loads(path.read_text(encoding="utf-8"))
+        kind = "sweep    " if "sweep" in document else "scenario "
+        print(f"{name:20s} {kind} {document.get('description', '')}")
+    print(f"(in {next(iter(shipped_scenarios().values())).parent}; run one with `pycontrol run NAME`, "
+          f"a sweep with `pycontrol sweep NAME --out DIR`)")
     return 0
 
 

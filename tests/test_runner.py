@@ -4,12 +4,14 @@ reproducible; the Fig. 7 scenarios show what realizable trajectories are for."""
 import json
 import subprocess
 import sys
+import tomllib
 from pathlib import Path
 
 import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
-SCENARIOS = sorted((ROOT / "scenarios").glob("*.toml"))
+#: the shipped scenario files (sweep files, with a [sweep] table, are tested in test_sweep.py)
+SCENARIOS = sorted(p for p in (ROOT / "scenarios").glob("*.toml") if "sweep" not in tomllib.loads(p.read_text()))
 KEYS = {"e_rms_cart_mm", "e_rms_joint_rad", "contour_err_max_mm", "tau_ratio_max", "saturated"}
 
 

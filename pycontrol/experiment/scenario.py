@@ -345,6 +345,8 @@ def parse(document: dict, *, source: str = "<scenario>", base_dir: str | Path = 
 
     if not isinstance(document, dict):
         raise ScenarioError([f"{source}: expected a table of keys, got {type(document).__name__}"])
+    if "sweep" in document:
+        raise ScenarioError([f"{source}: sweep: a sweep file (it has a [sweep] table): run it with `pycontrol sweep`"])
     try:
         scenario = Scenario.model_validate(document)
     except ValidationError as exc:

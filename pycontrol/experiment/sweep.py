@@ -128,7 +128,9 @@ def _train_task(scenario, controller: str, key: str, files: dict[str, bytes], fm
 
 
 def _point_task(scenario, files: dict[str, bytes], fmu_data: bytes, fmu_sha256: str, *networks: dict) -> dict:
-    """Run one point on a worker; returns its summary and its output files as bytes."""
+    """Run one point on a worker; returns its summary and its output files as bytes, or
+    ``{"error"}`` when the toolkit refuses the point (:class:`ContourError`; anything else
+    is a bug and raises, for Dask to report)."""
     from pycontrol.experiment.runner import run_scenario
     from pycontrol.experiment.stages import from_entry
 
@@ -138,7 +140,10 @@ def _point_task(scenario, files: dict[str, bytes], fmu_data: bytes, fmu_sha256: 
         trained[entry["key"]] = ContourError(entry["error"]) if "error" in entry else \
             from_entry(entry, entry["key"], where=f"network {entry['key'][:16]}")
     with _point_folder(files) as folder:
-        result = run_scenario(scenario, base_dir=folder / "base", fmu=fmu, trained=trained)
+        try:
+            result = run_scenario(scenario, base_dir=folder / "base", fmu=fmu, trained=trained)
+        except ContourError as exc:
+            return {"error": str(exc)}
         out = folder / "out"
         written = result.write(out)
         return {"summary": result.summary(),
@@ -286,6 +291,33 @@ def read_sweep_csv(path: str | Path) -> list[dict]:
         return list(csv.DictReader(handle))
 
 
+def _submit(client, pending: list[SweepPoint], requests: dict, files: dict, fmu_data: bytes, fmu_sha256: str, *,
+            cache: Cache | None, log) -> tuple[dict, dict, dict]:
+    """Submit the FMU, training and point tasks. Returns the point futures (key -> (future,
+    point)), the training futures (request key -> future) and the new trainings (future
+    key -> request)."""
+    fmu_future = client.submit(_given, fmu_data, key=f"fmu-{fmu_sha256}", pure=False)
+    trainings, new_trainings, futures = {}, {}, {}
+    for point in pending:  # a point right after its trainings: points finish (and are kept) as they go
+        for controller, request in requests[point.name].items():
+            key = request.key()
+            if key in trainings:
+                continue
+            entry = cache.get_json("networks", key, log=log) if cache is not None else None
+            if entry is not None:
+                trainings[key] = client.submit(_given, {"key": key, **entry}, key=f"cached-{key}", pure=False)
+            else:
+                trainings[key] = client.submit(_train_task, point.scenario, controller, key, files[point.name],
+                                               fmu_future, fmu_sha256, key=f"train-{controller}-{key}",
+                                               pure=False)
+                new_trainings[trainings[key].key] = request
+        needed = [trainings[r.key()] for r in requests[point.name].values()]
+        future = client.submit(_point_task, point.scenario, files[point.name], fmu_future, fmu_sha256, *needed,
+                               key=f"point-{point.name}-{point.key}", pure=False)
+        futures[future.key] = (future, point)
+    return futures, trainings, new_trainings
+
+
 def _message(exc: BaseException) -> str:
     text = str(exc) or repr(exc)
     return text if isinstance(exc, ContourError) else f"{type(exc).__name__}: {text}"
@@ -344,36 +376,17 @@ def run_sweep(spec: SweepSpec, *, out: str | Path, fmu_path: str | Path, client=
     with contextlib.ExitStack() as stack:
         if client is None:
             client = stack.enter_context(dask_client(scheduler=scheduler, workers=workers, security=security))
-        fmu_future = client.submit(_given, fmu_data, key=f"fmu-{fmu_sha256}", pure=False)
-        trainings, entries = {}, {}
-        for point in pending:
-            for controller, request in requests[point.name].items():
-                key = request.key()
-                if key in trainings:
-                    continue
-                entry = cache.get_json("networks", key, log=log) if cache is not None else None
-                if entry is not None:
-                    trainings[key] = client.submit(_given, {"key": key, **entry}, key=f"cached-{key}", pure=False)
-                else:
-                    trainings[key] = client.submit(_train_task, point.scenario, controller, key, files[point.name],
-                                                   fmu_future, fmu_sha256, key=f"train-{controller}-{key}",
-                                                   pure=False, priority=1)
-                    entries[trainings[key].key] = request
-        futures = {}
-        for point in pending:
-            needed = [trainings[r.key()] for r in requests[point.name].values()]
-            future = client.submit(_point_task, point.scenario, files[point.name], fmu_future, fmu_sha256, *needed,
-                                   key=f"point-{point.name}-{point.key}", pure=False)
-            futures[future.key] = (future, point)
+        futures, trainings, new_trainings = _submit(client, pending, requests, files, fmu_data, fmu_sha256,
+                                                    cache=cache, log=log)
         from distributed import as_completed
 
         with _progress(len(spec.points), len(records), progress) as bar:
             for future in as_completed([f for f, _ in futures.values()] + list(trainings.values())):
-                if future.key in entries:  # a new training: into the client's cache
+                if future.key in new_trainings:  # a new training: into the client's cache
                     entry = future.result() if future.status == "finished" else None
                     if cache is not None and entry is not None and "error" not in entry:
                         cache.put_json("networks", entry["key"], {k: entry[k] for k in ("network", "summary")},
-                                       record=entries[future.key].inputs())
+                                       record=new_trainings[future.key].inputs())
                     continue
                 if future.key not in futures:
                     continue
@@ -381,8 +394,10 @@ def run_sweep(spec: SweepSpec, *, out: str | Path, fmu_path: str | Path, client=
                 try:
                     result = future.result()
                 except Exception as exc:  # noqa: BLE001 (a failed point is recorded; the others go on)
+                    result = {"error": _message(exc)}
+                if "error" in result:
                     records[point.name] = _write_point(out, point, fmu_sha256, summary=None, files={},
-                                                       error=_message(exc))
+                                                       error=result["error"])
                 else:
                     records[point.name] = _write_point(out, point, fmu_sha256, summary=result["summary"],
                                                        files=result["files"], error=None)
