@@ -40,6 +40,7 @@ import shutil
 import sys
 import tempfile
 import threading
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
@@ -205,6 +206,8 @@ class SweepResult:
     records : point name -> its record (``point.json``), for every point.
     computed : the points computed by this run (the others were resumed).
     files : ``sweep.csv`` and the plots written.
+    seconds : wall times [s]: ``points`` (from the start to the last point recorded),
+        ``results`` (``sweep.csv`` and the plots).
     """
 
     spec: SweepSpec
@@ -212,6 +215,7 @@ class SweepResult:
     records: dict[str, dict]
     computed: list[str] = field(default_factory=list)
     files: list[Path] = field(default_factory=list)
+    seconds: dict = field(default_factory=dict)
 
     @property
     def failed(self) -> list[str]:
@@ -243,11 +247,13 @@ def _read_record(out: Path, point: SweepPoint, fmu_sha256: str) -> dict | None:
 
 def _write_point(out: Path, point: SweepPoint, fmu_sha256: str, *, summary: dict | None, files: dict[str, bytes],
                  error: str | None) -> dict:
-    """The point's files, then its record (atomically, last: the point is done when it exists)."""
+    """The point's files, then its record (atomically, last: the point is done when it
+    exists; a run stopped before leaves no record, and the point is computed again)."""
     folder = out / "points" / point.name
     shutil.rmtree(folder, ignore_errors=True)
     for name, data in files.items():
-        atomic_write(folder / name, data)
+        (folder / name).parent.mkdir(parents=True, exist_ok=True)
+        (folder / name).write_bytes(data)
     record = {"format": POINT_FORMAT, "point": point.name, "values": point.values, "document_sha256": point.key,
               "fmu_sha256": fmu_sha256, "error": error, "summary": summary,
               "controllers": list(point.scenario.controllers.compare)}
@@ -352,6 +358,7 @@ def run_sweep(spec: SweepSpec, *, out: str | Path, fmu_path: str | Path, client=
     from pycontrol.experiment.runner import Session
     from pycontrol.plant import Fmu
 
+    began = time.perf_counter()
     out = Path(out)
     points_dir = out / "points"
     if not resume and points_dir.is_dir() and any(points_dir.iterdir()):
@@ -407,7 +414,9 @@ def run_sweep(spec: SweepSpec, *, out: str | Path, fmu_path: str | Path, client=
                 if log:
                     log(f"{point.label()}: " + (records[point.name]["error"] or "done"))
     result = SweepResult(spec=spec, out=out, records=records, computed=computed)
+    result.seconds["points"] = time.perf_counter() - began
     result.files = write_results(result)
+    result.seconds["results"] = time.perf_counter() - began - result.seconds["points"]
     return result
 
 

@@ -62,7 +62,7 @@ def _line_figure(spec, rows: list[dict], metric: str, title: str) -> Figure:
     if ticks:
         ax.set_xticks(x, ticks)
     ax.set_yscale("log")
-    ax.set_xlabel(axis)
+    ax.set_xlabel(_axis_label(spec, axis))
     ax.set_ylabel(title)
     ax.grid(alpha=0.3, which="both")
     ax.legend(fontsize=8)
@@ -71,20 +71,27 @@ def _line_figure(spec, rows: list[dict], metric: str, title: str) -> Figure:
     return fig
 
 
+def _axis_label(spec, axis: str) -> str:
+    """``plant.D1 = plant.D2``: the axis and the parameters that follow it."""
+    return " = ".join([axis, *(f for f, leader in spec.sweep.together.items() if leader == axis)])
+
+
 def _heat_figure(spec, rows: list[dict], metric: str, title: str) -> Figure:
     first, second = spec.axes
     rows_of = _by_controller(rows, metric)
     n1, n2 = spec.grid_shape
     levels1 = [spec.points[i * n2].values[first] for i in range(n1)]
     levels2 = [spec.points[j].values[second] for j in range(n2)]
-    cols = min(len(rows_of), 2)
-    nrows = math.ceil(len(rows_of) / cols)
-    fig = Figure(figsize=(5.4 * cols, 4.4 * nrows))
+    grids = {c: np.array([np.nan if r[metric] is None else r[metric] for r in own], float).reshape(n1, n2)
+             for c, own in rows_of.items()}
+    positive = np.concatenate([g[np.isfinite(g) & (g > 0)] for g in grids.values()])
+    # one logarithmic colour scale for every controller, so that colours compare across panels
+    norm = LogNorm(positive.min(), positive.max()) if positive.size and positive.min() < positive.max() else None
+    cols = min(len(grids), 2)
+    nrows = math.ceil(len(grids) / cols)
+    fig = Figure(figsize=(5.0 * cols + 1.2, 4.2 * nrows), layout="constrained")
     axes = fig.subplots(nrows, cols, squeeze=False)
-    for ax, (controller, own) in zip(axes.ravel(), rows_of.items()):
-        grid = np.array([np.nan if r[metric] is None else r[metric] for r in own], float).reshape(n1, n2)
-        positive = grid[np.isfinite(grid) & (grid > 0)]
-        norm = LogNorm(positive.min(), positive.max()) if positive.size and positive.min() < positive.max() else None
+    for ax, (controller, grid) in zip(axes.ravel(), grids.items()):
         # rows of the image: the second parameter upwards; columns: the first
         image = ax.imshow(np.where(grid > 0, grid, np.nan).T, origin="lower", cmap="viridis", norm=norm,
                           aspect="auto")
@@ -97,14 +104,13 @@ def _heat_figure(spec, rows: list[dict], metric: str, title: str) -> Figure:
                         color="k" if not np.isfinite(value) or norm is None or norm(value) > 0.6 else "w")
         ax.set_xticks(range(n1), [f"{v:g}" if _numeric([v]) else str(v) for v in levels1], fontsize=7)
         ax.set_yticks(range(n2), [f"{v:g}" if _numeric([v]) else str(v) for v in levels2], fontsize=7)
-        ax.set_xlabel(first, fontsize=8)
-        ax.set_ylabel(second, fontsize=8)
+        ax.set_xlabel(_axis_label(spec, first), fontsize=8)
+        ax.set_ylabel(_axis_label(spec, second), fontsize=8)
         ax.set_title(label(controller), fontsize=9)
-        fig.colorbar(image, ax=ax, shrink=0.85).set_label(title, fontsize=7)
-    for ax in axes.ravel()[len(rows_of):]:
+    for ax in axes.ravel()[len(grids):]:
         ax.set_visible(False)
+    fig.colorbar(image, ax=axes.ravel().tolist(), shrink=0.8).set_label(title, fontsize=8)
     fig.suptitle(f"{spec.name}: {title}", fontsize=10)
-    fig.tight_layout()
     return fig
 
 
@@ -125,7 +131,7 @@ def _scatter_figure(spec, rows: list[dict], metric: str, title: str) -> Figure:
         if categories is not None:
             ax.set_xticks(range(len(categories)), categories)
         ax.set_yscale("log")
-        ax.set_xlabel(axis, fontsize=8)
+        ax.set_xlabel(_axis_label(spec, axis), fontsize=8)
         ax.set_ylabel(title, fontsize=8)
         ax.grid(alpha=0.3, which="both")
     axes[0].legend(fontsize=7)
