@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Set up everything the project needs on a fresh machine, idempotently, a line per step:
-#   .venv/ with the pinned package (editable) and its test extras, and fmus/ServoArm.fmu
-#   built from the Modelica source. Safe to run again; it only does what is missing.
+#   .venv/ with the pinned package (editable) and its test extras, and the plant FMUs built
+#   from the Modelica source: fmus/ServoArm.fmu (FMI 3.0) and fmus/ServoArm-fmi2.fmu (FMI 2.0).
+#   Safe to run again; it only does what is missing.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 say() { echo "setup: $*"; }
@@ -28,4 +29,5 @@ else
   rm -f .venv/.installed-*
   touch "$stamp"
 fi
-say "plant FMU from the Modelica source: $(.venv/bin/pycontrol build-fmu --out fmus/ServoArm.fmu 2>&1 | tail -n 1)"
+say "plant FMU (FMI 3.0): $(.venv/bin/pycontrol build-fmu --out fmus/ServoArm.fmu 2>&1 | tail -n 1)"
+say "plant FMU (FMI 2.0): $(.venv/bin/pycontrol build-fmu --fmi-version 2 --out fmus/ServoArm-fmi2.fmu 2>&1 | tail -n 1)"

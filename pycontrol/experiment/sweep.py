@@ -18,8 +18,8 @@ The task graph, for the points still to compute::
 * A point task returns the point's summary and the files of
   :meth:`~pycontrol.experiment.runner.ScenarioResult.write` as bytes; the client writes them
   under ``DIR/points/<point>/`` and then, atomically, ``point.json``, the record that the
-  point is done. ``--resume`` keeps every point whose record matches the point's scenario
-  document and the FMU, and computes the others.
+  point is done. ``--resume`` keeps every point whose record was made from the same inputs
+  (:func:`inputs_key`: its scenario, the files it names, the FMU) and computes the others.
 * A worker that dies costs a retry of its task elsewhere (Dask's scheduler); the result is
   the same, as every stage is deterministic. A point that fails (its trajectory, its plant,
   a training, even a worker killed by it too often) is recorded with the message, and the
@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import contextlib
 import csv
+import hashlib
 import io
 import json
 import os
@@ -45,7 +46,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
 
-from pycontrol.cache import Cache, atomic_write
+from pycontrol.cache import Cache, atomic_write, digest
 from pycontrol.errors import ContourError
 from pycontrol.experiment.sweep_spec import SweepPoint, SweepSpec
 
@@ -74,7 +75,6 @@ def worker_fmu(data: bytes, sha256: str):
     """The open :class:`pycontrol.plant.Fmu` of these bytes in this worker process and
     thread: written to a temporary file and opened on first use, then reused."""
     import atexit
-    import hashlib
 
     from pycontrol.plant import Fmu
 
@@ -232,20 +232,26 @@ def _record_path(out: Path, point: SweepPoint) -> Path:
     return out / "points" / point.name / "point.json"
 
 
-def _read_record(out: Path, point: SweepPoint, fmu_sha256: str) -> dict | None:
-    """The point's record when it is whole and belongs to this point and FMU, else None."""
+def inputs_key(point: SweepPoint, files: dict[str, bytes], fmu_sha256: str) -> str:
+    """SHA-256 of what a point's results depend on: its validated scenario (a training plan
+    file's keys merged in), the bytes of the files it names, the FMU's."""
+    return digest({"scenario": point.scenario.model_dump(mode="json"), "fmu_sha256": fmu_sha256,
+                   "files": {name: hashlib.sha256(data).hexdigest() for name, data in sorted(files.items())}})
+
+
+def _read_record(out: Path, point: SweepPoint, key: str) -> dict | None:
+    """The point's record when it is whole and was made from these inputs (``key``:
+    :func:`inputs_key`), else None."""
     try:
         record = json.loads(_record_path(out, point).read_text(encoding="utf-8"))
     except (OSError, ValueError):
         return None
-    if not isinstance(record, dict) or record.get("format") != POINT_FORMAT:
-        return None
-    if record.get("document_sha256") != point.key or record.get("fmu_sha256") != fmu_sha256:
+    if not isinstance(record, dict) or record.get("format") != POINT_FORMAT or record.get("inputs_sha256") != key:
         return None
     return record
 
 
-def _write_point(out: Path, point: SweepPoint, fmu_sha256: str, *, summary: dict | None, files: dict[str, bytes],
+def _write_point(out: Path, point: SweepPoint, key: str, *, summary: dict | None, files: dict[str, bytes],
                  error: str | None) -> dict:
     """The point's files, then its record (atomically, last: the point is done when it
     exists; a run stopped before leaves no record, and the point is computed again)."""
@@ -254,8 +260,8 @@ def _write_point(out: Path, point: SweepPoint, fmu_sha256: str, *, summary: dict
     for name, data in files.items():
         (folder / name).parent.mkdir(parents=True, exist_ok=True)
         (folder / name).write_bytes(data)
-    record = {"format": POINT_FORMAT, "point": point.name, "values": point.values, "document_sha256": point.key,
-              "fmu_sha256": fmu_sha256, "error": error, "summary": summary,
+    record = {"format": POINT_FORMAT, "point": point.name, "values": point.values, "inputs_sha256": key,
+              "error": error, "summary": summary,
               "controllers": list(point.scenario.controllers.compare)}
     atomic_write(folder / "point.json", (json.dumps(record, indent=1, sort_keys=True) + "\n").encode())
     return record
@@ -365,16 +371,17 @@ def run_sweep(spec: SweepSpec, *, out: str | Path, fmu_path: str | Path, client=
         raise SweepError(f"{out} already holds a sweep's points: --resume continues it; or choose another --out")
     fmu_data = Path(fmu_path).read_bytes()
     fmu_sha256 = file_digest(fmu_path)
+    files = {p.name: _files_of(p.scenario, spec.base_dir) for p in spec.points}
+    keys = {p.name: inputs_key(p, files[p.name], fmu_sha256) for p in spec.points}
     records = {}
     if resume:
         for point in spec.points:
-            record = _read_record(out, point, fmu_sha256)
+            record = _read_record(out, point, keys[point.name])
             if record is not None:
                 records[point.name] = record
     pending = [p for p in spec.points if p.name not in records]
     if log:
         log(f"{spec.name}: {len(spec.points)} points, {len(records)} done before, {len(pending)} to compute")
-    files = {p.name: _files_of(p.scenario, spec.base_dir) for p in pending}
     requests: dict[str, dict] = {}  # point -> controller -> request
     with Fmu(fmu_path) as fmu:
         for point in pending:
@@ -403,10 +410,10 @@ def run_sweep(spec: SweepSpec, *, out: str | Path, fmu_path: str | Path, client=
                 except Exception as exc:  # noqa: BLE001 (a failed point is recorded; the others go on)
                     result = {"error": _message(exc)}
                 if "error" in result:
-                    records[point.name] = _write_point(out, point, fmu_sha256, summary=None, files={},
+                    records[point.name] = _write_point(out, point, keys[point.name], summary=None, files={},
                                                        error=result["error"])
                 else:
-                    records[point.name] = _write_point(out, point, fmu_sha256, summary=result["summary"],
+                    records[point.name] = _write_point(out, point, keys[point.name], summary=result["summary"],
                                                        files=result["files"], error=None)
                 computed.append(point.name)
                 bar.update(1)
