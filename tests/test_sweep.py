@@ -363,3 +363,27 @@ def test_a_failing_point_is_recorded_and_the_others_go_on(tmp_path, fmu_path):
     record = json.loads((out / "points" / "p001" / "point.json").read_text())
     assert "admit no motion" in record["error"] and record["values"] == {"plant.mu1": 5.0, "plant.mu2": 5.0}
     assert (out / "points" / "p000" / "nominal.csv").is_file()
+
+
+def test_the_files_a_scenario_names_reach_the_workers(tmp_path, fmu_path):
+    """No shared folder: a CSV contour next to the sweep file is shipped with its points."""
+    (tmp_path / "data").mkdir()
+    (tmp_path / "data" / "triangle.csv").write_text("x,y\n0.30,0.15\n0.32,0.15\n0.31,0.17\n0.30,0.15\n")
+    document = {"path": {"kind": "csv", "file": "data/triangle.csv", "corner": {"eps_max": 0.0005}},
+                "timing": {"law": "paper"}, "limits": {"tau_max": [2.0, 1.0]},
+                "controllers": {"compare": ["nominal"]}, "sweep": {"grid": {"limits.v_s": [0.05, 0.1]}}}
+    path = write_sweep(tmp_path / "triangle.toml", document)
+    work = tmp_path / "elsewhere"  # the CLI runs from another folder
+    work.mkdir()
+    proc = run_cli("sweep", path, "--out", tmp_path / "out", "--workers", "1", "--fmu", fmu_path, cwd=work)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    rows = read_sweep_csv(tmp_path / "out" / "sweep.csv")
+    assert [r["status"] for r in rows] == ["ok", "ok"]
+    durations = [json.loads((tmp_path / "out" / "points" / p / "summary.json").read_text())["duration_s"]
+                 for p in ("p000", "p001")]
+    assert durations[0] > 1.5 * durations[1]  # half the speed along the same contour
+    document["path"]["file"] = "../outside.csv"
+    (tmp_path.parent / "outside.csv").write_text((tmp_path / "data" / "triangle.csv").read_text())
+    proc = run_cli("sweep", write_sweep(tmp_path / "outside.toml", document), "--out", tmp_path / "out2",
+                   "--workers", "1", "--fmu", fmu_path)
+    assert proc.returncode == 2 and "below the sweep file's folder" in proc.stderr and "Traceback" not in proc.stderr
