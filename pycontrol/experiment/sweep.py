@@ -159,6 +159,7 @@ def dask_client(*, scheduler: str | None = None, workers: int | None = None, sec
     or ``tls://`` with a :class:`distributed.security.Security`), else of a
     :class:`distributed.LocalCluster` of ``workers`` processes (default: the CPU count),
     one thread each, on 127.0.0.1, closed on exit."""
+    import dask
     from distributed import Client, LocalCluster
 
     if scheduler is not None:
@@ -174,8 +175,11 @@ def dask_client(*, scheduler: str | None = None, workers: int | None = None, sec
     if workers is not None and workers < 1:
         raise SweepError(f"--workers {workers}: needs at least 1")
     n = workers or os.cpu_count() or 1
-    with LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
-                      dashboard_address=None, security=security, silence_logs=40) as cluster, \
+    # no statistical profiler in the workers: it samples every thread's stack each 10 ms,
+    # a cost to the plant's per-step Python loop (nothing here reads its profiles)
+    with dask.config.set({"distributed.worker.profile.enabled": False}), \
+            LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
+                         dashboard_address=None, security=security, silence_logs=40) as cluster, \
             Client(cluster, security=security) as client:
         yield client
 
