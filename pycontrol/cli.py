@@ -349,7 +349,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--workers", type=int, default=None, metavar="N",
                    help="worker processes of the local cluster (default: the CPU count)")
     p.add_argument("--resume", action="store_true",
-                   help="keep the points DIR already holds for this sweep and FMU, compute the missing ones")
+                   help="keep the points DIR holds that were made from the same inputs, compute the others")
     fmu_option(p)
     cache_options(p)
     p.set_defaults(run=_sweep)
