@@ -93,7 +93,24 @@ def _load_all(files, fmu) -> tuple[list, list[str]]:
 
 
 def _validate(args) -> int:
-    scenarios, problems = _load_all(args.files, _fmu_path(args))
+    from pycontrol.experiment.scenario import ScenarioError, read_toml
+    from pycontrol.experiment.sweep_spec import load_sweep
+
+    fmu_path = _fmu_path(args)
+    plain, problems = [], []
+    for name in args.files:
+        try:
+            is_sweep = "sweep" in read_toml(name)[1]
+            if is_sweep:
+                spec = load_sweep(name, fmu=fmu_path)
+                print(f"{name}: ok (sweep {spec.name}: {len(spec.points)} points over {', '.join(spec.axes)})")
+        except ScenarioError as exc:
+            problems += exc.problems
+        else:
+            if not is_sweep:
+                plain.append(name)
+    scenarios, more = _load_all(plain, fmu_path)
+    problems += more
     for _, scenario, name in scenarios:
         print(f"{name}: ok ({scenario.name}: {scenario.path.kind}, {scenario.timing.law}; "
               f"{', '.join(scenario.controllers.compare)})")
@@ -109,9 +126,11 @@ def _scenarios(args) -> int:
     from pycontrol.resources import shipped_scenarios
 
     for name, path in shipped_scenarios().items():
-        description = tomllib.loads(path.read_text(encoding="utf-8")).get("description", "")
-        print(f"{name:20s} {description}")
-    print(f"(in {next(iter(shipped_scenarios().values())).parent}; run one with `pycontrol run NAME`)")
+        document = tomllib.loads(path.read_text(encoding="utf-8"))
+        kind = "sweep    " if "sweep" in document else "scenario "
+        print(f"{name:20s} {kind} {document.get('description', '')}")
+    print(f"(in {next(iter(shipped_scenarios().values())).parent}; run one with `pycontrol run NAME`, "
+          f"a sweep with `pycontrol sweep NAME --out DIR`)")
     return 0
 
 
@@ -185,6 +204,31 @@ def _train(args) -> int:
             path = network.save(out / f"{name}.json")
             print(f"{name}: {path}" + (" (from the cache)" if cached else ""))
     return 0
+
+
+def _sweep(args) -> int:
+    from pycontrol.experiment.scenario import ScenarioError
+    from pycontrol.experiment.sweep import run_sweep
+    from pycontrol.experiment.sweep_spec import load_sweep
+
+    fmu_path = _fmu_path(args)
+    try:
+        spec = load_sweep(args.file, fmu=fmu_path)
+    except ScenarioError as exc:
+        print("\n".join(exc.problems), file=sys.stderr)
+        return 2
+    try:
+        result = run_sweep(spec, out=args.out, fmu_path=fmu_path, scheduler=args.scheduler, workers=args.workers,
+                           resume=args.resume, cache=_cache(args), log=None if sys.stderr.isatty() else _say)
+    except KeyboardInterrupt:
+        print(f"pycontrol sweep: interrupted; the points done are kept in {args.out}/points/ "
+              f"(--resume computes the others)", file=sys.stderr)
+        return 130
+    failed = result.failed
+    print(f"{spec.name}: {len(spec.points)} points ({len(result.computed)} computed, "
+          f"{len(spec.points) - len(result.computed)} resumed), {len(failed)} with failures"
+          + (f" ({', '.join(failed)})" if failed else "") + f" -> {result.files[0]}")
+    return 1 if failed else 0
 
 
 def _export(args) -> int:
@@ -288,6 +332,27 @@ def _parser() -> argparse.ArgumentParser:
     fmu_option(p)
     cache_options(p)
     p.set_defaults(run=_train)
+
+    p = sub.add_parser("sweep", help="run a sweep file's points on Dask: sweep.csv, plots, per-point outputs",
+                       description="Run every point of a sweep file (a scenario file with a [sweep] table; all "
+                                   "points are validated first) as tasks on Dask distributed: a local cluster of "
+                                   "worker processes, or an existing one (--scheduler). Trainings are tasks keyed by "
+                                   "their content, so points that share one train it once. Writes DIR/sweep.csv "
+                                   "(a row per point and controller), plots, and DIR/points/<point>/ (each point's "
+                                   "scenario outputs). Exit 1 if a point or controller failed (its message is in "
+                                   "sweep.csv; the others ran).")
+    p.add_argument("file", metavar="SWEEP", help="sweep TOML file or shipped name (e.g. sweep_friction)")
+    p.add_argument("--out", required=True, metavar="DIR", help="output folder")
+    p.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                   help="an existing Dask scheduler (tcp://HOST:PORT; tls:// with the TLS settings of the Dask "
+                        "configuration); default: a local cluster")
+    p.add_argument("--workers", type=int, default=None, metavar="N",
+                   help="worker processes of the local cluster (default: the CPU count)")
+    p.add_argument("--resume", action="store_true",
+                   help="keep the points DIR holds that were made from the same inputs, compute the others")
+    fmu_option(p)
+    cache_options(p)
+    p.set_defaults(run=_sweep)
 
     p = sub.add_parser("export", help="a scenario's controller and plant as FMUs and an SSP system",
                        description="Write DIR/ServoArm.fmu (FMI 3.0) and DIR/ServoArm-fmi2.fmu (the plant), "

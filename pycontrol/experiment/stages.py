@@ -191,10 +191,8 @@ def train(request: TrainingRequest, *, fmu, cache: Cache | None = None, memo: di
     if cache is not None:
         entry = cache.get_json("networks", key, log=log)
         if entry is not None:
-            where = f"cache entry networks/{key[:16]}"
-            network = (GatedResidualNetwork.from_dict(entry["network"], where=where) if gated
-                       else GaussianNetwork.from_dict(entry["network"], where=where))
-            return TrainedNetwork(network, entry["summary"], key, cached=True, seconds=time.perf_counter() - began)
+            return from_entry(entry, key, where=f"cache entry networks/{key[:16]}", cached=True,
+                              seconds=time.perf_counter() - began)
     if log and recipe.trained:
         log(f"training {label}")
     metadata = {"request": request.inputs(), "request_key": key}
@@ -253,7 +251,25 @@ def train(request: TrainingRequest, *, fmu, cache: Cache | None = None, memo: di
         z = network.features(learned.patterns.q, learned.patterns.qd, learned.patterns.qdd)
         envelope = Envelope.of(z, network.inputs, t=learned.patterns.t, valid=learned.patterns.valid)
         network = network.with_joints(network.joints, rounds=plan.get("rounds", 1), envelope=envelope.to_dict())
-    summary = learned.summary()
+    trained = TrainedNetwork(network, learned.summary(), key, seconds=time.perf_counter() - began)
     if cache is not None:
-        cache.put_json("networks", key, {"network": network.to_dict(), "summary": summary}, record=request.inputs())
-    return TrainedNetwork(network, summary, key, seconds=time.perf_counter() - began)
+        cache.put_json("networks", key, entry_of(trained), record=request.inputs())
+    return trained
+
+
+def entry_of(trained: TrainedNetwork) -> dict:
+    """A trained network as JSON (what the cache stores and sweep tasks pass on):
+    ``{"network": ..., "summary": ...}``."""
+    return {"network": trained.network.to_dict(), "summary": trained.summary}
+
+
+def from_entry(entry: dict, key: str, *, where: str, cached: bool = False, seconds: float = 0.0) -> TrainedNetwork:
+    """Inverse of :func:`entry_of` (the network's ``format`` says its form); a malformed
+    network is refused naming ``where``."""
+    from pycontrol.learning.residual import FILE_FORMAT as GATED_FORMAT, GatedResidualNetwork
+
+    data = entry["network"]
+    gated = isinstance(data, dict) and data.get("format") == GATED_FORMAT
+    network = (GatedResidualNetwork.from_dict(data, where=where) if gated
+               else GaussianNetwork.from_dict(data, where=where))
+    return TrainedNetwork(network, entry["summary"], key, cached=cached, seconds=seconds)
