@@ -3,17 +3,20 @@ batch Levenberg-Marquardt fit, side by side on the same teaching patterns.
 
 Run from the repository root::
 
-    .venv/bin/python bench/training.py [--epochs 200] [--patterns 2000]
+    .venv/bin/python bench/training.py [--epochs 200] [--patterns 2000] [--repeats 3]
 
 Teaching patterns as the paper: the untrained GNN-FC (appendix initialization) drives the
-plant FMU along Table 1's training curve (``scenarios/table1_case1.toml``); the same thinned set of
+plant FMU along Table 1's training curve (``scenarios/table1_case1.toml``); the same set of
 patterns goes to both fits. Backpropagation (learning rate 0.001, random order, the
-paper's own parameters) runs until its RMS changes by less than 1e-4 per epoch or the
-epoch limit; its time and loss are T_bp and L_bp. The batch fit then runs twice: once
-stopped as soon as its RMS reaches L_bp (time T_batch; the speedup is T_bp / T_batch),
-once to convergence (its final loss). Loss = RMS command error on the patterns [rad],
-both joints together. Building the CasADi functions happens in an untimed warm-up. The last
-line is the summary.
+paper's own parameters, every pattern) runs until its RMS changes by less than 1e-4 per
+epoch or the epoch limit; its time and loss are T_bp and L_bp. The batch fit runs with
+its defaults (it thins the patterns to ``DEFAULT_MAX_PATTERNS`` per joint and stops on its
+own rule): once stopped as soon as its RMS reaches L_bp (time T_batch, the median of
+``--repeats`` runs; the speedup is T_bp / T_batch), once to its stopping rule (its final
+loss). Loss = RMS command error on all the patterns [rad], both joints together; the run
+fails if the batch fit does not reach L_bp on them. Loading (or, once per machine,
+compiling) the fit's kernels and building the CasADi functions happen in an untimed
+warm-up, whose time is printed. The last line is the summary.
 """
 
 from __future__ import annotations
@@ -40,7 +43,8 @@ def _loss(network, patterns) -> float:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--epochs", type=int, default=200, help="backpropagation epoch limit (default 200)")
-    parser.add_argument("--patterns", type=int, default=2000, help="teaching patterns used (default 2000)")
+    parser.add_argument("--patterns", type=int, default=2000, help="teaching patterns (default 2000)")
+    parser.add_argument("--repeats", type=int, default=3, help="timed runs of the batch fit to L_bp (default 3)")
     args = parser.parse_args()
 
     case = scenario.load(ROOT / "scenarios" / "table1_case1.toml")
@@ -57,29 +61,40 @@ def main() -> None:
                                 source="untrained GNN-FC on the training curve, case 1")
     start_loss = _loss(network, patterns)
     print(f"{len(patterns)} teaching patterns, untrained loss {start_loss:.3e} rad")
-    # warm-up, not timed: construction of the CasADi functions both fits use
+    # warm-up, not timed: the fit's compiled kernels and the CasADi functions both fits use
+    t0 = time.perf_counter()
     fit(network, patterns, method="backprop", max_iterations=1, max_patterns=None)
-    fit(network, patterns, max_iterations=2, max_patterns=None)
+    fit(network, patterns, max_iterations=2)
+    print(f"warm-up (kernels, CasADi functions): {time.perf_counter() - t0:.2f} s")
 
     t0 = time.perf_counter()
     bp = fit(network, patterns, method="backprop", rate=1e-3, max_iterations=args.epochs, max_patterns=None)
     t_bp = time.perf_counter() - t0
     loss_bp = _loss(bp.network, patterns)
     epochs = [j.iterations for j in bp.joints]
-    print(f"backpropagation (rate 0.001): {t_bp:8.2f} s, epochs {epochs}, loss {loss_bp:.3e} rad, "
+    print(f"backpropagation (rate 0.001):  {t_bp:8.3f} s, epochs {epochs}, loss {loss_bp:.3e} rad, "
           f"converged {[j.converged for j in bp.joints]}")
 
-    t0 = time.perf_counter()
-    reach = fit(network, patterns, target_rms=loss_bp, max_patterns=None)
-    t_reach = time.perf_counter() - t0
-    print(f"batch LM to the same loss:    {t_reach:8.2f} s, loss {_loss(reach.network, patterns):.3e} rad")
+    times = []
+    for _ in range(args.repeats):
+        t0 = time.perf_counter()
+        reach = fit(network, patterns, target_rms=loss_bp)
+        times.append(time.perf_counter() - t0)
+    t_reach = float(np.median(times))
+    loss_reach = _loss(reach.network, patterns)
+    runs = ", ".join(f"{t:.3f}" for t in times)
+    print(f"batch LM to the same loss:     {t_reach:8.3f} s (median of {runs} s), loss {loss_reach:.3e} rad, "
+          f"{[j.patterns for j in reach.joints]} patterns, {[j.iterations for j in reach.joints]} evaluations")
+    if not loss_reach <= loss_bp:
+        raise SystemExit(f"the batch fit stopped at loss {loss_reach:.3e} rad on all patterns, above "
+                         f"backpropagation's {loss_bp:.3e} rad: no speedup to report")
 
     t0 = time.perf_counter()
-    full = fit(network, patterns, max_patterns=None)
+    full = fit(network, patterns)
     t_full = time.perf_counter() - t0
     loss_batch = _loss(full.network, patterns)
-    print(f"batch LM to convergence:      {t_full:8.2f} s, loss {loss_batch:.3e} rad, "
-          f"iterations {[j.iterations for j in full.joints]}")
+    print(f"batch LM to its stopping rule: {t_full:8.3f} s, loss {loss_batch:.3e} rad, "
+          f"evaluations {[j.iterations for j in full.joints]}")
     print(f"training: batch_speedup={t_bp / t_reach:.3g} loss_backprop={loss_bp:.3e} "
           f"loss_batch={loss_batch:.3e}")
 

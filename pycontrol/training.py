@@ -19,16 +19,54 @@ Two fits, one interface (:func:`fit`):
 * ``method="lm"`` (default): batch Levenberg-Marquardt in trust-region form
   (:func:`scipy.optimize.least_squares` ``method="trf", tr_solver="exact"``: without
   bounds each step is the damped Gauss-Newton step whose Levenberg-Marquardt parameter
-  fits the trust region, solved through an SVD of the scaled Jacobian) with CasADi's exact
-  Jacobian of the residuals (evaluated through CasADi's buffer interface straight into
-  NumPy arrays). Not MINPACK (``method="lm"`` of scipy): it converged about twice as fast
-  here but scipy 1.17's MINPACK returned different steps for identical residuals and
-  Jacobians depending on the process's earlier history (seen in a trace of the calls), so
-  trained networks were not reproducible; this fit is, for a given number of BLAS threads;
+  fits the trust region, solved through an SVD of the scaled Jacobian) on the normal
+  equations in factored form (:func:`_fit_lm`). Not MINPACK (``method="lm"`` of scipy):
+  it converged about twice as fast here but scipy 1.17's MINPACK returned different
+  steps for identical residuals and Jacobians depending on the process's earlier history
+  (seen in a trace of the calls), so trained networks were not reproducible; this fit is,
+  bit for bit, in any process (tested);
 * ``method="backprop"``: the paper's per-pattern gradient descent on ``e^2 / 2``
   (learning rate 0.001) in the paper's own parameters, epoch after epoch until the RMS
   error changes by less than ``rtol`` per epoch; the per-pattern loop runs inside CasADi
   (``Function.fold``). ``bench/training.py`` compares the two.
+
+How the batch fit gets its numbers (issue 9; times for one evaluation at 500 patterns of
+the FC network's 210 parameters, one BLAS thread, the 2-core machine lightly loaded):
+
+* The residuals and their exact Jacobian are compiled: CasADi generates C for a block of
+  :data:`KERNEL_BLOCK` patterns (a serial map of the per-pattern expression, the last
+  block padded with zero-weight patterns), the system C compiler builds it
+  (:data:`KERNEL_CFLAGS`: no fast-math, no fused multiply-add contraction) and the
+  library is cached under a hash of its source in ``$PYCONTROL_CACHE/kernels``
+  (:func:`compile_functions`; ~2 s once per network shape and machine). Not CasADi's
+  shell JIT: with CasADi 3.7.2 it gave run-to-run different fits (see
+  :func:`_evaluator`).
+* The reduction over the patterns is LAPACK's: each block's ``[J | r]`` is folded into
+  the running triangle of a Householder QR (:class:`_Linearization`), giving R and
+  ``Q^T r`` with ``R^T R = J^T J`` and ``R^T Q^T r = J^T r``; the solver then works on
+  P + 1 rows instead of N + P (its SVD: 5.7 ms instead of 12.8 ms). Measured
+  alternatives: CasADi's own generated dense products (a map with ``mtimes``, the
+  reduction inside the generated code) 15.3 ms per evaluation, as a triple loop over
+  sparsity indices; the virtual machine's Jacobian with NumPy's J^T J 1.9 ms; the
+  compiled Jacobian with BLAS ``dsyrk`` 0.8 ms; with the QR 3.7 ms. The QR costs more
+  than ``dsyrk`` on purpose: forming J^T J squares the condition number, and its
+  rounding (~1e-16 of its largest eigenvalue) lies above the ridge's curvature (2.5e-17
+  of it for the scaled means and precisions at the appendix start, less for the large
+  weights), in the directions the patterns do not see, the very ones the ridge is for.
+  On J^T J, :func:`scipy.optimize.minimize` ``method="trust-exact"`` (Moré-Sorensen's
+  exact trust-region step) took its hard-case step along the noisy smallest
+  eigenvector: steps rejected, the region shrank to 1e-5, 100 iterations ended at RMS
+  3e-6 rad on ideal patterns where the SVD fit reaches 1e-9; with a least damping of
+  1e-13 it fitted those, but the all-at-once fit on the mismatched plant stalled (RMS
+  4.9e-4 rad against 5.9e-6); the trust-region algorithm below on an eigendecomposition
+  of J^T J fitted the patterns but generalized worse (Table 1 case 3 E_fc 3.0e-4 mm
+  against 7.3e-5, case 1 all-at-once 3.3e-4 against 2.6e-5). From the QR factor the
+  steps are the former fit's: with its settings (2000 patterns, 100 evaluations a stage)
+  the three cases' E_fc and the all-at-once fits reproduce to three digits, the other
+  networks within 7 % (where the former fit stopped depended on BLAS rounding).
+* BLAS runs on one thread during a fit (``threadpoolctl``): results then do not depend
+  on the machine's thread setting, and on a busy 2-core machine two BLAS threads spinning
+  against other work had made each fit about ten times slower.
 
 Conditioning (the deliberate treatment): in the paper's parameters ``(mu, sigma, h, w)``
 the fit is singular by construction (scaling ``sigma_t`` together with row and column t
@@ -76,14 +114,22 @@ plant far from its nominal model the all-at-once fit is the better choice.
 
 from __future__ import annotations
 
+import hashlib
 import math
+import os
+import shutil
+import subprocess
+import tempfile
 import time
 from dataclasses import dataclass, field, replace
 from functools import lru_cache
+from pathlib import Path
 
 import casadi as ca
 import numpy as np
+from scipy.linalg import lapack
 from scipy.optimize import least_squares
+from threadpoolctl import threadpool_limits
 
 from pycontrol.errors import ContourError
 from pycontrol.gnn import GaussianNetwork, GnnError, JointNetwork
@@ -96,6 +142,10 @@ DEFAULT_RIDGE = 1e-14
 #: Patterns per joint a fit uses at most (evenly thinned in time): the patterns of a
 #: smooth trajectory sampled at 1 ms are highly redundant.
 DEFAULT_MAX_PATTERNS = 2000
+#: Levenberg-Marquardt: residual evaluations per stage at most, and the relative
+#: improvement per step below which it stops (see :func:`fit`).
+DEFAULT_LM_EVALUATIONS = 100
+DEFAULT_LM_RTOL = 1e-10
 #: A fit needs at least this many patterns per fitted parameter of a joint.
 MIN_PATTERNS_PER_PARAMETER = 2
 #: Backpropagation is declared diverging when its RMS exceeds this multiple of the start.
@@ -406,6 +456,198 @@ class _Residuals:
         return self._out[0] - self.u, self._jac.T
 
 
+# --- compiled normal equations ------------------------------------------------------
+
+#: Patterns per call of a compiled kernel; the last block is padded with zero-weight
+#: patterns, so one library serves every pattern count.
+KERNEL_BLOCK = 512
+#: How kernels are compiled: optimized, IEEE arithmetic (no -ffast-math, no contraction
+#: into fused multiply-adds), the ABI's baseline instruction set (no -march=native): one
+#: library gives the same bits for the same inputs, in every process.
+KERNEL_CFLAGS = ("-O2", "-fPIC", "-shared", "-std=c99", "-ffp-contract=off")
+
+
+def kernel_dir() -> Path:
+    """Folder of the compiled kernels: ``$PYCONTROL_CACHE/kernels``, by default
+    ``~/.cache/pycontrol/kernels``."""
+    root = os.environ.get("PYCONTROL_CACHE")
+    return (Path(root) if root else Path.home() / ".cache" / "pycontrol") / "kernels"
+
+
+@lru_cache(maxsize=None)
+def _compiler() -> tuple[str, str]:
+    """(path, first line of ``--version``) of the C compiler: ``$CC``, else ``cc``."""
+    name = os.environ.get("CC", "cc")
+    path = shutil.which(name)
+    if path is None:
+        raise TrainingError(f"no C compiler {name!r} on PATH: the Levenberg-Marquardt fit compiles its "
+                            "CasADi kernels (install gcc or set CC)")
+    version = subprocess.run([path, "--version"], capture_output=True, text=True).stdout
+    return path, (version.splitlines() or ["unknown"])[0]
+
+
+def _digest(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def compile_functions(functions, *, stem: str) -> dict[str, ca.Function]:
+    """CasADi functions as one compiled shared library, built once per machine.
+
+    The generated C source, the compiler's version line and :data:`KERNEL_CFLAGS` are
+    hashed into the library's name in :func:`kernel_dir`; the library is written
+    atomically (temporary file, then ``os.replace``) beside a ``.sha256`` file of its
+    bytes. A library whose bytes do not match, or that does not load, is rebuilt.
+
+    Parameters
+    ----------
+    functions : CasADi functions with distinct names (they become the C symbols).
+    stem : file name prefix (a C identifier).
+
+    Returns
+    -------
+    name -> the loaded function (``casadi.external``).
+    """
+    generator = ca.CodeGenerator(f"{stem}.c", {"with_header": False})
+    for function in functions:
+        generator.add(function)
+    source = generator.dump()
+    cc, version = _compiler()
+    key = hashlib.sha256("\n".join([source, version, *KERNEL_CFLAGS]).encode()).hexdigest()[:24]
+    library = kernel_dir() / f"{stem}-{key}.so"
+    check = library.with_name(library.name + ".sha256")
+    names = [f.name() for f in functions]
+    if library.is_file() and check.is_file() and check.read_text().strip() == _digest(library):
+        try:
+            return {name: ca.external(name, str(library)) for name in names}
+        except RuntimeError:
+            pass  # intact bytes that do not load (another machine's library): rebuild
+    library.parent.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(dir=library.parent, prefix=".build-") as tmp:
+        built, digest = Path(tmp) / "lib.so", Path(tmp) / "digest"
+        (Path(tmp) / f"{stem}.c").write_text(source)
+        # relative names: the library's bytes do not depend on the temporary folder
+        run = subprocess.run([cc, *KERNEL_CFLAGS, f"{stem}.c", "-o", built.name, "-lm"], cwd=tmp,
+                             capture_output=True, text=True)
+        if run.returncode != 0:
+            raise TrainingError(f"compiling kernel {stem} with {cc} failed:\n{run.stderr[-2000:]}")
+        digest.write_text(_digest(built) + "\n")
+        os.replace(built, library)
+        os.replace(digest, check)
+    try:
+        return {name: ca.external(name, str(library)) for name in names}
+    except RuntimeError as exc:
+        raise TrainingError(f"kernel {library} was rebuilt but does not load: {exc}") from None
+
+
+@lru_cache(maxsize=None)
+def _fit_kernels(parameterization: str, n_units: int, n: int, free: tuple[int, ...]
+                 ) -> tuple[ca.Function, ca.Function]:
+    """Compiled kernels over one block of :data:`KERNEL_BLOCK` patterns.
+
+    ``(z (n, B), u (1, B), weight (1, B), theta, scale (n,), h_fixed) -> r (1, B)`` with
+    ``r_k = weight_k (u_net(z_k) - u_k)``, and the same with a second output, the
+    weighted Jacobian ``weight_k du_net(z_k)/dtheta[free]`` (F, B), F = len(free).
+    """
+    model = _model(parameterization, n_units, n)
+    z, theta, scale, h_fixed = model.sx_in()
+    u, weight = ca.SX.sym("u"), ca.SX.sym("weight")
+    out = model.call([z, theta, scale, h_fixed])[0]
+    residual = weight * (out - u)
+    jacobian = weight * ca.jacobian(out, theta[list(free)]).T
+    tag = hashlib.sha256(np.asarray(free, np.int64).tobytes()).hexdigest()[:8]
+    stem = f"gnn_{parameterization}_{n_units}x{n}_{tag}_b{KERNEL_BLOCK}"
+    functions = []
+    for suffix, outputs in (("r", [residual]), ("rj", [residual, jacobian])):
+        one = ca.Function(f"{stem}_{suffix}_one", [z, u, weight, theta, scale, h_fixed], outputs)
+        functions.append(one.map(f"{stem}_{suffix}", "serial", KERNEL_BLOCK, [3, 4, 5], []))
+    loaded = compile_functions(functions, stem=stem)
+    return loaded[f"{stem}_r"], loaded[f"{stem}_rj"]
+
+
+class _Linearization:
+    """One joint's residuals and their exact Jacobian J with respect to the free
+    parameters, reduced over the patterns to a triangular factor.
+
+    The compiled kernels (:func:`_fit_kernels`) evaluate residuals and Jacobian block by
+    block into a small buffer (F x :data:`KERNEL_BLOCK`, CasADi's buffer interface);
+    LAPACK's Householder QR (``dgeqrf``) folds each block into the running
+    (F + 1) x (F + 1) triangle of ``[J | r]``, in a fixed order. The result is R with
+    ``R^T R = J^T J`` and ``Q^T r`` with ``R^T Q^T r = J^T r``, the normal equations'
+    matrices in factored form: forming J^T J itself squares the condition number and
+    loses the ridge below its rounding (see the module docstring)."""
+
+    def __init__(self, parameterization: str, net: JointNetwork, z: np.ndarray, u: np.ndarray,
+                 scale: np.ndarray, free: np.ndarray):
+        count, n = z.shape
+        block = KERNEL_BLOCK
+        blocks = -(-count // block)
+        self.count = count
+        self.free = np.flatnonzero(free)
+        value, jacobian = _fit_kernels(parameterization, net.n_units, n, tuple(self.free.tolist()))
+        pad = np.full(blocks * block, count - 1)  # padding repeats the last pattern with weight 0
+        pad[:count] = np.arange(count)
+        self._z = np.ascontiguousarray(np.asarray(z, float)[pad].reshape(blocks, block, n))
+        self._u = np.ascontiguousarray(np.asarray(u, float)[pad].reshape(blocks, block))
+        self._weight = (np.arange(blocks * block) < count).astype(float).reshape(blocks, block)
+        self._theta = np.zeros(net.n_units * _per_unit(parameterization, n))
+        self._scale = np.ascontiguousarray(scale, dtype=float)
+        self._h = np.concatenate([h.ravel(order="F") for h in net.h])
+        self._r = np.zeros(block)
+        self._jac = np.zeros((self.free.size, block), order="F")
+        self._calls = []
+        for function, results in ((value, (self._r,)), (jacobian, (self._r, self._jac))):
+            buf, trigger = function.buffer()
+            for i, arr in ((3, self._theta), (4, self._scale), (5, self._h)):
+                buf.set_arg(i, memoryview(arr))
+            for i, arr in enumerate(results):
+                buf.set_res(i, memoryview(arr))
+            self._calls.append((function, buf, trigger))  # the buffer needs its function alive
+
+    def _blocks(self, which: int, theta):
+        function, buf, trigger = self._calls[which]
+        self._theta[:] = theta
+        for b in range(self._z.shape[0]):
+            for i, arr in enumerate((self._z[b], self._u[b], self._weight[b])):
+                buf.set_arg(i, memoryview(arr))
+            trigger()
+            yield
+
+    def value(self, theta) -> float:
+        """Residual sum of squares [rad^2] at ``theta`` (the layout's full vector)."""
+        rss = 0.0
+        for _ in self._blocks(0, theta):
+            rss += float(self._r @ self._r)
+        return rss
+
+    def factor(self, theta, top: np.ndarray) -> np.ndarray:
+        """Upper triangle (F + 1, F + 1) of the QR factorization of
+        ``[[top], [J / sqrt(N), r / sqrt(N)]]``.
+
+        Parameters
+        ----------
+        theta : the layout's full parameter vector.
+        top : (F + 1, F + 1) upper triangular rows placed above the patterns' (the ridge).
+
+        Returns
+        -------
+        ``[[R, Q^T f], [0, rho]]`` (``R^T R`` is the Gauss-Newton matrix, ``R^T Q^T f`` the
+        gradient, ``|Q^T f|^2 + rho^2`` the sum of squares of the stacked residuals f) and
+        the patterns' residual sum of squares [rad^2].
+        """
+        size = self.free.size + 1
+        work = np.zeros((size + KERNEL_BLOCK, size), order="F")
+        work[:size] = top
+        root, rss = 1.0 / math.sqrt(self.count), 0.0
+        for _ in self._blocks(1, theta):
+            rss += float(self._r @ self._r)
+            work[size:, :-1] = self._jac.T * root
+            work[size:, -1] = self._r * root
+            work = lapack.dgeqrf(work, overwrite_a=1)[0]
+            work[:size] = np.triu(work[:size])
+            work[size:] = 0.0
+        return np.array(work[:size]), rss
+
+
 # --- the fits -----------------------------------------------------------------------
 
 
@@ -445,12 +687,16 @@ def fit(network: GaussianNetwork, patterns: TeachingPatterns, *, method: str = "
         the friction input uses the exact sgn while the plant's Coulomb friction is smooth
         (5 v_fric took case 2 from 7.8e-3 to 9.2e-4 mm); not needed, and a loss of the
         low-speed friction to learn, when the input is regularized like the plant.
-    max_iterations : LM residual evaluations per stage (default 100) or backprop epochs (default 50).
+    max_iterations : LM residual evaluations per stage (default :data:`DEFAULT_LM_EVALUATIONS`)
+        or backprop epochs (default 50).
     rate : backprop learning rate (the paper: 0.001).
     order : backprop pattern order per epoch, ``"random"`` (reshuffled, from ``seed``) or ``"time"``.
     seed : random seed of the backprop order.
-    rtol : stop when the RMS improves by less than this fraction (LM: ``ftol``; default
-        1e-10 for LM, 1e-4 per epoch for backprop).
+    rtol : LM (default :data:`DEFAULT_LM_RTOL`): stop when two consecutive accepted steps
+        each improve the RMS command error (with the ridge) by less than this fraction, the
+        second by no more than the first, once the RMS is at most half its start (a start
+        where only the weights are visible, the residual network's, improves slowly at
+        first); backprop (default 1e-4): when the RMS changes by less than this per epoch.
     target_rms : also stop as soon as the RMS [rad] is at or below this (for benchmarks).
     ridge : weight [rad^2] of the prior ``ridge * sum(((theta - theta_start) / scale)^2)``
         added to the mean squared command error (scale: 1 for the scaled means and
@@ -481,28 +727,32 @@ def fit(network: GaussianNetwork, patterns: TeachingPatterns, *, method: str = "
         raise TrainingError(f"teaching patterns: {exc}") from None
     start = time.perf_counter()
     joints, fits = [], []
-    for j, net in enumerate(network.joints):
-        index = np.flatnonzero(_pattern_mask(patterns, j, min_speed))
-        n_param = int(_free_mask(parameterization, net, network.z_max[j]).sum())
-        _check_count(index.size, n_param, j + 1, min_speed)
-        if max_patterns is not None and index.size > max_patterns:
-            index = index[np.round(np.linspace(0, index.size - 1, max_patterns)).astype(int)]
-        z, u = z_all[index, j, :], patterns.u[index, j]
-        if method == "lm":
-            lm = dict(max_iterations=max_iterations or 100, rtol=rtol if rtol is not None else 1e-10,
-                      target_rms=target_rms, ridge=ridge)
-            if parameterization == "staged":
-                _, record, theta = _fit_lm(net, z, u, network.z_max[j], "additive", **lm)
-                new, second, _ = _fit_lm(net, z, u, network.z_max[j], "cholesky", theta_start=theta, **lm)
-                record = _chain(record, second)
+    # one BLAS thread: the same bits whatever the machine's thread setting, and no
+    # threads spinning against other work on small (P x P) products
+    with threadpool_limits(limits=1, user_api="blas"):
+        for j, net in enumerate(network.joints):
+            index = np.flatnonzero(_pattern_mask(patterns, j, min_speed))
+            n_param = int(_free_mask(parameterization, net, network.z_max[j]).sum())
+            _check_count(index.size, n_param, j + 1, min_speed)
+            if max_patterns is not None and index.size > max_patterns:
+                index = index[np.round(np.linspace(0, index.size - 1, max_patterns)).astype(int)]
+            z, u = z_all[index, j, :], patterns.u[index, j]
+            if method == "lm":
+                lm = dict(max_iterations=max_iterations or DEFAULT_LM_EVALUATIONS,
+                          rtol=DEFAULT_LM_RTOL if rtol is None else rtol,
+                          target_rms=target_rms, ridge=ridge)
+                if parameterization == "staged":
+                    _, record, theta = _fit_lm(net, z, u, network.z_max[j], "additive", **lm)
+                    new, second, _ = _fit_lm(net, z, u, network.z_max[j], "cholesky", theta_start=theta, **lm)
+                    record = _chain(record, second)
+                else:
+                    new, record, _ = _fit_lm(net, z, u, network.z_max[j], parameterization, **lm)
             else:
-                new, record, _ = _fit_lm(net, z, u, network.z_max[j], parameterization, **lm)
-        else:
-            new, record = _fit_backprop(net, z, u, rate=rate, order=order, seed=seed + j,
-                                        max_epochs=max_iterations or 50,
-                                        rtol=rtol if rtol is not None else 1e-4, target_rms=target_rms)
-        joints.append(new)
-        fits.append(record)
+                new, record = _fit_backprop(net, z, u, rate=rate, order=order, seed=seed + j,
+                                            max_epochs=max_iterations or 50,
+                                            rtol=rtol if rtol is not None else 1e-4, target_rms=target_rms)
+            joints.append(new)
+            fits.append(record)
     seconds = time.perf_counter() - start
     trained = network.with_joints(joints, training={
         "method": method, "parameterization": parameterization, "patterns": len(patterns),
@@ -522,10 +772,6 @@ def _prior_scale(theta0: np.ndarray, parameterization: str, n_units: int) -> np.
     return scale
 
 
-class _Reached(Exception):
-    """Raised inside the residual callback to stop a fit at a target RMS."""
-
-
 def _chain(first: JointFit, second: JointFit) -> JointFit:
     """One record of two consecutive fits."""
     offset = first.history[-1][0] if first.history else 0.0
@@ -539,60 +785,100 @@ def _chain(first: JointFit, second: JointFit) -> JointFit:
 def _fit_lm(net: JointNetwork, z, u, scale, parameterization, *, max_iterations, rtol, target_rms, ridge,
             theta_start=None):
     """Fit one joint; returns (network, record, theta). ``theta_start`` (in the layout's
-    coordinates) replaces ``net``'s own parameters as start and prior centre."""
+    coordinates) replaces ``net``'s own parameters as start and prior centre.
+
+    Levenberg-Marquardt in trust-region form, :func:`scipy.optimize.least_squares`
+    ``method="trf"`` (without bounds each step is the damped Gauss-Newton step whose
+    Levenberg-Marquardt parameter fits the trust region, from an SVD of the scaled
+    Jacobian; ``x_scale="jac"``), on the residuals ``f = [r / sqrt(N), sqrt(ridge) (x -
+    x0) / s]`` in factored form: at every point the solver gets the P + 1 rows
+    ``[Q^T f, rho]`` and ``[R, 0]`` of :meth:`_Linearization.factor` instead of the N + P
+    rows of f and its Jacobian. They have the same sum of squares, gradient ``J^T f``,
+    Gauss-Newton matrix ``J^T J`` and singular values, so the steps are the same.
+    ``rtol`` is ``ftol``: stop when a step with gain ratio above 1/4 lowers the mean
+    squared error plus ridge by less than ``rtol`` relative.
+    """
     layout = _layout(parameterization)
-    res = _Residuals(layout, net, z, u, scale)
     theta0 = _to_theta(net, layout, scale) if theta_start is None else np.array(theta_start, float)
     free = _free_mask(parameterization, net, scale)
-    prior = _prior_scale(theta0, layout, net.n_units)[free]
-    count = len(u)
-    r0 = _rms(res.residual(theta0))
-    root_ridge = math.sqrt(ridge)
+    residuals = _Linearization(layout, net, z, u, scale, free)
+    count, size = len(u), int(free.sum())
+    x0 = theta0[free]
+    root_prior = math.sqrt(ridge) / _prior_scale(theta0, layout, net.n_units)[free]
+    ridge_rows = np.zeros((size + 1, size + 1))
+    ridge_rows[np.arange(size), np.arange(size)] = root_prior
+    cache: dict = {"x": None}
+    evaluated: dict[bytes, float] = {}  # RMS [rad] at every point the solver tried
     history: list[tuple[float, float]] = []
-    best = {"x": theta0[free], "cost": math.inf}
     start = time.perf_counter()
 
-    def full(x):
+    def theta_of(x):
         theta = theta0.copy()
         theta[free] = x
         return theta
 
-    def residual(x):
-        r = res.residual(full(x))
-        rms = _rms(r)
-        if not math.isfinite(rms):
-            return np.full(count + len(x), 1e30)  # LM rejects the step
-        prior_rows = root_ridge * (x - theta0[free]) / prior
-        cost = rms * rms + float(prior_rows @ prior_rows)
-        if cost < best["cost"]:
-            best.update(x=np.array(x), cost=cost)
+    def linearized(x):
+        if cache["x"] is None or not np.array_equal(cache["x"], x):
+            ridge_rows[:size, -1] = root_prior * (x - x0)
+            triangle, rss = residuals.factor(theta_of(x), ridge_rows)
+            jacobian = np.zeros((size + 1, size))
+            jacobian[:size] = triangle[:size, :size]
+            cache.update(x=np.array(x), f=triangle[:, -1].copy(), jacobian=jacobian)
+            evaluated[cache["x"].tobytes()] = math.sqrt(rss / count)
+        return cache
+
+    def record(x):
+        key = np.asarray(x, float).tobytes()
+        if key not in evaluated:
+            linearized(x)
+        rms = evaluated[key]
+        if not history or rms < history[-1][1]:
             history.append((time.perf_counter() - start, rms))
-            if target_rms is not None and rms <= target_rms:
-                raise _Reached
-        return np.concatenate([r / math.sqrt(count), prior_rows])
+        return rms
 
-    def jacobian(x):
-        _, jac = res.residual_and_jacobian(full(x))
-        return np.vstack([jac[:, free] / math.sqrt(count), np.diag(root_ridge / prior)])
+    progress = {"cost": None, "gains": [], "reason": None}
 
-    try:
-        sol = least_squares(residual, theta0[free], jac=jacobian, method="trf", tr_solver="exact",
-                            x_scale="jac", ftol=rtol, xtol=rtol, gtol=1e-15, max_nfev=max_iterations)
-        converged, message, iterations = sol.status > 0, str(sol.message), int(sol.njev or sol.nfev)
-    except _Reached:
-        converged, message, iterations = True, f"reached target RMS {target_rms:g} rad", len(history)
-    theta = full(best["x"])
-    rms = _rms(res.residual(theta))
+    def callback(intermediate_result):
+        rms, cost = record(intermediate_result.x), float(intermediate_result.cost)
+        if target_rms is not None and rms <= target_rms:
+            progress["reason"] = f"reached target RMS {target_rms:g} rad"
+            raise StopIteration
+        if progress["cost"] is not None and cost < progress["cost"]:  # an accepted step
+            gains = progress["gains"]
+            gains.append(1.0 - math.sqrt(cost / progress["cost"]))
+            if len(gains) >= 2 and gains[-2] < rtol and gains[-1] <= gains[-2] and rms <= r0 / 2:
+                progress["reason"] = (f"two steps improved the RMS with the ridge by {gains[-2]:.2g} and "
+                                      f"{gains[-1]:.2g} < rtol {rtol:g}")
+                raise StopIteration
+        progress["cost"] = cost
+
+    r0 = record(x0)
+    if not math.isfinite(r0):
+        raise TrainingError(f"Levenberg-Marquardt ({parameterization}): RMS command error at the start is {r0!r}")
+    if target_rms is not None and r0 <= target_rms:
+        return net if theta_start is None else _from_theta(theta0, layout, net, scale), JointFit(
+            rms_initial=r0, rms_final=r0, patterns=count, parameters=size, iterations=0, converged=True,
+            history=history, message=f"start at target RMS {target_rms:g} rad"), theta0
+    progress["cost"] = 0.5 * float(linearized(x0)["f"] @ linearized(x0)["f"])
+    sol = least_squares(lambda x: linearized(x)["f"], x0, jac=lambda x: linearized(x)["jacobian"],
+                        method="trf", tr_solver="exact", x_scale="jac", ftol=None, xtol=1e-15, gtol=1e-15,
+                        max_nfev=max_iterations, callback=callback)
+    if sol.status == -2:
+        converged, message = True, progress["reason"]
+    else:
+        converged, message = sol.status > 0, str(sol.message)
+    rms = record(sol.x)
     if not math.isfinite(rms) or (ridge == 0 and rms > r0 * (1 + 1e-12)):
         raise TrainingError(f"Levenberg-Marquardt fit failed: RMS {rms:g} rad from {r0:g} rad ({message})")
+    theta = theta_of(sol.x)
     try:
         new = _from_theta(theta, layout, net, scale)
     except GnnError as exc:
         raise TrainingError(f"Levenberg-Marquardt ({parameterization}) produced an invalid network: "
                             f"{exc}") from None
-    record = JointFit(rms_initial=r0, rms_final=rms, patterns=count, parameters=int(free.sum()),
-                      iterations=iterations, converged=converged, history=history, message=message)
-    return new, record, theta
+    fit_record = JointFit(rms_initial=r0, rms_final=rms, patterns=count, parameters=size,
+                          iterations=int(sol.nfev), converged=converged, history=history, message=message)
+    return new, fit_record, theta
 
 
 @lru_cache(maxsize=None)

@@ -1,9 +1,16 @@
-"""Teaching patterns and fits (issue 4): exact Jacobians against finite differences,
-recovery of a known inverse, generalization from the training curve to the circle on the
-plant, and clear errors for bad patterns or a diverging fit."""
+"""Teaching patterns and fits (issues 4 and 9): exact Jacobians against finite
+differences, the compiled kernels against CasADi's virtual machine and finite
+differences, recovery of a known inverse, generalization from the training curve to the
+circle on the plant, bit-identical fits across processes, rebuilt cached kernels, and
+clear errors for bad patterns or a diverging fit."""
 
 import hashlib
 import json
+import math
+import os
+import subprocess
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -12,25 +19,33 @@ from pycontrol.dynamics import NominalModel
 from pycontrol.gnn import choose_z_max, features, initial_network
 from pycontrol.paths import Circle, TrainingCurve
 from pycontrol.trajectory import fixed_period
-from pycontrol.training import (TeachingPatterns, TrainingError, _from_theta, _Residuals, _to_theta, fit,
-                                learn)
+from pycontrol.training import (KERNEL_BLOCK, TeachingPatterns, TrainingError, _free_mask, _from_theta,
+                                _layout, _Linearization, _Residuals, _to_theta, fit, learn)
 
 CENTRE = (0.28, 0.12)
 NOMINAL = NominalModel(sign_smoothing=1e-3)
 
 
-@pytest.fixture(scope="module")
-def curves():
+def training_and_test_curves():
     train = fixed_period(TrainingCurve(CENTRE, 0.02, harmonic=2), period=10.0)
     test = fixed_period(Circle(CENTRE, 0.02), period=10.0)
     return train, test
 
 
+def ideal_patterns(train):
+    """Patterns of an ideal plant that is exactly the nominal model (eq. 12 as oracle)."""
+    s = train.sample(2e-3)
+    return TeachingPatterns(t=s.t, q=s.q, qd=s.qd, qdd=s.qdd, u=NOMINAL.inverse(s.q, s.qd, s.qdd)["u"])
+
+
+@pytest.fixture(scope="module")
+def curves():
+    return training_and_test_curves()
+
+
 @pytest.fixture(scope="module")
 def exact_patterns(curves):
-    """Patterns of an ideal plant that is exactly the nominal model (eq. 12 as oracle)."""
-    s = curves[0].sample(2e-3)
-    return TeachingPatterns(t=s.t, q=s.q, qd=s.qd, qdd=s.qdd, u=NOMINAL.inverse(s.q, s.qd, s.qdd)["u"])
+    return ideal_patterns(curves[0])
 
 
 def _network(curves, ratio=20.0, friction=True):
@@ -88,17 +103,145 @@ def test_lm_recovers_a_known_inverse_and_generalizes(curves, exact_patterns):
         assert np.linalg.eigvalsh(joint.h).min() > -1e-12
 
 
+def _digest(net, patterns):
+    return hashlib.sha1(json.dumps(fit(net, patterns, max_iterations=20).network.to_dict(),
+                                   sort_keys=True).encode()).hexdigest()
+
+
 def test_fit_is_deterministic(curves, exact_patterns):
     """Same patterns, same network, bit for bit, also when other fits (another network
     size) ran in between (a JIT-compiled evaluation once failed exactly this)."""
     fc, nfc = _network(curves), _network(curves, friction=False)
-
-    def digest(net):
-        return hashlib.sha1(json.dumps(fit(net, exact_patterns, max_iterations=20).network.to_dict(),
-                                       sort_keys=True).encode()).hexdigest()
-
-    runs = [(digest(fc), digest(nfc)) for _ in range(2)]
+    runs = [(_digest(fc, exact_patterns), _digest(nfc, exact_patterns)) for _ in range(2)]
     assert len(set(runs)) == 1
+
+
+def test_fit_is_bit_identical_in_another_process(curves, exact_patterns):
+    """A fresh process (other BLAS thread setting, kernels loaded anew) trains the same
+    network bit for bit."""
+    script = ("import sys; sys.path.insert(0, sys.argv[1]); import test_training as t; "
+              "curves = t.training_and_test_curves(); "
+              "print(t._digest(t._network(curves), t.ideal_patterns(curves[0])))")
+    env = {**os.environ, "OPENBLAS_NUM_THREADS": "2", "OMP_NUM_THREADS": "2"}
+    other = subprocess.run([sys.executable, "-c", script, str(Path(__file__).parent)], env=env,
+                           capture_output=True, text=True, check=True).stdout.split()[-1]
+    assert other == _digest(_network(curves), exact_patterns)
+
+
+def _stacked(layout, net, z, u, scale, free, theta, top):
+    """The stacked residuals f and Jacobian A that :meth:`_Linearization.factor` reduces,
+    from CasADi's virtual machine (:class:`_Residuals`, checked against finite
+    differences above)."""
+    r, jac = _Residuals(layout, net, z, u, scale).residual_and_jacobian(theta)
+    size = int(free.sum())
+    root = 1 / math.sqrt(len(u))
+    return (np.concatenate([top[:size, -1], r * root]), np.vstack([top[:size, :size], jac[:, free] * root]),
+            float(r @ r))
+
+
+@pytest.mark.parametrize("parameterization", ["cholesky", "additive", "diagonal", "paper"])
+def test_compiled_factor_matches_the_virtual_machine(curves, parameterization):
+    """The compiled kernels' blockwise QR gives R^T R = A^T A, R^T Q^T f = A^T f and the
+    sums of squares of the virtual machine's residuals and Jacobian (a pattern count that
+    is not a multiple of the block: the padding must not count)."""
+    net = _network(curves)
+    joint = 0
+    s = curves[0].sample(10.0 / (KERNEL_BLOCK + 187))
+    z, u = features(NOMINAL, s.q, s.qd, s.qdd)[:, joint, :], NOMINAL.inverse(s.q, s.qd, s.qdd)["u"][:, joint]
+    assert len(u) % KERNEL_BLOCK
+    layout, scale = _layout(parameterization), net.z_max[joint]
+    rng = np.random.default_rng(3)
+    theta = _to_theta(net.joints[joint], layout, scale)
+    theta = theta * (1 + 0.01 * rng.standard_normal(theta.size))
+    free = _free_mask(parameterization, net.joints[joint], scale)
+    size = int(free.sum())
+    top = np.zeros((size + 1, size + 1))
+    top[np.arange(size), np.arange(size)] = 1e-4 * rng.random(size)
+    top[:size, -1] = 1e-6 * rng.standard_normal(size)
+    linear = _Linearization(layout, net.joints[joint], z, u, scale, free)
+    triangle, rss = linear.factor(theta, top)
+    f, a, rss_vm = _stacked(layout, net.joints[joint], z, u, scale, free, theta, top)
+    r_factor, qtf, rho = triangle[:size, :size], triangle[:size, -1], triangle[size, size]
+    gram = a.T @ a
+    np.testing.assert_allclose(r_factor.T @ r_factor, gram, rtol=0, atol=1e-12 * np.abs(gram).max())
+    np.testing.assert_allclose(r_factor.T @ qtf, a.T @ f, rtol=0, atol=1e-12 * np.abs(a.T @ f).max())
+    assert qtf @ qtf + rho * rho == pytest.approx(f @ f, rel=1e-12)
+    assert rss == pytest.approx(rss_vm, rel=1e-12) and linear.value(theta) == pytest.approx(rss_vm, rel=1e-12)
+    assert np.allclose(np.tril(triangle, -1), 0)
+
+
+def test_compiled_gradient_and_gauss_newton_matrix_match_finite_differences(curves):
+    """On a small case (40 patterns), J^T r and J^T J from the compiled factor against
+    central differences of the residuals, evaluated the other way: mapped back to
+    (mu, sigma, h, w) and run through eq. 16."""
+    net = _network(curves)
+    joint = 1
+    s = curves[1].sample(0.25)
+    zz = features(NOMINAL, s.q, s.qd, s.qdd)
+    z, target = zz[:, joint, :], NOMINAL.inverse(s.q, s.qd, s.qdd)["u"][:, joint]
+    scale = net.z_max[joint]
+    rng = np.random.default_rng(11)
+    theta = _to_theta(net.joints[joint], "cholesky", scale)
+    theta = theta * (1 + 0.01 * rng.standard_normal(theta.size))
+    free = _free_mask("cholesky", net.joints[joint], scale)
+    size = int(free.sum())
+    triangle, _ = _Linearization("cholesky", net.joints[joint], z, target, scale, free).factor(
+        theta, np.zeros((size + 1, size + 1)))
+    r_factor, qtf = triangle[:size, :size], triangle[:size, -1]
+    count = len(target)
+
+    def residuals(th):
+        joints = list(net.joints)
+        joints[joint] = _from_theta(th, "cholesky", net.joints[joint], scale)
+        return (net.with_joints(joints).evaluate(zz)[:, joint] - target) / math.sqrt(count)
+
+    columns = rng.choice(size, 20, replace=False)
+    fd = np.empty((count, columns.size))
+    for i, c in enumerate(columns):
+        h = 1e-6 * max(abs(theta[c]), 1e-2)
+        up, down = theta.copy(), theta.copy()
+        up[c] += h
+        down[c] -= h
+        fd[:, i] = (residuals(up) - residuals(down)) / (2 * h)
+    r = residuals(theta)
+    gram = (r_factor.T @ r_factor)[np.ix_(columns, columns)]
+    np.testing.assert_allclose(gram, fd.T @ fd, rtol=1e-5, atol=1e-6 * np.abs(gram).max())
+    np.testing.assert_allclose((r_factor.T @ qtf)[columns], fd.T @ r, rtol=1e-5,
+                               atol=1e-6 * np.abs(fd.T @ r).max())
+
+
+def test_a_corrupted_or_unloadable_kernel_is_rebuilt(tmp_path):
+    """A cached library whose bytes no longer match its digest, or that matches but does
+    not load, is compiled again and gives the right values (fresh processes: a process
+    does not load a library path twice)."""
+    script = ("import casadi as ca; from pycontrol.training import compile_functions; x = ca.SX.sym('x'); "
+              "f = compile_functions([ca.Function('pc_test_twice_sin', [x], [2 * ca.sin(x)])], "
+              "stem='pc_test')['pc_test_twice_sin']; print(repr(float(f(0.5))))")
+    env = {**os.environ, "PYCONTROL_CACHE": str(tmp_path)}
+
+    def run():
+        return float(subprocess.run([sys.executable, "-c", script], env=env, capture_output=True, text=True,
+                                    check=True).stdout.split()[-1])
+
+    assert run() == 2 * math.sin(0.5)
+    [library] = (tmp_path / "kernels").glob("pc_test-*.so")
+    check = library.with_name(library.name + ".sha256")
+
+    def intact():
+        return check.read_text().strip() == hashlib.sha256(library.read_bytes()).hexdigest()
+
+    altered = bytearray(library.read_bytes())
+    altered[len(altered) // 2:len(altered) // 2 + 64] = b"\xff" * 64
+    library.write_bytes(bytes(altered))
+    assert not intact()
+    assert run() == 2 * math.sin(0.5)
+    assert intact() and library.read_bytes() != bytes(altered)
+
+    junk = b"not a shared library"
+    library.write_bytes(junk)
+    check.write_text(hashlib.sha256(junk).hexdigest() + "\n")
+    assert run() == 2 * math.sin(0.5)
+    assert intact() and library.read_bytes() != junk
 
 
 def test_backprop_follows_the_paper_and_is_seeded(curves, exact_patterns):
