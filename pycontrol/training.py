@@ -58,8 +58,8 @@ the FC network's 210 parameters, one BLAS thread, the 2-core machine lightly loa
   eigenvector: steps rejected, the region shrank to 1e-5, 100 iterations ended at RMS
   3e-6 rad on ideal patterns where the SVD fit reaches 1e-9; with a least damping of
   1e-13 it fitted those, but the all-at-once fit on the mismatched plant stalled (RMS
-  4.9e-4 rad against 5.9e-6); the trust-region algorithm below on an eigendecomposition
-  of J^T J fitted the patterns but generalized worse (Table 1 case 3 E_fc 3.0e-4 mm
+  4.9e-4 rad against 5.9e-6); least_squares' trust-region algorithm, written out on an
+  eigendecomposition of J^T J, fitted the patterns but generalized worse (Table 1 case 3 E_fc 3.0e-4 mm
   against 7.3e-5, case 1 all-at-once 3.3e-4 against 2.6e-5). From the QR factor the
   steps are the former fit's: with its settings (2000 patterns, 100 evaluations a stage)
   the three cases' E_fc and the all-at-once fits reproduce to three digits, the other
@@ -67,6 +67,31 @@ the FC network's 210 parameters, one BLAS thread, the 2-core machine lightly loa
 * BLAS runs on one thread during a fit (``threadpoolctl``): results then do not depend
   on the machine's thread setting, and on a busy 2-core machine two BLAS threads spinning
   against other work had made each fit about ten times slower.
+* Patterns and stopping, chosen from E_rms on the plant (``pycontrol table1``, GNN-FC
+  on the circle [mm]; nominal inverse on the mismatched plant 0.346 mm)::
+
+      setting                     case 1   case 2   case 3    mismatch  mismatch, all at once
+      250 patterns, rtol 1e-3     1.4e-4   1.4e-5   7.3e-5    0.0088    0.0036
+      500                         1.1e-5   1.5e-5   7.3e-5    0.027     0.018
+      1000                        1.1e-5   1.4e-5   7.3e-5    0.052     0.0042
+      2000 (default)              1.1e-5   1.3e-5   7.3e-5    0.014     0.0041
+      2000, rtol 1e-2             1.2e-5   1.2e-5   7.3e-5    0.043
+      2000, rtol 3e-4             1.1e-5   1.3e-5   7.3e-5    0.013
+      2000, rtol 1e-4             1.1e-5   1.4e-5   7.3e-5    0.018
+      2000, former stop (ftol     1.1e-5   1.4e-5   7.3e-5    0.037     0.0041
+      1e-10: 100 evaluations)
+
+  Table 1's cases need 500 patterns (250 lose case 1); below 1000 the mismatched plant's
+  fits scatter (all at once: 0.0036 mm at 250, 0.018 at 500). Table 1's E_fc stays
+  within 10 % of the former fit's for thresholds from 1e-4 to 1e-3 while the fit stops
+  sooner (the rule: two consecutive accepted steps each improving the RMS command error
+  by less than ``rtol``, see :func:`fit`); at 1e-2 case 1 loses 7 %. The staged fit on
+  the mismatched plant is not converged within 100 evaluations a stage, and where it
+  stops decides its error on the circle, which does not follow its training RMS (at 1000
+  patterns 0.011-0.052 mm for thresholds from 3e-4 to 1e-2; 0.0095-0.019 mm after 500 to
+  1000 evaluations a stage): at 2000 patterns it stayed 19-27x better than the nominal
+  inverse for 1e-4, 3e-4 and 1e-3, at 1000 patterns 6.6-8.4x for 3e-4 and 1e-3. Hence
+  :data:`DEFAULT_MAX_PATTERNS` = 2000 and :data:`DEFAULT_LM_RTOL` = 1e-3.
 
 Conditioning (the deliberate treatment): in the paper's parameters ``(mu, sigma, h, w)``
 the fit is singular by construction (scaling ``sigma_t`` together with row and column t
@@ -103,11 +128,12 @@ staged (3, then 21)        7e-7 / 1.5e-6         1e-9 / 1.1e-7
 =========================  ====================  =====================
 
 On the plant (``pycontrol table1``, Cartesian E_rms on the circle): the staged fit is
-best on Table 1's circles (case 1 / 2 / 3: 1.1e-5 / 1.4e-5 / 7.3e-5 mm, against 2.6e-5 /
+best on Table 1's circles (case 1 / 2 / 3: 1.1e-5 / 1.3e-5 / 7.3e-5 mm, against 2.8e-5 /
 1.5e-4 / 1.1e-4 mm fitting all 21 at once, ``gnn_fc_cholesky``); on the plant the nominal
 model gets wrong (mismatch case, nominal inverse 0.346 mm) the additive network cannot
-hold the Stribeck friction near zero speed (0.035 mm), the staged fit gets 0.033 mm (it
-measured 0.008-0.023 mm with other hold rules and solvers: sensitive there) and the
+hold the Stribeck friction near zero speed (0.035 mm, measured with the former fit), the
+staged fit gets 0.014 mm (0.033-0.037 mm with the former fit, 0.008-0.052 mm with other
+hold rules, solvers, pattern counts and thresholds: sensitive there, see above) and the
 all-at-once fit 0.0041 mm. The staged fit stays the default for the paper's cases; for a
 plant far from its nominal model the all-at-once fit is the better choice.
 """
@@ -145,7 +171,7 @@ DEFAULT_MAX_PATTERNS = 2000
 #: Levenberg-Marquardt: residual evaluations per stage at most, and the relative
 #: improvement per step below which it stops (see :func:`fit`).
 DEFAULT_LM_EVALUATIONS = 100
-DEFAULT_LM_RTOL = 1e-10
+DEFAULT_LM_RTOL = 1e-3
 #: A fit needs at least this many patterns per fitted parameter of a joint.
 MIN_PATTERNS_PER_PARAMETER = 2
 #: Backpropagation is declared diverging when its RMS exceeds this multiple of the start.
@@ -795,8 +821,15 @@ def _fit_lm(net: JointNetwork, z, u, scale, parameterization, *, max_iterations,
     ``[Q^T f, rho]`` and ``[R, 0]`` of :meth:`_Linearization.factor` instead of the N + P
     rows of f and its Jacobian. They have the same sum of squares, gradient ``J^T f``,
     Gauss-Newton matrix ``J^T J`` and singular values, so the steps are the same.
-    ``rtol`` is ``ftol``: stop when a step with gain ratio above 1/4 lowers the mean
-    squared error plus ridge by less than ``rtol`` relative.
+
+    The solver's own ``ftol`` is off: it fires on the tiny first steps a fit takes after its
+    trust region has collapsed at a poor start (measured: the all-at-once fit on the
+    mismatched plant stopped at its start). Instead the callback stops at ``target_rms``,
+    or when two consecutive accepted steps each improve ``sqrt(2 F)`` (the RMS command
+    error with the ridge) by less than ``rtol``, the second by no more than the first (not
+    while the gains grow again), once the RMS is at most half its start (the residual
+    network starts with zero weights, where only the weights are visible and the first
+    steps gain ~6e-4 each).
     """
     layout = _layout(parameterization)
     theta0 = _to_theta(net, layout, scale) if theta_start is None else np.array(theta_start, float)
@@ -852,6 +885,7 @@ def _fit_lm(net: JointNetwork, z, u, scale, parameterization, *, max_iterations,
                 raise StopIteration
         progress["cost"] = cost
 
+    evaluated[x0.tobytes()] = math.sqrt(residuals.value(theta0) / count)
     r0 = record(x0)
     if not math.isfinite(r0):
         raise TrainingError(f"Levenberg-Marquardt ({parameterization}): RMS command error at the start is {r0!r}")
