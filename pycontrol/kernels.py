@@ -82,7 +82,9 @@ def compiled(functions, *, stem: str, cache=None) -> dict[str, ca.Function]:
     with tempfile.TemporaryDirectory(prefix="pycontrol-kernel-") as tmp:
         c_file, built = Path(tmp) / f"{stem}.c", Path(tmp) / f"{stem}.so"
         c_file.write_text(source)
-        run = subprocess.run([cc, *CFLAGS, str(c_file), "-o", str(built), "-lm"], capture_output=True, text=True)
+        # relative names: the library's bytes do not depend on the temporary folder
+        run = subprocess.run([cc, *CFLAGS, c_file.name, "-o", built.name, "-lm"], cwd=tmp, capture_output=True,
+                             text=True)
         if run.returncode != 0:
             raise KernelError(f"compiling kernel {stem} with {cc} failed:\n{run.stderr[-2000:]}")
         library = cache.put("kernels", key, built.read_bytes(), suffix=".so",

@@ -19,16 +19,79 @@ Two fits, one interface (:func:`fit`):
 * ``method="lm"`` (default): batch Levenberg-Marquardt in trust-region form
   (:func:`scipy.optimize.least_squares` ``method="trf", tr_solver="exact"``: without
   bounds each step is the damped Gauss-Newton step whose Levenberg-Marquardt parameter
-  fits the trust region, solved through an SVD of the scaled Jacobian) with CasADi's exact
-  Jacobian of the residuals (evaluated through CasADi's buffer interface straight into
-  NumPy arrays). Not MINPACK (``method="lm"`` of scipy): it converged about twice as fast
-  here but scipy 1.17's MINPACK returned different steps for identical residuals and
-  Jacobians depending on the process's earlier history (seen in a trace of the calls), so
-  trained networks were not reproducible; this fit is, for a given number of BLAS threads;
+  fits the trust region, solved through an SVD of the scaled Jacobian) on the normal
+  equations in factored form (:func:`_fit_lm`). Not MINPACK (``method="lm"`` of scipy):
+  it converged about twice as fast here but scipy 1.17's MINPACK returned different
+  steps for identical residuals and Jacobians depending on the process's earlier history
+  (seen in a trace of the calls), so trained networks were not reproducible; this fit is,
+  bit for bit, in any process (tested);
 * ``method="backprop"``: the paper's per-pattern gradient descent on ``e^2 / 2``
   (learning rate 0.001) in the paper's own parameters, epoch after epoch until the RMS
   error changes by less than ``rtol`` per epoch; the per-pattern loop runs inside CasADi
   (``Function.fold``). ``bench/training.py`` compares the two.
+
+How the batch fit gets its numbers (issue 9; times for one evaluation at 500 patterns of
+the FC network's 210 parameters, one BLAS thread, the 2-core machine lightly loaded):
+
+* The residuals and their exact Jacobian are compiled: CasADi generates C for a block of
+  :data:`KERNEL_BLOCK` patterns (a serial map of the per-pattern expression, the last
+  block padded with zero-weight patterns), the system C compiler builds it
+  (:data:`pycontrol.kernels.CFLAGS`: no fast-math, no fused multiply-add contraction) and the
+  library is cached under a hash of its source in ``$PYCONTROL_CACHE/kernels``
+  (:func:`pycontrol.kernels.compiled`; ~2 s once per network shape and machine). Not CasADi's
+  shell JIT: with CasADi 3.7.2 it gave run-to-run different fits (see
+  :func:`_evaluator`).
+* The reduction over the patterns is LAPACK's: each block's ``[J | r]`` is folded into
+  the running triangle of a Householder QR (:class:`_Linearization`), giving R and
+  ``Q^T r`` with ``R^T R = J^T J`` and ``R^T Q^T r = J^T r``; the solver then works on
+  P + 1 rows instead of N + P (its SVD: 5.7 ms instead of 12.8 ms). Measured
+  alternatives: CasADi's own generated dense products (a map with ``mtimes``, the
+  reduction inside the generated code) 15.3 ms per evaluation, as a triple loop over
+  sparsity indices; the virtual machine's Jacobian with NumPy's J^T J 1.9 ms; the
+  compiled Jacobian with BLAS ``dsyrk`` 0.8 ms; with the QR 3.7 ms. The QR costs more
+  than ``dsyrk`` on purpose: forming J^T J squares the condition number, and its
+  rounding (~1e-16 of its largest eigenvalue) lies above the ridge's curvature (2.5e-17
+  of it for the scaled means and precisions at the appendix start, less for the large
+  weights), in the directions the patterns do not see, the very ones the ridge is for.
+  On J^T J, :func:`scipy.optimize.minimize` ``method="trust-exact"`` (Moré-Sorensen's
+  exact trust-region step) took its hard-case step along the noisy smallest
+  eigenvector: steps rejected, the region shrank to 1e-5, 100 iterations ended at RMS
+  3e-6 rad on ideal patterns where the SVD fit reaches 1e-9; with a least damping of
+  1e-13 it fitted those, but the all-at-once fit on the mismatched plant stalled (RMS
+  4.9e-4 rad against 5.9e-6); least_squares' trust-region algorithm, written out on an
+  eigendecomposition of J^T J, fitted the patterns but generalized worse (Table 1 case 3 E_fc 3.0e-4 mm
+  against 7.3e-5, case 1 all-at-once 3.3e-4 against 2.6e-5). From the QR factor the
+  steps are the former fit's: with its settings (2000 patterns, 100 evaluations a stage)
+  the three cases' E_fc and the all-at-once fits reproduce to three digits, the other
+  networks within 7 % (where the former fit stopped depended on BLAS rounding).
+* BLAS runs on one thread during a fit (``threadpoolctl``): results then do not depend
+  on the machine's thread setting, and on a busy 2-core machine two BLAS threads spinning
+  against other work had made each fit about ten times slower.
+* Patterns and stopping, chosen from E_rms on the plant (``pycontrol table1``, GNN-FC
+  on the circle [mm]; nominal inverse on the mismatched plant 0.346 mm)::
+
+      setting                     case 1   case 2   case 3    mismatch  mismatch, all at once
+      250 patterns, rtol 1e-3     1.4e-4   1.4e-5   7.3e-5    0.0088    0.0036
+      500                         1.1e-5   1.5e-5   7.3e-5    0.027     0.018
+      1000                        1.1e-5   1.4e-5   7.3e-5    0.052     0.0042
+      2000 (default)              1.1e-5   1.3e-5   7.3e-5    0.014     0.0041
+      2000, rtol 1e-2             1.2e-5   1.2e-5   7.3e-5    0.043
+      2000, rtol 3e-4             1.1e-5   1.3e-5   7.3e-5    0.013
+      2000, rtol 1e-4             1.1e-5   1.4e-5   7.3e-5    0.018
+      2000, former stop (ftol     1.1e-5   1.4e-5   7.3e-5    0.037     0.0041
+      1e-10: 100 evaluations)
+
+  Table 1's cases need 500 patterns (250 lose case 1); below 1000 the mismatched plant's
+  fits scatter (all at once: 0.0036 mm at 250, 0.018 at 500). Table 1's E_fc stays
+  within 10 % of the former fit's for thresholds from 1e-4 to 1e-3 while the fit stops
+  sooner (the rule: two consecutive accepted steps each improving the RMS command error
+  by less than ``rtol``, see :func:`fit`); at 1e-2 case 1 loses 7 %. The staged fit on
+  the mismatched plant is not converged within 100 evaluations a stage, and where it
+  stops decides its error on the circle, which does not follow its training RMS (at 1000
+  patterns 0.011-0.052 mm for thresholds from 3e-4 to 1e-2; 0.0095-0.019 mm after 500 to
+  1000 evaluations a stage): at 2000 patterns it stayed 19-27x better than the nominal
+  inverse for 1e-4, 3e-4 and 1e-3, at 1000 patterns 6.6-8.4x for 3e-4 and 1e-3. Hence
+  :data:`DEFAULT_MAX_PATTERNS` = 2000 and :data:`DEFAULT_LM_RTOL` = 1e-3.
 
 Conditioning (the deliberate treatment): in the paper's parameters ``(mu, sigma, h, w)``
 the fit is singular by construction (scaling ``sigma_t`` together with row and column t
@@ -65,17 +128,19 @@ staged (3, then 21)        7e-7 / 1.5e-6         1e-9 / 1.1e-7
 =========================  ====================  =====================
 
 On the plant (``pycontrol table1``, Cartesian E_rms on the circle): the staged fit is
-best on Table 1's circles (case 1 / 2 / 3: 1.1e-5 / 1.4e-5 / 7.3e-5 mm, against 2.6e-5 /
+best on Table 1's circles (case 1 / 2 / 3: 1.1e-5 / 1.3e-5 / 7.3e-5 mm, against 2.8e-5 /
 1.5e-4 / 1.1e-4 mm fitting all 21 at once, ``gnn_fc_cholesky``); on the plant the nominal
 model gets wrong (mismatch case, nominal inverse 0.346 mm) the additive network cannot
-hold the Stribeck friction near zero speed (0.035 mm), the staged fit gets 0.033 mm (it
-measured 0.008-0.023 mm with other hold rules and solvers: sensitive there) and the
+hold the Stribeck friction near zero speed (0.035 mm, measured with the former fit), the
+staged fit gets 0.014 mm (0.033-0.037 mm with the former fit, 0.008-0.052 mm with other
+hold rules, solvers, pattern counts and thresholds: sensitive there, see above) and the
 all-at-once fit 0.0041 mm. The staged fit stays the default for the paper's cases; for a
 plant far from its nominal model the all-at-once fit is the better choice.
 """
 
 from __future__ import annotations
 
+import hashlib
 import math
 import time
 from dataclasses import dataclass, field, replace
@@ -83,9 +148,12 @@ from functools import lru_cache
 
 import casadi as ca
 import numpy as np
+from scipy.linalg import lapack
 from scipy.optimize import least_squares
+from threadpoolctl import threadpool_limits
 
 from pycontrol.errors import ContourError
+from pycontrol.kernels import compiled
 from pycontrol.learning.network import GaussianNetwork, GnnError, JointNetwork
 
 PARAMETERIZATIONS = ("staged", "additive", "cholesky", "diagonal", "paper")
@@ -96,6 +164,10 @@ DEFAULT_RIDGE = 1e-14
 #: Patterns per joint a fit uses at most (evenly thinned in time): the patterns of a
 #: smooth trajectory sampled at 1 ms are highly redundant.
 DEFAULT_MAX_PATTERNS = 2000
+#: Levenberg-Marquardt: residual evaluations per stage at most, and the relative
+#: improvement per step below which it stops (see :func:`fit`).
+DEFAULT_LM_EVALUATIONS = 100
+DEFAULT_LM_RTOL = 1e-3
 #: A fit needs at least this many patterns per fitted parameter of a joint.
 MIN_PATTERNS_PER_PARAMETER = 2
 #: Backpropagation is declared diverging when its RMS exceeds this multiple of the start.
@@ -406,6 +478,120 @@ class _Residuals:
         return self._out[0] - self.u, self._jac.T
 
 
+# --- compiled normal equations ------------------------------------------------------
+
+#: Patterns per call of a compiled kernel; the last block is padded with zero-weight
+#: patterns, so one library serves every pattern count.
+KERNEL_BLOCK = 512
+@lru_cache(maxsize=None)
+def _fit_kernels(parameterization: str, n_units: int, n: int, free: tuple[int, ...]
+                 ) -> tuple[ca.Function, ca.Function]:
+    """Compiled kernels over one block of :data:`KERNEL_BLOCK` patterns.
+
+    ``(z (n, B), u (1, B), weight (1, B), theta, scale (n,), h_fixed) -> r (1, B)`` with
+    ``r_k = weight_k (u_net(z_k) - u_k)``, and the same with a second output, the
+    weighted Jacobian ``weight_k du_net(z_k)/dtheta[free]`` (F, B), F = len(free).
+    """
+    model = _model(parameterization, n_units, n)
+    z, theta, scale, h_fixed = model.sx_in()
+    u, weight = ca.SX.sym("u"), ca.SX.sym("weight")
+    out = model.call([z, theta, scale, h_fixed])[0]
+    residual = weight * (out - u)
+    jacobian = weight * ca.jacobian(out, theta[list(free)]).T
+    tag = hashlib.sha256(np.asarray(free, np.int64).tobytes()).hexdigest()[:8]
+    stem = f"gnn_{parameterization}_{n_units}x{n}_{tag}_b{KERNEL_BLOCK}"
+    functions = []
+    for suffix, outputs in (("r", [residual]), ("rj", [residual, jacobian])):
+        one = ca.Function(f"{stem}_{suffix}_one", [z, u, weight, theta, scale, h_fixed], outputs)
+        functions.append(one.map(f"{stem}_{suffix}", "serial", KERNEL_BLOCK, [3, 4, 5], []))
+    loaded = compiled(functions, stem=stem)
+    return loaded[f"{stem}_r"], loaded[f"{stem}_rj"]
+
+
+class _Linearization:
+    """One joint's residuals and their exact Jacobian J with respect to the free
+    parameters, reduced over the patterns to a triangular factor.
+
+    The compiled kernels (:func:`_fit_kernels`) evaluate residuals and Jacobian block by
+    block into a small buffer (F x :data:`KERNEL_BLOCK`, CasADi's buffer interface);
+    LAPACK's Householder QR (``dgeqrf``) folds each block into the running
+    (F + 1) x (F + 1) triangle of ``[J | r]``, in a fixed order. The result is R with
+    ``R^T R = J^T J`` and ``Q^T r`` with ``R^T Q^T r = J^T r``, the normal equations'
+    matrices in factored form: forming J^T J itself squares the condition number and
+    loses the ridge below its rounding (see the module docstring)."""
+
+    def __init__(self, parameterization: str, net: JointNetwork, z: np.ndarray, u: np.ndarray,
+                 scale: np.ndarray, free: np.ndarray):
+        count, n = z.shape
+        block = KERNEL_BLOCK
+        blocks = -(-count // block)
+        self.count = count
+        self.free = np.flatnonzero(free)
+        value, jacobian = _fit_kernels(parameterization, net.n_units, n, tuple(self.free.tolist()))
+        pad = np.full(blocks * block, count - 1)  # padding repeats the last pattern with weight 0
+        pad[:count] = np.arange(count)
+        self._z = np.ascontiguousarray(np.asarray(z, float)[pad].reshape(blocks, block, n))
+        self._u = np.ascontiguousarray(np.asarray(u, float)[pad].reshape(blocks, block))
+        self._weight = (np.arange(blocks * block) < count).astype(float).reshape(blocks, block)
+        self._theta = np.zeros(net.n_units * _per_unit(parameterization, n))
+        self._scale = np.ascontiguousarray(scale, dtype=float)
+        self._h = np.concatenate([h.ravel(order="F") for h in net.h])
+        self._r = np.zeros(block)
+        self._jac = np.zeros((self.free.size, block), order="F")
+        self._calls = []
+        for function, results in ((value, (self._r,)), (jacobian, (self._r, self._jac))):
+            buf, trigger = function.buffer()
+            for i, arr in ((3, self._theta), (4, self._scale), (5, self._h)):
+                buf.set_arg(i, memoryview(arr))
+            for i, arr in enumerate(results):
+                buf.set_res(i, memoryview(arr))
+            self._calls.append((function, buf, trigger))  # the buffer needs its function alive
+
+    def _blocks(self, which: int, theta):
+        function, buf, trigger = self._calls[which]
+        self._theta[:] = theta
+        for b in range(self._z.shape[0]):
+            for i, arr in enumerate((self._z[b], self._u[b], self._weight[b])):
+                buf.set_arg(i, memoryview(arr))
+            trigger()
+            yield
+
+    def value(self, theta) -> float:
+        """Residual sum of squares [rad^2] at ``theta`` (the layout's full vector)."""
+        rss = 0.0
+        for _ in self._blocks(0, theta):
+            rss += float(self._r @ self._r)
+        return rss
+
+    def factor(self, theta, top: np.ndarray) -> np.ndarray:
+        """Upper triangle (F + 1, F + 1) of the QR factorization of
+        ``[[top], [J / sqrt(N), r / sqrt(N)]]``.
+
+        Parameters
+        ----------
+        theta : the layout's full parameter vector.
+        top : (F + 1, F + 1) upper triangular rows placed above the patterns' (the ridge).
+
+        Returns
+        -------
+        ``[[R, Q^T f], [0, rho]]`` (``R^T R`` is the Gauss-Newton matrix, ``R^T Q^T f`` the
+        gradient, ``|Q^T f|^2 + rho^2`` the sum of squares of the stacked residuals f) and
+        the patterns' residual sum of squares [rad^2].
+        """
+        size = self.free.size + 1
+        work = np.zeros((size + KERNEL_BLOCK, size), order="F")
+        work[:size] = top
+        root, rss = 1.0 / math.sqrt(self.count), 0.0
+        for _ in self._blocks(1, theta):
+            rss += float(self._r @ self._r)
+            work[size:, :-1] = self._jac.T * root
+            work[size:, -1] = self._r * root
+            work = lapack.dgeqrf(work, overwrite_a=1)[0]
+            work[:size] = np.triu(work[:size])
+            work[size:] = 0.0
+        return np.array(work[:size]), rss
+
+
 # --- the fits -----------------------------------------------------------------------
 
 
@@ -445,12 +631,16 @@ def fit(network: GaussianNetwork, patterns: TeachingPatterns, *, method: str = "
         the friction input uses the exact sgn while the plant's Coulomb friction is smooth
         (5 v_fric took case 2 from 7.8e-3 to 9.2e-4 mm); not needed, and a loss of the
         low-speed friction to learn, when the input is regularized like the plant.
-    max_iterations : LM residual evaluations per stage (default 100) or backprop epochs (default 50).
+    max_iterations : LM residual evaluations per stage (default :data:`DEFAULT_LM_EVALUATIONS`)
+        or backprop epochs (default 50).
     rate : backprop learning rate (the paper: 0.001).
     order : backprop pattern order per epoch, ``"random"`` (reshuffled, from ``seed``) or ``"time"``.
     seed : random seed of the backprop order.
-    rtol : stop when the RMS improves by less than this fraction (LM: ``ftol``; default
-        1e-10 for LM, 1e-4 per epoch for backprop).
+    rtol : LM (default :data:`DEFAULT_LM_RTOL`): stop when two consecutive accepted steps
+        each improve the RMS command error (with the ridge) by less than this fraction, the
+        second by no more than the first, once the RMS is at most half its start (a start
+        where only the weights are visible, the residual network's, improves slowly at
+        first); backprop (default 1e-4): when the RMS changes by less than this per epoch.
     target_rms : also stop as soon as the RMS [rad] is at or below this (for benchmarks).
     ridge : weight [rad^2] of the prior ``ridge * sum(((theta - theta_start) / scale)^2)``
         added to the mean squared command error (scale: 1 for the scaled means and
@@ -481,28 +671,32 @@ def fit(network: GaussianNetwork, patterns: TeachingPatterns, *, method: str = "
         raise TrainingError(f"teaching patterns: {exc}") from None
     start = time.perf_counter()
     joints, fits = [], []
-    for j, net in enumerate(network.joints):
-        index = np.flatnonzero(_pattern_mask(patterns, j, min_speed))
-        n_param = int(_free_mask(parameterization, net, network.z_max[j]).sum())
-        _check_count(index.size, n_param, j + 1, min_speed)
-        if max_patterns is not None and index.size > max_patterns:
-            index = index[np.round(np.linspace(0, index.size - 1, max_patterns)).astype(int)]
-        z, u = z_all[index, j, :], patterns.u[index, j]
-        if method == "lm":
-            lm = dict(max_iterations=max_iterations or 100, rtol=rtol if rtol is not None else 1e-10,
-                      target_rms=target_rms, ridge=ridge)
-            if parameterization == "staged":
-                _, record, theta = _fit_lm(net, z, u, network.z_max[j], "additive", **lm)
-                new, second, _ = _fit_lm(net, z, u, network.z_max[j], "cholesky", theta_start=theta, **lm)
-                record = _chain(record, second)
+    # one BLAS thread: the same bits whatever the machine's thread setting, and no
+    # threads spinning against other work on small (P x P) products
+    with threadpool_limits(limits=1, user_api="blas"):
+        for j, net in enumerate(network.joints):
+            index = np.flatnonzero(_pattern_mask(patterns, j, min_speed))
+            n_param = int(_free_mask(parameterization, net, network.z_max[j]).sum())
+            _check_count(index.size, n_param, j + 1, min_speed)
+            if max_patterns is not None and index.size > max_patterns:
+                index = index[np.round(np.linspace(0, index.size - 1, max_patterns)).astype(int)]
+            z, u = z_all[index, j, :], patterns.u[index, j]
+            if method == "lm":
+                lm = dict(max_iterations=max_iterations or DEFAULT_LM_EVALUATIONS,
+                          rtol=DEFAULT_LM_RTOL if rtol is None else rtol,
+                          target_rms=target_rms, ridge=ridge)
+                if parameterization == "staged":
+                    _, record, theta = _fit_lm(net, z, u, network.z_max[j], "additive", **lm)
+                    new, second, _ = _fit_lm(net, z, u, network.z_max[j], "cholesky", theta_start=theta, **lm)
+                    record = _chain(record, second)
+                else:
+                    new, record, _ = _fit_lm(net, z, u, network.z_max[j], parameterization, **lm)
             else:
-                new, record, _ = _fit_lm(net, z, u, network.z_max[j], parameterization, **lm)
-        else:
-            new, record = _fit_backprop(net, z, u, rate=rate, order=order, seed=seed + j,
-                                        max_epochs=max_iterations or 50,
-                                        rtol=rtol if rtol is not None else 1e-4, target_rms=target_rms)
-        joints.append(new)
-        fits.append(record)
+                new, record = _fit_backprop(net, z, u, rate=rate, order=order, seed=seed + j,
+                                            max_epochs=max_iterations or 50,
+                                            rtol=rtol if rtol is not None else 1e-4, target_rms=target_rms)
+            joints.append(new)
+            fits.append(record)
     seconds = time.perf_counter() - start
     trained = network.with_joints(joints, training={
         "method": method, "parameterization": parameterization, "patterns": len(patterns),
@@ -522,10 +716,6 @@ def _prior_scale(theta0: np.ndarray, parameterization: str, n_units: int) -> np.
     return scale
 
 
-class _Reached(Exception):
-    """Raised inside the residual callback to stop a fit at a target RMS."""
-
-
 def _chain(first: JointFit, second: JointFit) -> JointFit:
     """One record of two consecutive fits."""
     offset = first.history[-1][0] if first.history else 0.0
@@ -539,60 +729,108 @@ def _chain(first: JointFit, second: JointFit) -> JointFit:
 def _fit_lm(net: JointNetwork, z, u, scale, parameterization, *, max_iterations, rtol, target_rms, ridge,
             theta_start=None):
     """Fit one joint; returns (network, record, theta). ``theta_start`` (in the layout's
-    coordinates) replaces ``net``'s own parameters as start and prior centre."""
+    coordinates) replaces ``net``'s own parameters as start and prior centre.
+
+    Levenberg-Marquardt in trust-region form, :func:`scipy.optimize.least_squares`
+    ``method="trf"`` (without bounds each step is the damped Gauss-Newton step whose
+    Levenberg-Marquardt parameter fits the trust region, from an SVD of the scaled
+    Jacobian; ``x_scale="jac"``), on the residuals ``f = [r / sqrt(N), sqrt(ridge) (x -
+    x0) / s]`` in factored form: at every point the solver gets the P + 1 rows
+    ``[Q^T f, rho]`` and ``[R, 0]`` of :meth:`_Linearization.factor` instead of the N + P
+    rows of f and its Jacobian. They have the same sum of squares, gradient ``J^T f``,
+    Gauss-Newton matrix ``J^T J`` and singular values, so the steps are the same.
+
+    The solver's own ``ftol`` is off: it fires on the tiny first steps a fit takes after its
+    trust region has collapsed at a poor start (measured: the all-at-once fit on the
+    mismatched plant stopped at its start). Instead the callback stops at ``target_rms``,
+    or when two consecutive accepted steps each improve ``sqrt(2 F)`` (the RMS command
+    error with the ridge) by less than ``rtol``, the second by no more than the first (not
+    while the gains grow again), once the RMS is at most half its start (the residual
+    network starts with zero weights, where only the weights are visible and the first
+    steps gain ~6e-4 each).
+    """
     layout = _layout(parameterization)
-    res = _Residuals(layout, net, z, u, scale)
     theta0 = _to_theta(net, layout, scale) if theta_start is None else np.array(theta_start, float)
     free = _free_mask(parameterization, net, scale)
-    prior = _prior_scale(theta0, layout, net.n_units)[free]
-    count = len(u)
-    r0 = _rms(res.residual(theta0))
-    root_ridge = math.sqrt(ridge)
+    residuals = _Linearization(layout, net, z, u, scale, free)
+    count, size = len(u), int(free.sum())
+    x0 = theta0[free]
+    root_prior = math.sqrt(ridge) / _prior_scale(theta0, layout, net.n_units)[free]
+    ridge_rows = np.zeros((size + 1, size + 1))
+    ridge_rows[np.arange(size), np.arange(size)] = root_prior
+    cache: dict = {"x": None}
+    evaluated: dict[bytes, float] = {}  # RMS [rad] at every point the solver tried
     history: list[tuple[float, float]] = []
-    best = {"x": theta0[free], "cost": math.inf}
     start = time.perf_counter()
 
-    def full(x):
+    def theta_of(x):
         theta = theta0.copy()
         theta[free] = x
         return theta
 
-    def residual(x):
-        r = res.residual(full(x))
-        rms = _rms(r)
-        if not math.isfinite(rms):
-            return np.full(count + len(x), 1e30)  # LM rejects the step
-        prior_rows = root_ridge * (x - theta0[free]) / prior
-        cost = rms * rms + float(prior_rows @ prior_rows)
-        if cost < best["cost"]:
-            best.update(x=np.array(x), cost=cost)
+    def linearized(x):
+        if cache["x"] is None or not np.array_equal(cache["x"], x):
+            ridge_rows[:size, -1] = root_prior * (x - x0)
+            triangle, rss = residuals.factor(theta_of(x), ridge_rows)
+            jacobian = np.zeros((size + 1, size))
+            jacobian[:size] = triangle[:size, :size]
+            cache.update(x=np.array(x), f=triangle[:, -1].copy(), jacobian=jacobian)
+            evaluated[cache["x"].tobytes()] = math.sqrt(rss / count)
+        return cache
+
+    def record(x):
+        key = np.asarray(x, float).tobytes()
+        if key not in evaluated:
+            linearized(x)
+        rms = evaluated[key]
+        if not history or rms < history[-1][1]:
             history.append((time.perf_counter() - start, rms))
-            if target_rms is not None and rms <= target_rms:
-                raise _Reached
-        return np.concatenate([r / math.sqrt(count), prior_rows])
+        return rms
 
-    def jacobian(x):
-        _, jac = res.residual_and_jacobian(full(x))
-        return np.vstack([jac[:, free] / math.sqrt(count), np.diag(root_ridge / prior)])
+    progress = {"cost": None, "gains": [], "reason": None}
 
-    try:
-        sol = least_squares(residual, theta0[free], jac=jacobian, method="trf", tr_solver="exact",
-                            x_scale="jac", ftol=rtol, xtol=rtol, gtol=1e-15, max_nfev=max_iterations)
-        converged, message, iterations = sol.status > 0, str(sol.message), int(sol.njev or sol.nfev)
-    except _Reached:
-        converged, message, iterations = True, f"reached target RMS {target_rms:g} rad", len(history)
-    theta = full(best["x"])
-    rms = _rms(res.residual(theta))
+    def callback(intermediate_result):
+        rms, cost = record(intermediate_result.x), float(intermediate_result.cost)
+        if target_rms is not None and rms <= target_rms:
+            progress["reason"] = f"reached target RMS {target_rms:g} rad"
+            raise StopIteration
+        if progress["cost"] is not None and cost < progress["cost"]:  # an accepted step
+            gains = progress["gains"]
+            gains.append(1.0 - math.sqrt(cost / progress["cost"]))
+            if len(gains) >= 2 and gains[-2] < rtol and gains[-1] <= gains[-2] and rms <= r0 / 2:
+                progress["reason"] = (f"two steps improved the RMS with the ridge by {gains[-2]:.2g} and "
+                                      f"{gains[-1]:.2g} < rtol {rtol:g}")
+                raise StopIteration
+        progress["cost"] = cost
+
+    evaluated[x0.tobytes()] = math.sqrt(residuals.value(theta0) / count)
+    r0 = record(x0)
+    if not math.isfinite(r0):
+        raise TrainingError(f"Levenberg-Marquardt ({parameterization}): RMS command error at the start is {r0!r}")
+    if target_rms is not None and r0 <= target_rms:
+        return net if theta_start is None else _from_theta(theta0, layout, net, scale), JointFit(
+            rms_initial=r0, rms_final=r0, patterns=count, parameters=size, iterations=0, converged=True,
+            history=history, message=f"start at target RMS {target_rms:g} rad"), theta0
+    progress["cost"] = 0.5 * float(linearized(x0)["f"] @ linearized(x0)["f"])
+    sol = least_squares(lambda x: linearized(x)["f"], x0, jac=lambda x: linearized(x)["jacobian"],
+                        method="trf", tr_solver="exact", x_scale="jac", ftol=None, xtol=1e-15, gtol=1e-15,
+                        max_nfev=max_iterations, callback=callback)
+    if sol.status == -2:
+        converged, message = True, progress["reason"]
+    else:
+        converged, message = sol.status > 0, str(sol.message)
+    rms = record(sol.x)
     if not math.isfinite(rms) or (ridge == 0 and rms > r0 * (1 + 1e-12)):
         raise TrainingError(f"Levenberg-Marquardt fit failed: RMS {rms:g} rad from {r0:g} rad ({message})")
+    theta = theta_of(sol.x)
     try:
         new = _from_theta(theta, layout, net, scale)
     except GnnError as exc:
         raise TrainingError(f"Levenberg-Marquardt ({parameterization}) produced an invalid network: "
                             f"{exc}") from None
-    record = JointFit(rms_initial=r0, rms_final=rms, patterns=count, parameters=int(free.sum()),
-                      iterations=iterations, converged=converged, history=history, message=message)
-    return new, record, theta
+    fit_record = JointFit(rms_initial=r0, rms_final=rms, patterns=count, parameters=size,
+                          iterations=int(sol.nfev), converged=converged, history=history, message=message)
+    return new, fit_record, theta
 
 
 @lru_cache(maxsize=None)
