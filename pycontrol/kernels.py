@@ -101,13 +101,18 @@ _row_kernels: dict[str, ca.Function] = {}
 
 
 def row_kernel(f: ca.Function, *, cache=None) -> ca.Function:
-    """``f`` mapped over :data:`BLOCK` columns (all inputs but the last, the parameters,
-    one column per sample), compiled (:func:`compiled`); loaded once per process."""
+    """``f`` with dense outputs, mapped over :data:`BLOCK` columns (all inputs but the last,
+    the parameters, one column per sample), compiled (:func:`compiled`); loaded once per
+    process."""
     tag = hashlib.sha256(f.serialize().encode()).hexdigest()[:16]
     kernel = _row_kernels.get(tag)
     if kernel is None:
         name = f"{f.name()}_rows_{tag}"
-        mapped = f.map(name, "serial", BLOCK, [f.n_in() - 1], [])
+        # dense outputs: the buffers below are dense arrays (a structural zero of an output,
+        # such as a regressor a joint does not depend on, would shift the others)
+        args = f.mx_in()
+        dense = ca.Function(f"{f.name()}_dense", args, [ca.densify(out) for out in f.call(args)])
+        mapped = dense.map(name, "serial", BLOCK, [f.n_in() - 1], [])
         kernel = _row_kernels[tag] = compiled([mapped], stem=name, cache=cache)[name]
     return kernel
 
