@@ -393,12 +393,22 @@ def _parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``pycontrol`` console script; returns the exit code."""
+    import os
+
     args = _parser().parse_args(argv)
+    before = os.environ.get("PYCONTROL_CACHE")
+    if getattr(args, "cache", None):  # the compiled kernels follow the cache folder too
+        os.environ["PYCONTROL_CACHE"] = str(Path(args.cache).expanduser())
     try:
         return args.run(args)
     except ContourError as exc:
         print(f"pycontrol {args.command}: error: {exc}", file=sys.stderr)
         return 2
+    finally:
+        if before is None:
+            os.environ.pop("PYCONTROL_CACHE", None)
+        else:
+            os.environ["PYCONTROL_CACHE"] = before
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -13,6 +13,17 @@ import numpy as np
 from matplotlib.figure import Figure
 
 
+#: Points drawn per line at most: a 10 s run at 1 ms is 10001 samples, and drawing them all
+#: costs more than the run's plant simulation; every k-th sample (and the last) is drawn.
+MAX_POINTS = 2500
+
+
+def _thin(n: int) -> np.ndarray:
+    """Indices of at most :data:`MAX_POINTS` of ``n`` samples, evenly strided, the last included."""
+    index = np.arange(0, n, max(1, -(-n // MAX_POINTS)))
+    return index if index[-1] == n - 1 else np.append(index, n - 1)
+
+
 def magnified(objective: np.ndarray, actual: np.ndarray, factor: float) -> np.ndarray:
     """Actual points with their deviation from the objective magnified ``factor`` times,
     as in the paper's figures: ``objective + factor * (actual - objective)``, (N, 2) [m]."""
@@ -58,8 +69,9 @@ def contour_figure(objective: np.ndarray, runs: dict[str, np.ndarray], *, title:
         k = auto_magnification(objective, {name: actual}) if factor is None else factor
         worst = float(np.linalg.norm(actual - objective, axis=1).max()) * 1e3
         shown = magnified(objective, actual, k)
-        ax.plot(objective[:, 0] * 1e3, objective[:, 1] * 1e3, "k-", lw=2.5, alpha=0.3, label="objective")
-        ax.plot(shown[:, 0] * 1e3, shown[:, 1] * 1e3, lw=1.0, label="actual")
+        k = _thin(len(objective))
+        ax.plot(objective[k, 0] * 1e3, objective[k, 1] * 1e3, "k-", lw=2.5, alpha=0.3, label="objective")
+        ax.plot(shown[k, 0] * 1e3, shown[k, 1] * 1e3, lw=1.0, label="actual")
         ax.set_aspect("equal", adjustable="datalim")
         ax.set_title(f"{name}\nmax deviation {worst:.2e} mm, shown x{k:g}", fontsize=8)
         ax.tick_params(labelsize=7)
@@ -80,7 +92,8 @@ def error_figure(t: np.ndarray, errors: dict[str, np.ndarray], *, title: str = "
     fig = Figure(figsize=(7.0, 3.6))
     ax = fig.subplots()
     for name, e in errors.items():
-        ax.semilogy(t, np.maximum(np.abs(e), 1e-9), lw=1, label=name)
+        k = _thin(len(t))
+        ax.semilogy(t[k], np.maximum(np.abs(e[k]), 1e-9), lw=1, label=name)
     ax.set_xlabel("t [s]")
     ax.set_ylabel(ylabel)
     ax.set_title(title)
@@ -96,7 +109,8 @@ def torque_figure(t: np.ndarray, torques: dict[str, np.ndarray], tau_max, *, tit
     axes = fig.subplots(2, 1, sharex=True)
     for j, ax in enumerate(axes):
         for name, tau in torques.items():
-            ax.plot(t, tau[:, j], lw=1, label=name)
+            k = _thin(len(t))
+            ax.plot(t[k], tau[k, j], lw=1, label=name)
         for sign in (1, -1):
             ax.axhline(sign * tau_max[j], color="r", ls="--", lw=1)
         ax.set_ylabel(f"tau{j + 1} [N.m]")
@@ -132,7 +146,8 @@ def coverage_figure(t: np.ndarray, errors: dict[str, np.ndarray], distance: np.n
     fig = Figure(figsize=(7.5, 5.2))
     top, bottom = fig.subplots(2, 1, sharex=True, gridspec_kw={"height_ratios": [3, 2]})
     for name, e in errors.items():
-        top.semilogy(t, np.maximum(np.abs(e), 1e-9), lw=1, label=name)
+        k = _thin(len(t))
+        top.semilogy(t[k], np.maximum(np.abs(e[k]), 1e-9), lw=1, label=name)
     top.set_ylabel("contour error [mm]")
     top.grid(alpha=0.3, which="both")
     top.legend(fontsize=8)

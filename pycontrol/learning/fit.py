@@ -168,6 +168,15 @@ DEFAULT_MAX_PATTERNS = 2000
 #: improvement per step below which it stops (see :func:`fit`).
 DEFAULT_LM_EVALUATIONS = 100
 DEFAULT_LM_RTOL = 1e-3
+#: ... and the RMS command error [rad] at which it stops at once: tied to the metric, a
+#: command error of 1e-8 rad moves the tool by about 3e-6 mm (links of 0.25 + 0.215 m), a
+#: third of the best E_rms the networks reach on Table 1's circles. Measured (``pycontrol
+#: table1 --cases case1,case2,case3,mismatch --no-variants``): E_fc 1.04e-5 / 1.02e-5 /
+#: 5.10e-5 mm for cases 1 / 2 / 3 against 1.10e-5 / 1.31e-5 / 7.29e-5 mm fitting on to the
+#: relative rule alone (the fit stops before it starts fitting the patterns' last details),
+#: 44 s against 51 s; 3e-8 rad gave case 1 1.7e-5 mm. The mismatched plant never gets there
+#: (its residual is not in the networks' span) and stops by the relative rule, as before.
+DEFAULT_LM_TARGET_RMS = 1e-8
 #: A fit needs at least this many patterns per fitted parameter of a joint.
 MIN_PATTERNS_PER_PARAMETER = 2
 #: Backpropagation is declared diverging when its RMS exceeds this multiple of the start.
@@ -615,7 +624,7 @@ def _rms(r: np.ndarray) -> float:
 def fit(network: GaussianNetwork, patterns: TeachingPatterns, *, method: str = "lm",
         parameterization: str | None = None, min_speed: float = 0.0, max_iterations: int | None = None,
         rate: float = 1e-3, order: str = "random", seed: int = 0, rtol: float | None = None,
-        target_rms: float | None = None, ridge: float = DEFAULT_RIDGE,
+        target_rms: float | None = DEFAULT_LM_TARGET_RMS, ridge: float = DEFAULT_RIDGE,
         max_patterns: int | None = DEFAULT_MAX_PATTERNS) -> TrainingResult:
     """Train ``network`` on ``patterns``, each joint on its own.
 
@@ -641,7 +650,8 @@ def fit(network: GaussianNetwork, patterns: TeachingPatterns, *, method: str = "
         second by no more than the first, once the RMS is at most half its start (a start
         where only the weights are visible, the residual network's, improves slowly at
         first); backprop (default 1e-4): when the RMS changes by less than this per epoch.
-    target_rms : also stop as soon as the RMS [rad] is at or below this (for benchmarks).
+    target_rms : also stop as soon as the RMS [rad] is at or below this (default
+        :data:`DEFAULT_LM_TARGET_RMS`; None: only the relative rule).
     ridge : weight [rad^2] of the prior ``ridge * sum(((theta - theta_start) / scale)^2)``
         added to the mean squared command error (scale: 1 for the scaled means and
         precision factors, |w| for the weights); 0 switches it off.

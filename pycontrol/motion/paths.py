@@ -316,8 +316,8 @@ class TrainingCurve(PhasedCurve):
     direction : ``"ccw"`` or ``"cw"``
     """
 
-    _PANELS = 64
-    _NODES = 20
+    _PANELS = 256
+    _NODES = 10
 
     def __init__(self, centre, radius: float = 0.02, *, harmonic: int = 3, ratio: float = 0.2,
                  direction: str = "ccw"):
@@ -388,13 +388,18 @@ class TrainingCurve(PhasedCurve):
         return s, self._speed(phi), self._speed_derivative(phi)
 
     def phase_at(self, s: np.ndarray) -> np.ndarray:
-        """Phase [rad] in [0, 2 pi] of arc lengths ``s`` in [0, length], by Newton's method."""
+        """Phase [rad] in [0, 2 pi] of arc lengths ``s`` in [0, length], by Newton's method
+        from the panels' linear interpolation, each point until its step is at rounding
+        level (quadratic convergence: 3 to 5 steps)."""
+        s = np.asarray(s, dtype=float)
         phi = np.interp(s, self._s_edges, self._edges)
+        active = np.arange(phi.size)
         for _ in range(30):
-            s_phi, ds, _ = self.arc_length_at_phase(phi)
-            step = (s_phi - s) / ds
-            phi = phi - step
-            if np.all(np.abs(step) < 1e-15):
+            s_phi, ds, _ = self.arc_length_at_phase(phi[active])
+            step = (s_phi - s[active]) / ds
+            phi[active] -= step
+            active = active[np.abs(step) > 4 * np.finfo(float).eps * (1.0 + np.abs(phi[active]))]
+            if active.size == 0:
                 break
         return phi
 
