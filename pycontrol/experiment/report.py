@@ -69,9 +69,9 @@ def contour_figure(objective: np.ndarray, runs: dict[str, np.ndarray], *, title:
         k = auto_magnification(objective, {name: actual}) if factor is None else factor
         worst = float(np.linalg.norm(actual - objective, axis=1).max()) * 1e3
         shown = magnified(objective, actual, k)
-        k = _thin(len(objective))
-        ax.plot(objective[k, 0] * 1e3, objective[k, 1] * 1e3, "k-", lw=2.5, alpha=0.3, label="objective")
-        ax.plot(shown[k, 0] * 1e3, shown[k, 1] * 1e3, lw=1.0, label="actual")
+        rows = _thin(len(objective))
+        ax.plot(objective[rows, 0] * 1e3, objective[rows, 1] * 1e3, "k-", lw=2.5, alpha=0.3, label="objective")
+        ax.plot(shown[rows, 0] * 1e3, shown[rows, 1] * 1e3, lw=1.0, label="actual")
         ax.set_aspect("equal", adjustable="datalim")
         ax.set_title(f"{name}\nmax deviation {worst:.2e} mm, shown x{k:g}", fontsize=8)
         ax.tick_params(labelsize=7)
@@ -92,8 +92,8 @@ def error_figure(t: np.ndarray, errors: dict[str, np.ndarray], *, title: str = "
     fig = Figure(figsize=(7.0, 3.6))
     ax = fig.subplots()
     for name, e in errors.items():
-        k = _thin(len(t))
-        ax.semilogy(t[k], np.maximum(np.abs(e[k]), 1e-9), lw=1, label=name)
+        rows = _thin(len(t))
+        ax.semilogy(t[rows], np.maximum(np.abs(e[rows]), 1e-9), lw=1, label=name)
     ax.set_xlabel("t [s]")
     ax.set_ylabel(ylabel)
     ax.set_title(title)
@@ -109,8 +109,8 @@ def torque_figure(t: np.ndarray, torques: dict[str, np.ndarray], tau_max, *, tit
     axes = fig.subplots(2, 1, sharex=True)
     for j, ax in enumerate(axes):
         for name, tau in torques.items():
-            k = _thin(len(t))
-            ax.plot(t[k], tau[k, j], lw=1, label=name)
+            rows = _thin(len(t))
+            ax.plot(t[rows], tau[rows, j], lw=1, label=name)
         for sign in (1, -1):
             ax.axhline(sign * tau_max[j], color="r", ls="--", lw=1)
         ax.set_ylabel(f"tau{j + 1} [N.m]")
@@ -146,8 +146,8 @@ def coverage_figure(t: np.ndarray, errors: dict[str, np.ndarray], distance: np.n
     fig = Figure(figsize=(7.5, 5.2))
     top, bottom = fig.subplots(2, 1, sharex=True, gridspec_kw={"height_ratios": [3, 2]})
     for name, e in errors.items():
-        k = _thin(len(t))
-        top.semilogy(t[k], np.maximum(np.abs(e[k]), 1e-9), lw=1, label=name)
+        rows = _thin(len(t))
+        top.semilogy(t[rows], np.maximum(np.abs(e[rows]), 1e-9), lw=1, label=name)
     top.set_ylabel("contour error [mm]")
     top.grid(alpha=0.3, which="both")
     top.legend(fontsize=8)
