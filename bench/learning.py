@@ -15,6 +15,11 @@ motion is at least :data:`IN_COVERAGE` inside gnn's training envelope (>= 10 the
 
     python bench/learning.py [--no-paper] [--trials 5] [--cache DIR]
 
+Then re-teaching on the job: ``--reteach`` (default ``mismatch_c_pentagon``) with the test
+motion added to its training plan (``training.motions``, ``test_motion = true``), after 1,
+2 and 3 collect/refit rounds, beside ILC after as many trials: what each gets from
+repeating the task itself.
+
 Networks are cached (``$PYCONTROL_CACHE`` or ``--cache``): a second run only drives the
 plant. ``--no-paper`` skips GNN-FC (its fit is the slow part).
 """
@@ -47,11 +52,12 @@ def main() -> None:
     parser.add_argument("--no-paper", action="store_true", help="skip GNN-FC")
     parser.add_argument("--trials", type=int, default=5, help="ILC trials (default %(default)s)")
     parser.add_argument("--cache", default=None, help="cache folder")
+    parser.add_argument("--reteach", default="mismatch_c_pentagon", help="scenario re-taught on its own motion")
     args = parser.parse_args()
     compare = ["nominal", *([] if args.no_paper else ["gnn_fc"]), "gnn", "ilc"]
     names = [n for n in shipped_scenarios() if n.startswith("mismatch")]
     print(f"{'scenario':22s}{'nominal':>10s}{'GNN-FC':>10s}{'gnn':>10s}{'ILC k=' + str(args.trials):>10s}"
-          f"{'gain':>8s}{'inside':>8s}{'bound':>7s}{'s':>6s}   (Cartesian E_rms [mm])")
+          f"{'gain':>10s}{'inside':>8s}{'bound':>7s}{'s':>6s}   (Cartesian E_rms [mm])")
     ratios, gains = [], []
     with Fmu() as fmu:
         for name in names:
@@ -69,12 +75,37 @@ def main() -> None:
                 gains.append(e["nominal"] / e["gnn"])
             fc = "" if args.no_paper else f"{e['gnn_fc']:10.3g}"
             print(f"{name:22s}{e['nominal']:10.3g}{fc:>10s}{e['gnn']:10.3g}{e['ilc']:10.3g}"
-                  f"{e['nominal'] / e['gnn']:8.3g}{100 * coverage:7.0f}%{'ok' if ok else 'NO':>7s}"
+                  f"{e['nominal'] / e['gnn']:10.3g}{100 * coverage:7.0f}%{'ok' if ok else 'NO':>7s}"
                   f"{time.perf_counter() - began:6.0f}")
     print(f"(gain: nominal / gnn; inside: gnn's coverage of the test motion; bound: gnn <= {BOUND_FACTOR:g} x "
           f"nominal + {BOUND_MM:g} mm; in coverage: inside >= {100 * IN_COVERAGE:.0f} %)")
+    if args.reteach:
+        reteach(args.reteach, Cache(args.cache))
     median = statistics.median(gains) if gains else float("nan")
     print(f"learning: worst_vs_nominal={max(ratios):.3g} median_gain_in_coverage={median:.3g}")
+
+
+def reteach(name: str, cache) -> None:
+    """gnn with the test motion among its training motions, round by round, and ILC."""
+    from pycontrol.experiment.runner import run_scenario
+    from pycontrol.experiment.scenario import TrainingMotion, load
+    from pycontrol.plant import Fmu
+    from pycontrol.resources import shipped_scenarios
+
+    print(f"\nre-teaching on the job, {name}: the test motion added to the training plan "
+          "(Cartesian E_rms [mm])")
+    print(f"  {'rounds / trials':16s}{'gnn':>10s}{'inside':>8s}{'ILC':>10s}")
+    with Fmu() as fmu:
+        base = load(name, fmu=fmu)
+        for k in (1, 2, 3):
+            training = base.training.model_copy(update={
+                "motions": [*base.training.motions, TrainingMotion(test_motion=True)], "rounds": k})
+            controllers = base.controllers.model_copy(update={"compare": ["nominal", "gnn", "ilc"], "ilc_trials": k})
+            scenario = base.model_copy(update={"training": training, "controllers": controllers})
+            result = run_scenario(scenario, base_dir=shipped_scenarios()[name].parent, fmu=fmu, cache=cache)
+            print(f"  {k:<16d}{result.e_rms_cart_mm('gnn'):10.3g}"
+                  f"{100 * result.controllers['gnn'].coverage.inside:7.0f}%{result.e_rms_cart_mm('ilc'):10.3g}")
+        print(f"  (nominal inverse: {result.e_rms_cart_mm('nominal'):.3g} mm)")
 
 
 if __name__ == "__main__":
