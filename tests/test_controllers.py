@@ -7,7 +7,7 @@ from pycontrol.control import controllers as ctl
 from pycontrol.control.drive import drive
 from pycontrol.model.dynamics import PAPER_PARAMETERS, NominalModel
 from pycontrol.learning.network import initial_network
-from pycontrol.experiment.metrics import run_metrics
+from pycontrol.control.metrics import run_metrics
 from pycontrol.motion.paths import Circle
 from pycontrol.motion.trajectory import fixed_period
 

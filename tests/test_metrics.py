@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from pycontrol.experiment.metrics import MetricsError, contour_errors, e_rms, torque_use, tracking_metrics
+from pycontrol.control.metrics import MetricsError, contour_errors, e_rms, torque_use, tracking_metrics
 from pycontrol.motion.paths import Circle
 
 

@@ -305,7 +305,7 @@ def test_trained_network_generalizes_on_the_plant(curves, fmu):
     paper's E_fc (case 1 friction)."""
     from pycontrol.control import controllers as ctl
     from pycontrol.control.drive import drive
-    from pycontrol.experiment.metrics import run_metrics
+    from pycontrol.control.metrics import run_metrics
 
     friction = {"D1": 0.008, "D2": 0.008, "mu1": 0.0008, "mu2": 0.0008}
     net = _network(curves)

@@ -122,7 +122,7 @@ def iterate(trajectory, *, model: NominalModel, trials: int, params: dict | None
     weight : the command-change weight.
     """
     from pycontrol.control.drive import drive
-    from pycontrol.experiment.metrics import e_rms
+    from pycontrol.control.metrics import e_rms
 
     if not (isinstance(trials, int) and trials >= 1):
         raise ControllerError(f"ILC: trials = {trials!r}: must be an integer >= 1")

@@ -164,6 +164,7 @@ def coverage_figure(t: np.ndarray, errors: dict[str, np.ndarray], distance: np.n
     bottom.set_xlabel("t [s]")
     bottom.set_ylabel("envelope")
     bottom.grid(alpha=0.3)
-    bottom.legend(fontsize=7, loc="upper right")
+    bottom.set_ylim(-0.05, 1.6 * max(1.0, float(np.max(distance, initial=0.0))))  # room for the legend
+    bottom.legend(fontsize=7, loc="upper left", ncol=3)
     fig.subplots_adjust(left=0.10, right=0.97, bottom=0.10, top=0.93, hspace=0.10)  # fixed margins: tight_layout costs 0.3 s a figure
     return fig

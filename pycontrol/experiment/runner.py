@@ -33,7 +33,7 @@ import numpy as np
 from pycontrol.control.drive import Run, drive, torque_limits
 from pycontrol.errors import ContourError
 from pycontrol.experiment import builders, registry
-from pycontrol.experiment.metrics import TrackingMetrics, contour_errors, run_metrics
+from pycontrol.control.metrics import TrackingMetrics, contour_errors, run_metrics
 
 #: A run counts as saturated when a torque reaches this fraction of its limit.
 SATURATION_FRACTION = 1.0 - 1e-9
