@@ -9,6 +9,9 @@ key, size and SHA-256 of the data, and a readable record of what the key was mad
 * Writes are atomic: each file goes to a temporary name in the same folder and is renamed
   into place (:func:`atomic_write`), data before manifest, so a reader sees a whole entry
   or none, even with several processes (pytest-xdist, Dask workers) writing the same key.
+* Computing an entry is serialized across processes by :meth:`Cache.lock` (an advisory
+  ``flock`` on ``<key>.lock``): two runs that need the same network or kernel at once
+  compute it once; the second waits, then finds the entry.
 * Every entry is verified on load: a missing, truncated or altered file fails the size or
   hash check, is reported (``log``) and removed; the caller recomputes it. Nothing read
   from the cache is unpickled: data are JSON, NumPy ``.npz`` without pickles, or FMU zips.
@@ -25,6 +28,7 @@ import json
 import math
 import os
 import tempfile
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Callable
 
@@ -105,6 +109,25 @@ class Cache:
             raise ValueError(f"cache key must be a hex digest, got {key!r}")
         folder = self.root / kind
         return folder / f"{key}{suffix}", folder / f"{key}.json"
+
+    @contextmanager
+    def lock(self, kind: str, key: str):
+        """Hold an exclusive lock on entry ``kind/key`` (across processes on this machine)
+        for the ``with`` block: look the entry up and compute it inside, so it is computed
+        once. Where ``flock`` is missing (not POSIX) the block runs unlocked."""
+        try:
+            import fcntl
+        except ImportError:  # pragma: no cover - Windows
+            yield
+            return
+        folder = self._files(kind, key, "")[0].parent
+        folder.mkdir(parents=True, exist_ok=True)
+        with open(folder / f"{key}.lock", "a") as handle:
+            fcntl.flock(handle, fcntl.LOCK_EX)
+            try:
+                yield
+            finally:
+                fcntl.flock(handle, fcntl.LOCK_UN)
 
     def put(self, kind: str, key: str, data: bytes, *, suffix: str, record: dict | None = None) -> Path:
         """Store ``data`` as entry ``kind/key``; ``record`` (JSON) says what it was made from.

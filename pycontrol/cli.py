@@ -30,6 +30,17 @@ def _fmu_path(args) -> Path:
     return Path(args.fmu) if args.fmu else default_fmu(Cache(args.cache), log=_say)
 
 
+def _positive_int(text: str) -> int:
+    """argparse type: an integer >= 1."""
+    try:
+        value = int(text)
+    except ValueError:
+        value = 0
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer >= 1")
+    return value
+
+
 def _say(line: str) -> None:
     print(line, file=sys.stderr, flush=True)
 
@@ -253,11 +264,12 @@ def _export(args) -> int:
 
 
 def _table1(args) -> int:
-    from pycontrol.experiment.table1 import run_all
+    from pycontrol.experiment.table1 import default_jobs, run_all
 
     report = run_all(scenario_dir=args.scenarios, fmu=_fmu_path(args), cache=_cache(args), parts=tuple(args.parts.split(",")),
                      keys=tuple(args.cases.split(",")) if args.cases else None, variants=not args.no_variants,
-                     log=_say)
+                     log=_say, out=Path(args.json).parent,
+                     jobs=args.jobs or default_jobs())
     written = report.write(args.json)
     print(report.text())
     print(f"wrote {len(written)} files into {Path(args.json).parent}/ ({Path(args.json).name}, "
@@ -387,6 +399,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--scenarios", default=None, metavar="DIR",
                    help="folder of the case scenario files (default: the shipped scenarios)")
     p.add_argument("--no-variants", action="store_true", help="skip the variants beyond the paper")
+    p.add_argument("--jobs", type=_positive_int, default=None, metavar="N",
+                   help="worker processes (default: the cores this process may use)")
     p.set_defaults(run=_table1)
     return parser
 

@@ -73,22 +73,23 @@ def compiled(functions, *, stem: str, cache=None) -> dict[str, ca.Function]:
     cc, version = _compiler()
     key = digest({"source": hashlib.sha256(source.encode()).hexdigest(), "compiler": version, "flags": CFLAGS})
     names = [f.name() for f in functions]
-    library = cache.get("kernels", key, suffix=".so")
-    if library is not None:
-        try:
-            return {name: ca.external(name, str(library)) for name in names}
-        except RuntimeError:
-            pass  # intact bytes that do not load (another machine's library): rebuild
-    with tempfile.TemporaryDirectory(prefix="pycontrol-kernel-") as tmp:
-        c_file, built = Path(tmp) / f"{stem}.c", Path(tmp) / f"{stem}.so"
-        c_file.write_text(source)
-        # relative names: the library's bytes do not depend on the temporary folder
-        run = subprocess.run([cc, *CFLAGS, c_file.name, "-o", built.name, "-lm"], cwd=tmp, capture_output=True,
-                             text=True)
-        if run.returncode != 0:
-            raise KernelError(f"compiling kernel {stem} with {cc} failed:\n{run.stderr[-2000:]}")
-        library = cache.put("kernels", key, built.read_bytes(), suffix=".so",
-                            record={"stem": stem, "functions": names, "compiler": version})
+    with cache.lock("kernels", key):  # processes needing the same kernel compile it once
+        library = cache.get("kernels", key, suffix=".so")
+        if library is not None:
+            try:
+                return {name: ca.external(name, str(library)) for name in names}
+            except RuntimeError:
+                pass  # intact bytes that do not load (another machine's library): rebuild
+        with tempfile.TemporaryDirectory(prefix="pycontrol-kernel-") as tmp:
+            c_file, built = Path(tmp) / f"{stem}.c", Path(tmp) / f"{stem}.so"
+            c_file.write_text(source)
+            # relative names: the library's bytes do not depend on the temporary folder
+            run = subprocess.run([cc, *CFLAGS, c_file.name, "-o", built.name, "-lm"], cwd=tmp, capture_output=True,
+                                 text=True)
+            if run.returncode != 0:
+                raise KernelError(f"compiling kernel {stem} with {cc} failed:\n{run.stderr[-2000:]}")
+            library = cache.put("kernels", key, built.read_bytes(), suffix=".so",
+                                record={"stem": stem, "functions": names, "compiler": version})
     try:
         return {name: ca.external(name, str(library)) for name in names}
     except RuntimeError as exc:

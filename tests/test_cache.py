@@ -157,3 +157,30 @@ period = 2.0
     summary = json.loads((tmp_path / "out2" / "other" / "summary.json").read_text())
     assert "trained for another nominal model: m2 = 2.19 (scenario: 2.5)" in summary["controllers"]["gnn"]["error"]
     assert summary["controllers"]["nominal"]["e_rms_cart_mm"] > 0  # the others ran
+
+
+LOCKED_COMPUTE = """
+import sys, time
+from pycontrol.cache import Cache
+cache, key = Cache(sys.argv[1]), "cd" * 32
+with cache.lock("things", key):
+    if cache.get_json("things", key) is None:
+        with open(sys.argv[2], "a") as log:
+            log.write("computed\\n")
+        time.sleep(1.0)
+        cache.put_json("things", key, {"by": sys.argv[3]})
+print(cache.get_json("things", key)["by"])
+"""
+
+
+def test_the_lock_lets_concurrent_processes_compute_an_entry_once(tmp_path):
+    import subprocess
+    import sys
+
+    log = tmp_path / "computed.txt"
+    procs = [subprocess.Popen([sys.executable, "-c", LOCKED_COMPUTE, str(tmp_path / "c"), str(log), name],
+                              stdout=subprocess.PIPE, text=True) for name in ("first", "second")]
+    outputs = [p.communicate(timeout=120)[0].strip() for p in procs]
+    assert all(p.returncode == 0 for p in procs)
+    assert log.read_text() == "computed\n"  # once, though both started before either wrote
+    assert outputs[0] == outputs[1] in ("first", "second")  # and both read the one entry

@@ -59,3 +59,22 @@ def test_unknown_case_or_part_is_refused_before_running(capsys, tmp_path):
     assert main(["table1", "--json", str(tmp_path / "never.json"), "--scenarios", str(tmp_path)]) == 2
     assert "table1_case1.toml" in capsys.readouterr().err
     assert not (tmp_path / "never.json").exists()
+
+
+def test_worker_processes_give_the_same_report_as_one_process(fmu_path, cache, tmp_path):
+    """Two worker processes (cases handed out longest first, trainings shared through the
+    cache's locks) report the same bits as one process, and write each case's outputs."""
+    keys = ("case3", "fig9_viscous")
+    alone = run_all(fmu=fmu_path, cache=cache, keys=keys, variants=False, jobs=1)
+    lines = []
+    parallel = run_all(fmu=fmu_path, cache=cache, keys=keys, variants=False, jobs=2, out=tmp_path, log=lines.append)
+    assert parallel.to_dict() == alone.to_dict()
+    assert sorted(line.split(":")[0] for line in lines) == sorted(keys) and all("done at" in x for x in lines)
+    report = parallel.to_dict()
+    for key, entry in (("case3", report["case3"]), ("fig9_viscous", report["fig9"]["fig9_viscous"])):
+        summary = json.loads((tmp_path / key / "summary.json").read_text())
+        assert summary["controllers"] == entry["controllers"]
+    written = parallel.write(tmp_path / "table1.json")
+    assert all(p.exists() for p in written) and (tmp_path / "case3" / "contour.png") in written
+    with pytest.raises(Table1Error, match="jobs"):
+        run_all(keys=keys, jobs=0)

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import json
 import time
+from contextlib import nullcontext
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
@@ -278,20 +279,21 @@ class Session:
                       "plant": self.params, "fmu_sha256": self.fmu.digest,
                       "simulation": {"hold": sim.hold, "hold_rule": sim.hold_rule, "interface": sim.interface},
                       "code": training_code_version()})
-        if self.cache is not None:
-            entry = self.cache.get_json("ilc", key, log=self.log)
-            if entry is not None:
-                table = HeldCommandTable(t=np.asarray(entry["t"]), u=np.asarray(entry["u"]))
-                return table, [entry["summary"]], True
-        if self.log:
-            self.log(f"ILC: {sc.controllers.ilc_trials} trials on the test motion")
-        result = iterate(self.trajectory, model=self.model, trials=sc.controllers.ilc_trials, params=self.params,
-                         fmu=self.fmu, dt=sim.hold, hold=sim.hold_rule, interface=sim.interface)
-        table = result.controller
-        if self.cache is not None:
-            self.cache.put_json("ilc", key, {"t": table.t.tolist(), "u": table.u.tolist(),
-                                             "summary": result.summary()})
-        return table, [result.summary()], False
+        with self.cache.lock("ilc", key) if self.cache is not None else nullcontext():
+            if self.cache is not None:
+                entry = self.cache.get_json("ilc", key, log=self.log)
+                if entry is not None:
+                    table = HeldCommandTable(t=np.asarray(entry["t"]), u=np.asarray(entry["u"]))
+                    return table, [entry["summary"]], True
+            if self.log:
+                self.log(f"ILC: {sc.controllers.ilc_trials} trials on the test motion")
+            result = iterate(self.trajectory, model=self.model, trials=sc.controllers.ilc_trials, params=self.params,
+                             fmu=self.fmu, dt=sim.hold, hold=sim.hold_rule, interface=sim.interface)
+            table = result.controller
+            if self.cache is not None:
+                self.cache.put_json("ilc", key, {"t": table.t.tolist(), "u": table.u.tolist(),
+                                                 "summary": result.summary()})
+            return table, [result.summary()], False
 
     def run(self, name: str, network=None) -> ControllerResult:
         """Drive controller ``name`` (with ``network`` when learned) along the trajectory."""

@@ -21,6 +21,7 @@ from __future__ import annotations
 import hashlib
 import io
 import time
+from contextlib import nullcontext
 from dataclasses import dataclass, field, replace
 from functools import lru_cache
 from pathlib import Path
@@ -178,7 +179,20 @@ def train(request: TrainingRequest, *, fmu, cache: Cache | None = None, memo: di
         fits from the same start drive the plant once even without a cache.
     log : callable taking one progress line (``training <label>`` when it trains).
     label : what is trained, for ``log``.
+
+    Runs that need the same network at once (processes sharing ``cache``: ``pycontrol
+    table1``'s workers, pytest-xdist, Dask workers on one machine) train it once: the
+    entry's lock (:meth:`pycontrol.cache.Cache.lock`) is held while it is looked up and
+    trained, the patterns' lock while they are collected.
     """
+    if cache is None:
+        return _train(request, fmu=fmu, cache=None, memo=memo, log=log, label=label)
+    with cache.lock("networks", request.key()):
+        return _train(request, fmu=fmu, cache=cache, memo=memo, log=log, label=label)
+
+
+def _train(request: TrainingRequest, *, fmu, cache: Cache | None, memo: dict | None, log, label: str
+           ) -> TrainedNetwork:
     from pycontrol.control import controllers as ctl
     from pycontrol.control.teaching import collect_patterns, teach
     from pycontrol.learning.fit import fit
@@ -228,19 +242,21 @@ def train(request: TrainingRequest, *, fmu, cache: Cache | None = None, memo: di
     start_key = request.start_key()
     memo = {} if memo is None else memo
     patterns = memo.get(start_key)
-    if patterns is None and cache is not None:
-        path = cache.get("patterns", start_key, suffix=".npz", log=log)
-        patterns = None if path is None else _patterns_from_file(path)
     if patterns is None:
-        controller = controller_for(start)
-        patterns = None
-        for i, motion in enumerate(request.trajectories):
-            part = collect_patterns(controller, motion, params=request.params, fmu=fmu, dt=request.hold,
-                                    hold=request.hold_rule, interface=request.interface, residual_of=residual_of,
-                                    source=f"round 0, motion {i}")
-            patterns = part if patterns is None else patterns.concatenate(part)
-        if cache is not None:
-            cache.put("patterns", start_key, _patterns_to_bytes(patterns), suffix=".npz", record=request.inputs())
+        with cache.lock("patterns", start_key) if cache is not None else nullcontext():
+            if cache is not None:
+                path = cache.get("patterns", start_key, suffix=".npz", log=log)
+                patterns = None if path is None else _patterns_from_file(path)
+            if patterns is None:
+                controller = controller_for(start)
+                for i, motion in enumerate(request.trajectories):
+                    part = collect_patterns(controller, motion, params=request.params, fmu=fmu, dt=request.hold,
+                                            hold=request.hold_rule, interface=request.interface,
+                                            residual_of=residual_of, source=f"round 0, motion {i}")
+                    patterns = part if patterns is None else patterns.concatenate(part)
+                if cache is not None:
+                    cache.put("patterns", start_key, _patterns_to_bytes(patterns), suffix=".npz",
+                              record=request.inputs())
     memo[start_key] = patterns
     learned = teach(start, request.trajectories, refit=refit, controller_for=controller_for,
                     rounds=plan.get("rounds", 1), params=request.params, fmu=fmu, dt=request.hold,

@@ -319,7 +319,10 @@ def _submit(client, pending: list[SweepPoint], requests: dict, files: dict, fmu_
             key = request.key()
             if key in trainings:
                 continue
-            entry = cache.get_json("networks", key, log=log) if cache is not None else None
+            entry = None
+            if cache is not None:
+                with cache.lock("networks", key):  # not while another process writes it
+                    entry = cache.get_json("networks", key, log=log)
             if entry is not None:
                 trainings[key] = client.submit(_given, {"key": key, **entry}, key=f"cached-{key}", pure=False)
             else:
@@ -403,8 +406,9 @@ def run_sweep(spec: SweepSpec, *, out: str | Path, fmu_path: str | Path, client=
                 if future.key in new_trainings:  # a new training: into the client's cache
                     entry = future.result() if future.status == "finished" else None
                     if cache is not None and entry is not None and "error" not in entry:
-                        cache.put_json("networks", entry["key"], {k: entry[k] for k in ("network", "summary")},
-                                       record=new_trainings[future.key].inputs())
+                        with cache.lock("networks", entry["key"]):
+                            cache.put_json("networks", entry["key"], {k: entry[k] for k in ("network", "summary")},
+                                           record=new_trainings[future.key].inputs())
                     continue
                 if future.key not in futures:
                     continue

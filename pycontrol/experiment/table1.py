@@ -19,8 +19,9 @@ fitted at once (``gnn_fc_cholesky``); see :func:`pycontrol.experiment.runner.tra
 from __future__ import annotations
 
 import json
+import os
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -59,6 +60,8 @@ class CaseResult:
     key: str
     result: ScenarioResult
     paper: dict | None = None
+    #: the files of this case's outputs already written (by :func:`run_all` with ``out``).
+    written: list[Path] = field(default_factory=list)
 
     def _e(self, name: str) -> float:
         return self.result.e_rms_cart_mm(name)
@@ -153,7 +156,8 @@ class Table1Report:
 
     def write(self, json_path: str | Path) -> list[Path]:
         """Write the JSON and the text report, and each case's scenario outputs (summary,
-        CSV, plots, networks) into ``<key>/`` beside the JSON; returns the paths."""
+        CSV, plots, networks) into ``<key>/`` beside the JSON unless :func:`run_all` wrote
+        them there already; returns the paths."""
         json_path = Path(json_path)
         folder = json_path.parent
         folder.mkdir(parents=True, exist_ok=True)
@@ -162,7 +166,9 @@ class Table1Report:
         text_path.write_text(self.text() + "\n")
         written = [json_path, text_path]
         for r in self.table1 + self.fig9 + ([self.mismatch] if self.mismatch else []):
-            written += r.result.write(folder / r.key)
+            there = folder / r.key
+            done = r.written and all(p.resolve().is_relative_to(there.resolve()) for p in r.written)
+            written += r.written if done else r.result.write(there)
         return written
 
 
@@ -195,8 +201,21 @@ def cases(parts=PARTS, keys=None) -> dict[str, list[str]]:
     return {part: (group if part in parts else []) for part, group in groups.items()}
 
 
+def _case(key: str, sc, *, folder: Path, fmu, cache, paper: dict | None, out: Path | None) -> CaseResult:
+    """Run one case (and write its outputs into ``out/<key>/``); a worker's task."""
+    result = CaseResult(key, run_scenario(sc, base_dir=folder, fmu=fmu, cache=cache), paper)
+    if out is not None:
+        result.written = result.result.write(out / key)
+    return result
+
+
+def default_jobs() -> int:
+    """Worker processes for :func:`run_all`: the cores this process may use."""
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+
+
 def run_all(*, scenario_dir: str | Path | None = None, fmu=None, cache=None, parts=PARTS, keys=None,
-            variants: bool = True, log=None) -> Table1Report:
+            variants: bool = True, log=None, out: str | Path | None = None, jobs: int = 1) -> Table1Report:
     """Run Table 1's three cases, Fig. 9's friction variants and the mismatch case.
 
     Parameters
@@ -209,37 +228,63 @@ def run_all(*, scenario_dir: str | Path | None = None, fmu=None, cache=None, par
     keys : if given, only the cases with these keys (e.g. ``("case3",)``) within ``parts``.
     variants : add :data:`VARIANTS` to the Table 1 and mismatch cases.
     log : callable taking one progress line (e.g. ``print``), or None.
+    out : folder to write each case's outputs into, ``out/<key>/``, as soon as it is done
+        (nothing is lost when a later case fails), or None.
+    jobs : worker processes (:func:`default_jobs` is the machine's cores); 1 runs every case
+        in this process. Cases are handed out longest first; cases that share a training
+        (case 1 and case 3) wait for it through the cache's lock instead of training it
+        twice, so with a cache the results are the same bits whatever ``jobs`` is.
     """
     from pycontrol import plant
     from pycontrol.experiment import scenario
 
     from pycontrol.resources import scenario_dir as shipped
 
+    if not (isinstance(jobs, int) and jobs >= 1):
+        raise Table1Error(f"jobs = {jobs!r}: must be an integer >= 1")
     plan = cases(parts, keys)
     folder = shipped() if scenario_dir is None else Path(scenario_dir)
     loaded = {key: scenario.load(folder / f"{TABLE1.get(key, key)}.toml")
               for group in plan.values() for key in group}  # every file validated before any run
+    out = None if out is None else Path(out)
+    with_variants = set(plan["table1"]) | set(plan["mismatch"]) if variants else set()
+    for key in with_variants:
+        sc = loaded[key]
+        compare = [*sc.controllers.compare, *(v for v in VARIANTS if v not in sc.controllers.compare)]
+        loaded[key] = sc.model_copy(update={"controllers": sc.controllers.model_copy(update={"compare": compare})})
+    # longest first (measured: the mismatch case with its ILC and variants, then case 1, which
+    # compiles the kernels the others share, then case 2)
+    order = sorted(loaded, key=lambda k: (k != MISMATCH, k != "case1", k != "case2"))
     start = time.perf_counter()
-    owner = fmu if isinstance(fmu, plant.Fmu) else plant.Fmu(fmu)
-    try:
-        def go(key, *, with_variants):
-            sc = loaded[key]
-            if with_variants:
-                compare = [*sc.controllers.compare, *(v for v in VARIANTS if v not in sc.controllers.compare)]
-                controllers = sc.controllers.model_copy(update={"compare": compare})
-                sc = sc.model_copy(update={"controllers": controllers})
-            began = time.perf_counter()
-            result = CaseResult(key, run_scenario(sc, base_dir=folder, fmu=owner, cache=cache), PAPER_TABLE1.get(key))
-            if log:
-                log(f"{key}: E_fc {result.e_fc_mm:.3e} mm, E_nfc {result.e_nfc_mm:.3e} mm "
-                    f"({time.perf_counter() - began:.0f} s)")
-            return result
+    done: dict[str, CaseResult] = {}
 
-        table = [go(k, with_variants=variants) for k in plan["table1"]]
-        fig9 = [go(k, with_variants=False) for k in plan["fig9"]]
-        mismatch = [go(k, with_variants=variants) for k in plan["mismatch"]]
-    finally:
-        if owner is not fmu:
-            owner.close()
-    return Table1Report(table1=table, fig9=fig9, mismatch=mismatch[0] if mismatch else None,
+    def finished(result: CaseResult, when: str) -> None:
+        done[result.key] = result
+        if log:
+            log(f"{result.key}: E_fc {result.e_fc_mm:.3e} mm, E_nfc {result.e_nfc_mm:.3e} mm ({when})")
+
+    if jobs == 1 or len(order) == 1:
+        owner = fmu if isinstance(fmu, plant.Fmu) else plant.Fmu(fmu)
+        try:
+            for key in order:
+                began = time.perf_counter()
+                finished(_case(key, loaded[key], folder=folder, fmu=owner, cache=cache, paper=PAPER_TABLE1.get(key),
+                               out=out), f"{time.perf_counter() - began:.0f} s")
+        finally:
+            if owner is not fmu:
+                owner.close()
+    else:
+        import multiprocessing
+        from concurrent.futures import ProcessPoolExecutor, as_completed
+
+        path = fmu.path if isinstance(fmu, plant.Fmu) else fmu
+        # spawn: a fresh interpreter per worker (CasADi and the FMU's library are not fork-safe)
+        with ProcessPoolExecutor(max_workers=min(jobs, len(order)),
+                                 mp_context=multiprocessing.get_context("spawn")) as pool:
+            submitted = {pool.submit(_case, key, loaded[key], folder=folder, fmu=path, cache=cache,
+                                     paper=PAPER_TABLE1.get(key), out=out): key for key in order}
+            for future in as_completed(submitted):
+                finished(future.result(), f"done at {time.perf_counter() - start:.0f} s")
+    return Table1Report(table1=[done[k] for k in plan["table1"]], fig9=[done[k] for k in plan["fig9"]],
+                        mismatch=done[plan["mismatch"][0]] if plan["mismatch"] else None,
                         seconds=time.perf_counter() - start)

@@ -127,16 +127,17 @@ def default_fmu(cache=None, *, fmi_version: int = 3, log=None) -> Path:
 
     cache = cache if cache is not None else Cache()
     key = digest({"sources": source_digest(), "fmi_version": fmi_version})
-    found = cache.get("fmus", key, suffix=".fmu", log=log)
-    if found is not None:
-        return found
-    if log:
-        log(f"building the FMI {fmi_version}.0 plant FMU from the Modelica source into {cache.root / 'fmus'}")
-    with tempfile.TemporaryDirectory() as tmp:
-        built = build_fmu(Path(tmp) / f"{MODEL_IDENTIFIER}.fmu", fmi_version=fmi_version)
-        return cache.put("fmus", key, built.read_bytes(), suffix=".fmu",
-                         record={"model": "ContourArm.ServoArm", "fmi_version": fmi_version,
-                                 "built_by": "pycontrol.plant.default_fmu"})
+    with cache.lock("fmus", key):  # processes needing it at once build it once
+        found = cache.get("fmus", key, suffix=".fmu", log=log)
+        if found is not None:
+            return found
+        if log:
+            log(f"building the FMI {fmi_version}.0 plant FMU from the Modelica source into {cache.root / 'fmus'}")
+        with tempfile.TemporaryDirectory() as tmp:
+            built = build_fmu(Path(tmp) / f"{MODEL_IDENTIFIER}.fmu", fmi_version=fmi_version)
+            return cache.put("fmus", key, built.read_bytes(), suffix=".fmu",
+                             record={"model": "ContourArm.ServoArm", "fmi_version": fmi_version,
+                                     "built_by": "pycontrol.plant.default_fmu"})
 
 
 def _check_grid(u, t) -> tuple[np.ndarray, np.ndarray]:
