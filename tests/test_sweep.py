@@ -94,7 +94,7 @@ def test_shipped_friction_sweep_is_fig9_on_a_4x4_log_grid(fmu_path):
         plant = point.scenario.plant
         assert plant["D1"] == plant["D2"] == point.values["plant.D1"]
         assert plant["mu1"] == plant["mu2"] == point.values["plant.mu1"]
-    assert spec.points[0].scenario.controllers.compare == ["nominal", "mtd", "gnn_nfc", "gnn_fc"]
+    assert spec.points[0].scenario.controllers.compare == ["nominal", "mtd", "gnn_nfc", "gnn_fc", "gnn"]
 
 
 def test_points_are_the_product_of_the_axes_with_followers_and_indexed_keys(fmu_path):
