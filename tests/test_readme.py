@@ -1,7 +1,13 @@
-"""The README documents every scenario key: its key list is the schema's own rendering."""
+"""The README documents every scenario and sweep key (its key lists are the schemas' own
+rendering), names the commands CI runs, and every Python snippet in it runs."""
 
+import os
 import re
+import subprocess
+import sys
 from pathlib import Path
+
+import pytest
 
 from pycontrol.experiment.scenario import schema_markdown
 
@@ -33,3 +39,34 @@ def test_readme_lists_every_sweep_key_as_the_schema_does():
                       r"<!-- end of sweep keys -->", text, flags=re.S)
     assert found, "README lost its sweep-keys block"
     assert found.group(1).strip() == sweep_markdown().strip()
+
+
+SNIPPETS = re.findall(r"^```python\n(.*?)^```", README.read_text(encoding="utf-8"), flags=re.S | re.M)
+
+
+@pytest.fixture(scope="module")
+def workspace(tmp_path_factory, fmu_path, fmu2_path):
+    """A folder holding what the snippets name: fmus/ (as scripts/setup.sh builds it) and
+    export/ (as `pycontrol export table1_case1 --controller nominal --out export` writes it)."""
+    import shutil
+
+    folder = tmp_path_factory.mktemp("readme")
+    (folder / "fmus").mkdir()
+    shutil.copy(fmu_path, folder / "fmus" / "ServoArm.fmu")
+    shutil.copy(fmu2_path, folder / "fmus" / "ServoArm-fmi2.fmu")
+    proc = subprocess.run([sys.executable, "-m", "pycontrol", "export", "table1_case1", "--controller", "nominal",
+                           "--out", "export"], cwd=folder, capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return folder
+
+
+def test_the_readme_has_python_snippets():
+    assert len(SNIPPETS) >= 6
+
+
+@pytest.mark.parametrize("index", range(len(SNIPPETS)))
+def test_every_python_snippet_in_the_readme_runs(workspace, index):
+    env = {**os.environ, "MPLBACKEND": "agg"}
+    proc = subprocess.run([sys.executable, "-c", SNIPPETS[index]], cwd=workspace, env=env, capture_output=True,
+                          text=True, timeout=900)
+    assert proc.returncode == 0, f"README snippet {index}:\n{SNIPPETS[index]}\n{proc.stderr[-3000:]}"
