@@ -314,7 +314,10 @@ def _records(out: Path) -> dict:
 
 def test_resume_after_an_interruption_computes_only_the_missing_points(tmp_path, fmu, fmu_path, cache,
                                                                        cli_processes):
-    document = {**BASE, "sweep": {"grid": {"plant.D1": [0.008, 8.0], "timing.period": [1.0, 2.0]},
+    # one worker runs the points in order p000 .. p003; the 6 s circles (p001, p003) take a
+    # second or more each, so the interrupt lands while points are left (with 1 s and 2 s
+    # circles all four could finish before it, on a fast machine)
+    document = {**BASE, "sweep": {"grid": {"plant.D1": [0.008, 8.0], "timing.period": [1.0, 6.0]},
                                   "together": {"plant.D2": "plant.D1"}}}
     path = write_sweep(tmp_path / "friction.toml", document)
     out = tmp_path / "out"
@@ -338,7 +341,7 @@ def test_resume_after_an_interruption_computes_only_the_missing_points(tmp_path,
         assert (after[name].st_ino, after[name].st_mtime_ns) == (stat.st_ino, stat.st_mtime_ns), name
     assert f"{4 - len(done)} computed, {len(done)} resumed" in proc.stdout
     documents = {}
-    for i, (d, period) in enumerate((d, t) for d in (0.008, 8.0) for t in (1.0, 2.0)):
+    for i, (d, period) in enumerate((d, t) for d in (0.008, 8.0) for t in (1.0, 6.0)):
         doc = copy.deepcopy(BASE)
         doc["plant"], doc["timing"]["period"] = {"D1": d, "D2": d}, period
         documents[f"p{i:03d}"] = doc
