@@ -233,7 +233,9 @@ def run_all(*, scenario_dir: str | Path | None = None, fmu=None, cache=None, par
     jobs : worker processes (:func:`default_jobs` is the machine's cores); 1 runs every case
         in this process. Cases are handed out longest first; cases that share a training
         (case 1 and case 3) wait for it through the cache's lock instead of training it
-        twice, so with a cache the results are the same bits whatever ``jobs`` is.
+        twice, so with a cache the results are the same bits whatever ``jobs`` is. The
+        workers are spawned (fresh interpreters): a script that asks for ``jobs > 1``
+        calls this under ``if __name__ == "__main__":``.
     """
     from pycontrol import plant
     from pycontrol.experiment import scenario
