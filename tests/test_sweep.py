@@ -308,21 +308,27 @@ def test_points_sharing_a_training_train_it_once_on_the_cluster(tmp_path, fmu, f
     assert first == second
 
 
+#: ``python -c`` program: the pycontrol command with Python's default SIGINT handler.
+INTERRUPTIBLE = ("import runpy, signal, sys; signal.signal(signal.SIGINT, signal.default_int_handler); "
+                 "sys.argv[0] = 'pycontrol'; runpy.run_module('pycontrol', run_name='__main__')")
+
+
 def _records(out: Path) -> dict:
     return {p.parent.name: p.stat() for p in (out / "points").glob("*/point.json")}
 
 
 def test_resume_after_an_interruption_computes_only_the_missing_points(tmp_path, fmu, fmu_path, cache,
                                                                        cli_processes):
-    # one worker runs the points in order p000 .. p003; the 6 s circles (p001, p003) take a
-    # second or more each, so the interrupt lands while points are left (with 1 s and 2 s
-    # circles all four could finish before it, on a fast machine)
-    document = {**BASE, "sweep": {"grid": {"plant.D1": [0.008, 8.0], "timing.period": [1.0, 6.0]},
+    document = {**BASE, "sweep": {"grid": {"plant.D1": [0.008, 8.0], "timing.period": [1.0, 2.0]},
                                   "together": {"plant.D2": "plant.D1"}}}
     path = write_sweep(tmp_path / "friction.toml", document)
     out = tmp_path / "out"
     args = [sys.executable, "-m", "pycontrol", "sweep", path, "--out", out, "--workers", "1", "--fmu", fmu_path]
-    first = cli_processes(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    # Ctrl-C as at a terminal: Python's own SIGINT handler, even when this test runs where
+    # SIGINT is ignored and the child inherits that (a shell's background job: there Python
+    # leaves it ignored, as a background command should)
+    first = cli_processes([sys.executable, "-c", INTERRUPTIBLE, *args[3:]], stdout=subprocess.PIPE,
+                          stderr=subprocess.PIPE)
     _wait_for(lambda: _records(out), timeout=300, what="the first point")
     first.send_signal(signal.SIGINT)
     _, stderr = first.communicate(timeout=120)
@@ -341,7 +347,7 @@ def test_resume_after_an_interruption_computes_only_the_missing_points(tmp_path,
         assert (after[name].st_ino, after[name].st_mtime_ns) == (stat.st_ino, stat.st_mtime_ns), name
     assert f"{4 - len(done)} computed, {len(done)} resumed" in proc.stdout
     documents = {}
-    for i, (d, period) in enumerate((d, t) for d in (0.008, 8.0) for t in (1.0, 6.0)):
+    for i, (d, period) in enumerate((d, t) for d in (0.008, 8.0) for t in (1.0, 2.0)):
         doc = copy.deepcopy(BASE)
         doc["plant"], doc["timing"]["period"] = {"D1": d, "D2": d}, period
         documents[f"p{i:03d}"] = doc
