@@ -396,3 +396,20 @@ def test_the_files_a_scenario_names_reach_the_workers(tmp_path, fmu_path):
     proc = run_cli("sweep", write_sweep(tmp_path / "outside.toml", document), "--out", tmp_path / "out2",
                    "--workers", "1", "--fmu", fmu_path)
     assert proc.returncode == 2 and "below the sweep file's folder" in proc.stderr and "Traceback" not in proc.stderr
+
+
+def test_local_cluster_workers_keep_glibcs_dynamic_mmap_threshold(monkeypatch):
+    """Dask's nanny sets MALLOC_TRIM_THRESHOLD_ in its workers, which turns off glibc's
+    dynamic mmap threshold (every NumPy array above 128 KiB then mapped and faulted in
+    afresh); the local cluster's workers go without it, one BLAS thread each."""
+    from pycontrol.experiment.sweep import dask_client
+
+    def environment():  # nested: Dask ships it by value (the workers cannot import this module)
+        import os
+
+        return {name: os.environ.get(name) for name in ("MALLOC_TRIM_THRESHOLD_", "OMP_NUM_THREADS")}
+
+    monkeypatch.delenv("MALLOC_TRIM_THRESHOLD_", raising=False)
+    with dask_client(workers=1) as client:
+        seen = list(client.run(environment).values())
+    assert seen == [{"MALLOC_TRIM_THRESHOLD_": None, "OMP_NUM_THREADS": "1"}]

@@ -176,8 +176,12 @@ def dask_client(*, scheduler: str | None = None, workers: int | None = None, sec
         raise SweepError(f"--workers {workers}: needs at least 1")
     n = workers or os.cpu_count() or 1
     # no statistical profiler in the workers: it samples every thread's stack each 10 ms,
-    # a cost to the plant's per-step Python loop (nothing here reads its profiles)
-    with dask.config.set({"distributed.worker.profile.enabled": False}), \
+    # a cost to the plant's per-step Python loop (nothing here reads its profiles); and not
+    # the nanny's MALLOC_TRIM_THRESHOLD_=65536: setting it turns off glibc's dynamic mmap
+    # threshold, so every NumPy array above 128 KiB is mapped and page-faulted afresh
+    # (measured: the runner's array code twice as slow, a point 17 % slower)
+    with dask.config.set({"distributed.worker.profile.enabled": False,
+                          "distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None}), \
             LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
                          dashboard_address=None, security=security, silence_logs=40) as cluster, \
             Client(cluster, security=security) as client:
