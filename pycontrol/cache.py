@@ -28,7 +28,7 @@ import json
 import math
 import os
 import tempfile
-from contextlib import contextmanager
+from contextlib import contextmanager, nullcontext
 from pathlib import Path
 from typing import Callable
 
@@ -184,3 +184,8 @@ class Cache:
         """Store a JSON value as entry ``kind/key``."""
         return self.put(kind, key, json.dumps(value, sort_keys=True, allow_nan=False).encode(),
                         suffix=".data.json", record=record)
+
+
+def locked(cache: Cache | None, kind: str, key: str):
+    """``cache.lock(kind, key)``, or a context that does nothing when ``cache`` is None."""
+    return nullcontext() if cache is None else cache.lock(kind, key)

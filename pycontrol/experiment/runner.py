@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import json
 import time
-from contextlib import nullcontext
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
@@ -267,7 +266,7 @@ class Session:
         """The command table after ``controllers.ilc_trials`` ILC trials on the test motion
         (:mod:`pycontrol.control.ilc`), from the cache when the same trials ran before.
         Returns ``(controller, summary, cached)``."""
-        from pycontrol.cache import digest
+        from pycontrol.cache import digest, locked
         from pycontrol.control.ilc import DEFAULT_WEIGHT, HeldCommandTable, iterate
         from pycontrol.experiment.stages import training_code_version
 
@@ -279,7 +278,7 @@ class Session:
                       "plant": self.params, "fmu_sha256": self.fmu.digest,
                       "simulation": {"hold": sim.hold, "hold_rule": sim.hold_rule, "interface": sim.interface},
                       "code": training_code_version()})
-        with self.cache.lock("ilc", key) if self.cache is not None else nullcontext():
+        with locked(self.cache, "ilc", key):
             if self.cache is not None:
                 entry = self.cache.get_json("ilc", key, log=self.log)
                 if entry is not None:

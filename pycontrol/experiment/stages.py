@@ -21,7 +21,6 @@ from __future__ import annotations
 import hashlib
 import io
 import time
-from contextlib import nullcontext
 from dataclasses import dataclass, field, replace
 from functools import lru_cache
 from pathlib import Path
@@ -29,7 +28,7 @@ from typing import Callable
 
 import numpy as np
 
-from pycontrol.cache import Cache, digest
+from pycontrol.cache import Cache, digest, locked
 from pycontrol.experiment.registry import NetworkRecipe
 from pycontrol.learning.envelope import Envelope
 from pycontrol.learning.fit import TeachingPatterns
@@ -185,9 +184,7 @@ def train(request: TrainingRequest, *, fmu, cache: Cache | None = None, memo: di
     entry's lock (:meth:`pycontrol.cache.Cache.lock`) is held while it is looked up and
     trained, the patterns' lock while they are collected.
     """
-    if cache is None:
-        return _train(request, fmu=fmu, cache=None, memo=memo, log=log, label=label)
-    with cache.lock("networks", request.key()):
+    with locked(cache, "networks", request.key()):
         return _train(request, fmu=fmu, cache=cache, memo=memo, log=log, label=label)
 
 
@@ -243,7 +240,7 @@ def _train(request: TrainingRequest, *, fmu, cache: Cache | None, memo: dict | N
     memo = {} if memo is None else memo
     patterns = memo.get(start_key)
     if patterns is None:
-        with cache.lock("patterns", start_key) if cache is not None else nullcontext():
+        with locked(cache, "patterns", start_key):
             if cache is not None:
                 path = cache.get("patterns", start_key, suffix=".npz", log=log)
                 patterns = None if path is None else _patterns_from_file(path)
