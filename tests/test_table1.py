@@ -3,6 +3,7 @@ all cases is the project's main job (``python -m pycontrol table1 --json PATH``)
 oracle is the paper's own Table 1 (our goal: a tenth of its E_fc, at least its ratio)."""
 
 import json
+import shutil
 
 import pytest
 
@@ -78,3 +79,28 @@ def test_worker_processes_give_the_same_report_as_one_process(fmu_path, cache, t
     assert all(p.exists() for p in written) and (tmp_path / "case3" / "contour.png") in written
     with pytest.raises(Table1Error, match="jobs"):
         run_all(keys=keys, jobs=0)
+
+
+def test_from_an_empty_cache_workers_train_ahead_once_and_match_one_process(fmu_path, cache, tmp_path):
+    """With two workers and an empty cache, every training the cases need is a stage of its
+    own, listed once (case 3 and Fig. 9 share none; each case's FC and NFC networks), run
+    ahead of the cases; afterwards none is left to compute. One process training everything
+    itself, in another empty cache, reports the same bits."""
+    from pycontrol.cache import Cache
+    from pycontrol.experiment import scenario
+    from pycontrol.experiment.table1 import TABLE1, _stages
+    from pycontrol.resources import scenario_dir
+
+    keys = ("case3", "fig9_viscous")
+    caches = {}
+    for jobs in (2, 1):
+        caches[jobs] = Cache(tmp_path / f"cache-{jobs}")
+        if (cache.root / "kernels").is_dir():  # compiled kernels are not what this test is about
+            shutil.copytree(cache.root / "kernels", caches[jobs].root / "kernels")
+    loaded = {key: scenario.load(scenario_dir() / f"{TABLE1.get(key, key)}.toml") for key in keys}
+    ahead = _stages(loaded, list(keys), folder=scenario_dir(), fmu=fmu_path, cache=caches[2])
+    assert sorted(ahead) == sorted((key, name) for key in keys for name in ("gnn_nfc", "gnn_fc"))
+    parallel = run_all(fmu=fmu_path, cache=caches[2], keys=keys, variants=False, jobs=2)
+    assert _stages(loaded, list(keys), folder=scenario_dir(), fmu=fmu_path, cache=caches[2]) == []
+    alone = run_all(fmu=fmu_path, cache=caches[1], keys=keys, variants=False, jobs=1)
+    assert parallel.to_dict() == alone.to_dict()

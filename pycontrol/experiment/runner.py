@@ -262,22 +262,31 @@ class Session:
         trained = train(request, fmu=self.fmu, cache=self.cache, memo=self._memo, log=self.log, label=kind.label)
         return trained.network, trained.summary, trained.cached
 
-    def ilc(self):
-        """The command table after ``controllers.ilc_trials`` ILC trials on the test motion
-        (:mod:`pycontrol.control.ilc`), from the cache when the same trials ran before.
-        Returns ``(controller, summary, cached)``."""
-        from pycontrol.cache import digest, locked
-        from pycontrol.control.ilc import DEFAULT_WEIGHT, HeldCommandTable, iterate
+    def ilc_key(self) -> str:
+        """The cache key of the ILC stage (:meth:`ilc`): a hash of the trials, the test
+        motion, the nominal model, the plant, the simulation settings and the code."""
+        from pycontrol.cache import digest
+        from pycontrol.control.ilc import DEFAULT_WEIGHT
         from pycontrol.experiment.stages import training_code_version
 
         sc, sim = self.scenario, self.scenario.simulation
         timing = {"law": sc.timing.law, "period": sc.timing.period, "limits": sc.limits.model_dump()}
-        key = digest({"ilc": {"trials": sc.controllers.ilc_trials, "weight": DEFAULT_WEIGHT},
-                      "motion": builders.motion_record(sc.path, base_dir=self.base_dir, law=timing),
-                      "nominal": {"parameters": self.model.parameters, "sign_smoothing": self.model.sign_smoothing},
-                      "plant": self.params, "fmu_sha256": self.fmu.digest,
-                      "simulation": {"hold": sim.hold, "hold_rule": sim.hold_rule, "interface": sim.interface},
-                      "code": training_code_version()})
+        return digest({"ilc": {"trials": sc.controllers.ilc_trials, "weight": DEFAULT_WEIGHT},
+                       "motion": builders.motion_record(sc.path, base_dir=self.base_dir, law=timing),
+                       "nominal": {"parameters": self.model.parameters, "sign_smoothing": self.model.sign_smoothing},
+                       "plant": self.params, "fmu_sha256": self.fmu.digest,
+                       "simulation": {"hold": sim.hold, "hold_rule": sim.hold_rule, "interface": sim.interface},
+                       "code": training_code_version()})
+
+    def ilc(self):
+        """The command table after ``controllers.ilc_trials`` ILC trials on the test motion
+        (:mod:`pycontrol.control.ilc`), from the cache when the same trials ran before.
+        Returns ``(controller, summary, cached)``."""
+        from pycontrol.cache import locked
+        from pycontrol.control.ilc import HeldCommandTable, iterate
+
+        sc, sim = self.scenario, self.scenario.simulation
+        key = self.ilc_key()
         with locked(self.cache, "ilc", key):
             if self.cache is not None:
                 entry = self.cache.get_json("ilc", key, log=self.log)

@@ -27,6 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from pycontrol.errors import ContourError
+from pycontrol.experiment import registry
 from pycontrol.experiment.registry import VARIANTS, label
 from pycontrol.experiment.runner import ScenarioResult, run_scenario
 
@@ -209,6 +210,47 @@ def _case(key: str, sc, *, folder: Path, fmu, cache, paper: dict | None, out: Pa
     return result
 
 
+def _one_thread_each() -> None:
+    """A worker's start: BLAS and OpenMP on one thread, as many workers as cores (two
+    workers each spinning two OpenBLAS threads on 2 cores cost 30 % more CPU, measured)."""
+    from threadpoolctl import threadpool_limits
+
+    threadpool_limits(limits=1)
+
+
+def _stage(key: str, sc, name: str, *, folder: Path, fmu, cache) -> str:
+    """Compute controller ``name``'s network (its ILC table for ``ilc``) of case ``key``
+    into ``cache``; a worker's task, ahead of the case that uses it."""
+    from pycontrol import plant
+    from pycontrol.experiment.runner import Session
+
+    with plant.Fmu(fmu) as owner:
+        session = Session(sc, base_dir=folder, fmu=owner, cache=cache)
+        session.ilc() if registry.kind(name).repeats else session.network(name)
+    return name
+
+
+def _stages(loaded: dict, order: list[str], *, folder: Path, fmu, cache) -> list[tuple[str, str]]:
+    """The ``(case, controller)`` stages to compute ahead of the cases, each cache entry
+    once (case 1 and case 3 share their trainings) and only those not yet cached: the
+    ILC trials first (the longest), then the trainings case by case in ``order``."""
+    from pycontrol import plant
+    from pycontrol.experiment.runner import Session
+
+    ilc, trainings, seen = [], [], set()
+    with plant.Fmu(fmu) as owner:
+        for key in order:
+            session = Session(loaded[key], base_dir=folder, fmu=owner, cache=cache)
+            entries = [("networks", name, request.key()) for name, request in session.training_requests().items()]
+            if any(registry.kind(name).repeats for name in loaded[key].controllers.compare):
+                entries.append(("ilc", "ilc", session.ilc_key()))
+            for kind, name, entry in entries:
+                if (kind, entry) not in seen and cache.get(kind, entry, suffix=".data.json") is None:
+                    (ilc if kind == "ilc" else trainings).append((key, name))
+                seen.add((kind, entry))
+    return ilc + trainings
+
+
 def default_jobs() -> int:
     """Worker processes for :func:`run_all`: the cores this process may use."""
     return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
@@ -231,10 +273,13 @@ def run_all(*, scenario_dir: str | Path | None = None, fmu=None, cache=None, par
     out : folder to write each case's outputs into, ``out/<key>/``, as soon as it is done
         (nothing is lost when a later case fails), or None.
     jobs : worker processes (:func:`default_jobs` is the machine's cores); 1 runs every case
-        in this process. Cases are handed out longest first; cases that share a training
-        (case 1 and case 3) wait for it through the cache's lock instead of training it
-        twice, so with a cache the results are the same bits whatever ``jobs`` is. The
-        workers are spawned (fresh interpreters): a script that asks for ``jobs > 1``
+        in this process. With a cache, the workers first compute the stages the cases will
+        ask it for (every ILC table and training not yet cached, :func:`_stages`: the
+        mismatch case alone is half the work, its seven stages independent of each other),
+        then run the cases, longest first, each finding its stages in the cache; without one,
+        they run whole cases. Processes that need the same entry compute it once (the
+        cache's lock), so with a cache the results are the same bits whatever ``jobs`` is.
+        The workers are spawned (fresh interpreters): a script that asks for ``jobs > 1``
         calls this under ``if __name__ == "__main__":``.
     """
     from pycontrol import plant
@@ -280,13 +325,19 @@ def run_all(*, scenario_dir: str | Path | None = None, fmu=None, cache=None, par
         from concurrent.futures import ProcessPoolExecutor, as_completed
 
         path = fmu.path if isinstance(fmu, plant.Fmu) else fmu
+        stages = [] if cache is None else _stages(loaded, order, folder=folder, fmu=path, cache=cache)
         # spawn: a fresh interpreter per worker (CasADi and the FMU's library are not fork-safe)
-        with ProcessPoolExecutor(max_workers=min(jobs, len(order)),
-                                 mp_context=multiprocessing.get_context("spawn")) as pool:
+        with ProcessPoolExecutor(max_workers=min(jobs, len(stages) + len(order)),
+                                 mp_context=multiprocessing.get_context("spawn"),
+                                 initializer=_one_thread_each) as pool:
+            ahead = [pool.submit(_stage, key, loaded[key], name, folder=folder, fmu=path, cache=cache)
+                     for key, name in stages]  # handed out first: the cases then find them cached
             submitted = {pool.submit(_case, key, loaded[key], folder=folder, fmu=path, cache=cache,
                                      paper=PAPER_TABLE1.get(key), out=out): key for key in order}
             for future in as_completed(submitted):
                 finished(future.result(), f"done at {time.perf_counter() - start:.0f} s")
+            for future in ahead:
+                future.result()  # a stage's failure is its case's too, reported there; this raises bugs
     return Table1Report(table1=[done[k] for k in plan["table1"]], fig9=[done[k] for k in plan["fig9"]],
                         mismatch=done[plan["mismatch"][0]] if plan["mismatch"] else None,
                         seconds=time.perf_counter() - start)
