@@ -48,7 +48,8 @@ the FC network's 210 parameters, one BLAS thread, the 2-core machine lightly loa
   alternatives: CasADi's own generated dense products (a map with ``mtimes``, the
   reduction inside the generated code) 15.3 ms per evaluation, as a triple loop over
   sparsity indices; the virtual machine's Jacobian with NumPy's J^T J 1.9 ms; the
-  compiled Jacobian with BLAS ``dsyrk`` 0.8 ms; with the QR 3.7 ms. The QR costs more
+  compiled Jacobian with BLAS ``dsyrk`` 0.8 ms; with the QR 3.7 ms (with scipy's default
+  workspace for ``dgeqrf``; LAPACK's own, now used, makes the QR 1.8x faster). The QR costs more
   than ``dsyrk`` on purpose: forming J^T J squares the condition number, and its
   rounding (~1e-16 of its largest eigenvalue) lies above the ridge's curvature (2.5e-17
   of it for the scaled means and precisions at the appendix start, less for the large
@@ -591,11 +592,15 @@ class _Linearization:
         work = np.zeros((size + KERNEL_BLOCK, size), order="F")
         work[:size] = top
         root, rss = 1.0 / math.sqrt(self.count), 0.0
+        # LAPACK's own workspace size: scipy's default (3 columns' worth) makes dgeqrf work
+        # in 3-column panels; with the size LAPACK asks for, its blocked code (32-column
+        # panels here) does the same factorization 1.8x faster (measured, 723 x 211)
+        lwork = int(lapack.dgeqrf(work, lwork=-1)[2][0])
         for _ in self._blocks(1, theta):
             rss += float(self._r @ self._r)
             work[size:, :-1] = self._jac.T * root
             work[size:, -1] = self._r * root
-            work = lapack.dgeqrf(work, overwrite_a=1)[0]
+            work = lapack.dgeqrf(work, lwork=lwork, overwrite_a=1)[0]
             work[:size] = np.triu(work[:size])
             work[size:] = 0.0
         return np.array(work[:size]), rss
