@@ -279,6 +279,11 @@ class Trajectory:
     law: TimeLaw
     kinematics: ArmKinematics = field(default_factory=ArmKinematics)
     name: str = ""
+    #: samples kept by :meth:`at_nodes` (not compared, not pickled)
+    _kept: dict = field(default_factory=dict, init=False, repr=False, compare=False)
+
+    def __getstate__(self):
+        return {**self.__dict__, "_kept": {}}
 
     def __post_init__(self):
         points = getattr(self.path, "points", None)
@@ -306,6 +311,21 @@ class Trajectory:
         if order >= 2:
             out |= dict(a=ps.dp * sdd + ps.ddp * sd ** 2, qdd=dq * sdd + ddq * sd ** 2)
         return TrajectorySample(**out)
+
+    def at_nodes(self, key, time: np.ndarray) -> TrajectorySample:
+        """``self(time, order=2)``, computed once per ``key`` for this trajectory and kept
+        read-only: quadrature nodes that every controller driven along it shares (``key``
+        names them, e.g. ``("hold", dt, rule, nodes)``; the caller keeps key and times in
+        step)."""
+        sample = self._kept.get(key)
+        if sample is None:
+            sample = self(time, order=2)
+            for f in fields(sample):
+                value = getattr(sample, f.name)
+                if value is not None:
+                    value.setflags(write=False)
+            self._kept[key] = sample
+        return sample
 
     def grid(self, dt: float) -> np.ndarray:
         """Uniform times ``k dt``, k = 0 .. ceil(duration / dt): the last one at or just past
@@ -664,8 +684,8 @@ def hold_quadrature(traj: Trajectory, command, *, dt: float, rule: str = "averag
         raise TrajectoryError(f"rule must be one of {HOLD_RULES}, not {rule!r}")
     t = traj.grid(dt)
 
-    def evaluate(time):
-        x = traj(time, order=2)
+    def evaluate(time, key=None):
+        x = traj(time, order=2) if key is None else traj.at_nodes(key, time)
         return x, np.asarray(command(x), float).reshape(time.size, 2)
 
     if rule != "average":
@@ -690,16 +710,19 @@ def hold_quadrature(traj: Trajectory, command, *, dt: float, rule: str = "averag
         mid, half = (lo + hi) / 2, (hi - lo) / 2
         return mid[:, None] + half[:, None] * x_rule[None], w_rule[None] * (half / width[hold])[:, None]
 
-    def integral(time, weight):
-        x, u = evaluate(time.ravel())
+    def integral(time, weight, key=None):
+        x, u = evaluate(time.ravel(), key)
         return np.einsum("pn,pnj->pj", weight, u.reshape(*time.shape, 2)), x, u
 
     done_parts = []  # per level: node times, weights, trajectory sample, command values
     for level in range(depth + 1):  # bisect the pieces where the rule and one twice as fine disagree
+        # the first level's nodes depend on the trajectory and dt alone: sampled once for all
+        # the controllers driven along it (the deeper ones depend on where each command bends)
+        first = ("hold", dt, nodes) if level == 0 else None
         time, weight = on_pieces(lo, hi, hold, fine_rule)
-        accurate, x, u = integral(time, weight)
+        accurate, x, u = integral(time, weight, first and (*first, "fine"))
         if level < depth:
-            coarse = integral(*on_pieces(lo, hi, hold, coarse_rule))[0]
+            coarse = integral(*on_pieces(lo, hi, hold, coarse_rule), first and (*first, "coarse"))[0]
             done = np.all(np.abs(accurate - coarse) <= tolerance * ((hi - lo) / width[hold])[:, None], axis=1)
         else:
             done = np.ones(lo.size, bool)
