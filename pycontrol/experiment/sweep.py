@@ -18,7 +18,9 @@ The task graph, for the points still to compute::
 * A point task returns the point's summary and the files of
   :meth:`~pycontrol.experiment.runner.ScenarioResult.write` as bytes; the client writes them
   under ``DIR/points/<point>/`` and then, atomically, ``point.json``, the record that the
-  point is done. ``--resume`` keeps every point whose record was made from the same inputs
+  point is done. Workers of a :class:`distributed.LocalCluster` (this machine, the
+  default) write the files there themselves and return only the summary: no copy of the
+  point's ~7 MB through Dask and a second write (measured: 2-4 % of a 1.4 s point). ``--resume`` keeps every point whose record was made from the same inputs
   (:func:`inputs_key`: its scenario, the files it names, the FMU) and computes the others.
 * A worker that dies costs a retry of its task elsewhere (Dask's scheduler); the result is
   the same, as every stage is deterministic. A point that fails (its trajectory, its plant,
@@ -128,10 +130,12 @@ def _train_task(scenario, controller: str, key: str, files: dict[str, bytes], fm
             return {"key": key, "error": f"training failed on a worker: {type(exc).__name__}: {exc}"}
 
 
-def _point_task(scenario, files: dict[str, bytes], fmu_data: bytes, fmu_sha256: str, *networks: dict) -> dict:
-    """Run one point on a worker; returns its summary and its output files as bytes, or
-    ``{"error"}`` when the toolkit refuses the point (:class:`ContourError`; anything else
-    is a bug and raises, for Dask to report)."""
+def _point_task(scenario, files: dict[str, bytes], fmu_data: bytes, fmu_sha256: str, folder: str | None,
+                *networks: dict) -> dict:
+    """Run one point on a worker; returns its summary and its output files as bytes (or,
+    with ``folder``, writes them into that folder, emptied first, and returns their names),
+    or ``{"error"}`` when the toolkit refuses the point (:class:`ContourError`; anything
+    else is a bug and raises, for Dask to report)."""
     from pycontrol.experiment.runner import run_scenario
     from pycontrol.experiment.stages import from_entry
 
@@ -140,12 +144,16 @@ def _point_task(scenario, files: dict[str, bytes], fmu_data: bytes, fmu_sha256: 
     for entry in networks:
         trained[entry["key"]] = ContourError(entry["error"]) if "error" in entry else \
             from_entry(entry, entry["key"], where=f"network {entry['key'][:16]}")
-    with _point_folder(files) as folder:
+    with _point_folder(files) as work:
         try:
-            result = run_scenario(scenario, base_dir=folder / "base", fmu=fmu, trained=trained)
+            result = run_scenario(scenario, base_dir=work / "base", fmu=fmu, trained=trained)
         except ContourError as exc:
             return {"error": str(exc)}
-        out = folder / "out"
+        if folder is not None:
+            shutil.rmtree(folder, ignore_errors=True)
+            written = result.write(folder)
+            return {"summary": result.summary(), "written": [p.relative_to(folder).as_posix() for p in written]}
+        out = work / "out"
         written = result.write(out)
         return {"summary": result.summary(),
                 "files": {p.relative_to(out).as_posix(): p.read_bytes() for p in written}}
@@ -236,8 +244,12 @@ class SweepResult:
         return sweep_rows(self.spec, self.records)
 
 
+def _point_dir(out: Path, point: SweepPoint) -> Path:
+    return out / "points" / point.name
+
+
 def _record_path(out: Path, point: SweepPoint) -> Path:
-    return out / "points" / point.name / "point.json"
+    return _point_dir(out, point) / "point.json"
 
 
 def inputs_key(point: SweepPoint, files: dict[str, bytes], fmu_sha256: str) -> str:
@@ -259,13 +271,15 @@ def _read_record(out: Path, point: SweepPoint, key: str) -> dict | None:
     return record
 
 
-def _write_point(out: Path, point: SweepPoint, key: str, *, summary: dict | None, files: dict[str, bytes],
+def _write_point(out: Path, point: SweepPoint, key: str, *, summary: dict | None, files: dict[str, bytes] | None,
                  error: str | None) -> dict:
-    """The point's files, then its record (atomically, last: the point is done when it
-    exists; a run stopped before leaves no record, and the point is computed again)."""
-    folder = out / "points" / point.name
-    shutil.rmtree(folder, ignore_errors=True)
-    for name, data in files.items():
+    """The point's files (None: a local worker wrote them there), then its record
+    (atomically, last: the point is done when it exists; a run stopped before leaves no
+    record, and the point is computed again)."""
+    folder = _point_dir(out, point)
+    if files is not None:
+        shutil.rmtree(folder, ignore_errors=True)
+    for name, data in (files or {}).items():
         (folder / name).parent.mkdir(parents=True, exist_ok=True)
         (folder / name).write_bytes(data)
     record = {"format": POINT_FORMAT, "point": point.name, "values": point.values, "inputs_sha256": key,
@@ -312,10 +326,11 @@ def read_sweep_csv(path: str | Path) -> list[dict]:
 
 
 def _submit(client, pending: list[SweepPoint], requests: dict, files: dict, fmu_data: bytes, fmu_sha256: str, *,
-            cache: Cache | None, log) -> tuple[dict, dict, dict]:
-    """Submit the FMU, training and point tasks. Returns the point futures (key -> (future,
-    point)), the training futures (request key -> future) and the new trainings (future
-    key -> request)."""
+            cache: Cache | None, log, out: Path | None) -> tuple[dict, dict, dict]:
+    """Submit the FMU, training and point tasks (``out``: the workers write each point's
+    files into ``out/points/<point>/``; None: they send them). Returns the point futures
+    (key -> (future, point)), the training futures (request key -> future) and the new
+    trainings (future key -> request)."""
     fmu_future = client.submit(_given, fmu_data, key=f"fmu-{fmu_sha256}", pure=False)
     trainings, new_trainings, futures = {}, {}, {}
     for point in pending:  # a point right after its trainings: points finish (and are kept) as they go
@@ -335,8 +350,9 @@ def _submit(client, pending: list[SweepPoint], requests: dict, files: dict, fmu_
                                                pure=False)
                 new_trainings[trainings[key].key] = request
         needed = [trainings[r.key()] for r in requests[point.name].values()]
-        future = client.submit(_point_task, point.scenario, files[point.name], fmu_future, fmu_sha256, *needed,
-                               key=f"point-{point.name}-{point.key}", pure=False)
+        folder = None if out is None else str(_point_dir(out, point))
+        future = client.submit(_point_task, point.scenario, files[point.name], fmu_future, fmu_sha256, folder,
+                               *needed, key=f"point-{point.name}-{point.key}", pure=False)
         futures[future.key] = (future, point)
     return futures, trainings, new_trainings
 
@@ -401,8 +417,11 @@ def run_sweep(spec: SweepSpec, *, out: str | Path, fmu_path: str | Path, client=
     with contextlib.ExitStack() as stack:
         if client is None:
             client = stack.enter_context(dask_client(scheduler=scheduler, workers=workers, security=security))
+        from distributed import LocalCluster
+
+        local = isinstance(getattr(client, "cluster", None), LocalCluster)  # its workers share this disk
         futures, trainings, new_trainings = _submit(client, pending, requests, files, fmu_data, fmu_sha256,
-                                                    cache=cache, log=log)
+                                                    cache=cache, log=log, out=out.resolve() if local else None)
         from distributed import as_completed
 
         with _progress(len(spec.points), len(records), progress) as bar:
@@ -426,7 +445,7 @@ def run_sweep(spec: SweepSpec, *, out: str | Path, fmu_path: str | Path, client=
                                                        error=result["error"])
                 else:
                     records[point.name] = _write_point(out, point, keys[point.name], summary=result["summary"],
-                                                       files=result["files"], error=None)
+                                                       files=result.get("files"), error=None)
                 computed.append(point.name)
                 bar.update(1)
                 bar.set_postfix_str(point.name)
