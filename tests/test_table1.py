@@ -104,3 +104,30 @@ def test_from_an_empty_cache_workers_train_ahead_once_and_match_one_process(fmu_
     assert _stages(loaded, list(keys), folder=scenario_dir(), fmu=fmu_path, cache=caches[2]) == []
     alone = run_all(fmu=fmu_path, cache=caches[1], keys=keys, variants=False, jobs=1)
     assert parallel.to_dict() == alone.to_dict()
+
+
+def test_trainings_that_fail_ahead_are_recorded_for_their_controllers_and_the_cases_go_on(fmu_path, tmp_path):
+    """Training stages the toolkit refuses (here: training curves run in 0.05 s leave one
+    unsaturated pattern) do not stop the run: each case meets the same error and records it
+    for that controller; the model-based controllers are scored."""
+    import re
+
+    from pycontrol.cache import Cache
+    from pycontrol.resources import scenario_dir
+
+    folder = tmp_path / "scenarios"
+    folder.mkdir()
+    keys = ("case3", "fig9_viscous")
+    for stem in ("table1_case3", "fig9_viscous"):
+        text = (scenario_dir() / f"{stem}.toml").read_text()
+        head, training = text.split("\n[training]\n")
+        training, count = re.subn(r"^period = [0-9.]+$", "period = 0.05", training, flags=re.M)
+        assert count == 1
+        (folder / f"{stem}.toml").write_text(head + "\n[training]\n" + training)
+    report = run_all(scenario_dir=folder, fmu=fmu_path, cache=Cache(tmp_path / "cache"), keys=keys,
+                     variants=False, jobs=2)
+    for case in (report.table1[0], report.fig9[0]):
+        controllers = case.result.controllers
+        for name in ("gnn_nfc", "gnn_fc"):
+            assert "teaching pattern(s) (unsaturated)" in controllers[name].error
+        assert controllers["mtd"].error is None and controllers["mtd"].metrics.e_rms_cart_mm > 0

@@ -218,16 +218,21 @@ def _one_thread_each() -> None:
     threadpool_limits(limits=1)
 
 
-def _stage(key: str, sc, name: str, *, folder: Path, fmu, cache) -> str:
+def _stage(key: str, sc, name: str, *, folder: Path, fmu, cache) -> str | None:
     """Compute controller ``name``'s network (its ILC table for ``ilc``) of case ``key``
-    into ``cache``; a worker's task, ahead of the case that uses it."""
+    into ``cache``; a worker's task, ahead of the case that uses it. Returns None, or the
+    message of a stage the toolkit refuses: nothing is cached then, and the case meets the
+    same error and records it for that controller, the others going on."""
     from pycontrol import plant
     from pycontrol.experiment.runner import Session
 
     with plant.Fmu(fmu) as owner:
         session = Session(sc, base_dir=folder, fmu=owner, cache=cache)
-        session.ilc() if registry.kind(name).repeats else session.network(name)
-    return name
+        try:
+            session.ilc() if registry.kind(name).repeats else session.network(name)
+        except ContourError as exc:
+            return str(exc)
+    return None
 
 
 def _stages(loaded: dict, order: list[str], *, folder: Path, fmu, cache) -> list[tuple[str, str]]:
@@ -337,7 +342,7 @@ def run_all(*, scenario_dir: str | Path | None = None, fmu=None, cache=None, par
             for future in as_completed(submitted):
                 finished(future.result(), f"done at {time.perf_counter() - start:.0f} s")
             for future in ahead:
-                future.result()  # a stage's failure is its case's too, reported there; this raises bugs
+                future.result()  # refusals are the cases' to record (above); this raises bugs
     return Table1Report(table1=[done[k] for k in plan["table1"]], fig9=[done[k] for k in plan["fig9"]],
                         mismatch=done[plan["mismatch"][0]] if plan["mismatch"] else None,
                         seconds=time.perf_counter() - start)
