@@ -143,6 +143,32 @@ def test_nominal_inverse_command_is_the_average_of_the_continuous_command_over_e
             assert command.u[k, joint] == pytest.approx(mean, abs=1e-11), (k, joint)
 
 
+
+def test_kept_first_level_samples_change_no_command_and_are_neither_writable_nor_pickled():
+    """The hold quadrature's first-level samples, kept on the trajectory for the next
+    controller, give that controller the same bits as a trajectory that never kept any."""
+    import pickle
+
+    from pycontrol.control.controllers import NominalInverse
+    from pycontrol.model.dynamics import NominalModel
+
+    def circle():
+        return fixed_period(Circle(centre=(0.28, 0.12), radius=0.02), period=1.0)
+
+    model = NominalModel(sign_smoothing=1e-3)
+    traj = circle()
+    NominalInverse(model).command(traj, dt=1e-3, hold="average")  # keeps the samples
+    assert traj._kept and all(not s.q.flags.writeable for s in traj._kept.values())
+    other = NominalInverse(NominalModel(sign_smoothing=5e-3))  # another command: bisected elsewhere
+    kept = other.command(traj, dt=1e-3, hold="average")
+    fresh = other.command(circle(), dt=1e-3, hold="average")
+    np.testing.assert_array_equal(kept.u, fresh.u)
+    copy = pickle.loads(pickle.dumps(traj))
+    assert copy._kept == {}
+    t = np.linspace(0.0, 1.0, 11)
+    np.testing.assert_array_equal(copy(t).qdd, traj(t).qdd)
+
+
 def test_raw_trajectory_names_its_velocity_jumps():
     raw = constant_speed(Polyline(CORNERS), speed=0.2)
     corner_s = np.cumsum([math.dist(a, b) for a, b in zip(CORNERS[:-1], CORNERS[1:])])
