@@ -20,7 +20,8 @@ The task graph, for the points still to compute::
   under ``DIR/points/<point>/`` and then, atomically, ``point.json``, the record that the
   point is done. Workers of a :class:`distributed.LocalCluster` (this machine, the
   default) write the files there themselves and return only the summary: no copy of the
-  point's ~7 MB through Dask and a second write (measured: 2-4 % of a 1.4 s point). ``--resume`` keeps every point whose record was made from the same inputs
+  point's ~7 MB through Dask and no second write (measured: 1-3 % of a 1.4 s point).
+  ``--resume`` keeps every point whose record was made from the same inputs
   (:func:`inputs_key`: its scenario, the files it names, the FMU) and computes the others.
 * A worker that dies costs a retry of its task elsewhere (Dask's scheduler); the result is
   the same, as every stage is deterministic. A point that fails (its trajectory, its plant,
@@ -133,9 +134,9 @@ def _train_task(scenario, controller: str, key: str, files: dict[str, bytes], fm
 def _point_task(scenario, files: dict[str, bytes], fmu_data: bytes, fmu_sha256: str, folder: str | None,
                 *networks: dict) -> dict:
     """Run one point on a worker; returns its summary and its output files as bytes (or,
-    with ``folder``, writes them into that folder, emptied first, and returns their names),
-    or ``{"error"}`` when the toolkit refuses the point (:class:`ContourError`; anything
-    else is a bug and raises, for Dask to report)."""
+    with ``folder``, writes them into that folder, emptied first, and returns the summary
+    alone), or ``{"error"}`` when the toolkit refuses the point (:class:`ContourError`;
+    anything else is a bug and raises, for Dask to report)."""
     from pycontrol.experiment.runner import run_scenario
     from pycontrol.experiment.stages import from_entry
 
@@ -151,8 +152,8 @@ def _point_task(scenario, files: dict[str, bytes], fmu_data: bytes, fmu_sha256: 
             return {"error": str(exc)}
         if folder is not None:
             shutil.rmtree(folder, ignore_errors=True)
-            written = result.write(folder)
-            return {"summary": result.summary(), "written": [p.relative_to(folder).as_posix() for p in written]}
+            result.write(folder)
+            return {"summary": result.summary()}
         out = work / "out"
         written = result.write(out)
         return {"summary": result.summary(),

@@ -315,7 +315,7 @@ class Trajectory:
     def at_nodes(self, key, time: np.ndarray) -> TrajectorySample:
         """``self(time, order=2)``, computed once per ``key`` for this trajectory and kept
         read-only: quadrature nodes that every controller driven along it shares (``key``
-        names them, e.g. ``("hold", dt, rule, nodes)``; the caller keeps key and times in
+        names them, e.g. ``("hold", dt, nodes, "fine")``; the caller keeps key and times in
         step)."""
         sample = self._kept.get(key)
         if sample is None:
