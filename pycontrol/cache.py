@@ -33,6 +33,8 @@ from pathlib import Path
 from typing import Callable
 
 FORMAT = "pycontrol.cache/1"
+#: Data-file suffix of the JSON entries (:meth:`Cache.put_json`, :meth:`Cache.get_json`).
+JSON_SUFFIX = ".data.json"
 
 
 def default_root() -> Path:
@@ -175,15 +177,19 @@ class Cache:
             return "data does not match its SHA-256 (altered?)"
         return None
 
+    def holds_json(self, kind: str, key: str) -> bool:
+        """Whether JSON entry ``kind/key`` is present and verifies (without parsing it)."""
+        return self.get(kind, key, suffix=JSON_SUFFIX) is not None
+
     def get_json(self, kind: str, key: str, *, log: Callable[[str], None] | None = None):
         """The JSON value of entry ``kind/key`` (verified), or None."""
-        path = self.get(kind, key, suffix=".data.json", log=log)
+        path = self.get(kind, key, suffix=JSON_SUFFIX, log=log)
         return None if path is None else json.loads(path.read_bytes())
 
     def put_json(self, kind: str, key: str, value, *, record: dict | None = None) -> Path:
         """Store a JSON value as entry ``kind/key``."""
         return self.put(kind, key, json.dumps(value, sort_keys=True, allow_nan=False).encode(),
-                        suffix=".data.json", record=record)
+                        suffix=JSON_SUFFIX, record=record)
 
 
 def locked(cache: Cache | None, kind: str, key: str):

@@ -250,7 +250,7 @@ def _stages(loaded: dict, order: list[str], *, folder: Path, fmu, cache) -> list
             if any(registry.kind(name).repeats for name in loaded[key].controllers.compare):
                 entries.append(("ilc", "ilc", session.ilc_key()))
             for kind, name, entry in entries:
-                if (kind, entry) not in seen and cache.get(kind, entry, suffix=".data.json") is None:
+                if (kind, entry) not in seen and not cache.holds_json(kind, entry):
                     (ilc if kind == "ilc" else trainings).append((key, name))
                 seen.add((kind, entry))
     return ilc + trainings
