@@ -48,8 +48,9 @@ the FC network's 210 parameters, one BLAS thread, the 2-core machine lightly loa
   alternatives: CasADi's own generated dense products (a map with ``mtimes``, the
   reduction inside the generated code) 15.3 ms per evaluation, as a triple loop over
   sparsity indices; the virtual machine's Jacobian with NumPy's J^T J 1.9 ms; the
-  compiled Jacobian with BLAS ``dsyrk`` 0.8 ms; with the QR 3.7 ms (with scipy's default
-  workspace for ``dgeqrf``; LAPACK's own, now used, makes the QR 1.8x faster). The QR costs more
+  compiled Jacobian with BLAS ``dsyrk`` 0.8 ms; with the QR 3.7 ms (``dgeqrf`` of the
+  stacked rows with scipy's default workspace; LAPACK's own workspace made it 1.8x faster,
+  and ``dtpqrt``, which leaves the triangle's zeros alone, 1.45x faster again). The QR costs more
   than ``dsyrk`` on purpose: forming J^T J squares the condition number, and its
   rounding (~1e-16 of its largest eigenvalue) lies above the ridge's curvature (2.5e-17
   of it for the scaled means and precisions at the appendix start, less for the large
@@ -493,6 +494,8 @@ class _Residuals:
 #: Patterns per call of a compiled kernel; the last block is padded with zero-weight
 #: patterns, so one library serves every pattern count.
 KERNEL_BLOCK = 512
+#: Column panel of the blocked QR (LAPACK ``dtpqrt``'s NB: 16, 32 and 64 within 5 %, measured).
+QR_PANEL = 32
 @lru_cache(maxsize=None)
 def _fit_kernels(parameterization: str, n_units: int, n: int, free: tuple[int, ...]
                  ) -> tuple[ca.Function, ca.Function]:
@@ -524,8 +527,8 @@ class _Linearization:
 
     The compiled kernels (:func:`_fit_kernels`) evaluate residuals and Jacobian block by
     block into a small buffer (F x :data:`KERNEL_BLOCK`, CasADi's buffer interface);
-    LAPACK's Householder QR (``dgeqrf``) folds each block into the running
-    (F + 1) x (F + 1) triangle of ``[J | r]``, in a fixed order. The result is R with
+    LAPACK's Householder QR of a triangle over a full block (``dtpqrt``) folds each block
+    into the running (F + 1) x (F + 1) triangle of ``[J | r]``, in a fixed order. The result is R with
     ``R^T R = J^T J`` and ``Q^T r`` with ``R^T Q^T r = J^T r``, the normal equations'
     matrices in factored form: forming J^T J itself squares the condition number and
     loses the ridge below its rounding (see the module docstring)."""
@@ -589,21 +592,19 @@ class _Linearization:
         the patterns' residual sum of squares [rad^2].
         """
         size = self.free.size + 1
-        work = np.zeros((size + KERNEL_BLOCK, size), order="F")
-        work[:size] = top
+        triangle = np.asfortranarray(np.triu(top))
+        rows = np.zeros((KERNEL_BLOCK, size), order="F")  # one block's [J | r] / sqrt(N)
         root, rss = 1.0 / math.sqrt(self.count), 0.0
-        # LAPACK's own workspace size: scipy's default (3 columns' worth) makes dgeqrf work
-        # in 3-column panels; with the size LAPACK asks for, its blocked code (32-column
-        # panels here) does the same factorization 1.8x faster (measured, 723 x 211)
-        lwork = int(lapack.dgeqrf(work, lwork=-1)[2][0])
         for _ in self._blocks(1, theta):
             rss += float(self._r @ self._r)
-            work[size:, :-1] = self._jac.T * root
-            work[size:, -1] = self._r * root
-            work = lapack.dgeqrf(work, lwork=lwork, overwrite_a=1)[0]
-            work[:size] = np.triu(work[:size])
-            work[size:] = 0.0
-        return np.array(work[:size]), rss
+            np.multiply(self._jac.T, root, out=rows[:, :-1])
+            np.multiply(self._r, root, out=rows[:, -1])
+            # LAPACK's QR of a triangle over a full block: the triangle's zeros untouched
+            # (1.45x faster than dgeqrf of the stacked rows, measured 211 + 512 rows x 211)
+            triangle, rows, _, info = lapack.dtpqrt(0, min(QR_PANEL, size), triangle, rows, overwrite_a=1, overwrite_b=1)
+            if info != 0:
+                raise TrainingError(f"LAPACK dtpqrt failed (info {info}) folding the patterns' Jacobian")
+        return np.triu(triangle), rss
 
 
 # --- the fits -----------------------------------------------------------------------
