@@ -10,9 +10,10 @@ JIT was not used: the same fit gave different results from run to run through it
 Reproducible: optimized IEEE arithmetic (no ``-ffast-math``, no contraction into fused
 multiply-adds, the ABI's baseline instruction set, :data:`CFLAGS`), so one library gives
 the same bits for the same inputs in every process. The library is a cache entry
-(:class:`pycontrol.cache.Cache`, kind ``kernels``) keyed by the generated source, the
-compiler's version line and the flags: verified on load, rebuilt when altered or when it
-does not load (another machine's library).
+(:class:`pycontrol.cache.Cache`, kind ``kernels``) keyed by the generated source (a row
+kernel's by what its source is generated from: its function's serialization, the form
+of the map, CasADi's version), the compiler's version line and the flags: verified on
+load, rebuilt when altered or when it does not load (another machine's library).
 """
 
 from __future__ import annotations
@@ -50,14 +51,30 @@ def _compiler() -> tuple[str, str]:
     return path, (version.splitlines() or ["unknown"])[0]
 
 
-def compiled(functions, *, stem: str, cache=None) -> dict[str, ca.Function]:
+def _source(functions, stem: str) -> str:
+    """The C source of ``functions`` (CasADi code generation)."""
+    generator = ca.CodeGenerator(f"{stem}.c", {"with_header": False})
+    for function in functions:
+        generator.add(function)
+    return generator.dump()
+
+
+def compiled(functions, *, stem: str, cache=None, made_from: dict | None = None,
+             names: list[str] | None = None) -> dict[str, ca.Function]:
     """CasADi functions as one compiled shared library, built once per cache folder.
 
     Parameters
     ----------
-    functions : CasADi functions with distinct names (they become the C symbols).
+    functions : CasADi functions with distinct names (they become the C symbols), or,
+        with ``made_from``, a callable returning them, called only when the library must
+        be compiled.
     stem : a name for messages.
     cache : a :class:`pycontrol.cache.Cache`; default the environment's.
+    made_from : JSON of everything the functions and so their C source are made from
+        (CasADi's version among it): the library is keyed by it instead of by the
+        generated source, so a cached one loads without building the functions or
+        generating their code (for a network's row kernel that saves ~0.4 s per process).
+    names : the functions' names, with ``made_from``.
 
     Returns
     -------
@@ -66,13 +83,15 @@ def compiled(functions, *, stem: str, cache=None) -> dict[str, ca.Function]:
     from pycontrol.cache import Cache, digest
 
     cache = cache if cache is not None else Cache()
-    generator = ca.CodeGenerator(f"{stem}.c", {"with_header": False})
-    for function in functions:
-        generator.add(function)
-    source = generator.dump()
     cc, version = _compiler()
-    key = digest({"source": hashlib.sha256(source.encode()).hexdigest(), "compiler": version, "flags": CFLAGS})
-    names = [f.name() for f in functions]
+    if made_from is None:
+        names, source = [f.name() for f in functions], _source(functions, stem)
+        identity = {"source": hashlib.sha256(source.encode()).hexdigest()}
+    elif not names:
+        raise KernelError(f"kernel {stem}: made_from needs the functions' names")
+    else:
+        source, identity = None, {"made_from": made_from}
+    key = digest({**identity, "compiler": version, "flags": CFLAGS})
     with cache.lock("kernels", key):  # processes needing the same kernel compile it once
         library = cache.get("kernels", key, suffix=".so")
         if library is not None:
@@ -80,6 +99,11 @@ def compiled(functions, *, stem: str, cache=None) -> dict[str, ca.Function]:
                 return {name: ca.external(name, str(library)) for name in names}
             except RuntimeError:
                 pass  # intact bytes that do not load (another machine's library): rebuild
+        if source is None:
+            built_functions = functions()
+            if sorted(f.name() for f in built_functions) != sorted(names):
+                raise KernelError(f"kernel {stem}: built {[f.name() for f in built_functions]}, named {names}")
+            source = _source(built_functions, stem)
         with tempfile.TemporaryDirectory(prefix="pycontrol-kernel-") as tmp:
             c_file, built = Path(tmp) / f"{stem}.c", Path(tmp) / f"{stem}.so"
             c_file.write_text(source)
@@ -98,6 +122,9 @@ def compiled(functions, *, stem: str, cache=None) -> dict[str, ca.Function]:
 
 #: Samples per call of a row-evaluation kernel (:func:`evaluate_rows`).
 BLOCK = 4096
+#: How :func:`row_kernel` builds a kernel from its function: part of the kernel's cache
+#: key in place of the generated source (change it when the construction changes).
+ROW_KERNEL_FORM = "densified outputs, serial map over BLOCK columns, last input shared"
 _row_kernels: dict[str, ca.Function] = {}
 
 
@@ -105,16 +132,22 @@ def row_kernel(f: ca.Function, *, cache=None) -> ca.Function:
     """``f`` with dense outputs, mapped over :data:`BLOCK` columns (all inputs but the last,
     the parameters, one column per sample), compiled (:func:`compiled`); loaded once per
     process."""
-    tag = hashlib.sha256(f.serialize().encode()).hexdigest()[:16]
+    function_sha = hashlib.sha256(f.serialize().encode()).hexdigest()
+    tag = function_sha[:16]
     kernel = _row_kernels.get(tag)
     if kernel is None:
         name = f"{f.name()}_rows_{tag}"
-        # dense outputs: the buffers below are dense arrays (a structural zero of an output,
-        # such as a regressor a joint does not depend on, would shift the others)
-        args = f.mx_in()
-        dense = ca.Function(f"{f.name()}_dense", args, [ca.densify(out) for out in f.call(args)])
-        mapped = dense.map(name, "serial", BLOCK, [f.n_in() - 1], [])
-        kernel = _row_kernels[tag] = compiled([mapped], stem=name, cache=cache)[name]
+
+        def build():
+            # dense outputs: the buffers below are dense arrays (a structural zero of an output,
+            # such as a regressor a joint does not depend on, would shift the others)
+            args = f.mx_in()
+            dense = ca.Function(f"{f.name()}_dense", args, [ca.densify(out) for out in f.call(args)])
+            return [dense.map(name, "serial", BLOCK, [f.n_in() - 1], [])]
+
+        made_from = {"row_kernel": ROW_KERNEL_FORM, "function_sha256": function_sha, "name": name, "block": BLOCK,
+                     "casadi": ca.__version__}
+        kernel = _row_kernels[tag] = compiled(build, stem=name, cache=cache, made_from=made_from, names=[name])[name]
     return kernel
 
 
