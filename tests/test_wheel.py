@@ -25,8 +25,10 @@ def installed(tmp_path_factory):
     env_dir = base / "venv"
     venv.EnvBuilder(with_pip=True).create(env_dir)
     python = env_dir / "bin" / "python"
-    proc = subprocess.run([str(python), "-m", "pip", "install", "--quiet", str(wheel)], capture_output=True,
-                          text=True, timeout=900)
+    # --no-compile: Python compiles what the tests import when they import it, instead of pip
+    # byte-compiling every installed module first (64 s -> 43 s for this install, measured)
+    proc = subprocess.run([str(python), "-m", "pip", "install", "--quiet", "--no-compile", str(wheel)],
+                          capture_output=True, text=True, timeout=900)
     assert proc.returncode == 0, proc.stderr[-3000:]
     env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "VIRTUAL_ENV")}
     env["PYCONTROL_CACHE"] = str(base / "cache")  # a cold cache: the FMU is built from the wheel's data
