@@ -78,3 +78,23 @@ def simulate(p, t, u, x0=(0.0, 0.0, 0.0, 0.0), rtol=1e-12, atol=1e-14):
         x = sol.y[:, -1]
         q[k + 1] = x[:2]
     return q
+
+
+def inverse(p, q, qd, qdd, *, exact_sign=False):
+    """Eq. 12 by hand, one state (2,) each: the command u, the motor torque, the
+    interference torque i (eqs. 5-6) and the friction f that move the arm with (q, qd, qdd)
+    below saturation. ``exact_sign``: sgn(qd) in place of tanh(qd / v_fric)."""
+    a = p["m2"] * p["l1"] * p["lg2"]
+    b = p["m2"] * p["lg2"] ** 2 + p["m2"] * p["l2"] ** 2 / 3
+    c2, s2 = np.cos(q[1]), np.sin(q[1])
+    interference = np.array([
+        2 * a * c2 * qdd[0] + (b + a * c2) * qdd[1] - 2 * a * qd[0] * qd[1] * s2 - a * qd[1] ** 2 * s2,
+        (b + a * c2) * qdd[0] + a * qd[0] ** 2 * s2])
+    sign = np.sign(qd) if exact_sign else np.tanh(np.asarray(qd) / p["v_fric"])
+    f = np.array([p[f"D{j}"] * qd[j - 1] + (p[f"mu{j}"] + p[f"mu_s{j}"] * np.exp(-(qd[j - 1] / p["v_st"]) ** 2))
+                  * sign[j - 1] for j in (1, 2)])
+    own = np.diag(mass_matrix(p, np.array([q[0], np.pi / 2])))  # cos q2 = 0: the own inertias
+    tau = own * qdd + interference + f
+    kp = np.array([p["Kp1"], p["Kp2"]])
+    kvkt = np.array([p["Kv1"] * p["Kt1"], p["Kv2"] * p["Kt2"]])
+    return {"u": q + (kvkt * qd + tau) / (kp * kvkt), "torque": tau, "interference": interference, "friction": f}

@@ -5,7 +5,7 @@ import pytest
 
 from pycontrol.control import controllers as ctl
 from pycontrol.control.drive import drive
-from pycontrol.model.dynamics import PAPER_PARAMETERS, NominalModel
+from pycontrol.model.dynamics import NominalModel
 from pycontrol.learning.network import initial_network
 from pycontrol.control.metrics import run_metrics
 from pycontrol.motion.paths import Circle
@@ -66,7 +66,9 @@ def test_midpoint_samples_hold_the_same_command(fmu):
 
 def test_mtd_is_the_per_joint_linear_servo_inverse():
     """By hand from the paper's parameters: u = q + qd/Kp + M_own qdd/(Kp Kv Kt)."""
-    p = PAPER_PARAMETERS
+    import arm_oracle
+
+    p = arm_oracle.PAPER  # the paper's values, written out by hand
     m1 = (p["k1"] ** 2 * p["JM1"] + p["m1"] * p["lg1"] ** 2 + p["m2"] * (p["l1"] ** 2 + p["lg2"] ** 2)
           + p["m1"] * p["l1"] ** 2 / 3 + p["m2"] * p["l2"] ** 2 / 3)
     m2 = p["k2"] ** 2 * p["JM2"] + p["m2"] * p["lg2"] ** 2 + p["m2"] * p["l2"] ** 2 / 3

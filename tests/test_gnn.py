@@ -7,9 +7,11 @@ import math
 import numpy as np
 import pytest
 
+from pycontrol.control.artifacts import load_artifact
+from pycontrol.errors import ContourError
 from pycontrol.model.dynamics import NominalModel
 from pycontrol.learning.network import (FEATURES, GaussianNetwork, GnnError, JointNetwork, appendix_weight, choose_z_max,
-                           features, initial_network, linearization_error, load_network, subnetwork)
+                           features, initial_network, linearization_error, subnetwork)
 from pycontrol.motion.paths import Circle, TrainingCurve
 from pycontrol.motion.trajectory import fixed_period
 
@@ -109,7 +111,7 @@ def test_save_load_roundtrip_is_exact_and_deterministic(tmp_path):
     nominal = NominalModel({"D1": 8.0, "D2": 8.0}, sign_smoothing=1e-3)
     net = initial_network(nominal, np.full((2, 5), 0.3), metadata={"case": "case2", "seed": 7})
     path = net.save(tmp_path / "net.json")
-    back = load_network(path)
+    back = load_artifact(path, expect=GaussianNetwork)
     z = np.random.default_rng(0).normal(size=(50, 2, 5)) * 0.1
     np.testing.assert_array_equal(back.evaluate(z), net.evaluate(z))
     assert back.nominal_parameters == net.nominal_parameters and back.nominal_parameters["D1"] == 8.0
@@ -132,17 +134,17 @@ def test_bad_files_are_refused_with_a_reason(tmp_path, mutate, message):
     mutate(data)
     path = tmp_path / "bad.json"
     path.write_text(json.dumps(data))
-    with pytest.raises(GnnError, match=message) as info:
-        load_network(path)
+    with pytest.raises(ContourError, match=message) as info:
+        load_artifact(path, expect=GaussianNetwork)
     assert str(path) in str(info.value)
 
 
 def test_unreadable_file(tmp_path):
     (tmp_path / "x.json").write_text("{not json")
-    with pytest.raises(GnnError, match="not JSON"):
-        load_network(tmp_path / "x.json")
-    with pytest.raises(GnnError, match="cannot read"):
-        load_network(tmp_path / "missing.json")
+    with pytest.raises(ContourError, match="not JSON"):
+        load_artifact(tmp_path / "x.json")
+    with pytest.raises(ContourError, match="cannot read"):
+        load_artifact(tmp_path / "missing.json")
 
 
 def test_bad_inputs_are_named():

@@ -104,10 +104,6 @@ class Command:
     hold: str
 
 
-#: Parameters of the nominal model (:data:`pycontrol.model.dynamics.PARAMETER_NAMES`).
-_NP = 20
-
-
 def _motion_symbols(n_theta: int):
     """(q, qd, qdd) (2,) each and the parameter vector theta (n_theta,)."""
     return ca.SX.sym("q", 2), ca.SX.sym("qd", 2), ca.SX.sym("qdd", 2), ca.SX.sym("theta", n_theta)
@@ -241,7 +237,7 @@ class NominalInverse(Controller):
     label: str = "nominal inverse"
 
     def parametric(self):
-        q, qd, qdd, theta = _motion_symbols(_NP)
+        q, qd, qdd, theta = _motion_symbols(len(self.nominal.names))
         u = self.nominal.symbolic(q, qd, qdd, theta)[0]
         return _function(f"nominal_inverse_s{_tag(self.nominal.sign_smoothing)}", q, qd, qdd, theta, u), self.nominal.p
 
@@ -262,7 +258,7 @@ def _gnn_shape(network: GaussianNetwork) -> str:
 
 
 def _gnn_size(network: GaussianNetwork) -> int:
-    return _NP + sum(joint.theta().size for joint in network.joints)
+    return len(network.nominal.names) + sum(joint.theta().size for joint in network.joints)
 
 
 def _gnn_theta(network: GaussianNetwork) -> np.ndarray:
@@ -305,7 +301,8 @@ class GnnController(Controller):
 
     def parametric(self):
         q, qd, qdd, theta = _motion_symbols(_gnn_size(self.network))
-        u = network_output(self.network, q, qd, qdd, theta[:_NP], theta[_NP:])
+        n = len(self.network.nominal.names)
+        u = network_output(self.network, q, qd, qdd, theta[:n], theta[n:])
         name = f"gnn_{_gnn_shape(self.network)}_s{_tag(self.network.sign_smoothing)}"
         return _function(name, q, qd, qdd, theta, u), _gnn_theta(self.network)
 
@@ -323,7 +320,8 @@ class ResidualGnn(GnnController):
 
     def parametric(self):
         q, qd, qdd, theta = _motion_symbols(_gnn_size(self.network))
-        p, network = theta[:_NP], theta[_NP:]
+        n = len(self.network.nominal.names)
+        p, network = theta[:n], theta[n:]
         nominal = self.network.nominal
         u = nominal.symbolic(q, qd, qdd, p)[0] + network_output(self.network, q, qd, qdd, p, network)
         name = f"gnn_residual_{_gnn_shape(self.network)}_s{_tag(nominal.sign_smoothing)}"

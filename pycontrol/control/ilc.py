@@ -30,6 +30,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from pycontrol.control.controllers import Command, Controller, ControllerError, NominalInverse
+from pycontrol.learning.artifact import Artifact
 from pycontrol.model.dynamics import NominalModel
 
 #: Default weight of the command change, relative to the servo's unit DC gain.
@@ -37,13 +38,45 @@ DEFAULT_WEIGHT = 1e-6
 
 
 @dataclass
-class HeldCommandTable(Controller):
+class HeldCommandTable(Controller, Artifact):
     """A command given as its held samples (the result of ILC trials); it only drives the
-    trajectory it was made for (same hold grid)."""
+    trajectory it was made for (same hold grid).
+
+    Attributes
+    ----------
+    t : (N,) hold instants [s], increasing.
+    u : (N, 2) the command held from each instant [rad].
+    """
+
+    FORMAT = "pycontrol.ilc_table/1"
+    KIND = "ILC command table"
 
     t: np.ndarray = field(repr=False)
     u: np.ndarray = field(repr=False)
     label: str = "ILC"
+
+    def __post_init__(self):
+        t, u = np.asarray(self.t, float), np.asarray(self.u, float)
+        if t.ndim != 1 or u.shape != (t.size, 2) or t.size < 2:
+            raise ControllerError(f"{self.label}: a command table needs t (N,) and u (N, 2), N >= 2; "
+                                  f"got {t.shape} and {u.shape}")
+        if not (np.all(np.isfinite(t)) and np.all(np.isfinite(u)) and np.all(np.diff(t) > 0)):
+            raise ControllerError(f"{self.label}: a command table needs finite values and increasing t")
+        self.t, self.u = t, u
+
+    def to_dict(self) -> dict:
+        return {"format": self.FORMAT, "t": self.t.tolist(), "u": self.u.tolist()}
+
+    @classmethod
+    def from_dict(cls, data: dict, *, where: str = "command table") -> "HeldCommandTable":
+        if not isinstance(data, dict) or data.get("format") != cls.FORMAT:
+            raise ControllerError(f"{where}: not a {cls.KIND} ({cls.FORMAT})")
+        try:
+            return cls(t=np.asarray(data["t"], float), u=np.asarray(data["u"], float))
+        except ControllerError as exc:
+            raise ControllerError(f"{where}: {exc}") from None
+        except (KeyError, TypeError, ValueError) as exc:
+            raise ControllerError(f"{where}: malformed {cls.KIND}: {exc!r}") from None
 
     def parametric(self):
         raise ControllerError(f"{self.label}: a held command table has no continuous form")

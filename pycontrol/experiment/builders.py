@@ -14,7 +14,7 @@ import numpy as np
 
 from pycontrol.cache import file_digest
 from pycontrol.errors import ContourError
-from pycontrol.model.dynamics import PAPER_PARAMETERS, NominalModel
+from pycontrol.model.dynamics import REGULARIZATION, NominalModel, default_parameters
 from pycontrol.model.kinematics import ArmKinematics
 from pycontrol.motion import paths, trajectory
 from pycontrol.motion.phase_plane import Limits
@@ -65,9 +65,11 @@ def build_path(spec, *, base_dir: FilePath = FilePath("."), a_c_max: float | Non
 
 
 def nominal_model(scenario) -> NominalModel:
-    """The controller's model: the plant's (or the paper's) values, then the overrides."""
+    """The controller's model: the plant's (or the paper's) values, then the overrides.
+    The plant's Coulomb regularization is the model's ``sign_smoothing``, not a parameter."""
     if scenario.nominal.base == "plant":
-        base = {k: v for k, v in scenario.plant.items() if k in PAPER_PARAMETERS}
+        known = default_parameters()
+        base = {k: v for k, v in scenario.plant.items() if k in known and k != REGULARIZATION}
     else:
         base = {}
     return NominalModel({**base, **scenario.nominal.parameters})

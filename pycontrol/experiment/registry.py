@@ -43,6 +43,14 @@ class NetworkRecipe:
     def to_dict(self) -> dict:
         return asdict(self)
 
+    @property
+    def artifact(self) -> type:
+        """The artifact class the training gives (what a saved file of it must be)."""
+        from pycontrol.learning.network import GaussianNetwork
+        from pycontrol.learning.residual import GatedResidualNetwork
+
+        return GatedResidualNetwork if self.form == "gated" else GaussianNetwork
+
 
 @dataclass(frozen=True)
 class ControllerKind:
@@ -54,7 +62,8 @@ class ControllerKind:
     label : the name reports print.
     paper : one of the paper's controllers (compared by default).
     network : the network it needs, or None for a model-based controller.
-    build : ``(nominal model, network or None) -> Controller``.
+    build : ``(nominal model, artifact or None) -> Controller``: the artifact is the
+        trained network, or the ILC command table (itself a controller).
     repeats : it learns by repeating the test motion on the plant (ILC): the runner runs
         its trials (:mod:`pycontrol.control.ilc`) and ``build`` gets their command table.
     """

@@ -157,7 +157,7 @@ class ScenarioResult:
         written.append(report.save(report.torque_figure(first.result.t, {k: r.result.tau for k, r in runs.items()},
                                                         self.tau_max, title=f"{title}: motor torque"),
                                    folder / "torque.png"))
-        gated = next((n for n, r in ok.items() if n in self.networks and hasattr(self.networks[n], "margin")), None)
+        gated = next((n for n in ok if n in self.networks and registry.kind(n).network.form == "gated"), None)
         if gated is not None:  # the default learned controller: where it holds, along the motion
             net, desired = self.networks[gated], ok[gated].run.desired
             distance = net.envelope.distance(net.features(desired.q, desired.qd, desired.qdd)).max(axis=(1, 2))
@@ -283,6 +283,7 @@ class Session:
         (:mod:`pycontrol.control.ilc`), from the cache when the same trials ran before.
         Returns ``(controller, summary, cached)``."""
         from pycontrol.cache import locked
+        from pycontrol.control.artifacts import artifact_from_dict
         from pycontrol.control.ilc import HeldCommandTable, iterate
 
         sc, sim = self.scenario, self.scenario.simulation
@@ -291,7 +292,8 @@ class Session:
             if self.cache is not None:
                 entry = self.cache.get_json("ilc", key, log=self.log)
                 if entry is not None:
-                    table = HeldCommandTable(t=np.asarray(entry["t"]), u=np.asarray(entry["u"]))
+                    table = artifact_from_dict(entry["table"], where=f"cache entry ilc/{key[:16]}",
+                                               expect=HeldCommandTable)
                     return table, [entry["summary"]], True
             if self.log:
                 self.log(f"ILC: {sc.controllers.ilc_trials} trials on the test motion")
@@ -299,8 +301,7 @@ class Session:
                              fmu=self.fmu, dt=sim.hold, hold=sim.hold_rule, interface=sim.interface)
             table = result.controller
             if self.cache is not None:
-                self.cache.put_json("ilc", key, {"t": table.t.tolist(), "u": table.u.tolist(),
-                                                 "summary": result.summary()})
+                self.cache.put_json("ilc", key, {"table": table.to_dict(), "summary": result.summary()})
             return table, [result.summary()], False
 
     def run(self, name: str, network=None) -> ControllerResult:
@@ -312,30 +313,15 @@ class Session:
         metrics = run_metrics(run, tau_max=self.tau_max, path=self.trajectory.path)
         sharp = builders.sharp_polyline(self.scenario.path, base_dir=self.base_dir)
         sharp_err = None if sharp is None else float(contour_errors(sharp, run.result.xy).max() * 1e3)
-        return ControllerResult(name, metrics, run, sharp_err, coverage=coverage(network, run.desired))
-
-
-def coverage(network, motion):
-    """The coverage of ``motion`` (with ``q, qd, qdd``) by ``network``'s training envelope,
-    or None for a network without one (model-based controllers, the untrained network)."""
-    from pycontrol.learning.envelope import Envelope
-
-    if network is None:
-        return None
-    envelope = getattr(network, "envelope", None)
-    if envelope is None and "envelope" in getattr(network, "metadata", {}):
-        envelope = Envelope.from_dict(network.metadata["envelope"])
-    if envelope is None:
-        return None
-    return envelope.coverage(network.features(motion.q, motion.qd, motion.qdd))
+        return ControllerResult(name, metrics, run, sharp_err,
+                                coverage=None if network is None else network.coverage(run.desired))
 
 
 def load_saved(path: Path, kind):
-    """A saved network file, read as the form controller ``kind`` uses."""
-    from pycontrol.learning.network import load_network
-    from pycontrol.learning.residual import load_residual_network
+    """A saved artifact file, refused unless it is the kind controller ``kind`` uses."""
+    from pycontrol.control.artifacts import load_artifact
 
-    return load_residual_network(path) if kind.network.form == "gated" else load_network(path)
+    return load_artifact(path, expect=kind.network.artifact)
 
 
 def check_saved_network(network, kind, model, *, where: str) -> None:

@@ -30,6 +30,7 @@ import numpy as np
 
 from pycontrol.cache import Cache, digest, locked
 from pycontrol.experiment.registry import NetworkRecipe
+from pycontrol.learning.artifact import Artifact
 from pycontrol.learning.envelope import Envelope
 from pycontrol.learning.fit import TeachingPatterns
 from pycontrol.learning.network import GaussianNetwork, choose_z_max, features, initial_network
@@ -44,8 +45,9 @@ EXACT_SIGN_MIN_SPEED = 5.0
 
 @lru_cache(maxsize=1)
 def training_code_version() -> str:
-    """SHA-256 of the training code's sources (:data:`TRAINING_CODE`, this module) and the
-    versions of the numerical libraries it runs on."""
+    """SHA-256 of the training code's sources (:data:`TRAINING_CODE`, this module), of the
+    Modelica source the controllers' model is derived from (and the code deriving it),
+    and the versions of the numerical libraries it runs on."""
     import casadi
     import numpy
     import scipy
@@ -53,7 +55,8 @@ def training_code_version() -> str:
     h = hashlib.sha256(f"casadi {casadi.__version__} numpy {numpy.__version__} scipy {scipy.__version__}"
                        .encode())
     root = Path(__file__).resolve().parent.parent
-    files = [Path(__file__).resolve()]
+    files = [Path(__file__).resolve(), root / "plant" / "modelica.py",
+             *sorted((root / "data" / "modelica").rglob("*.mo"))]
     for package in TRAINING_CODE:
         files += sorted((root / package.split(".", 1)[1]).rglob("*.py"))
     for path in files:
@@ -124,7 +127,8 @@ class TrainedNetwork:
 
     Attributes
     ----------
-    network : the network (with ``metadata["request"]``, the request's inputs, and
+    network : the network, a :class:`~pycontrol.learning.network.GaussianNetwork` or a
+        :class:`~pycontrol.learning.residual.GatedResidualNetwork` (with ``metadata["request"]``, the request's inputs, and
         ``metadata["request_key"]``, its key).
     summary : per round, the fit's summary (:meth:`pycontrol.learning.fit.TrainingResult.summary`).
     key : the request's key.
@@ -132,7 +136,7 @@ class TrainedNetwork:
     seconds : wall time of this stage (lookup or training).
     """
 
-    network: GaussianNetwork
+    network: Artifact
     summary: list[dict]
     key: str
     cached: bool = False
@@ -277,12 +281,10 @@ def entry_of(trained: TrainedNetwork) -> dict:
 
 
 def from_entry(entry: dict, key: str, *, where: str, cached: bool = False, seconds: float = 0.0) -> TrainedNetwork:
-    """Inverse of :func:`entry_of` (the network's ``format`` says its form); a malformed
-    network is refused naming ``where``."""
-    from pycontrol.learning.residual import FILE_FORMAT as GATED_FORMAT, GatedResidualNetwork
+    """Inverse of :func:`entry_of` (the network's ``format`` says its kind); a malformed
+    network, or an artifact of another kind, is refused naming ``where``."""
+    from pycontrol.control.artifacts import artifact_from_dict
+    from pycontrol.learning.residual import GatedResidualNetwork
 
-    data = entry["network"]
-    gated = isinstance(data, dict) and data.get("format") == GATED_FORMAT
-    network = (GatedResidualNetwork.from_dict(data, where=where) if gated
-               else GaussianNetwork.from_dict(data, where=where))
+    network = artifact_from_dict(entry["network"], where=where, expect=(GaussianNetwork, GatedResidualNetwork))
     return TrainedNetwork(network, entry["summary"], key, cached=cached, seconds=seconds)

@@ -56,13 +56,13 @@ import json
 import math
 from dataclasses import dataclass, field, replace
 from functools import lru_cache
-from pathlib import Path
 
 import casadi as ca
 import numpy as np
 
 from pycontrol.model.dynamics import NominalModel, check_parameters
 from pycontrol.errors import ContourError
+from pycontrol.learning.artifact import Artifact
 
 #: Input elements of the FC network, in eq. 16's order; the NFC network drops ``f``.
 FEATURES = ("q", "qd", "qdd", "i", "f")
@@ -293,7 +293,7 @@ def choose_z_max(z, *, ratio: float = DEFAULT_Z_MAX_RATIO) -> np.ndarray:
 
 
 @dataclass(frozen=True)
-class GaussianNetwork:
+class GaussianNetwork(Artifact):
     """The two per-joint networks with everything needed to use them.
 
     Attributes
@@ -307,6 +307,9 @@ class GaussianNetwork:
     metadata : free-form, JSON-serializable: the scenario it was trained for, the
         training record, the seed.
     """
+
+    FORMAT = FILE_FORMAT
+    KIND = "Gaussian network"
 
     joints: tuple[JointNetwork, JointNetwork]
     inputs: tuple[str, ...]
@@ -381,12 +384,15 @@ class GaussianNetwork:
                         "w": n.w.tolist()} for n in self.joints],
         }
 
-    def save(self, path: str | Path) -> Path:
-        """Write the network to one JSON file (see the module docstring for why JSON)."""
-        path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(json.dumps(self.to_dict(), indent=1, sort_keys=True) + "\n")
-        return path
+    def coverage(self, motion):
+        """The coverage of ``motion`` by the envelope its training recorded
+        (``metadata["envelope"]``), or None (the untrained network, an older file)."""
+        from pycontrol.learning.envelope import Envelope
+
+        if "envelope" not in self.metadata:
+            return None
+        envelope = Envelope.from_dict(self.metadata["envelope"])
+        return envelope.coverage(self.features(motion.q, motion.qd, motion.qdd))
 
     @classmethod
     def from_dict(cls, data: dict, *, where: str = "network") -> "GaussianNetwork":
@@ -409,18 +415,6 @@ class GaussianNetwork:
             raise GnnError(f"{where}: {exc}") from None
         except (KeyError, TypeError, ValueError) as exc:
             raise GnnError(f"{where}: malformed network: {exc!r}") from None
-
-
-def load_network(path: str | Path) -> GaussianNetwork:
-    """Read a network written by :meth:`GaussianNetwork.save`."""
-    path = Path(path)
-    try:
-        data = json.loads(path.read_text())
-    except OSError as exc:
-        raise GnnError(f"{path}: cannot read: {exc.strerror}") from None
-    except json.JSONDecodeError as exc:
-        raise GnnError(f"{path}: not JSON: {exc}") from None
-    return GaussianNetwork.from_dict(data, where=str(path))
 
 
 def initial_network(nominal: NominalModel, z_max, *, friction: bool = True,

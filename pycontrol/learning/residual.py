@@ -47,12 +47,12 @@ import json
 import math
 from dataclasses import dataclass, field, replace
 from functools import lru_cache
-from pathlib import Path
 
 import casadi as ca
 import numpy as np
 
 from pycontrol.errors import ContourError
+from pycontrol.learning.artifact import Artifact
 from pycontrol.learning.envelope import Envelope, EnvelopeError
 from pycontrol.learning.network import FEATURES, features
 from pycontrol.model.dynamics import PARAMETER_NAMES, NominalModel, check_parameters
@@ -67,8 +67,13 @@ DEFAULT_FADE = 0.1
 #: Ridge weight, relative: ``ridge * (number of patterns)`` is added to the normal matrix
 #: of the (unit-scaled) columns.
 DEFAULT_RIDGE = 1e-10
-#: The nominal model's parameters (regressors per joint).
+#: Parameters of the nominal model's vector ``p`` (its first block of ``theta``).
 N_PARAMETERS = len(PARAMETER_NAMES)
+#: The regressors per joint: the parameters of the paper's eq. 12. The Stribeck terms the
+#: derived model also has (mu_s1, mu_s2, v_st) are not among them: at their nominal value
+#: (mu_s = 0) d u / d v_st vanishes, and what a Stribeck plant adds is the units' to learn.
+REGRESSORS = tuple(n for n in PARAMETER_NAMES if n not in ("mu_s1", "mu_s2", "v_st"))
+N_REGRESSORS = len(REGRESSORS)
 FILE_FORMAT = "pycontrol.residual/2"
 
 
@@ -79,20 +84,22 @@ class ResidualError(ContourError):
 def joint_theta_size(units: int, cells: int) -> int:
     """Length of one joint's block in :func:`correction_function`'s parameters."""
     n = len(FEATURES)
-    return n * units + 2 * N_PARAMETERS + 2 * n + n * cells + 2
+    return n * units + 2 * N_REGRESSORS + 2 * n + n * cells + 2
 
 
 def basis_size(units: int) -> int:
     """Columns of one joint's design matrix: the regressors, then the units."""
-    return N_PARAMETERS + len(FEATURES) * units
+    return N_REGRESSORS + len(FEATURES) * units
 
 
 @lru_cache(maxsize=None)
 def _nominal_terms(sign_smoothing: float) -> ca.Function:
-    """``(q, qd, qdd, p) -> (u, i, f, du/dp (2, 20))`` of the nominal model (eq. 12)."""
+    """``(q, qd, qdd, p) -> (u, i, f, du/dp (2, 20))`` of the nominal model (eq. 12), the
+    derivatives in the :data:`REGRESSORS`."""
     q, qd, qdd, p = ca.SX.sym("q", 2), ca.SX.sym("qd", 2), ca.SX.sym("qdd", 2), ca.SX.sym("p", N_PARAMETERS)
     u, _, interference, friction = NominalModel(sign_smoothing=sign_smoothing).symbolic(q, qd, qdd, p)
-    return ca.Function("nominal_terms", [q, qd, qdd, p], [u, interference, friction, ca.jacobian(u, p)])
+    regressors = ca.vertcat(*[p[PARAMETER_NAMES.index(n)] for n in REGRESSORS])
+    return ca.Function("nominal_terms", [q, qd, qdd, p], [u, interference, friction, ca.jacobian(u, regressors)])
 
 
 def _tag(value: float) -> str:
@@ -120,7 +127,7 @@ def correction_function(units: int, cells: int, sign_smoothing: float) -> ca.Fun
     offset = N_PARAMETERS
     for j in range(2):
         parts = []
-        for size in (N_PARAMETERS, n * units, N_PARAMETERS, n, n, n * cells, 1, 1):
+        for size in (N_REGRESSORS, n * units, N_REGRESSORS, n, n, n * cells, 1, 1):
             parts.append(theta[offset:offset + size])
             offset += size
         v, w, scale, centre, half, support, margin, fade = parts
@@ -146,7 +153,7 @@ def correction_function(units: int, cells: int, sign_smoothing: float) -> ca.Fun
 
 
 @dataclass(frozen=True)
-class GatedResidualNetwork:
+class GatedResidualNetwork(Artifact):
     """The learned correction of both joints (see the module docstring).
 
     Attributes
@@ -160,6 +167,9 @@ class GatedResidualNetwork:
     nominal_parameters, sign_smoothing : the nominal model the features and ``u_nominal`` use.
     metadata : JSON-ready: what it was trained from.
     """
+
+    FORMAT = FILE_FORMAT
+    KIND = "gated residual network"
 
     envelope: Envelope
     regressor_weights: np.ndarray
@@ -175,7 +185,7 @@ class GatedResidualNetwork:
         if tuple(self.envelope.inputs) != FEATURES:
             raise ResidualError(f"the inputs must be {FEATURES}, got {self.envelope.inputs}")
         arrays = {}
-        for name, shape in (("regressor_weights", (2, N_PARAMETERS)), ("regressor_scales", (2, N_PARAMETERS))):
+        for name, shape in (("regressor_weights", (2, N_REGRESSORS)), ("regressor_scales", (2, N_REGRESSORS))):
             a = np.array(getattr(self, name), float)
             if a.shape != shape or not np.all(np.isfinite(a)):
                 raise ResidualError(f"{name} must be finite, shape {shape}, got {a.shape}")
@@ -222,6 +232,10 @@ class GatedResidualNetwork:
         """The paper's network inputs (N, 2, 5) along a motion (the envelope's inputs)."""
         return features(self.nominal, q, qd, qdd, friction=True)
 
+    def coverage(self, motion):
+        """The envelope's coverage of ``motion`` (with ``q, qd, qdd``)."""
+        return self.envelope.coverage(self.features(motion.q, motion.qd, motion.qdd))
+
     def evaluate(self, q, qd, qdd) -> dict[str, np.ndarray]:
         """Along a desired motion (N, 2) arrays: ``u_nominal``, ``c`` and ``gate`` (N, 2) and
         ``basis`` (N, 2 B)."""
@@ -255,25 +269,6 @@ class GatedResidualNetwork:
         except (KeyError, TypeError, ValueError) as exc:
             raise ResidualError(f"{where}: malformed residual network: {exc!r}") from None
 
-    def save(self, path: str | Path) -> Path:
-        path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(json.dumps(self.to_dict(), indent=1, sort_keys=True) + "\n")
-        return path
-
-
-def load_residual_network(path: str | Path) -> GatedResidualNetwork:
-    """Read a network written by :meth:`GatedResidualNetwork.save`."""
-    path = Path(path)
-    try:
-        data = json.loads(path.read_text())
-    except OSError as exc:
-        raise ResidualError(f"{path}: cannot read: {exc.strerror}") from None
-    except json.JSONDecodeError as exc:
-        raise ResidualError(f"{path}: not JSON: {exc}") from None
-    return GatedResidualNetwork.from_dict(data, where=str(path))
-
-
 def fit_residual(model: NominalModel, patterns, *, units: int = DEFAULT_UNITS, margin: float = DEFAULT_MARGIN,
                  fade: float = DEFAULT_FADE, ridge: float = DEFAULT_RIDGE, cells: int | None = None,
                  metadata: dict | None = None):
@@ -305,22 +300,22 @@ def fit_residual(model: NominalModel, patterns, *, units: int = DEFAULT_UNITS, m
         envelope = Envelope.of(z, FEATURES, t=patterns.t, valid=patterns.valid, cells=cells or DEFAULT_CELLS)
     except EnvelopeError as exc:
         raise ResidualError(f"teaching patterns: {exc}") from None
-    zeros = np.zeros((2, N_PARAMETERS))
+    zeros = np.zeros((2, N_REGRESSORS))
     network = GatedResidualNetwork(envelope=envelope, regressor_weights=zeros, regressor_scales=np.ones_like(zeros),
                                    unit_weights=np.zeros((2, len(FEATURES), units)),
                                    nominal_parameters=model.parameters, sign_smoothing=model.sign_smoothing,
                                    margin=margin, fade=fade, metadata=dict(metadata or {}))
     raw = network.evaluate(patterns.q, patterns.qd, patterns.qdd)
     size = basis_size(units)
-    scales = np.ones((2, N_PARAMETERS))
+    scales = np.ones((2, N_REGRESSORS))
     for j in range(2):
         rows = patterns.valid[:, j]
-        rms = np.sqrt(np.mean(raw["basis"][rows, j * size:j * size + N_PARAMETERS] ** 2, axis=0))
+        rms = np.sqrt(np.mean(raw["basis"][rows, j * size:j * size + N_REGRESSORS] ** 2, axis=0))
         scales[j] = np.where(rms > 0, rms, 1.0)
     network = replace(network, regressor_scales=scales)
     evaluated = network.evaluate(patterns.q, patterns.qd, patterns.qdd)
     target = patterns.u - evaluated["u_nominal"]
-    v, w, record = np.zeros((2, N_PARAMETERS)), np.zeros((2, len(FEATURES), units)), {"joints": []}
+    v, w, record = np.zeros((2, N_REGRESSORS)), np.zeros((2, len(FEATURES), units)), {"joints": []}
     for j in range(2):
         rows = np.flatnonzero(patterns.valid[:, j])
         basis, y = evaluated["basis"][rows, j * size:(j + 1) * size], target[rows, j]
@@ -331,7 +326,7 @@ def fit_residual(model: NominalModel, patterns, *, units: int = DEFAULT_UNITS, m
             raise ResidualError(f"joint {j + 1}: the residual fit's normal equations are singular: {exc}") from None
         if not np.all(np.isfinite(weights)):
             raise ResidualError(f"joint {j + 1}: the residual fit gave non-finite weights")
-        v[j], w[j] = weights[:N_PARAMETERS], weights[N_PARAMETERS:].reshape(len(FEATURES), units)
+        v[j], w[j] = weights[:N_REGRESSORS], weights[N_REGRESSORS:].reshape(len(FEATURES), units)
         record["joints"].append({"patterns": int(len(rows)), "rms_target": float(np.sqrt(np.mean(y ** 2))),
                                  "rms_left": float(np.sqrt(np.mean((basis @ weights - y) ** 2)))})
     return replace(network, regressor_weights=v, unit_weights=w), record

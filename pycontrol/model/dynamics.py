@@ -1,19 +1,29 @@
-"""Nominal dynamics of the arm (paper eqs. 12-15), once, in CasADi.
+"""The controllers' model of the arm: inverse dynamics derived from the Modelica plant.
 
-Everything that needs the model's equations on the controller side uses this module:
-the GNN inputs ``i_d``, ``f_d`` and initial weights, the MTD and nominal-inverse
-baselines, torque checks of trajectories and the time-optimal problem. The plant itself
-is the Modelica model (:mod:`pycontrol.plant.modelica`); the tests cross-check the two.
+The plant is the Modelica package (:mod:`pycontrol.plant.modelica`, the FMU's source).
+Everything on the controller side that needs the arm's equations (the nominal inverse,
+the GNN inputs ``i_d`` and ``f_d``, MTD, the time laws' torque terms, the gated
+residual's regressors) uses :class:`NominalModel`, whose equations are *derived* from that
+same source, so a change to the Modelica model (a payload, another friction law) changes
+the FMU and the controllers together.
 
-Equations (glitches of the printed paper corrected, see ``shared/DESIGN.md``)::
+The derivation (:func:`derive`): pymoca flattens the model to residuals
+``F(der(x), x, z, u, p) = 0``. Given a motion, the states ``x = (q, qd)`` and their
+derivatives ``(qd, qdd)`` are known; the command ``u`` and every algebraic variable ``z``
+are the unknowns. Below torque saturation (the limits :data:`SATURATION_LIMITS` taken to
+infinity) the equations are linear in them and are solved symbolically, equation by
+equation, as :func:`pycontrol.plant.modelica.load_model` solves the forward model. For the
+shipped package the result is eq. 12 of the paper (``docs/paper-notes.md`` gives it with
+the printed misprints corrected), plus the Stribeck excess of the plant's friction::
 
     M_j qdd_j + Kv_j Kt_j qd_j + Kp_j Kv_j Kt_j q_j + i_j + f_j = Kp_j Kv_j Kt_j u_j
-    M_1 = k1^2 JM1 + m1 lg1^2 + m2 (l1^2 + lg2^2) + m1 l1^2/3 + m2 l2^2/3
-    M_2 = k2^2 JM2 + m2 lg2^2 + m2 l2^2/3
-    i_1 = 2a cos(q2) qdd1 + (b + a cos q2) qdd2 - 2a qd1 qd2 sin q2 - a qd2^2 sin q2
-    i_2 = (b + a cos q2) qdd1 + a qd1^2 sin q2
-    f_j = D_j qd_j + mu_j sgn(qd_j)
-    a = m2 l1 lg2,  b = m2 lg2^2 + m2 l2^2/3
+    f_j = D_j qd_j + (mu_j + mu_s_j exp(-(qd_j / v_st)^2)) sgn(qd_j)
+
+``tests/arm_oracle.py`` writes these by hand, as the independent oracle of the tests.
+
+The Coulomb sign: the plant regularizes it as ``tanh(qd / v_fric)``; a model's
+``sign_smoothing`` is that velocity, or 0 for the exact ``sgn`` (the paper's model: every
+``tanh`` of an argument scaled by ``v_fric`` becomes ``sign``).
 
 Units: q [rad], qd [rad/s], qdd [rad/s^2], torques [N.m], u [rad].
 """
@@ -27,41 +37,201 @@ from functools import cached_property, lru_cache
 import casadi as ca
 import numpy as np
 
-from pycontrol.errors import ContourError
+from pycontrol.errors import ContourError, did_you_mean
+from pycontrol.plant.modelica import ExplicitModel, ModelError, Variable, _eliminate, load_model
 
-#: Parameter names of the nominal model, in the order of the CasADi parameter vector.
-#: The same names (and SI units) as the plant FMU's parameters.
-PARAMETER_NAMES = (
-    "Kp1", "Kp2", "Kv1", "Kv2", "Kt1", "Kt2", "k1", "k2", "JM1", "JM2",
-    "m1", "m2", "l1", "l2", "lg1", "lg2", "D1", "D2", "mu1", "mu2",
-)
-
-#: The paper's values (section IV.1; Table 1 case 1 friction).
-PAPER_PARAMETERS = {
-    "Kp1": 25.0, "Kp2": 25.0, "Kv1": 150.0, "Kv2": 150.0, "Kt1": 0.104, "Kt2": 0.061,
-    "k1": 160.0, "k2": 161.0, "JM1": 4.0e-7, "JM2": 2.7e-7, "m1": 2.86, "m2": 2.19,
-    "l1": 0.25, "l2": 0.215, "lg1": 0.11, "lg2": 0.105,
-    "D1": 0.008, "D2": 0.008, "mu1": 0.0008, "mu2": 0.0008,
-}
-
-_POSITIVE = {"Kp1", "Kp2", "Kv1", "Kv2", "Kt1", "Kt2", "k1", "k2", "m1", "m2", "l1", "l2"}
+#: Parameters of the torque saturation: taken to +inf, the inverse is the one below saturation.
+SATURATION_LIMITS = ("tau_max1", "tau_max2")
+#: Parameter of the Coulomb regularization ``tanh(qd / v_fric)``: the model's ``sign_smoothing``.
+REGULARIZATION = "v_fric"
+#: Model variables the controllers read, per joint: the motor torque, the interference
+#: torque ``i`` (eqs. 5-6) and the friction torque ``f``.
+VARIABLES = {"torque": ("tau1", "tau2"), "interference": ("arm.i1", "arm.i2"),
+             "friction": ("friction1.tau_f", "friction2.tau_f")}
+OUTPUTS = ("u", "torque", "interference", "friction")
 
 
 class ParameterError(ContourError):
     """A nominal-model parameter is missing, unknown, non-finite or out of range."""
 
 
-def check_parameters(values: dict[str, float], *, where: str = "parameters") -> dict[str, float]:
-    """Return a complete, validated copy of ``values`` (paper defaults fill the gaps).
+@dataclass(frozen=True)
+class DerivedDynamics:
+    """The inverse dynamics of one Modelica source.
 
-    Every problem is reported at once, naming the key.
+    Attributes
+    ----------
+    parameters : every parameter of the plant, with its unit, bounds and default.
+    names : the parameters the inverse depends on, in declaration order: the vector ``p``.
+    smooth : ``(q, qd, qdd (2,) each, p, v) -> (u, torque, interference, friction)`` (2,)
+        each, with the Coulomb sign ``tanh(qd / v)``.
+    exact : the same ``(q, qd, qdd, p)`` with the exact ``sgn``.
     """
-    problems = [f"{where}.{k}: unknown parameter; known: {', '.join(PARAMETER_NAMES)}"
-                for k in values if k not in PAPER_PARAMETERS]
-    merged = {**PAPER_PARAMETERS, **{k: v for k, v in values.items() if k in PAPER_PARAMETERS}}
-    for key, value in merged.items():
-        if key not in values:
+
+    parameters: tuple[Variable, ...]
+    names: tuple[str, ...]
+    smooth: ca.Function
+    exact: ca.Function
+
+    @property
+    def defaults(self) -> dict[str, float]:
+        """Every plant parameter's declared default, SI units."""
+        return {v.name: v.start for v in self.parameters}
+
+
+def _joint_states(model: ExplicitModel) -> tuple[list[int], list[int]]:
+    """Indices of the positions and of their velocities among the states:
+    ``der(x[pos[j]]) = x[vel[j]]``."""
+    x, u, p = (ca.SX.sym(n, k) for n, k in (("x", len(model.states)), ("u", len(model.inputs)),
+                                              ("p", len(model.parameters))))
+    xdot = model.ode(x, u, p)
+    names = {x[k].name(): k for k in range(x.numel())}
+    pos, vel = [], []
+    for k in range(x.numel()):
+        if xdot[k].is_symbolic() and xdot[k].name() in names:
+            pos.append(k)
+            vel.append(names[xdot[k].name()])
+    if len(pos) != 2 or len(model.inputs) != 2 or sorted(pos + vel) != list(range(x.numel())):
+        raise ModelError(f"{model.name}: the inverse dynamics need two joints, states (q, qd) with "
+                         f"der(q) = qd and two commands; states {[s.name for s in model.states]}, "
+                         f"inputs {[v.name for v in model.inputs]}")
+    return pos, vel
+
+
+def _fold(expr: ca.SX, rule) -> ca.SX:
+    """``expr`` rebuilt node by node, each node first offered to ``rule(op, deps)``
+    (return a replacement SX, or None to keep the operation)."""
+    memo: dict[int, ca.SX] = {}
+
+    def visit(e: ca.SX) -> ca.SX:
+        key = e.element_hash()
+        if key in memo:
+            return memo[key]
+        if e.n_dep() == 0:
+            out = e
+        else:
+            deps = [visit(e.dep(i)) for i in range(e.n_dep())]
+            out = rule(e.op(), deps)
+            if out is None:
+                out = ca.SX.unary(e.op(), deps[0]) if len(deps) == 1 else ca.SX.binary(e.op(), *deps)
+        memo[key] = out
+        return out
+
+    return ca.vertcat(*[visit(expr[k]) for k in range(expr.numel())])
+
+
+def _constant(e: ca.SX) -> float | None:
+    return float(ca.evalf(e)) if e.is_constant() else None
+
+
+def _unsaturated(op: int, deps: list[ca.SX]):
+    """Comparisons against an infinite limit, and branches on a decided condition, folded."""
+    if op in (ca.OP_LT, ca.OP_LE):
+        left, right = (_constant(d) for d in deps)
+        if right == math.inf or left == -math.inf:
+            return ca.SX(1.0)
+        if left == math.inf or right == -math.inf:
+            return ca.SX(0.0)
+    if op == ca.OP_NOT and (c := _constant(deps[0])) is not None:
+        return ca.SX(float(not c))
+    if op == ca.OP_IF_ELSE_ZERO and (c := _constant(deps[0])) is not None:
+        return deps[1] if c else ca.SX(0.0)
+    return None
+
+
+def _exact_sign(velocity: ca.SX):
+    """The rule turning every ``tanh(a / velocity)`` into ``sign(a)`` (its limit, velocity -> 0+)."""
+    def rule(op: int, deps: list[ca.SX]):
+        if op == ca.OP_TANH and ca.depends_on(deps[0], velocity):
+            return ca.sign(ca.substitute(deps[0], velocity, ca.SX(1.0)))
+        return None
+    return rule
+
+
+@lru_cache(maxsize=4)
+def derive(model_dir: str | None = None) -> DerivedDynamics:
+    """The inverse dynamics of the Modelica package in ``model_dir`` (default: the shipped
+    one), cached per process. Raises :class:`pycontrol.plant.modelica.ModelError` when the
+    model does not have the structure the controllers need (two joints, ``der(q) = qd``,
+    the variables of :data:`VARIABLES`, an inverse linear in the commands)."""
+    model = load_model(model_dir)
+    pos, vel = _joint_states(model)
+    missing = [n for names in VARIABLES.values() for n in names if n not in model.algebraics]
+    if missing or model.residual is None:
+        raise ModelError(f"{model.name}: the controllers read {missing}, which the model does not have")
+    q, qd, qdd = (ca.SX.sym(n, 2) for n in ("q", "qd", "qdd"))
+    velocity = ca.SX.sym("v_reg")
+    full = {v.name: ca.SX.sym(v.name) for v in model.parameters}
+    x = ca.SX.zeros(len(model.states))
+    xdot = ca.SX.zeros(len(model.states))
+    for j in range(2):
+        x[pos[j]], x[vel[j]] = q[j], qd[j]
+        xdot[pos[j]], xdot[vel[j]] = qd[j], qdd[j]
+    u = ca.SX.sym("u", 2)
+    z = ca.SX.sym("z", len(model.algebraics))
+    z_named = [ca.SX.sym(n) for n in model.algebraics]
+    u_named = [ca.SX.sym(v.name) for v in model.inputs]
+    given = dict(full)
+    given.update({n: ca.SX(math.inf) for n in SATURATION_LIMITS})
+    given[REGULARIZATION] = velocity
+    p_given = ca.vertcat(*[given[v.name] for v in model.parameters])
+    equations = model.residual(xdot, x, ca.vertcat(*z_named), ca.vertcat(*u_named), p_given)
+    equations = _fold(equations, _unsaturated)
+    solved = _eliminate(ca.vertsplit(equations), u_named + z_named, parametric=True)
+    outputs = {"u": ca.vertcat(*[solved[s.name()] for s in u_named])}
+    outputs.update({k: ca.vertcat(*[solved[n] for n in names]) for k, names in VARIABLES.items()})
+    stacked = ca.vertcat(*outputs.values())
+    if ca.depends_on(stacked, ca.vertcat(*z_named, *u_named)):
+        raise ModelError(f"{model.name}: the inverse dynamics still depend on unknowns")
+    names = tuple(n for n in model.declaration_order
+                  if n in full and n != REGULARIZATION and ca.depends_on(stacked, full[n]))
+    unused = [n for n in full if n not in names and n != REGULARIZATION and ca.depends_on(stacked, full[n])]
+    if unused:
+        raise ModelError(f"{model.name}: the inverse depends on {unused}, outside the declared order")
+    p = ca.vertcat(*[full[n] for n in names])
+    del u, z
+    smooth = ca.Function("inverse_dynamics", [q, qd, qdd, p, velocity], list(outputs.values()),
+                         ["q", "qd", "qdd", "p", "v"], list(OUTPUTS))
+    exact_outputs = [_fold(e, _exact_sign(velocity)) for e in outputs.values()]
+    if ca.depends_on(ca.vertcat(*exact_outputs), velocity):
+        raise ModelError(f"{model.name}: {REGULARIZATION} is used beyond the Coulomb sign's tanh")
+    exact = ca.Function("inverse_dynamics_exact_sign", [q, qd, qdd, p], exact_outputs,
+                        ["q", "qd", "qdd", "p"], list(OUTPUTS))
+    return DerivedDynamics(parameters=model.parameters, names=names, smooth=smooth, exact=exact)
+
+
+def _shipped() -> DerivedDynamics:
+    return derive(None)
+
+
+def default_parameters(modelica: str | None = None) -> dict[str, float]:
+    """The Modelica declarations' defaults of every plant parameter (the paper's arm)."""
+    return derive(modelica).defaults
+
+
+def check_parameters(values: dict[str, float], *, where: str = "parameters",
+                     modelica: str | None = None) -> dict[str, float]:
+    """Return a complete, validated copy of ``values`` (the Modelica defaults fill the gaps;
+    every plant parameter but :data:`REGULARIZATION`).
+
+    Every problem is reported at once, naming the key; bounds are the declarations'
+    (``min``, ``max``, and ``> 0`` where the description says so).
+    """
+    dynamics = derive(modelica)
+    declared = {v.name: v for v in dynamics.parameters}
+    problems = []
+    for key in values:
+        if key == REGULARIZATION:
+            problems.append(f"{where}.{key}: the model's Coulomb regularization is its sign_smoothing "
+                            f"(nominal.sign_smoothing in a scenario), not a parameter")
+        elif key not in declared:
+            problems.append(f"{where}.{key}: unknown parameter{did_you_mean(key, declared)}; "
+                            f"known: {', '.join(declared)}")
+    merged = {k: v for k, v in dynamics.defaults.items() if k != REGULARIZATION}
+    for key, value in values.items():
+        if key not in declared or key == REGULARIZATION:
             continue
+        var = declared[key]
         try:
             value = float(value)
         except (TypeError, ValueError):
@@ -69,98 +239,82 @@ def check_parameters(values: dict[str, float], *, where: str = "parameters") -> 
             continue
         if not math.isfinite(value):
             problems.append(f"{where}.{key} = {value!r}: expected a finite number")
-        elif key in _POSITIVE and value <= 0:
+        elif var.positive and value <= 0:
             problems.append(f"{where}.{key} = {value!r}: must be > 0")
-        elif value < 0:
-            problems.append(f"{where}.{key} = {value!r}: must be >= 0")
+        elif value < var.min:
+            problems.append(f"{where}.{key} = {value!r}: must be >= {var.min:g}")
+        elif value > var.max:
+            problems.append(f"{where}.{key} = {value!r}: must be <= {var.max:g}")
         merged[key] = value
     if problems:
         raise ParameterError("\n".join(problems))
     return merged
 
 
-def _sign(v: ca.SX, smoothing: float) -> ca.SX:
-    return ca.sign(v) if smoothing == 0 else ca.tanh(v / smoothing)
+#: Names of the inverse's parameter vector ``p`` for the shipped package.
+PARAMETER_NAMES: tuple[str, ...] = _shipped().names
 
 
 @dataclass(frozen=True)
 class NominalModel:
-    """The nominal inverse dynamics for one parameter set.
+    """The inverse dynamics for one parameter set.
 
     Parameters
     ----------
-    parameters : name -> value, SI units; missing names take the paper's values.
+    parameters : name -> value, SI units, any parameter of the plant; missing names take
+        the Modelica defaults (the paper's values).
     sign_smoothing : 0 for the paper's exact ``sgn`` in the Coulomb term, else the
-        velocity [rad/s] of a ``tanh(qd / v)`` regularization (the plant's ``v_fric``).
+        velocity [rad/s] of the ``tanh(qd / v)`` regularization (the plant's ``v_fric``).
+    modelica : folder of the Modelica package the model is derived from; None: the shipped one.
     """
 
     parameters: dict[str, float] = field(default_factory=dict)
     sign_smoothing: float = 0.0
+    modelica: str | None = None
 
     def __post_init__(self):
-        object.__setattr__(self, "parameters", check_parameters(self.parameters))
+        object.__setattr__(self, "parameters", check_parameters(self.parameters, modelica=self.modelica))
         if not (math.isfinite(self.sign_smoothing) and self.sign_smoothing >= 0):
             raise ParameterError(f"sign_smoothing = {self.sign_smoothing!r}: must be >= 0")
 
     @property
+    def dynamics(self) -> DerivedDynamics:
+        return derive(self.modelica)
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        """Names of :attr:`p`, in order."""
+        return self.dynamics.names
+
+    @property
     def p(self) -> np.ndarray:
-        """Parameter vector in :data:`PARAMETER_NAMES` order, shape (20,)."""
-        return np.array([self.parameters[k] for k in PARAMETER_NAMES])
-
-    @cached_property
-    def _symbols(self):
-        q, qd, qdd = (ca.SX.sym(n, 2) for n in ("q", "qd", "qdd"))
-        p = dict(zip(PARAMETER_NAMES, ca.vertsplit(ca.SX.sym("p", len(PARAMETER_NAMES)))))
-        return q, qd, qdd, p
-
-    @cached_property
-    def _expressions(self):
-        q, qd, qdd, p = self._symbols
-        a = p["m2"] * p["l1"] * p["lg2"]
-        b = p["m2"] * p["lg2"] ** 2 + p["m2"] * p["l2"] ** 2 / 3
-        m_own = ca.vertcat(
-            p["k1"] ** 2 * p["JM1"] + p["m1"] * p["lg1"] ** 2
-            + p["m2"] * (p["l1"] ** 2 + p["lg2"] ** 2) + p["m1"] * p["l1"] ** 2 / 3
-            + p["m2"] * p["l2"] ** 2 / 3,
-            p["k2"] ** 2 * p["JM2"] + b)
-        c2, s2 = ca.cos(q[1]), ca.sin(q[1])
-        interference = ca.vertcat(
-            2 * a * c2 * qdd[0] + (b + a * c2) * qdd[1]
-            - 2 * a * qd[0] * qd[1] * s2 - a * qd[1] ** 2 * s2,
-            (b + a * c2) * qdd[0] + a * qd[0] ** 2 * s2)
-        friction = ca.vertcat(*[
-            p[f"D{j}"] * qd[j - 1] + p[f"mu{j}"] * _sign(qd[j - 1], self.sign_smoothing)
-            for j in (1, 2)])
-        kp = ca.vertcat(p["Kp1"], p["Kp2"])
-        kvkt = ca.vertcat(p["Kv1"] * p["Kt1"], p["Kv2"] * p["Kt2"])
-        torque = m_own * qdd + interference + friction  # link-side torque the motor must give
-        u = q + (kvkt * qd + torque) / (kp * kvkt)
-        mass = ca.blockcat([[m_own[0] + 2 * a * c2, b + a * c2], [b + a * c2, m_own[1]]])
-        return dict(m_own=m_own, interference=interference, friction=friction,
-                    torque=torque, u=u, mass=mass, kp=kp, kvkt=kvkt)
-
-    def _function(self, name: str, outputs: list[str]) -> ca.Function:
-        q, qd, qdd, p = self._symbols
-        pv = ca.vertcat(*p.values())
-        e = self._expressions
-        return ca.Function(name, [q, qd, qdd, pv], [e[o] for o in outputs],
-                           ["q", "qd", "qdd", "p"], outputs)
+        """Parameter vector in :attr:`names` order, shape (n_p,)."""
+        return np.array([self.parameters[k] for k in self.names])
 
     @cached_property
     def symbolic(self) -> ca.Function:
         """CasADi function ``(q, qd, qdd, p) -> (u, torque, interference, friction)``,
-        each (2,); ``p`` is the (20,) parameter vector. For building larger problems."""
-        return self._function("nominal_inverse_dynamics", ["u", "torque", "interference", "friction"])
+        each (2,); ``p`` is the parameter vector (:attr:`names`). For building larger problems."""
+        dyn = self.dynamics
+        if self.sign_smoothing == 0:
+            return dyn.exact
+        q, qd, qdd = (ca.SX.sym(n, 2) for n in ("q", "qd", "qdd"))
+        p = ca.SX.sym("p", len(dyn.names))
+        out = dyn.smooth(q, qd, qdd, p, self.sign_smoothing)
+        return ca.Function("inverse_dynamics", [q, qd, qdd, p], list(out), ["q", "qd", "qdd", "p"], list(OUTPUTS))
 
     @cached_property
     def mass_matrix_function(self) -> ca.Function:
-        """CasADi function ``(q, p) -> M(q)`` (2x2) of the links with reflected motor inertia."""
-        q, _, _, p = self._symbols
-        return ca.Function("mass_matrix", [q, ca.vertcat(*p.values())], [self._expressions["mass"]],
-                           ["q", "p"], ["M"])
+        """CasADi function ``(q, p) -> M(q)`` (2x2): d torque / d qdd, the links with
+        reflected motor inertia."""
+        q, qd, qdd = (ca.SX.sym(n, 2) for n in ("q", "qd", "qdd"))
+        p = ca.SX.sym("p", len(self.names))
+        torque = self.symbolic(q, qd, qdd, p)[1]
+        mass = ca.substitute(ca.jacobian(torque, qdd), ca.vertcat(qd, qdd), ca.SX.zeros(4))
+        return ca.Function("mass_matrix", [q, p], [mass], ["q", "p"], ["M"])
 
     def inverse(self, q, qd, qdd) -> dict[str, np.ndarray]:
-        """Evaluate eq. 12 along a trajectory.
+        """Evaluate the inverse dynamics along a trajectory.
 
         Parameters
         ----------
@@ -180,33 +334,46 @@ class NominalModel:
         # compiled once per machine (pycontrol.kernels): CasADi's virtual machine evaluates
         # column by column, seconds for the quadrature nodes of a 10 s trajectory
         out = evaluate_rows(self.symbolic, [q, qd, qdd], self.p)
-        return dict(zip(("u", "torque", "interference", "friction"), out))
+        return dict(zip(OUTPUTS, out))
 
     def mass_matrix(self, q) -> np.ndarray:
         """M(q), shape (2, 2), for one configuration q (2,) [rad]."""
         return np.asarray(self.mass_matrix_function(np.asarray(q, float), self.p))
 
+    def own_inertia(self) -> np.ndarray:
+        """``M_j``, shape (2,) [kg m^2]: d (torque_j - i_j) / d qdd_j, the inertia of eq. 12
+        that the interference torque does not carry (checked to be the same in two
+        configurations)."""
+        q, qd, qdd = (ca.SX.sym(n, 2) for n in ("q", "qd", "qdd"))
+        p = ca.SX.sym("p", len(self.names))
+        _, torque, interference, _ = self.symbolic(q, qd, qdd, p)
+        own = ca.Function("own_inertia", [q, p], [ca.diag(ca.jacobian(torque - interference, qdd))])
+        values = [np.asarray(own(config, self.p)).ravel() for config in ([0.0, 0.0], [0.7, 1.9])]
+        if not np.allclose(values[0], values[1], rtol=1e-12, atol=0):
+            raise ModelError(f"the own inertia of the derived model depends on the configuration: {values}")
+        return values[0]
+
     def linear_coefficients(self) -> np.ndarray:
         """Eq. 12 divided through by Kp Kv Kt: ``u = a_q q + a_qd qd + a_qdd qdd + a_i i + a_f f``.
 
         Returns the positive coefficients a, shape (2, 5), per joint in the order
-        (q, qd, qdd, i, f): the ``a`` of the appendix's eq. A.4.
+        (q, qd, qdd, i, f): the ``a`` of the appendix's eq. A.4. Read off the derived
+        inverse (derivatives in q, qd, qdd at rest), with ``a_i = a_f = 1 / (Kp Kv Kt)``
+        the command per unit of torque.
         """
         p = self.parameters
-        _, _, _, psym = self._symbols
-        own = ca.Function("own_inertia", [ca.vertcat(*psym.values())], [self._expressions["m_own"]])
         rows = []
-        for j, m in zip((1, 2), np.asarray(own(self.p)).ravel()):
+        for j, m in zip((1, 2), self.own_inertia()):
             kp, kvkt = p[f"Kp{j}"], p[f"Kv{j}"] * p[f"Kt{j}"]
             rows.append([1.0, 1.0 / kp, m / (kp * kvkt), 1.0 / (kp * kvkt), 1.0 / (kp * kvkt)])
         return np.array(rows)
 
 
 @lru_cache(maxsize=8)
-def _path_coefficient_function(p: tuple[float, ...]) -> ca.Function:
+def _path_coefficient_function(p: tuple[float, ...], modelica: str | None) -> ca.Function:
     """CasADi ``(q, dq, ddq) -> (A, B, V, C, M)`` of :func:`path_torque_coefficients` for
     the parameter vector ``p`` (embedded: fewer operations per point)."""
-    model = NominalModel()
+    model = NominalModel(modelica=modelica)
     a, w = ca.SX.sym("sddot"), ca.SX.sym("sdot")
     q, dq, ddq = (ca.SX.sym(n, 2) for n in ("q", "dq", "ddq"))
     torque = model.symbolic(q, dq * w, dq * a + ddq * w ** 2, ca.DM(p))[1]
@@ -230,9 +397,10 @@ def path_torque_coefficients(model: NominalModel, q, dq, ddq) -> dict[str, np.nd
 
     with ``A = M q'``, ``B = M q'' + (Coriolis/centrifugal in q')``, ``V = D q'`` (viscous
     friction) and ``C = mu sgn(q')`` (Coulomb friction, exact sign whatever the model's
-    ``sign_smoothing``: ``sgn(qd) = sgn(q')``). Derived from :attr:`NominalModel.symbolic`
-    itself (derivatives in ``sddot`` and ``sdot``), so it always agrees with
-    :meth:`NominalModel.inverse`.
+    ``sign_smoothing``: ``sgn(qd) = sgn(q')``). Derived from the model's inverse dynamics
+    (derivatives in ``sddot`` and ``sdot``), so it always agrees with
+    :meth:`NominalModel.inverse`. A Stribeck excess is not of this form: ``C`` then holds
+    the friction at ``sdot = 1`` beyond the viscous term.
 
     Parameters
     ----------
@@ -245,7 +413,7 @@ def path_torque_coefficients(model: NominalModel, q, dq, ddq) -> dict[str, np.nd
     """
     q, dq, ddq = (np.atleast_2d(np.asarray(x, dtype=float)) for x in (q, dq, ddq))
     n = q.shape[0]
-    out = _path_coefficient_function(tuple(model.p))(q.T, dq.T, ddq.T)  # column by column
+    out = _path_coefficient_function(tuple(model.p), model.modelica)(q.T, dq.T, ddq.T)  # column by column
     coefficients = {k: np.asarray(v).T for k, v in zip("ABVC", out[:4])}
     coefficients["M"] = np.asarray(out[4]).T.reshape(n, 2, 2).transpose(0, 2, 1)  # vec is column-major
     return coefficients

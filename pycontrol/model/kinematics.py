@@ -21,11 +21,11 @@ Jacobians ``(N, 2, 2)``; single points/configurations ``(2,)`` are accepted too.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
-from pycontrol.model.dynamics import PAPER_PARAMETERS, NominalModel
+from pycontrol.model.dynamics import NominalModel, default_parameters
 from pycontrol.errors import ContourError
 
 
@@ -54,8 +54,8 @@ class ArmKinematics:
         speed; 0.05 rad (3 deg) keeps ``|J^-1|`` below about 20/(l1 l2) [1/m].
     """
 
-    l1: float = PAPER_PARAMETERS["l1"]
-    l2: float = PAPER_PARAMETERS["l2"]
+    l1: float = field(default_factory=lambda: default_parameters()["l1"])
+    l2: float = field(default_factory=lambda: default_parameters()["l2"])
     min_elbow_angle: float = 0.05
 
     def __post_init__(self):

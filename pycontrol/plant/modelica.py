@@ -76,6 +76,12 @@ class ExplicitModel:
     init: ca.Function
     experiment: Experiment
     description: str
+    #: ``F(xdot, x, z, u, p) = 0``: the flat model's equations before elimination, with the
+    #: algebraic variables ``z`` named in :attr:`algebraics` (what the inverse dynamics solve).
+    residual: ca.Function | None = None
+    algebraics: tuple[str, ...] = ()
+    #: The top class's parameter names in declaration order.
+    declaration_order: tuple[str, ...] = ()
 
     @property
     def parameter_defaults(self) -> dict[str, float]:
@@ -139,9 +145,26 @@ def _experiment(cls) -> Experiment:
     return Experiment(values["StartTime"], values["StopTime"], values["Tolerance"], values["Interval"])
 
 
-def _next_explicit(equations: list, pending: dict[str, ca.SX]):
+def _next_explicit(equations: list, pending: dict[str, ca.SX], *, parametric: bool = False):
     """First (equation index, unknown name, expression) where the unknown appears
-    linearly with a constant non-zero coefficient, or None."""
+    linearly with a constant non-zero coefficient, or None.
+
+    ``parametric`` (the inverse dynamics, a triangular system): instead, the first
+    equation left with a single unknown, linear in it with a coefficient free of unknowns
+    and not structurally zero (an expression in the knowns and parameters, such as
+    ``Kt Kv Kp``). Each unknown is then computed from the knowns the way its equation
+    states it (the motor torque from the mechanics, not back from the command).
+    """
+    if parametric:
+        unknowns = ca.vertcat(*pending.values())
+        for k, eq in enumerate(equations):
+            present = [] if eq is None else [(n, s) for n, s in pending.items() if ca.depends_on(eq, s)]
+            if len(present) == 1:
+                name, sym = present[0]
+                coeff = ca.jacobian(eq, sym)
+                if not coeff.is_zero() and not ca.depends_on(coeff, unknowns):
+                    return k, name, -ca.substitute(eq, sym, 0) / coeff
+        return None
     for k, eq in enumerate(equations):
         if eq is None:
             continue
@@ -158,17 +181,20 @@ def _next_explicit(equations: list, pending: dict[str, ca.SX]):
     return None
 
 
-def _eliminate(equations: list[ca.SX], unknowns: list[ca.SX]) -> dict[str, ca.SX]:
+def _eliminate(equations: list[ca.SX], unknowns: list[ca.SX], *, parametric: bool = False) -> dict[str, ca.SX]:
     """Solve ``equations == 0`` for ``unknowns`` symbolically.
 
     Returns name -> expression free of every unknown. Raises :class:`ModelError` when the
-    system is not solvable this way (non-linear loop, singular structure).
+    system is not solvable this way (non-linear loop, singular structure). ``parametric``
+    (the inverse dynamics): coefficients may be expressions in the knowns (see
+    :func:`_next_explicit`), and equations left without unknowns must vanish identically
+    (``der(q) = qd`` once both are given).
     """
     equations = list(equations)
     pending = {u.name(): u for u in unknowns}
     solved: dict[str, ca.SX] = {}
     while pending:
-        step = _next_explicit(equations, pending)
+        step = _next_explicit(equations, pending, parametric=parametric)
         if step is not None:
             k, name, expr = step
             sym = pending.pop(name)
@@ -177,6 +203,13 @@ def _eliminate(equations: list[ca.SX], unknowns: list[ca.SX]) -> dict[str, ca.SX
             solved = {n: ca.substitute(e, sym, expr) for n, e in solved.items()}
             solved[name] = expr
             continue
+        if parametric:
+            unknown_vec = ca.vertcat(*pending.values())
+            for k, eq in enumerate(equations):
+                if eq is not None and not ca.depends_on(eq, unknown_vec):
+                    if not ca.simplify(eq).is_zero():
+                        raise ModelError(f"an equation constrains the given motion alone: {eq} = 0")
+                    equations[k] = None
         # What is left must be linear in the remaining unknowns: A(x, p) v = b.
         rest_eqs = [e for e in equations if e is not None]
         syms = list(pending.values())
@@ -195,6 +228,10 @@ def _eliminate(equations: list[ca.SX], unknowns: list[ca.SX]) -> dict[str, ca.SX
         for name in list(solved):
             solved[name] = ca.substitute(solved[name], vec, sol)
         pending.clear()
+    if parametric:
+        for eq in equations:
+            if eq is not None and not ca.simplify(eq).is_zero():
+                raise ModelError(f"an equation constrains the given motion alone: {eq} = 0")
     return solved
 
 
@@ -310,6 +347,11 @@ def load_model(model_dir: str | os.PathLike | None = None, model: str = TOP_MODE
     init = ca.Function("init", [p], [x0], ["p"], ["x0"])
 
     out_vars = {v.symbol.name(): v for v in flat.alg_states}
+    z = ca.vertcat(*sx["z"])
+    xdot_sym = ca.vertcat(*sx["xdot"])
+    residual = ca.Function("residual", [xdot_sym, x, z, u, p], [ca.vertcat(*to_sx(list(flat.equations)))],
+                           ["xdot", "x", "z", "u", "p"], ["F"])
+    free_names = {v.symbol.name() for v in free}
     return ExplicitModel(
         name=model,
         states=tuple(described(v.symbol.name(), v, positive_ok=False) for v in flat.states),
@@ -321,4 +363,7 @@ def load_model(model_dir: str | os.PathLike | None = None, model: str = TOP_MODE
         ode=ode, out=out, init=init,
         experiment=_experiment(cls),
         description=(getattr(cls, "comment", "") or model),
+        residual=residual,
+        algebraics=tuple(s.name() for s in sx["z"]),
+        declaration_order=tuple(n for n in cls.symbols if n in free_names),
     )
