@@ -1,13 +1,8 @@
-"""The plant: build, load and simulate the servo-arm FMU, and its reference simulation.
+"""Load and simulate the plant FMU (FMI 3.0 or 2.0) under held commands: the :class:`Fmu`
+handle, :func:`simulate`, and the CVODE driver (SUNDIALS through fmpy's ctypes bindings)
+of its Model Exchange interface.
 
-Input semantics, defined once for every path: the commands ``u[k]`` are held constant
-over ``[t[k], t[k+1])`` (sample and hold, as a digital servo receives them); the hold
-period is the spacing of ``t``. Results are sampled at ``t``: the state at ``t[k]`` and
-the feedthrough outputs (``qdd``, ``tau``) evaluated with the command in force from
-``t[k]`` on, ``u[k]`` (right limits).
-
-Three simulators honour that contract exactly (the first two for the FMI 3.0 and the
-FMI 2.0 archive alike, see :mod:`pycontrol.plant.fmi_versions`):
+The input semantics and the result are those of :mod:`pycontrol.plant.result`:
 
 * ``simulate(..., interface="ModelExchange")``: the FMU's Model Exchange interface
   driven by CVODE (BDF, the FMU's directional derivatives as Jacobian), restarted at
@@ -15,235 +10,21 @@ FMI 2.0 archive alike, see :mod:`pycontrol.plant.fmi_versions`):
   (fmpy's own ME loop does not: it lets CVODE run past the points where inputs change.)
 * ``simulate(..., interface="CoSimulation")``: the FMU's own embedded integrator, one
   ``fmi3DoStep`` (``fmi2DoStep``) per hold period.
-* :func:`reference_simulate`: the same Modelica model in its CasADi form, CasADi's
-  IDAS with piecewise-constant controls, tight tolerance; no FMU involved.
 """
 
 from __future__ import annotations
 
 import ctypes
-import math
 import shutil
 from contextlib import contextmanager
-from dataclasses import dataclass, field
-from functools import lru_cache
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from pycontrol.errors import PlantError
-
-INPUTS = ("u1", "u2")
-
-
-@dataclass
-class PlantResult:
-    """Sampled response of the arm.
-
-    Attributes
-    ----------
-    t : (N,) [s]
-    u : (N, 2) [rad], the command held over ``[t[k], t[k+1])``
-    q, qd, qdd : (N, 2) [rad], [rad/s], [rad/s^2]
-    tau : (N, 2) [N.m], motor torque after saturation
-    x, y : (N,) [m], end-effector position (eq. 7)
-    source : which simulator produced it
-    """
-
-    t: np.ndarray
-    u: np.ndarray
-    q: np.ndarray
-    qd: np.ndarray
-    qdd: np.ndarray
-    tau: np.ndarray
-    x: np.ndarray
-    y: np.ndarray
-    source: str = ""
-    params: dict[str, float] = field(default_factory=dict)
-
-    @property
-    def xy(self) -> np.ndarray:
-        """(N, 2) end-effector points [m]."""
-        return np.column_stack([self.x, self.y])
-
-    def select(self, index) -> "PlantResult":
-        """The samples at ``index`` (an index array or slice) as a new result."""
-        return PlantResult(t=self.t[index], u=self.u[index], q=self.q[index], qd=self.qd[index],
-                           qdd=self.qdd[index], tau=self.tau[index], x=self.x[index], y=self.y[index],
-                           source=self.source, params=self.params)
-
-    def to_csv(self, path: str | Path) -> Path:
-        """Write all signals, one row per sample, SI units in the header."""
-        path = Path(path)
-        cols = {"t[s]": self.t, "u1[rad]": self.u[:, 0], "u2[rad]": self.u[:, 1],
-                "q1[rad]": self.q[:, 0], "q2[rad]": self.q[:, 1],
-                "qd1[rad/s]": self.qd[:, 0], "qd2[rad/s]": self.qd[:, 1],
-                "qdd1[rad/s2]": self.qdd[:, 0], "qdd2[rad/s2]": self.qdd[:, 1],
-                "tau1[N.m]": self.tau[:, 0], "tau2[N.m]": self.tau[:, 1],
-                "x[m]": self.x, "y[m]": self.y}
-        np.savetxt(path, np.column_stack(list(cols.values())), delimiter=",",
-                   header=",".join(cols), comments="", fmt="%.17g")
-        return path
-
-    def plot(self, ax=None):
-        """Joint angles and torques over time (on the two axes ``ax``, or a new figure made
-        without pyplot); returns the matplotlib figure."""
-        from matplotlib.figure import Figure
-
-        if ax is None:
-            fig = Figure(figsize=(7, 5))
-            axes = fig.subplots(2, 1, sharex=True)
-        else:
-            fig, axes = ax[0].figure, ax
-        for j in range(2):
-            axes[0].plot(self.t, self.q[:, j], label=f"q{j + 1}")
-            axes[1].plot(self.t, self.tau[:, j], label=f"tau{j + 1}")
-        axes[0].set_ylabel("angle [rad]")
-        axes[1].set_ylabel("torque [N.m]")
-        axes[1].set_xlabel("t [s]")
-        for a in axes:
-            a.legend()
-        return fig
-
-
-def default_fmu(cache=None, *, fmi_version: int = 3, log=None) -> Path:
-    """The plant FMU built from the shipped Modelica source, from the cache.
-
-    The entry is keyed by :func:`pycontrol.plant.fmu.build.source_digest` (the Modelica
-    files, the wrapper, the build code, the tool versions), so an edited source gives a new
-    FMU and an unchanged one is built once per cache folder.
-
-    Parameters
-    ----------
-    cache : a :class:`pycontrol.cache.Cache`; default the environment's
-        (:func:`pycontrol.cache.default_root`).
-    fmi_version : 3 (default) or 2: the archive's FMI version.
-    log : callable taking one line (e.g. ``print``): says when the FMU is built.
-    """
-    import tempfile
-
-    from pycontrol.cache import Cache, digest
-    from pycontrol.plant.fmu.build import MODEL_IDENTIFIER, build_fmu, source_digest
-
-    cache = cache if cache is not None else Cache()
-    key = digest({"sources": source_digest(), "fmi_version": fmi_version})
-    with cache.lock("fmus", key):  # processes needing it at once build it once
-        found = cache.get("fmus", key, suffix=".fmu", log=log)
-        if found is not None:
-            return found
-        if log:
-            log(f"building the FMI {fmi_version}.0 plant FMU from the Modelica source into {cache.root / 'fmus'}")
-        with tempfile.TemporaryDirectory() as tmp:
-            built = build_fmu(Path(tmp) / f"{MODEL_IDENTIFIER}.fmu", fmi_version=fmi_version)
-            return cache.put("fmus", key, built.read_bytes(), suffix=".fmu",
-                             record={"model": "ContourArm.ServoArm", "fmi_version": fmi_version,
-                                     "built_by": "pycontrol.plant.default_fmu"})
-
-
-def _check_grid(u, t) -> tuple[np.ndarray, np.ndarray]:
-    t = np.asarray(t, dtype=float)
-    u = np.asarray(u, dtype=float)
-    if t.ndim != 1 or t.size < 2:
-        raise PlantError(f"t must be a 1-D array of at least 2 times, got shape {t.shape}")
-    if not np.all(np.isfinite(t)) or np.any(np.diff(t) <= 0):
-        raise PlantError("t must be finite and strictly increasing")
-    if u.shape != (t.size, 2):
-        raise PlantError(f"u must have shape ({t.size}, 2) to match t, got {u.shape}")
-    return u, t
-
-
-def write_held_input_csv(path: str | Path, u, *, t) -> Path:
-    """Write commands as an input CSV (``time,u1,u2``) that CSV-driven FMI importers
-    interpolating linearly between rows (fmi-sim does) read as the same sample and hold.
-
-    Every hold boundary ``t[k]`` gets two rows, ``(t[k], u[k-1])`` then ``(t[k], u[k])``:
-    between rows of equal value linear interpolation is constant, and a repeated time is
-    an input event where the value switches. The last command ``u[-1]`` acts at ``t[-1]``
-    only, so it is not written (the file ends on ``(t[-1], u[-2])``).
-
-    Parameters
-    ----------
-    path : file to write.
-    u : (N, 2) [rad], ``u[k]`` held over ``[t[k], t[k+1])``.
-    t : (N,) [s], strictly increasing.
-    """
-    u, t = _check_grid(u, t)
-    times = np.repeat(t, 2)[1:-1]
-    values = np.repeat(u[:-1], 2, axis=0)
-    path = Path(path)
-    np.savetxt(path, np.column_stack([times, values]), delimiter=",", header="time," + ",".join(INPUTS),
-               comments="", fmt="%.17g")
-    return path
-
-
-@dataclass(frozen=True)
-class ParameterInfo:
-    """A parameter as the FMU's modelDescription declares it.
-
-    ``min`` and ``max`` are the declared bounds (infinite when not declared); a description
-    ending in ``(> 0)`` marks a parameter that must be strictly positive, the convention of
-    the Modelica source, which the FMU enforces at initialization.
-    """
-
-    name: str
-    start: float
-    min: float
-    max: float
-    unit: str
-    description: str
-
-    @property
-    def positive(self) -> bool:
-        return "(> 0)" in self.description
-
-    def problem(self, value: float) -> str | None:
-        """What is wrong with ``value`` for this parameter (None when it is acceptable)."""
-        if not math.isfinite(value):
-            return f"expected a finite number ({self.description})"
-        if self.positive and not value > 0:
-            return f"expected a number > 0 ({self.description})"
-        if value < self.min:
-            return f"expected a number >= {self.min:g} ({self.description})"
-        if value > self.max:
-            return f"expected a number <= {self.max:g} ({self.description})"
-        return None
-
-
-@lru_cache(maxsize=16)
-def _parameter_info(path: str, stamp: tuple) -> dict[str, ParameterInfo]:
-    from fmpy import read_model_description
-
-    try:
-        description = read_model_description(path)
-    except Exception as exc:  # fmpy raises bare Exceptions on bad archives
-        raise PlantError(f"{path}: not a readable FMU: {exc}") from exc
-
-    def bound(value, default):
-        return default if value in (None, "") else float(value)
-
-    out = {}
-    for v in description.modelVariables:
-        if v.causality != "parameter":
-            continue
-        unit = v.unit or (v.declaredType.unit if v.declaredType is not None else "") or ""
-        out[v.name] = ParameterInfo(name=v.name, start=float(v.start), min=bound(v.min, -math.inf),
-                                    max=bound(v.max, math.inf), unit=unit, description=v.description or "")
-    return out
-
-
-def parameter_info(fmu=None) -> dict[str, ParameterInfo]:
-    """Name -> :class:`ParameterInfo` of every parameter an FMU's modelDescription declares.
-
-    Parameters
-    ----------
-    fmu : an open :class:`Fmu`, an FMU path, or None for :func:`default_fmu`.
-    """
-    path = fmu.path if isinstance(fmu, Fmu) else (default_fmu() if fmu is None else Path(fmu))
-    try:
-        stat = path.stat()
-    except OSError as exc:
-        raise PlantError(f"{path}: no such FMU file ({exc.strerror})") from None
-    return dict(_parameter_info(str(path), (stat.st_mtime_ns, stat.st_size)))
+from pycontrol.plant.fmu_cache import default_fmu
+from pycontrol.plant.result import INPUTS, SIGNALS, PlantResult, check_grid, from_rows
 
 
 class Fmu:
@@ -359,15 +140,6 @@ class _Session:
         self.fmu.setFloat64([self.owner.vr[n] for n in names], [float(v) for v in values])
 
 
-_SIGNALS = ("q1", "q2", "qd1", "qd2", "qdd1", "qdd2", "tau1", "tau2", "x", "y")
-
-
-def _result(t, u, rows: np.ndarray, source: str, params) -> PlantResult:
-    rows = np.asarray(rows)
-    return PlantResult(t=t, u=u, q=rows[:, 0:2], qd=rows[:, 2:4], qdd=rows[:, 4:6],
-                       tau=rows[:, 6:8], x=rows[:, 8], y=rows[:, 9], source=source,
-                       params=dict(params or {}))
-
 
 def simulate(u, *, t, params: dict[str, float] | None = None,
              interface: str = "ModelExchange", tolerance: float | None = None,
@@ -384,7 +156,7 @@ def simulate(u, *, t, params: dict[str, float] | None = None,
     tolerance : relative tolerance; default the FMU's default experiment tolerance.
     fmu : an open :class:`Fmu`, or a path; default ``fmus/ServoArm.fmu`` (built if missing).
     """
-    u, t = _check_grid(u, t)
+    u, t = check_grid(u, t)
     owner = fmu if isinstance(fmu, Fmu) else Fmu(fmu)
     try:
         with owner.instance(interface, params, tolerance=tolerance, start_time=t[0], u0=u[0]) as s:
@@ -396,7 +168,7 @@ def simulate(u, *, t, params: dict[str, float] | None = None,
     finally:
         if owner is not fmu:
             owner.close()
-    return _result(t, u, rows, f"fmu:{interface}", params)
+    return from_rows(t, u, rows, f"fmu:{interface}", params)
 
 
 def _run_cs(s: _Session, u: np.ndarray, t: np.ndarray) -> np.ndarray:
@@ -406,10 +178,10 @@ def _run_cs(s: _Session, u: np.ndarray, t: np.ndarray) -> np.ndarray:
     from pycontrol.plant.fmi_versions import raw_cs_calls
 
     vr = s.owner.vr
-    u_refs, u_buf, y_refs, y_buf, set_inputs, get_outputs, do_step = raw_cs_calls(s.fmu, 2, len(_SIGNALS))
+    u_refs, u_buf, y_refs, y_buf, set_inputs, get_outputs, do_step = raw_cs_calls(s.fmu, 2, len(SIGNALS))
     u_refs[:] = [vr[n] for n in INPUTS]
-    y_refs[:] = [vr[n] for n in _SIGNALS]
-    rows = np.empty((t.size, len(_SIGNALS)))
+    y_refs[:] = [vr[n] for n in SIGNALS]
+    rows = np.empty((t.size, len(SIGNALS)))
     for k in range(t.size):
         u_buf[0], u_buf[1] = u[k]
         set_inputs()
@@ -426,12 +198,12 @@ def _run_me(s: _Session, u: np.ndarray, t: np.ndarray, rtol: float) -> np.ndarra
     fmu.enterContinuousTimeMode()
     nx = len(s.owner.states)
     solver = _HeldInputCVode(fmu, s.owner, nx, rtol)
-    rows = np.empty((t.size, len(_SIGNALS)))
+    rows = np.empty((t.size, len(SIGNALS)))
     try:
         for k in range(t.size):
             s.set(INPUTS, u[k])
             fmu.setTime(t[k])
-            rows[k] = s.get(_SIGNALS)
+            rows[k] = s.get(SIGNALS)
             if k + 1 < t.size:
                 solver.advance(t[k], t[k + 1])
                 if s.messages:
@@ -546,47 +318,4 @@ class _HeldInputCVode:
 def _ok(flag: int, what: str) -> None:
     if flag != 0:
         raise PlantError(f"{what} failed with flag {flag}")
-
-
-@lru_cache(maxsize=8)
-def _reference_integrator(n: int, dt_key: tuple, rtol: float, atol: float):
-    import casadi as ca
-
-    from pycontrol.plant.modelica import load_model
-
-    model = load_model()
-    x = ca.SX.sym("x", len(model.states))
-    u = ca.SX.sym("u", len(model.inputs))
-    p = ca.SX.sym("p", len(model.parameters))
-    grid = np.array(dt_key)
-    dae = {"x": x, "u": u, "p": p, "ode": model.ode(x, u, p)}
-    return ca.integrator("reference", "idas", dae, float(grid[0]), list(grid[1:]),
-                         {"abstol": atol, "reltol": rtol, "max_num_steps": 100000})
-
-
-def reference_simulate(u, *, t, params: dict[str, float] | None = None,
-                       rtol: float = 1e-12, atol: float = 1e-14) -> PlantResult:
-    """Simulate the Modelica model in its CasADi form (no FMU): CasADi IDAS with the
-    commands as piecewise-constant controls on the grid ``t``. Same contract as
-    :func:`simulate`. IDAS's initial-condition solve fails for ``v_fric`` <= 1e-6 rad/s
-    with big friction (a :class:`PlantError` says so); both FMU solvers cope there."""
-    from pycontrol.plant.modelica import ModelError, load_model
-
-    u, t = _check_grid(u, t)
-    model = load_model()
-    try:
-        p = np.array(model.parameter_vector(params))
-    except ModelError as exc:
-        raise PlantError(str(exc)) from None
-    x0 = np.asarray(model.init(p)).ravel()
-    integ = _reference_integrator(t.size, tuple(t), rtol, atol)
-    try:
-        sol = integ(x0=x0, u=u[:-1].T, p=p)
-    except RuntimeError as exc:  # IDAS gave up (seen for v_fric <= 1e-6 rad/s at rest)
-        detail = str(exc).strip().splitlines()[-1]
-        raise PlantError(f"reference integrator (CasADi IDAS, rtol {rtol:g}) failed: {detail}; "
-                         "very small v_fric makes the problem stiff, simulate() copes") from None
-    xs = np.column_stack([x0, np.asarray(sol["xf"])])  # (nx, N)
-    rows = np.asarray(model.out(xs, u.T, p)).T  # CasADi evaluates column by column
-    return _result(t, u, rows, "casadi:idas", params)
 

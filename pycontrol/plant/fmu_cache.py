@@ -1,0 +1,39 @@
+"""The plant FMU built from the shipped Modelica source, once per cache folder."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+
+def default_fmu(cache=None, *, fmi_version: int = 3, log=None) -> Path:
+    """The plant FMU built from the shipped Modelica source, from the cache.
+
+    The entry is keyed by :func:`pycontrol.plant.fmu.build.source_digest` (the Modelica
+    files, the wrapper, the build code, the tool versions), so an edited source gives a new
+    FMU and an unchanged one is built once per cache folder.
+
+    Parameters
+    ----------
+    cache : a :class:`pycontrol.cache.Cache`; default the environment's
+        (:func:`pycontrol.cache.default_root`).
+    fmi_version : 3 (default) or 2: the archive's FMI version.
+    log : callable taking one line (e.g. ``print``): says when the FMU is built.
+    """
+    import tempfile
+
+    from pycontrol.cache import Cache, digest
+    from pycontrol.plant.fmu.build import MODEL_IDENTIFIER, build_fmu, source_digest
+
+    cache = cache if cache is not None else Cache()
+    key = digest({"sources": source_digest(), "fmi_version": fmi_version})
+    with cache.lock("fmus", key):  # processes needing it at once build it once
+        found = cache.get("fmus", key, suffix=".fmu", log=log)
+        if found is not None:
+            return found
+        if log:
+            log(f"building the FMI {fmi_version}.0 plant FMU from the Modelica source into {cache.root / 'fmus'}")
+        with tempfile.TemporaryDirectory() as tmp:
+            built = build_fmu(Path(tmp) / f"{MODEL_IDENTIFIER}.fmu", fmi_version=fmi_version)
+            return cache.put("fmus", key, built.read_bytes(), suffix=".fmu",
+                             record={"model": "ContourArm.ServoArm", "fmi_version": fmi_version,
+                                     "built_by": "pycontrol.plant.default_fmu"})
