@@ -28,7 +28,8 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path[:0] = [str(ROOT), str(ROOT / "tests")]  # the package, and toppra_oracle beside the tests
 
 from pycontrol.model.dynamics import NominalModel  # noqa: E402
-from pycontrol.motion.paths import Circle, Polyline, RoundedPolyline  # noqa: E402
+from pycontrol.motion.paths import Circle  # noqa: E402
+from pycontrol.motion.polylines import Polyline, RoundedPolyline  # noqa: E402
 from pycontrol.motion.phase_plane import Limits  # noqa: E402
 from pycontrol.motion.trajectory import (PhasePlaneLaw, Trajectory, constant_speed,  # noqa: E402
                                          limit_usage, optimal, paper)

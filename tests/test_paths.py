@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 from scipy.optimize import minimize_scalar
 
-from pycontrol.motion.paths import Circle, PathError, Polyline, RoundedPolyline, TrainingCurve
+from pycontrol.motion.paths import Circle, PathError, TrainingCurve
+from pycontrol.motion.polylines import Polyline, RoundedPolyline
 
 CORNERS = [(0.35, 0.00), (0.41, 0.05), (0.28, 0.20), (0.35, 0.28)]  # Fig. 7 shifted (DESIGN.md)
 

@@ -10,7 +10,7 @@ import pytest
 from pycontrol.control.controllers import NominalInverse
 from pycontrol.control.drive import drive
 from pycontrol.model.dynamics import NominalModel
-from pycontrol.motion.paths import Polyline, RoundedPolyline
+from pycontrol.motion.polylines import Polyline, RoundedPolyline
 from pycontrol.motion.phase_plane import Limits
 from pycontrol.motion.trajectory import constant_speed, optimal, paper
 

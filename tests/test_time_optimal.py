@@ -10,7 +10,8 @@ import pytest
 import toppra_oracle
 from pycontrol.model.dynamics import NominalModel
 from pycontrol.model.kinematics import KinematicsError
-from pycontrol.motion.paths import Circle, Polyline, RoundedPolyline, TrainingCurve
+from pycontrol.motion.paths import Circle, TrainingCurve
+from pycontrol.motion.polylines import Polyline, RoundedPolyline
 from pycontrol.motion import time_optimal
 from pycontrol.motion.phase_plane import LimitError, Limits, PathProblem
 from pycontrol.motion.trajectory import Trajectory, PhasePlaneLaw, limit_usage, optimal, paper

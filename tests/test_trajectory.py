@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 
 from pycontrol.model.kinematics import ArmKinematics, KinematicsError
-from pycontrol.motion.paths import Circle, Polyline, TrainingCurve
+from pycontrol.motion.paths import Circle, TrainingCurve
+from pycontrol.motion.polylines import Polyline
 from pycontrol.motion.trajectory import TrajectoryError, constant_speed, fixed_period
 
 ARM = ArmKinematics()
@@ -123,7 +124,7 @@ def test_nominal_inverse_command_is_the_average_of_the_continuous_command_over_e
 
     from pycontrol.control.controllers import NominalInverse
     from pycontrol.model.dynamics import NominalModel
-    from pycontrol.motion.paths import RoundedPolyline
+    from pycontrol.motion.polylines import RoundedPolyline
     from pycontrol.motion.trajectory import optimal
 
     traj = optimal(RoundedPolyline(CORNERS, eps_max=2e-3), ds=2e-3, angle=0.04)

@@ -16,7 +16,7 @@ from pycontrol.cache import file_digest
 from pycontrol.errors import ContourError
 from pycontrol.model.dynamics import PAPER_PARAMETERS, NominalModel
 from pycontrol.model.kinematics import ArmKinematics
-from pycontrol.motion import paths, trajectory
+from pycontrol.motion import paths, polylines, trajectory
 from pycontrol.motion.phase_plane import Limits
 
 
@@ -60,8 +60,8 @@ def build_path(spec, *, base_dir: FilePath = FilePath("."), a_c_max: float | Non
     points = spec.points if spec.kind == "polyline" else read_points_csv(base_dir / spec.file)
     corner = spec.corner
     if corner.eps_max is not None:
-        return paths.RoundedPolyline(points, eps_max=corner.eps_max)
-    return paths.RoundedPolyline(points, a_c_max=a_c_max, v_t_min=corner.v_t_min)
+        return polylines.RoundedPolyline(points, eps_max=corner.eps_max)
+    return polylines.RoundedPolyline(points, a_c_max=a_c_max, v_t_min=corner.v_t_min)
 
 
 def nominal_model(scenario) -> NominalModel:
@@ -133,12 +133,12 @@ def objective_trajectory(scenario, *, base_dir: FilePath, model: NominalModel):
                              limits=scenario.limits, hold=scenario.simulation.hold, base_dir=base_dir, model=model)
 
 
-def sharp_polyline(spec, *, base_dir: FilePath) -> paths.Polyline | None:
+def sharp_polyline(spec, *, base_dir: FilePath) -> polylines.Polyline | None:
     """The sharp contour of a polyline or CSV path table (None for curves)."""
     if spec.kind == "polyline":
-        return paths.Polyline(spec.points)
+        return polylines.Polyline(spec.points)
     if spec.kind == "csv":
-        return paths.Polyline(read_points_csv(base_dir / spec.file))
+        return polylines.Polyline(read_points_csv(base_dir / spec.file))
     return None
 
 

@@ -119,7 +119,7 @@ def check_smooth(path: Path) -> None:
     if kinks.size:
         x, y = after.p[kinks[0]]
         raise LimitError(f"the path has a sharp corner at s = {inner[kinks[0]]:.6g} m ({x:.6g}, {y:.6g}) m, "
-                         "which no finite torque takes at speed; round it (paths.RoundedPolyline)")
+                         "which no finite torque takes at speed; round it (polylines.RoundedPolyline)")
 
 
 @dataclass(frozen=True)

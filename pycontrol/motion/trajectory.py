@@ -40,23 +40,14 @@ import numpy as np
 from pycontrol.model.dynamics import NominalModel
 from pycontrol.errors import ContourError
 from pycontrol.model.kinematics import ArmKinematics
-from pycontrol.motion.paths import Arc, Path, PhasedCurve, RoundedPolyline, SegmentPath
+from pycontrol.motion.paths import Arc, Path, PhasedCurve, SegmentPath, positive
+from pycontrol.motion.polylines import RoundedPolyline
 from pycontrol.motion.phase_plane import (Limits, LimitError, PathProblem, constant_speed_limit,
                                    max_acceleration_profile)
 
 
 class TrajectoryError(ContourError):
     """A time law cannot be built (bad period, limits that admit no motion) or evaluated."""
-
-
-def _positive(value, name: str) -> float:
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise TrajectoryError(f"{name} = {value!r}: expected a number") from None
-    if not (math.isfinite(v) and v > 0):
-        raise TrajectoryError(f"{name} = {value!r}: must be finite and > 0")
-    return v
 
 
 def _times(t) -> np.ndarray:
@@ -330,7 +321,7 @@ class Trajectory:
     def grid(self, dt: float) -> np.ndarray:
         """Uniform times ``k dt``, k = 0 .. ceil(duration / dt): the last one at or just past
         :attr:`duration`, so a simulation on this grid sees the whole motion."""
-        dt = _positive(dt, "dt")
+        dt = positive(dt, "dt", TrajectoryError)
         n = math.ceil(self.duration / dt - 1e-9)
         return dt * np.arange(n + 1)
 
@@ -365,8 +356,8 @@ def fixed_period(curve: PhasedCurve, *, period: float, duration: float | None = 
     if not isinstance(curve, PhasedCurve):
         raise TrajectoryError(f"fixed_period needs a closed curve with a phase (Circle, TrainingCurve), "
                               f"not {type(curve).__name__}")
-    period = _positive(period, "period")
-    duration = period if duration is None else _positive(duration, "duration")
+    period = positive(period, "period", TrajectoryError)
+    duration = period if duration is None else positive(duration, "duration", TrajectoryError)
     return Trajectory(curve, PhaseLaw(curve, period, duration), kinematics or ArmKinematics(),
                       name="fixed period")
 
@@ -379,7 +370,7 @@ def constant_speed(path: Path, *, speed: float, kinematics: ArmKinematics | None
     ----------
     speed : the assigned Cartesian speed v_s [m/s].
     """
-    speed = _positive(speed, "speed")
+    speed = positive(speed, "speed", TrajectoryError)
     corners = tuple(float(c) for c in path.breakpoints[1:-1])
     return Trajectory(path, ConstantSpeedLaw(speed, path.length, corners), kinematics or ArmKinematics(),
                       name="raw")
@@ -679,7 +670,7 @@ def hold_quadrature(traj: Trajectory, command, *, dt: float, rule: str = "averag
     dt : command (hold) period [s], e.g. 1e-3.
     rule : one of :data:`HOLD_RULES`.
     """
-    dt = _positive(dt, "dt")
+    dt = positive(dt, "dt", TrajectoryError)
     if rule not in HOLD_RULES:
         raise TrajectoryError(f"rule must be one of {HOLD_RULES}, not {rule!r}")
     t = traj.grid(dt)
