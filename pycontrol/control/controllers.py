@@ -15,7 +15,7 @@ controller implements :meth:`~Controller.parametric` (and, if it refuses some mo
 The one shared :meth:`Controller.command` turns ``u_c`` into the samples ``u[k]`` the
 plant holds over ``[t_k, t_k + dt)`` (the semantics of :mod:`pycontrol.plant`). The hold
 rule is applied there, for every controller alike, through the nodes and weights of
-:func:`pycontrol.motion.trajectory.hold_quadrature` (which the controller FMU uses too):
+:func:`pycontrol.control.hold.hold_quadrature` (which the controller FMU uses too):
 
 * ``"average"`` (default): ``u[k]`` is the mean of ``u_c`` over the hold interval
   (Gauss-Legendre split at the time law's switch times, refined where the smoothed
@@ -73,10 +73,10 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
+from pycontrol.control.hold import HOLD_RULES, HoldQuadrature, hold_quadrature
 from pycontrol.model.dynamics import NominalModel
 from pycontrol.errors import ContourError
 from pycontrol.learning.network import FEATURE_UNITS, GaussianNetwork, joint_function
-from pycontrol.motion.trajectory import HOLD_RULES, HoldQuadrature, hold_quadrature
 
 DEFAULT_HOLD = "average"
 DEFAULT_DT = 1e-3
@@ -183,7 +183,7 @@ class Controller(ABC):
 
     def hold_quadrature(self, trajectory, *, dt: float = DEFAULT_DT, hold: str = DEFAULT_HOLD) -> HoldQuadrature:
         """The nodes and weights of the hold rule along ``trajectory``, with the continuous
-        command at them (see :func:`pycontrol.motion.trajectory.hold_quadrature`; arguments
+        command at them (see :func:`pycontrol.control.hold.hold_quadrature`; arguments
         as :meth:`command`)."""
         if hold not in HOLD_RULES:
             raise ControllerError(f"hold must be one of {HOLD_RULES}, not {hold!r}")

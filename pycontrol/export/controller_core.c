@@ -17,7 +17,7 @@
  *
  *     u[k] = sum over the nodes m of hold k of NODE_WEIGHT[m] * controller_u(NODE_Q[m], ...)
  *
- * summed in node order from 0, as pycontrol.motion.trajectory.HoldQuadrature.apply does.
+ * summed in node order from 0, as pycontrol.control.hold.HoldQuadrature.apply does.
  * At time t the outputs are the command of the hold t lies in (a communication point within
  * HOLD_TOLERANCE periods before t_k counts as t_k: masters accumulate their clocks); after
  * the last hold the last command goes on. Times before 0 are refused (the trajectory

@@ -12,7 +12,7 @@ The FMU has no inputs (feedforward) and no parameters; its outputs ``u1, u2`` [r
 the held command of the hold the communication point lies in (``controller_core.c`` says
 exactly how), computed in C as :meth:`pycontrol.control.controllers.Controller.command`
 computes it in Python: the controller's expression at the quadrature's nodes, weighted and
-summed in node order (:class:`pycontrol.motion.trajectory.HoldQuadrature`), for any hold
+summed in node order (:class:`pycontrol.control.hold.HoldQuadrature`), for any hold
 rule. The tests find the two equal to the last bit.
 
 Why the trajectory is tabulated rather than generated as code: the objective trajectory
