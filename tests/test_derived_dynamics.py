@@ -128,3 +128,22 @@ def test_the_nominal_inverse_with_the_exact_parameters_tracks_a_stribeck_plant()
     error = result.e_rms_cart_mm("nominal")
     print(f"mismatch plant as its own nominal: E_rms {error:.3g} mm")
     assert error <= 1e-5
+
+
+def test_the_derived_model_is_cached_by_content(tmp_path):
+    """A second process finds the derived model on disk: it does not import pymoca, and
+    its functions give the same values as a fresh derivation, bit for bit."""
+    import subprocess
+    import sys
+
+    from pycontrol.model import dynamics
+
+    script = ("import sys, numpy as np; from pycontrol.model.dynamics import NominalModel; "
+              "print(repr(NominalModel(sign_smoothing=1e-3).inverse([[0.1, 0.2]], [[0.3, -0.2]], [[1.0, 2.0]])"
+              "['u'].tolist())); print('pymoca' in sys.modules)")
+    env = {**__import__("os").environ, "PYCONTROL_CACHE": str(tmp_path)}
+    runs = [subprocess.run([sys.executable, "-c", script], env=env, capture_output=True, text=True, check=True)
+            for _ in range(2)]
+    assert [r.stdout.split("\n")[1] for r in runs] == ["True", "False"]  # derived once, then read
+    fresh = dynamics._derive(None).smooth([0.1, 0.2], [0.3, -0.2], [1.0, 2.0], NominalModel().p, 1e-3)[0]
+    assert runs[0].stdout.split("\n")[0] == runs[1].stdout.split("\n")[0] == repr([np.asarray(fresh).ravel().tolist()])

@@ -210,8 +210,9 @@ class Training(_Table):
 
 
 class Nominal(_Table):
-    """The controller's model of the arm: a base plus overrides of the nominal parameters
-    (names as the FMU's: Kp1 ... mu2)."""
+    """The controller's model of the arm: a base plus overrides of any plant parameter
+    (names, units and bounds as the Modelica declarations and the FMU's: Kp1 ... mu_s2,
+    v_st; the Coulomb regularization is ``sign_smoothing``, not ``v_fric``)."""
 
     base: Literal["plant", "paper"] = Field("plant", description="start from the actual plant's values or the paper's")
     parameters: dict[str, float] = Field(default_factory=dict, description="overrides, SI units")

@@ -31,14 +31,19 @@ Units: q [rad], qd [rad/s], qdd [rad/s^2], torques [N.m], u [rad].
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+import hashlib
+from dataclasses import asdict, dataclass, field
 from functools import cached_property, lru_cache
+from pathlib import Path
 
 import casadi as ca
 import numpy as np
 
 from pycontrol.errors import ContourError, did_you_mean
+from pycontrol.cache import Cache, locked
+from pycontrol.plant import modelica as modelica_module
 from pycontrol.plant.modelica import ExplicitModel, ModelError, Variable, _eliminate, load_model
+from pycontrol.resources import modelica_dir
 
 #: Parameters of the torque saturation: taken to +inf, the inverse is the one below saturation.
 SATURATION_LIMITS = ("tau_max1", "tau_max2")
@@ -148,12 +153,63 @@ def _exact_sign(velocity: ca.SX):
     return rule
 
 
+def source_digest(model_dir: str | None = None) -> str:
+    """SHA-256 (hex) of what :func:`derive` is computed from: the Modelica files (names and
+    bytes), this module and the Modelica translation, and the versions of CasADi and pymoca."""
+    from importlib.metadata import version
+
+    root = modelica_dir() if model_dir is None else Path(model_dir)
+    h = hashlib.sha256(f"casadi {ca.__version__}|pymoca {version('pymoca')}|".encode())
+    files = sorted(p for p in root.rglob("*") if p.is_file() and (p.suffix == ".mo" or p.name == "package.order"))
+    for path in files:
+        h.update(path.relative_to(root).as_posix().encode() + b"\0" + path.read_bytes() + b"\0")
+    for path in (Path(__file__), Path(modelica_module.__file__)):
+        h.update(path.name.encode() + b"\0" + path.read_bytes() + b"\0")
+    return h.hexdigest()
+
+
+def _to_record(dynamics: DerivedDynamics) -> dict:
+    def bound(value: float):
+        return None if math.isinf(value) else value
+
+    return {"names": list(dynamics.names),
+            "parameters": [{**asdict(v), "min": bound(v.min), "max": bound(v.max)} for v in dynamics.parameters],
+            "smooth": dynamics.smooth.serialize(), "exact": dynamics.exact.serialize()}
+
+
+def _from_record(record: dict) -> DerivedDynamics:
+    parameters = tuple(Variable(**{**v, "min": -math.inf if v["min"] is None else v["min"],
+                                   "max": math.inf if v["max"] is None else v["max"]})
+                       for v in record["parameters"])
+    return DerivedDynamics(parameters=parameters, names=tuple(record["names"]),
+                           smooth=ca.Function.deserialize(record["smooth"]),
+                           exact=ca.Function.deserialize(record["exact"]))
+
+
 @lru_cache(maxsize=4)
 def derive(model_dir: str | None = None) -> DerivedDynamics:
     """The inverse dynamics of the Modelica package in ``model_dir`` (default: the shipped
-    one), cached per process. Raises :class:`pycontrol.plant.modelica.ModelError` when the
-    model does not have the structure the controllers need (two joints, ``der(q) = qd``,
-    the variables of :data:`VARIABLES`, an inverse linear in the commands)."""
+    one), cached per process and on disk (:class:`pycontrol.cache.Cache`, kind
+    ``dynamics``, keyed by :func:`source_digest`): a process that finds it there needs
+    neither pymoca nor the derivation. Raises :class:`pycontrol.plant.modelica.ModelError`
+    when the model does not have the structure the controllers need (two joints,
+    ``der(q) = qd``, the variables of :data:`VARIABLES`, an inverse linear in the commands)."""
+    cache = Cache()
+    key = source_digest(model_dir)
+    try:
+        with locked(cache, "dynamics", key):
+            record = cache.get_json("dynamics", key)
+            if record is not None:
+                return _from_record(record)
+            dynamics = _derive(model_dir)
+            cache.put_json("dynamics", key, _to_record(dynamics), record={"modelica": str(model_dir or "shipped")})
+            return dynamics
+    except OSError:  # no cache folder here (read-only home): derive in memory
+        return _derive(model_dir)
+
+
+def _derive(model_dir: str | None) -> DerivedDynamics:
+    """:func:`derive` without the caches."""
     model = load_model(model_dir)
     pos, vel = _joint_states(model)
     missing = [n for names in VARIABLES.values() for n in names if n not in model.algebraics]
