@@ -11,12 +11,13 @@ from pathlib import Path
 
 from pycontrol.control.ilc import HeldCommandTable
 from pycontrol.learning.artifact import Artifact, dispatch, read_json
+from pycontrol.learning.identify import IdentifiedModel
 from pycontrol.learning.network import GaussianNetwork
 from pycontrol.learning.residual import GatedResidualNetwork
 
 #: Format tag -> artifact class.
 KINDS: dict[str, type[Artifact]] = {cls.FORMAT: cls for cls in (GaussianNetwork, GatedResidualNetwork,
-                                                                HeldCommandTable)}
+                                                                HeldCommandTable, IdentifiedModel)}
 
 
 def artifact_from_dict(data, *, where: str, expect=None) -> Artifact:

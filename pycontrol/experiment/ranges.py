@@ -65,6 +65,8 @@ def range_findings(scenario, *, base_dir: Path, fmu_parameters: dict) -> list[Fi
     out = []
     for name in learned:
         recipe = registry.kind(name).network
+        if recipe.form == "identified":  # physics: no envelope to leave
+            continue
         exact = recipe.form == "paper" and recipe.exact_sign
         feature_model = replace(model, sign_smoothing=0.0) if exact else model
         friction = recipe.form == "gated" or recipe.friction
@@ -84,7 +86,7 @@ def range_findings(scenario, *, base_dir: Path, fmu_parameters: dict) -> list[Fi
                                    "training motions' largest)"))
         coverage = Envelope.of(z_train, inputs).coverage(z_test)
         if coverage.inside < 1.0:
-            then = ("the correction holds a little outside, then falls back to the nominal inverse"
+            then = ("the correction holds a little outside, then falls back to the identified model"
                     if recipe.form == "gated" else "the network extrapolates there")
             out.append(Finding("note", name, f"{label}: forecast coverage of the test motion: {coverage.text()}; "
                                f"{then}"))

@@ -22,8 +22,10 @@ class NetworkRecipe:
     Attributes
     ----------
     form : ``"paper"``, the Gaussian network of eq. 16 (:mod:`pycontrol.learning.network`,
-        the fields below say which), or ``"gated"``, the gated residual network on the
-        nominal inverse (:mod:`pycontrol.learning.residual`; the fields below do not apply).
+        the fields below say which); ``"identified"``, the nominal model with its parameters
+        identified (:mod:`pycontrol.learning.identify`); or ``"gated"``, that model plus the
+        gated residual network (:mod:`pycontrol.learning.grounded`; the fields below do not
+        apply to these two).
     friction : FC network (friction input, 5 inputs, 10 units) or NFC (4 inputs, 8 units).
     residual : the network learns the nominal inverse's residual, starting from zero output.
     exact_sign : the friction input uses the paper's exact ``sgn`` (the plant's Coulomb
@@ -46,10 +48,11 @@ class NetworkRecipe:
     @property
     def artifact(self) -> type:
         """The artifact class the training gives (what a saved file of it must be)."""
+        from pycontrol.learning.identify import IdentifiedModel
         from pycontrol.learning.network import GaussianNetwork
         from pycontrol.learning.residual import GatedResidualNetwork
 
-        return GatedResidualNetwork if self.form == "gated" else GaussianNetwork
+        return {"gated": GatedResidualNetwork, "identified": IdentifiedModel}.get(self.form, GaussianNetwork)
 
 
 @dataclass(frozen=True)
@@ -101,6 +104,8 @@ def _kinds() -> dict[str, ControllerKind]:
          None),
         ("gnn_fc_cholesky", "GNN-FC, all parameters at once (Cholesky)", False,
          NetworkRecipe(parameterization="cholesky"), None),
+        ("identified", "identified model", False, NetworkRecipe(form="identified"),
+         lambda model, identified: ctl.NominalInverse(identified.model, label="identified model")),
         ("gnn", "GNN, gated residual (default)", False, NetworkRecipe(form="gated"),
          lambda model, network: ctl.GatedResidualGnn(network)),
     ]

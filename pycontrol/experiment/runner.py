@@ -224,7 +224,7 @@ class Session:
         if self._training_motions is None:
             self._training_motions = builders.training_motions(sc, base_dir=self.base_dir, model=self.model)
         plan = {"method": tr.method, "rounds": tr.rounds, "z_max_ratio": tr.z_max_ratio, "seed": tr.seed}
-        if recipe.form == "gated":  # the paper's fit options do not apply to it, nor its to them
+        if recipe.form in ("gated", "identified"):  # the paper's fit options do not apply, nor theirs to it
             plan = {"rounds": tr.rounds, "units": tr.units}
         return TrainingRequest(recipe=recipe, model=self.model,
                                trajectories=tuple(t for t, _ in self._training_motions),
@@ -336,10 +336,13 @@ def check_saved_network(network, kind, model, *, where: str) -> None:
         raise ContourError(f"{where}: the network was trained as {'a residual' if recorded.get('residual') else 'an'}"
                            f" inverse model; {kind.label} needs {'a residual' if recipe.residual else 'an'} one")
     expected_smoothing = 0.0 if recipe.form == "paper" and recipe.exact_sign else model.sign_smoothing
-    differ = sorted(k for k in model.parameters if network.nominal_parameters.get(k) != model.parameters[k])
+    if recipe.form == "paper":
+        start = network.nominal_parameters
+    else:  # identified parameters: the model it started from is the one to match
+        start = network.metadata.get("request", {}).get("nominal", {}).get("parameters", {})
+    differ = sorted(k for k in model.parameters if start.get(k) != model.parameters[k])
     if differ or network.sign_smoothing != expected_smoothing:
-        shown = ", ".join(f"{k} = {network.nominal_parameters.get(k)!r} (scenario: {model.parameters[k]!r})"
-                          for k in differ[:6])
+        shown = ", ".join(f"{k} = {start.get(k)!r} (scenario: {model.parameters[k]!r})" for k in differ[:6])
         if network.sign_smoothing != expected_smoothing:
             shown += (", " if shown else "") + (f"sign_smoothing = {network.sign_smoothing!r} "
                                                  f"(scenario: {expected_smoothing!r})")

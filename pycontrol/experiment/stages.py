@@ -116,6 +116,8 @@ class TrainingRequest:
         without those that only the fit uses."""
         inputs = self.inputs()
         inputs["recipe"] = {k: v for k, v in inputs["recipe"].items() if k not in ("parameterization", "trained")}
+        if self.recipe.form == "identified":  # the same round-0 patterns as the gated network's
+            inputs["recipe"]["form"] = "gated"
         starts_with = ("z_max_ratio",) if self.recipe.form == "paper" else ()
         inputs["plan"] = {k: v for k, v in inputs["plan"].items() if k in starts_with}
         return digest(inputs)
@@ -197,12 +199,12 @@ def _train(request: TrainingRequest, *, fmu, cache: Cache | None, memo: dict | N
     from pycontrol.control import controllers as ctl
     from pycontrol.control.teaching import collect_patterns, teach
     from pycontrol.learning.fit import fit
-    from pycontrol.learning.residual import GatedResidualNetwork, fit_residual
+    from pycontrol.learning.grounded import fit_grounded, identified_model
 
     began = time.perf_counter()
     key = request.key()
     recipe, plan = request.recipe, request.plan
-    gated = recipe.form == "gated"
+    gated = recipe.form in ("gated", "identified")  # both start from the nominal inverse's patterns
     if cache is not None:
         entry = cache.get_json("networks", key, log=log)
         if entry is not None:
@@ -214,13 +216,19 @@ def _train(request: TrainingRequest, *, fmu, cache: Cache | None, memo: dict | N
     if gated:
         model = request.model
         start = None
+        motions = len(request.trajectories)
 
         def controller_for(net):
-            return ctl.NominalInverse(model) if net is None else ctl.GatedResidualGnn(net)
+            if net is None:
+                return ctl.NominalInverse(model)
+            return ctl.NominalInverse(net.model) if recipe.form == "identified" else ctl.GatedResidualGnn(net)
 
         def refit(net, patterns):
-            fitted, record = fit_residual(model, patterns, units=plan.get("units", 40), metadata=metadata)
-            return fitted, record
+            if recipe.form == "identified":
+                identified = identified_model(model, patterns, motions=motions, metadata=metadata, log=log)
+                return identified, {"identification": identified.to_dict()}
+            return fit_grounded(model, patterns, motions=motions, units=plan.get("units", 40),
+                                metadata=metadata, log=log)
         residual_of = None
     else:
         start = start_network(request)
@@ -284,7 +292,9 @@ def from_entry(entry: dict, key: str, *, where: str, cached: bool = False, secon
     """Inverse of :func:`entry_of` (the network's ``format`` says its kind); a malformed
     network, or an artifact of another kind, is refused naming ``where``."""
     from pycontrol.control.artifacts import artifact_from_dict
+    from pycontrol.learning.identify import IdentifiedModel
     from pycontrol.learning.residual import GatedResidualNetwork
 
-    network = artifact_from_dict(entry["network"], where=where, expect=(GaussianNetwork, GatedResidualNetwork))
+    network = artifact_from_dict(entry["network"], where=where,
+                                 expect=(GaussianNetwork, GatedResidualNetwork, IdentifiedModel))
     return TrainedNetwork(network, entry["summary"], key, cached=cached, seconds=seconds)

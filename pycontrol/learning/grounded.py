@@ -1,0 +1,156 @@
+"""The default learned controller's fit: identify the arm, then learn what is left.
+
+``gnn`` commands a model of the arm plus a gated local correction
+(:mod:`pycontrol.learning.residual`). The model is the nominal one with its physical
+parameters identified from the teaching patterns (:mod:`pycontrol.learning.identify`):
+physics holds everywhere, so it is global and ungated. The correction learns what the
+model's form lacks, where the patterns were, and fades outside them.
+
+Each part is decided on training data alone: the patterns of one training motion are held
+out (the last motion; with a single motion, the last quarter of it), the parts are fitted
+on the others and judged on it by the command error (the weighted RMS of the model's
+command minus the applied one, :func:`command_error`):
+
+* identified or nominal parameters: the identified ones when they predict the held-out
+  commands better (by :data:`MARGIN`);
+* correction or none: the correction when it improves on that model there.
+
+The chosen parts are then fitted on all patterns. The test motion never decides anything.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+
+from pycontrol.errors import ContourError
+from pycontrol.learning.identify import IdentificationError, IdentifiedModel, identify
+
+#: A part is taken when it cuts the held-out command error to this fraction or less.
+MARGIN = 0.95
+
+
+def motion_segments(patterns) -> np.ndarray:
+    """Index (N,) of the motion segment each pattern belongs to: the patterns of one drive
+    along one motion have increasing times; a new drive starts the clock again."""
+    starts = np.concatenate([[False], np.diff(patterns.t) < 0])
+    return np.cumsum(starts)
+
+
+def split_holdout(patterns, motions: int):
+    """(training part, held-out part): the last of ``motions`` training motions held out
+    (every round's drive of it), or with one motion the last quarter of each drive."""
+    segment = motion_segments(patterns)
+    if motions > 1:
+        held = segment % motions == motions - 1
+    else:
+        held = np.zeros(len(patterns.t), bool)
+        for s in np.unique(segment):
+            index = np.flatnonzero(segment == s)
+            held[index[int(0.75 * len(index)):]] = True
+    return _select(patterns, ~held), _select(patterns, held)
+
+
+def _select(patterns, mask):
+    return type(patterns)(patterns.t[mask], patterns.q[mask], patterns.qd[mask], patterns.qdd[mask],
+                          patterns.u[mask], patterns.valid[mask], source=patterns.source)
+
+
+def command_error(u_model: np.ndarray, patterns) -> float:
+    """RMS over both joints of ``(u_model - u) / rms(u - q)`` on the valid samples (each
+    joint weighed by its own command beyond its angle) [1]."""
+    out = []
+    for j in range(2):
+        rows = patterns.valid[:, j]
+        scale = np.sqrt(np.mean((patterns.u[rows, j] - patterns.q[rows, j]) ** 2))
+        out.append(np.mean(((u_model[rows, j] - patterns.u[rows, j]) / scale) ** 2))
+    return float(np.sqrt(np.mean(out)))
+
+
+def _model_command(model, patterns) -> np.ndarray:
+    return model.inverse(patterns.q, patterns.qd, patterns.qdd)["u"]
+
+
+def _network_command(network, patterns) -> np.ndarray:
+    out = network.evaluate(patterns.q, patterns.qd, patterns.qdd)
+    return out["u_nominal"] + out["c"]
+
+
+def fit_grounded(model, patterns, *, motions: int, units: int, metadata: dict | None = None, log=None):
+    """Identify, decide and fit the default learned controller's network.
+
+    Parameters
+    ----------
+    model : the nominal model (the start of the identification).
+    patterns : the teaching patterns of the actual plant, drive after drive.
+    motions : how many training motions the patterns cycle through (the held-out one is the last).
+    units : units per input of the correction.
+    log : callable taking warning lines (parameters the data cannot identify), or None.
+
+    Returns
+    -------
+    (network, record): the :class:`pycontrol.learning.residual.GatedResidualNetwork` on the
+    chosen model (its ``nominal_parameters`` are that model's; zero correction when none is
+    chosen; ``metadata["identification"]`` the identification on all patterns), and a
+    JSON-ready record of the decisions with their held-out errors.
+    """
+    from pycontrol.learning.residual import fit_residual
+
+    train, held = split_holdout(patterns, motions)
+    record = {"held_out": {"patterns": int(len(held.t)), "motion": motions - 1 if motions > 1 else "last quarter"}}
+    nominal_error = command_error(_model_command(model, held), held)
+    identified = None
+    try:
+        trial = identify(model, train)
+        trial_error = command_error(_model_command(trial.model, held), held)
+        use = trial_error <= MARGIN * nominal_error
+        record["identification"] = {"held_out_error": {"nominal": nominal_error, "identified": trial_error},
+                                    "chosen": bool(use)}
+        if use:
+            identified = identify(model, patterns, metadata=dict(metadata or {}))
+    except IdentificationError as exc:
+        record["identification"] = {"chosen": False, "reason": str(exc)}
+    if identified is not None:
+        record["identification"].update(held=identified.held, base=list(identified.base))
+        if log:
+            for name, why in identified.held.items():
+                log(f"identification: {name} held at its nominal value {identified.start[name]:.6g}: {why}")
+    base = identified.model if identified is not None else model
+    base_error = command_error(_model_command(base, held), held)
+    try:
+        trial_net, _ = fit_residual(base, train, units=units)
+        corrected_error = command_error(_network_command(trial_net, held), held)
+        use = corrected_error <= MARGIN * base_error
+    except ContourError as exc:  # too few patterns for the correction: the model alone
+        corrected_error, use = None, False
+        record["correction_error"] = str(exc)
+    record["correction"] = {"held_out_error": {"model": base_error, "corrected": corrected_error}, "chosen": bool(use)}
+    meta = dict(metadata or {})
+    if identified is not None:
+        meta["identification"] = identified.to_dict()
+    network, fit_record = fit_residual(base, patterns, units=units, metadata=meta)
+    if not use:
+        network = replace(network, regressor_weights=np.zeros_like(network.regressor_weights),
+                          unit_weights=np.zeros_like(network.unit_weights))
+    record["fit"] = fit_record
+    return network, record
+
+
+def identified_model(model, patterns, *, motions: int, metadata: dict | None = None, log=None) -> IdentifiedModel:
+    """The ``identified`` controller's model: the identification on all patterns, kept
+    only where it predicts the held-out motion better than the nominal model (else the
+    nominal parameters, with the reason in ``metadata["decision"]``)."""
+    train, held = split_holdout(patterns, motions)
+    nominal_error = command_error(_model_command(model, held), held)
+    trial = identify(model, train)
+    trial_error = command_error(_model_command(trial.model, held), held)
+    decision = {"held_out_error": {"nominal": nominal_error, "identified": trial_error},
+                "chosen": bool(trial_error <= MARGIN * nominal_error)}
+    result = identify(model, patterns, metadata={**(metadata or {}), "decision": decision})
+    if log:
+        for name, why in result.held.items():
+            log(f"identification: {name} held at its nominal value {result.start[name]:.6g}: {why}")
+    if not decision["chosen"]:
+        result = replace(result, parameters=dict(result.start), base=(), standard_errors={}, determined={})
+    return result
