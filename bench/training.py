@@ -37,7 +37,8 @@ from pycontrol.experiment.registry import kind  # noqa: E402
 from pycontrol.experiment.runner import Session  # noqa: E402
 from pycontrol.experiment.scenario import load  # noqa: E402
 from pycontrol.experiment.stages import start_network  # noqa: E402
-from pycontrol.learning.fit import TeachingPatterns, fit, rms_error  # noqa: E402
+from pycontrol.learning.patterns import TeachingPatterns  # noqa: E402
+from pycontrol.learning.training import fit, rms_error  # noqa: E402
 from pycontrol.plant import Fmu  # noqa: E402
 from pycontrol.resources import scenario_dir  # noqa: E402
 

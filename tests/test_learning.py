@@ -8,7 +8,7 @@ import pytest
 import arm_oracle
 from pycontrol.control.controllers import GatedResidualGnn, NominalInverse
 from pycontrol.learning.envelope import Envelope
-from pycontrol.learning.fit import TeachingPatterns
+from pycontrol.learning.patterns import TeachingPatterns
 from pycontrol.learning.network import FEATURES, features
 from pycontrol.learning.residual import fit_residual
 from pycontrol.model.dynamics import NominalModel

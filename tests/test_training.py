@@ -16,8 +16,10 @@ import numpy as np
 import pytest
 
 from pycontrol.control.teaching import learn
-from pycontrol.learning.fit import (KERNEL_BLOCK, TeachingPatterns, TrainingError, _free_mask, _from_theta, _layout,
-                                    _Linearization, _Residuals, _to_theta, fit)
+from pycontrol.learning.joint import _free_mask, _from_theta, _layout, _Residuals, _to_theta
+from pycontrol.learning.lm import KERNEL_BLOCK, _Linearization
+from pycontrol.learning.patterns import TeachingPatterns, TrainingError
+from pycontrol.learning.training import fit
 from pycontrol.learning.network import choose_z_max, features, initial_network
 from pycontrol.model.dynamics import NominalModel
 from pycontrol.motion.paths import Circle, TrainingCurve

@@ -39,7 +39,7 @@ Fig. 7 corner (bang-bang)   6.5e-5 / 0.12        2.1e-3 / 0.14        6.6e-2 / 0
 
 On smooth motions the two are alike; where the time law switches inside a hold (corners,
 time-optimal laws) only the average is right, hence the default. The teaching patterns are
-taken at the hold midpoints (:mod:`pycontrol.learning.fit`), inside the holds the network is
+taken at the hold midpoints (:mod:`pycontrol.learning.patterns`), inside the holds the network is
 evaluated at.
 
 The trajectory is evaluated analytically (``traj(t, order=2)``) at the quadrature nodes,
@@ -315,7 +315,7 @@ class ResidualGnn(GnnController):
     """Beyond the paper: nominal inverse dynamics plus a network of the residual.
 
     The network (same form as eq. 16) is trained on ``u_applied - u_nominal(actual motion)``
-    (see :func:`pycontrol.learning.fit.residual_patterns`), so it only has to hold what the
+    (see ``residual_of`` of :func:`pycontrol.control.teaching.collect_patterns`), so it only has to hold what the
     nominal model gets wrong. Refuses motions outside Z_max like :class:`GnnController`.
     """
 

@@ -4,7 +4,7 @@ Round r drives the plant along every training motion with the current controller
 0: the starting one: the appendix's network, or the nominal inverse for the gated
 residual network), records the actual motion and the applied command as teaching
 patterns and refits on all patterns so far. The patterns are taken in the middle of each
-hold (the plant sampled at dt/2, see :mod:`pycontrol.learning.fit` for why); samples
+hold (the plant sampled at dt/2, see :mod:`pycontrol.learning.patterns` for why); samples
 where a joint's torque is saturated are marked invalid for that joint.
 """
 
@@ -15,7 +15,8 @@ from typing import Callable
 
 from pycontrol.control.controllers import DEFAULT_DT, DEFAULT_HOLD, Controller, GnnController, ResidualGnn
 from pycontrol.control.drive import drive, torque_limits
-from pycontrol.learning.fit import TeachingPatterns, TrainingError, fit
+from pycontrol.learning.patterns import TeachingPatterns, TrainingError
+from pycontrol.learning.training import fit
 
 
 @dataclass
@@ -122,7 +123,7 @@ def learn(network, trajectory, *, params: dict | None = None, rounds: int = 2, f
           first_patterns: TeachingPatterns | None = None, **fit_options) -> LearningResult:
     """The paper's training of a :class:`~pycontrol.learning.network.GaussianNetwork` on
     the plant along ``trajectory`` (one motion or a list): :func:`teach` with
-    :func:`pycontrol.learning.fit.fit` (``fit_options``) and the network in the loop
+    :func:`pycontrol.learning.training.fit` (``fit_options``) and the network in the loop
     (:class:`~pycontrol.control.controllers.GnnController`, or
     :class:`~pycontrol.control.controllers.ResidualGnn` for a ``residual`` network trained
     on the nominal inverse's residual)."""

@@ -29,7 +29,7 @@ class NetworkRecipe:
     exact_sign : the friction input uses the paper's exact ``sgn`` (the plant's Coulomb
         friction is smooth; the fit drops the patterns below 5 v_fric, where the two differ).
     parameterization : the fit's parameterization (None: the fit method's default; see
-        :func:`pycontrol.learning.fit.fit`).
+        :func:`pycontrol.learning.training.fit`).
     trained : False for the appendix initialization as it is (no training).
     """
 

@@ -31,14 +31,14 @@ import numpy as np
 from pycontrol.cache import Cache, digest, locked
 from pycontrol.experiment.registry import NetworkRecipe
 from pycontrol.learning.envelope import Envelope
-from pycontrol.learning.fit import TeachingPatterns
+from pycontrol.learning.patterns import TeachingPatterns
 from pycontrol.learning.network import GaussianNetwork, choose_z_max, features, initial_network
 from pycontrol.model.dynamics import NominalModel
 
 #: Packages whose code decides what a training produces (hashed into every key).
 TRAINING_CODE = ("pycontrol.model", "pycontrol.motion", "pycontrol.learning", "pycontrol.control")
 #: The fit's option that drops low-speed patterns for an exact-sgn network, as a multiple
-#: of the plant's Coulomb smoothing velocity (see :func:`pycontrol.learning.fit.fit`).
+#: of the plant's Coulomb smoothing velocity (see :func:`pycontrol.learning.training.fit`).
 EXACT_SIGN_MIN_SPEED = 5.0
 
 
@@ -126,7 +126,7 @@ class TrainedNetwork:
     ----------
     network : the network (with ``metadata["request"]``, the request's inputs, and
         ``metadata["request_key"]``, its key).
-    summary : per round, the fit's summary (:meth:`pycontrol.learning.fit.TrainingResult.summary`).
+    summary : per round, the fit's summary (:meth:`pycontrol.learning.training.TrainingResult.summary`).
     key : the request's key.
     cached : it came from the cache.
     seconds : wall time of this stage (lookup or training).
@@ -192,7 +192,7 @@ def _train(request: TrainingRequest, *, fmu, cache: Cache | None, memo: dict | N
            ) -> TrainedNetwork:
     from pycontrol.control import controllers as ctl
     from pycontrol.control.teaching import collect_patterns, teach
-    from pycontrol.learning.fit import fit
+    from pycontrol.learning.training import fit
     from pycontrol.learning.residual import GatedResidualNetwork, fit_residual
 
     began = time.perf_counter()

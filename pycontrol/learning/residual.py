@@ -282,7 +282,7 @@ def fit_residual(model: NominalModel, patterns, *, units: int = DEFAULT_UNITS, m
     Parameters
     ----------
     model : the nominal model (features, regressors and ``u_nominal``).
-    patterns : :class:`pycontrol.learning.fit.TeachingPatterns` of the actual plant (their
+    patterns : :class:`pycontrol.learning.patterns.TeachingPatterns` of the actual plant (their
         ``u`` the applied command); saturated samples (``valid`` False) are left out.
     units, margin, fade, ridge : see the module docstring.
     cells : envelope cells per input (default :data:`pycontrol.learning.envelope.DEFAULT_CELLS`).
