@@ -24,23 +24,12 @@ rule is applied there, for every controller alike, through the nodes and weights
   hold on the motion;
 * ``"midpoint"``: ``u[k] = u_c(t_k + dt/2)``, the same to O(dt^2);
 * ``"start"``: ``u[k] = u_c(t_k)``, the naive rule: the command acts on average half a
-  period late (an error floor of ~0.0044 mm on the Table 1 circle whatever the controller).
+  period late (an error floor whatever the controller, far above the other two rules').
 
-Measured with the nominal inverse on a plant equal to the nominal model (Cartesian E_rms
-[mm], 1 ms / 10 ms hold):
-
-==========================  ===================  ===================  =================
-objective trajectory        average (default)    midpoint             start
-==========================  ===================  ===================  =================
-Table 1 circle, 10 s        9.4e-7 / 1.1e-4      8.5e-7 / 1.1e-4      4.4e-3 / 4.4e-2
-Fig. 10 circle, 1 s         5.2e-5 / 5.1e-3      3.4e-5 / 4.4e-3      4.3e-2 / 4.3e-1
-Fig. 7 corner (bang-bang)   6.5e-5 / 0.12        2.1e-3 / 0.14        6.6e-2 / 0.72
-==========================  ===================  ===================  =================
-
-On smooth motions the two are alike; where the time law switches inside a hold (corners,
-time-optimal laws) only the average is right, hence the default. The teaching patterns are
-taken at the hold midpoints (:mod:`pycontrol.learning.patterns`), inside the holds the network is
-evaluated at.
+On smooth motions the average and the midpoint rule are alike; where the time law
+switches inside a hold (corners, time-optimal laws) only the average is right, hence the
+default. The teaching patterns are taken at the hold midpoints
+(:mod:`pycontrol.learning.patterns`), inside the holds the network is evaluated at.
 
 The trajectory is evaluated analytically (``traj(t, order=2)``) at the quadrature nodes,
 not by the paper's backward differences of sampled q_d (which add a one-sample delay),

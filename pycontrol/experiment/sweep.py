@@ -20,7 +20,7 @@ The task graph, for the points still to compute::
   under ``DIR/points/<point>/`` and then, atomically, ``point.json``, the record that the
   point is done. Workers of a :class:`distributed.LocalCluster` (this machine, the
   default) write the files there themselves and return only the summary: no copy of the
-  point's ~7 MB through Dask and no second write (measured: 1-3 % of a 1.4 s point).
+  point's files through Dask and no second write.
   ``--resume`` keeps every point whose record was made from the same inputs
   (:func:`inputs_key`: its scenario, the files it names, the FMU) and computes the others.
 * A worker that dies costs a retry of its task elsewhere (Dask's scheduler); the result is
@@ -188,7 +188,7 @@ def dask_client(*, scheduler: str | None = None, workers: int | None = None, sec
     # a cost to the plant's per-step Python loop (nothing here reads its profiles); and not
     # the nanny's MALLOC_TRIM_THRESHOLD_=65536: setting it turns off glibc's dynamic mmap
     # threshold, so every NumPy array above 128 KiB is mapped and page-faulted afresh
-    # (measured: the runner's array code twice as slow, a point 17 % slower)
+    # (the runner's array code slows down markedly)
     with dask.config.set({"distributed.worker.profile.enabled": False,
                           "distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None}), \
             LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",

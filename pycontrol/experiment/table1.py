@@ -211,8 +211,8 @@ def _case(key: str, sc, *, folder: Path, fmu, cache, paper: dict | None, out: Pa
 
 
 def _one_thread_each() -> None:
-    """A worker's start: BLAS and OpenMP on one thread, as many workers as cores (two
-    workers each spinning two OpenBLAS threads on 2 cores cost 30 % more CPU, measured)."""
+    """A worker's start: BLAS and OpenMP on one thread, as many workers as cores (more
+    BLAS threads than cores spin against each other and cost CPU)."""
     from threadpoolctl import threadpool_limits
 
     threadpool_limits(limits=1)
@@ -304,8 +304,8 @@ def run_all(*, scenario_dir: str | Path | None = None, fmu=None, cache=None, par
         sc = loaded[key]
         compare = [*sc.controllers.compare, *(v for v in VARIANTS if v not in sc.controllers.compare)]
         loaded[key] = sc.model_copy(update={"controllers": sc.controllers.model_copy(update={"compare": compare})})
-    # longest first (measured: the mismatch case with its ILC and variants, then case 1, which
-    # compiles the kernels the others share, then case 2)
+    # longest first: the mismatch case with its ILC and variants, then case 1, which
+    # compiles the kernels the others share, then case 2
     order = sorted(loaded, key=lambda k: (k != MISMATCH, k != "case1", k != "case2"))
     start = time.perf_counter()
     done: dict[str, CaseResult] = {}

@@ -26,23 +26,14 @@ error is ``0.0399 (z/Z_max)^2 - 0.498 (z/Z_max)^4 + ...`` (:func:`linearization_
 0.57 is just below 1/sqrt(3), which would cancel the quadratic term), so a Z_max close to
 the data range makes the initial network a poor inverse, while a Z_max far beyond it
 means the output never "falls to zero" where the arm operates (it falls below 1 % of
-``a Z_max`` only beyond ``|z| ~ 3 Z_max``). Measured on Table 1's cases (``bench/zmax.py``
-prints it), ``ratio = Z_max / max|z|`` of the training trajectory:
-
-=====  ================  =====================  ============================
-ratio  untrained [mm]    trained case 1 [mm]    trained case 2 [mm]
-=====  ================  =====================  ============================
-3      0.23              3.3e-2                 3.1e-2
-10     0.098             fits stall (6e-4)      4.3e-5
-20     0.027             5.8e-6                 4.9e-6
-100    0.0011            3.8e-6                 1.3e-6
-=====  ================  =====================  ============================
-
-(Cartesian E_rms on the 2 cm circle; the untrained error falls as ratio^-2). We choose
-``Z_max = 20 x max|z|`` (:data:`DEFAULT_Z_MAX_RATIO`): the smallest ratio on the accuracy
-plateau, so the network still limits its output, though only at ~60x the operating
-range; the appendix's limiting as a safety device is replaced by an explicit check
-(:class:`pycontrol.control.controllers.GnnController` refuses inputs beyond Z_max).
+``a Z_max`` only beyond ``|z| ~ 3 Z_max``). On Table 1's cases (``bench/zmax.py``
+measures ``ratio = Z_max / max|z|`` of the training trajectory against the Cartesian
+E_rms on the 2 cm circle) the untrained error falls as ratio^-2, and the trained error
+reaches its plateau at a ratio of 20: below it the fits stall or end far from it. We
+choose ``Z_max = 20 x max|z|`` (:data:`DEFAULT_Z_MAX_RATIO`): the smallest ratio on the
+accuracy plateau, so the network still limits its output, though only at ~60x the
+operating range; the appendix's limiting as a safety device is replaced by an explicit
+check (:class:`pycontrol.control.controllers.GnnController` refuses inputs beyond Z_max).
 
 Files: :meth:`GaussianNetwork.save` writes JSON, not .npz: the network is ~500 numbers,
 JSON keeps the scenario and nominal parameters it was trained for in the same readable

@@ -32,13 +32,14 @@ deterministic). The formula is defined once, in CasADi (:func:`correction_functi
 evaluation along a motion, the fit's design matrix and a controller FMU's C code all come
 from it (compiled: :mod:`pycontrol.kernels`).
 
-Measured (Cartesian E_rms on the test motion, one round, ``bench/learning.py`` prints the
-whole set): on ``scenarios/mismatch.toml`` (the paper's training curve only; nominal
-inverse 0.346 mm) units alone gave 0.00048 mm; on the shipped square of plant B, where the
-nominal model is wrong in the centre of gravity of link 2 and the motor inertias only,
-units alone 0.0068 mm (nominal 0.0064 mm: nothing learned), units with the regressors
-2.2e-5 mm with a margin of 0.5, 7.5e-4 mm with 0.25 (the square's corners reach 0.36
-training ranges beyond the plan's largest accelerations).
+Why both parts, and why the margin (``bench/learning.py`` compares the variants): on
+``scenarios/mismatch.toml`` (the paper's training curve only) the units alone learn what
+the nominal model lacks; on the shipped square of plant B, where the nominal model is
+wrong only in the centre of gravity of link 2 and the motor inertias, the units alone
+learn nothing that carries over to the test motion, while the regressors do. The margin
+must reach as far as the test motions go beyond the training ranges (the square's
+corners lie beyond a quarter of a range past the plan's largest accelerations, so a
+margin of 0.25 cuts the correction off there).
 """
 
 from __future__ import annotations
