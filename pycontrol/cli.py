@@ -46,6 +46,8 @@ def _say(line: str) -> None:
 
 
 def _build_fmu(args) -> int:
+    """Modelica (pycontrol/data/modelica/ContourArm) -> pymoca -> explicit ODE -> CasADi C
+    code -> FMI 3.0 or 2.0 FMU (Model Exchange + Co-Simulation)."""
     from pycontrol.cache import Cache, atomic_write
     from pycontrol.plant import default_fmu
     from pycontrol.plant.fmu.build import build_fmu
@@ -63,6 +65,8 @@ def _build_fmu(args) -> int:
 
 
 def _check_plant(args) -> int:
+    """Simulate sine commands through the FMU's Model Exchange and Co-Simulation interfaces
+    and through the CasADi reference, and print the errors."""
     from pycontrol.plant.validation import check_plant
 
     report = check_plant(fmu=_fmu_path(args), duration=args.duration)
@@ -104,6 +108,8 @@ def _load_all(files, fmu) -> tuple[list, list[str]]:
 
 
 def _validate(args) -> int:
+    """Load and validate scenario files (paths or shipped names) without running them,
+    against the plant FMU's declared parameters. Exit 2 if any is invalid."""
     from pycontrol.experiment.scenario import ScenarioError, read_toml
     from pycontrol.experiment.sweep_spec import load_sweep
 
@@ -132,6 +138,8 @@ def _validate(args) -> int:
 
 
 def _scenarios(args) -> int:
+    """The scenario files shipped with the package, by name (run one with `pycontrol run
+    NAME`)."""
     import tomllib
 
     from pycontrol.resources import shipped_scenarios
@@ -153,6 +161,9 @@ def _progress(total: int, desc: str):
 
 
 def _run(args) -> int:
+    """Run each scenario (all are validated first) and write DIR/<scenario>/summary.json,
+    one CSV per controller and PNG plots. Trained networks are cached by content and reused.
+    Exit 1 if a controller failed (its error is in summary.json; the others ran)."""
     from pycontrol.experiment.runner import run_scenario
     from pycontrol.plant import Fmu
 
@@ -192,6 +203,9 @@ def _run_line(result, folder: Path) -> str:
 
 
 def _train(args) -> int:
+    """Train the networks of the scenario's learned controllers (or take them from the
+    cache) and write DIR/<controller>.json; a scenario can then name these files in
+    controllers.networks instead of training."""
     from pycontrol.experiment.registry import kind
     from pycontrol.experiment.runner import Session
     from pycontrol.plant import Fmu
@@ -218,6 +232,12 @@ def _train(args) -> int:
 
 
 def _sweep(args) -> int:
+    """Run every point of a sweep file (a scenario file with a [sweep] table; all points are
+    validated first) as tasks on Dask distributed: a local cluster of worker processes, or
+    an existing one (--scheduler). Trainings are tasks keyed by their content, so points
+    that share one train it once. Writes DIR/sweep.csv (a row per point and controller),
+    plots, and DIR/points/<point>/ (each point's scenario outputs). Exit 1 if a point or
+    controller failed (its message is in sweep.csv; the others ran)."""
     from pycontrol.experiment.scenario import ScenarioError
     from pycontrol.experiment.sweep import run_sweep
     from pycontrol.experiment.sweep_spec import load_sweep
@@ -243,6 +263,12 @@ def _sweep(args) -> int:
 
 
 def _export(args) -> int:
+    """Write DIR/ServoArm.fmu (FMI 3.0) and DIR/ServoArm-fmi2.fmu (the plant),
+    DIR/Controller.fmu and DIR/Controller-fmi2.fmu (the scenario's objective trajectory and
+    the controller as generated C, Co-Simulation, outputs u1, u2 held per step),
+    DIR/system.ssp (SSP 1.0: the FMI 2.0 controller into the FMI 2.0 plant, the scenario's
+    plant parameters and initial state as parameter bindings) and DIR/export.json. The
+    network comes from the cache, a saved file the scenario names, or is trained."""
     from pycontrol.cache import Cache
     from pycontrol.export.system import export_scenario
     from pycontrol.plant import default_fmu
@@ -264,6 +290,11 @@ def _export(args) -> int:
 
 
 def _table1(args) -> int:
+    """Run the scenario files of Table 1's cases (train the Gaussian networks FC and NFC on
+    the training curve, test every controller on the 2 cm circle) and print the errors
+    beside the paper's; also Fig. 9's friction variants and a plant that differs from the
+    nominal model. Writes JSON, a text report, and per case the scenario outputs (summary,
+    CSV, plots, networks)."""
     from pycontrol.experiment.table1 import default_jobs, run_all
 
     report = run_all(scenario_dir=args.scenarios, fmu=_fmu_path(args), cache=_cache(args), parts=tuple(args.parts.split(",")),
@@ -277,6 +308,49 @@ def _table1(args) -> int:
     return 0
 
 
+def _command(sub, name: str, run, *, help: str) -> argparse.ArgumentParser:
+    """The parser of sub-command ``name``, which calls ``run(args)``; its description is
+    ``run``'s docstring (white space folded: the help re-wraps it anyway)."""
+    p = sub.add_parser(name, help=help, description=" ".join(run.__doc__.split()) if run.__doc__ else None)
+    p.set_defaults(run=run)
+    return p
+
+
+def _cache_options(p) -> None:
+    """``--cache`` and ``--no-cache``: the cache of the plant FMU and the trained networks."""
+    p.add_argument("--cache", default=None, metavar="DIR",
+                   help="cache folder for the plant FMU and trained networks (default: $PYCONTROL_CACHE, "
+                        "else ~/.cache/pycontrol)")
+    p.add_argument("--no-cache", action="store_true", help="neither read nor write cached networks")
+
+
+def _fmu_options(p, *, networks: bool = True) -> None:
+    """``--fmu`` and the cache options; only ``--cache``, the folder of the default FMU,
+    for a command that trains no networks (``networks=False``)."""
+    p.add_argument("--fmu", default=None, metavar="PATH",
+                   help="plant FMU (default: the FMU of the shipped Modelica source, built into the cache)")
+    if networks:
+        _cache_options(p)
+    else:
+        p.add_argument("--cache", default=None, metavar="DIR", help="cache folder of the default FMU")
+
+
+def _scenario_argument(p, *, many: bool = False) -> None:
+    """The positional scenario: ``files`` (one or more) with ``many``, else ``file``."""
+    if many:
+        p.add_argument("files", nargs="+", metavar="SCENARIO", help="scenario TOML files or shipped scenario names")
+    else:
+        p.add_argument("file", metavar="SCENARIO", help="scenario TOML file or shipped scenario name")
+
+
+def _out_option(p, default: str | None = None) -> None:
+    """``--out DIR``, the output folder: required where there is no ``default``."""
+    if default is None:
+        p.add_argument("--out", required=True, metavar="DIR", help="output folder")
+    else:
+        p.add_argument("--out", default=default, metavar="DIR", help="output folder (default: %(default)s)")
+
+
 def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="pycontrol",
@@ -284,77 +358,35 @@ def _parser() -> argparse.ArgumentParser:
                     "(Zhang & Nakamura): plant FMU, realizable trajectories, Gaussian network feedforward.")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
-    def fmu_option(p):
-        p.add_argument("--fmu", default=None, metavar="PATH",
-                       help="plant FMU (default: the FMU of the shipped Modelica source, built into the cache)")
-
-    def cache_options(p):
-        p.add_argument("--cache", default=None, metavar="DIR",
-                       help="cache folder for the plant FMU and trained networks (default: $PYCONTROL_CACHE, "
-                            "else ~/.cache/pycontrol)")
-        p.add_argument("--no-cache", action="store_true", help="neither read nor write cached networks")
-
-    p = sub.add_parser("build-fmu", help="build the plant FMU from the Modelica source",
-                       description="Modelica (pycontrol/data/modelica/ContourArm) -> pymoca -> explicit ODE -> "
-                                   "CasADi C code -> FMI 3.0 or 2.0 FMU (Model Exchange + Co-Simulation).")
+    p = _command(sub, "build-fmu", _build_fmu, help="build the plant FMU from the Modelica source")
     p.add_argument("--out", default="fmus/ServoArm.fmu", help="FMU path to write (default: %(default)s)")
     p.add_argument("--fmi-version", type=int, choices=(2, 3), default=3,
                    help="FMI version of the archive: 3 (default) or 2; one archive holds one version")
-    cache_options(p)
-    p.set_defaults(run=_build_fmu)
+    _cache_options(p)
 
-    p = sub.add_parser("check-plant", help="compare the FMU (ME and CS) with the reference simulation",
-                       description="Simulate sine commands through the FMU's Model Exchange and "
-                                   "Co-Simulation interfaces and through the CasADi reference, and print the errors.")
-    fmu_option(p)
-    p.add_argument("--cache", default=None, metavar="DIR", help="cache folder of the default FMU")
+    p = _command(sub, "check-plant", _check_plant, help="compare the FMU (ME and CS) with the reference simulation")
+    _fmu_options(p, networks=False)
     p.add_argument("--duration", type=float, default=2.0, help="simulated time [s] (default: %(default)s)")
-    p.set_defaults(run=_check_plant)
 
-    p = sub.add_parser("scenarios", help="list the shipped scenarios",
-                       description="The scenario files shipped with the package, by name (run one with "
-                                   "`pycontrol run NAME`).")
-    p.set_defaults(run=_scenarios)
+    _command(sub, "scenarios", _scenarios, help="list the shipped scenarios")
 
-    p = sub.add_parser("validate", help="check scenario files; every problem is reported",
-                       description="Load and validate scenario files (paths or shipped names) without running "
-                                   "them, against the plant FMU's declared parameters. Exit 2 if any is invalid.")
-    p.add_argument("files", nargs="+", metavar="SCENARIO", help="scenario TOML files or shipped scenario names")
-    fmu_option(p)
-    p.add_argument("--cache", default=None, metavar="DIR", help="cache folder of the default FMU")
-    p.set_defaults(run=_validate)
+    p = _command(sub, "validate", _validate, help="check scenario files; every problem is reported")
+    _scenario_argument(p, many=True)
+    _fmu_options(p, networks=False)
 
-    p = sub.add_parser("run", help="run scenarios: metrics, CSV and plots per scenario",
-                       description="Run each scenario (all are validated first) and write "
-                                   "DIR/<scenario>/summary.json, one CSV per controller and PNG plots. Trained "
-                                   "networks are cached by content and reused. Exit 1 if a controller failed "
-                                   "(its error is in summary.json; the others ran).")
-    p.add_argument("files", nargs="+", metavar="SCENARIO", help="scenario TOML files or shipped scenario names")
-    p.add_argument("--out", default="results", metavar="DIR", help="output folder (default: %(default)s)")
-    fmu_option(p)
-    cache_options(p)
-    p.set_defaults(run=_run)
+    p = _command(sub, "run", _run, help="run scenarios: metrics, CSV and plots per scenario")
+    _scenario_argument(p, many=True)
+    _out_option(p, "results")
+    _fmu_options(p)
 
-    p = sub.add_parser("train", help="train a scenario's networks and save them",
-                       description="Train the networks of the scenario's learned controllers (or take them "
-                                   "from the cache) and write DIR/<controller>.json; a scenario can then name "
-                                   "these files in controllers.networks instead of training.")
-    p.add_argument("file", metavar="SCENARIO", help="scenario TOML file or shipped scenario name")
-    p.add_argument("--out", default="networks", metavar="DIR", help="output folder (default: %(default)s)")
-    fmu_option(p)
-    cache_options(p)
-    p.set_defaults(run=_train)
+    p = _command(sub, "train", _train, help="train a scenario's networks and save them")
+    _scenario_argument(p)
+    _out_option(p, "networks")
+    _fmu_options(p)
 
-    p = sub.add_parser("sweep", help="run a sweep file's points on Dask: sweep.csv, plots, per-point outputs",
-                       description="Run every point of a sweep file (a scenario file with a [sweep] table; all "
-                                   "points are validated first) as tasks on Dask distributed: a local cluster of "
-                                   "worker processes, or an existing one (--scheduler). Trainings are tasks keyed by "
-                                   "their content, so points that share one train it once. Writes DIR/sweep.csv "
-                                   "(a row per point and controller), plots, and DIR/points/<point>/ (each point's "
-                                   "scenario outputs). Exit 1 if a point or controller failed (its message is in "
-                                   "sweep.csv; the others ran).")
+    p = _command(sub, "sweep", _sweep, help="run a sweep file's points on Dask: sweep.csv, plots, per-point outputs")
     p.add_argument("file", metavar="SWEEP", help="sweep TOML file or shipped name (e.g. sweep_friction)")
-    p.add_argument("--out", required=True, metavar="DIR", help="output folder")
+    _out_option(p)
     p.add_argument("--scheduler", default=None, metavar="ADDRESS",
                    help="an existing Dask scheduler (tcp://HOST:PORT; tls:// with the TLS settings of the Dask "
                         "configuration); default: a local cluster")
@@ -362,35 +394,20 @@ def _parser() -> argparse.ArgumentParser:
                    help="worker processes of the local cluster (default: the CPU count)")
     p.add_argument("--resume", action="store_true",
                    help="keep the points DIR holds that were made from the same inputs, compute the others")
-    fmu_option(p)
-    cache_options(p)
-    p.set_defaults(run=_sweep)
+    _fmu_options(p)
 
-    p = sub.add_parser("export", help="a scenario's controller and plant as FMUs and an SSP system",
-                       description="Write DIR/ServoArm.fmu (FMI 3.0) and DIR/ServoArm-fmi2.fmu (the plant), "
-                                   "DIR/Controller.fmu and DIR/Controller-fmi2.fmu (the scenario's objective "
-                                   "trajectory and the controller as generated C, Co-Simulation, outputs u1, u2 "
-                                   "held per step), DIR/system.ssp (SSP 1.0: the FMI 2.0 controller into the FMI 2.0 "
-                                   "plant, the scenario's plant parameters and initial state as parameter bindings) "
-                                   "and DIR/export.json. The network comes from the cache, a saved file the "
-                                   "scenario names, or is trained.")
-    p.add_argument("file", metavar="SCENARIO", help="scenario TOML file or shipped scenario name")
-    p.add_argument("--out", required=True, metavar="DIR", help="output folder")
+    p = _command(sub, "export", _export, help="a scenario's controller and plant as FMUs and an SSP system")
+    _scenario_argument(p)
+    _out_option(p)
     p.add_argument("--controller", default="gnn_fc", metavar="NAME",
                    help="controller to export, any registry name (default: %(default)s; `pycontrol run` compares "
                         "them)")
-    cache_options(p)
-    p.set_defaults(run=_export)
+    _cache_options(p)
 
-    p = sub.add_parser("table1", help="the paper's Table 1 (and Fig. 9, and a mismatched plant): GNN vs baselines",
-                       description="Run the scenario files of Table 1's cases (train the Gaussian networks FC and "
-                                   "NFC on the training curve, test every controller on the 2 cm circle) and print "
-                                   "the errors beside the paper's; also Fig. 9's friction variants and a plant that "
-                                   "differs from the nominal model. Writes JSON, a text report, and per case the "
-                                   "scenario outputs (summary, CSV, plots, networks).")
+    p = _command(sub, "table1", _table1,
+                 help="the paper's Table 1 (and Fig. 9, and a mismatched plant): GNN vs baselines")
     p.add_argument("--json", required=True, metavar="PATH", help="JSON file to write (other outputs go beside it)")
-    fmu_option(p)
-    cache_options(p)
+    _fmu_options(p)
     p.add_argument("--parts", default="table1,fig9,mismatch",
                    help="comma-separated parts to run: table1, fig9, mismatch (default: all)")
     p.add_argument("--cases", default=None,
@@ -401,7 +418,6 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--no-variants", action="store_true", help="skip the variants beyond the paper")
     p.add_argument("--jobs", type=_positive_int, default=None, metavar="N",
                    help="worker processes (default: the cores this process may use)")
-    p.set_defaults(run=_table1)
     return parser
 
 
