@@ -272,7 +272,7 @@ def identify(model: NominalModel, patterns, *, fixed=FIXED, metadata: dict | Non
     Parameters
     ----------
     model : the start (the nominal model); its parameters not in ``fixed`` are estimated.
-    patterns : :class:`pycontrol.learning.fit.TeachingPatterns` (``u`` the applied command,
+    patterns : :class:`pycontrol.learning.patterns.TeachingPatterns` (``u`` the applied command,
         ``valid`` False where a joint saturated).
     fixed : parameters taken as known.
 
