@@ -48,10 +48,15 @@ that extension is right in value and slope only, so the estimates within ``edge`
 seconds of the first and last sample (default ``3 / cutoff``) are marked invalid
 (measured at 10 Hz: qdd errors of 0.1 rad/s^2 at the very end, 6e-5 rad/s^2 at 0.3 s).
 
-Velocities and accelerations in the log are used as given (interpolated to the midpoints;
-filtered too with ``filter_given=True``). Without a logged acceleration, qdd is the
-derivative of the filtered logged velocity when there is one (one differentiation
-instead of two), else the second difference of the filtered angles.
+Velocities and accelerations in the log are used as given (filtered too with
+``filter_given=True``; ignored with ``use_given=False``). At the midpoints a given
+(unfiltered) value is the mean of the hold's two ends. That is no better than the angles
+can do: inside a hold the acceleration varies strongly (the command's jump decays), so
+the velocity at the middle differs from the mean of the ends by up to 5.5e-5 rad/s on
+the training curve, while the angles' hold average ``(q_k+1 - q_k)/h`` is within
+1.8e-5 rad/s of it. A logged acceleration at a hold instant is one-sided (the value
+under one command or the other), so the mean of two is not the hold's either. For logs
+sampled at the hold instants prefer ``use_given=False`` (or ``at="sample"``).
 
 Uneven time steps (any step differing from the median by more than ``uniform_rtol``
 relative) are resampled to a uniform grid at the median step: commands by hold (the
@@ -139,7 +144,8 @@ def _lines_text(lines: list[int], header_line: int) -> str:
 
 def read_log(path, *, columns: dict | None = None, units: dict | None = None, tau_max=None,
              cutoff: float = DEFAULT_CUTOFF, order: int = DEFAULT_ORDER, at: str = "midpoint",
-             edge: float | None = None, filter_given: bool = False, gap: float = DEFAULT_GAP,
+             edge: float | None = None, use_given: bool = True, filter_given: bool = False,
+             gap: float = DEFAULT_GAP,
              uniform_rtol: float = DEFAULT_UNIFORM_RTOL, saturation: float = DEFAULT_SATURATION,
              source: str | None = None) -> TeachingPatterns:
     """Teaching patterns from the CSV log of an arm (see the module docstring, docs/logs.md).
@@ -165,6 +171,8 @@ def read_log(path, *, columns: dict | None = None, units: dict | None = None, ta
     at : ``"midpoint"`` (default: pattern k at ``t_k + h/2`` with ``u_k``, N - 1 patterns) or
         ``"sample"`` (at the rows).
     edge : [s] estimates this close to the log's ends are invalid; default ``3 / cutoff``.
+    use_given : use logged velocities and accelerations (default); False: derive both from
+        the angles even when the log has them.
     filter_given : also low-pass logged velocities and accelerations (default: as given).
     gap : a time step longer than ``gap`` median steps is an error.
     uniform_rtol : steps within this relative distance of the median count as uniform; else
@@ -306,7 +314,9 @@ def read_log(path, *, columns: dict | None = None, units: dict | None = None, ta
             if median >= MS_STEP and "t" not in units:
                 problems.append(f"column {header[index['t']]!r}: median time step {median:g} s looks like "
                                 "milliseconds; pass units={'t': 'ms'} if it is")
-            gaps = np.flatnonzero(ok & (step > gap * median))
+            after_back = np.zeros_like(ok)
+            after_back[1:] = step[:-1] <= 0  # the step back up after a step back is not a gap
+            gaps = np.flatnonzero(ok & (step > gap * median) & ~after_back)
             if gaps.size:
                 problems.append(f"column {header[index['t']]!r}, {_lines_text(list(lines[gaps + 1]), header_line)}: "
                                 f"gap (time step up to {step[gaps].max():g} s, > {gap:g} x the median "
@@ -345,9 +355,14 @@ def read_log(path, *, columns: dict | None = None, units: dict | None = None, ta
     step = np.diff(t)
     h = float(np.median(step))
     resampled = bool(np.max(np.abs(step - h)) > uniform_rtol * h)
-    if resampled:
-        grid = t[0] + h * np.arange(int(math.floor((t[-1] - t[0]) / h * (1 + 1e-12))) + 1)
-        held = np.clip(np.searchsorted(t, grid + 1e-9 * h, side="right") - 1, 0, n - 1)
+    if resampled:  # the median step, adjusted to end on the last sample when it nearly does
+        count = int(round((t[-1] - t[0]) / h))
+        if abs(count * h - (t[-1] - t[0])) <= uniform_rtol * h * max(count, 1):
+            h = (t[-1] - t[0]) / count
+        else:
+            count = int(math.floor((t[-1] - t[0]) / h))
+        grid = t[0] + h * np.arange(count + 1)
+        held = np.clip(np.searchsorted(t, grid + 1e-6 * h, side="right") - 1, 0, n - 1)
         for role in list(data):
             if role == "t":
                 continue
@@ -372,6 +387,9 @@ def read_log(path, *, columns: dict | None = None, units: dict | None = None, ta
     def pair(prefix):
         return [data.get(f"{prefix}{j}") for j in (1, 2)]
 
+    if not use_given:
+        for role in ("qd1", "qd2", "qdd1", "qdd2"):
+            data.pop(role, None)
     q_raw = np.column_stack(pair("q"))
     qf = low(q_raw)
     qd = np.empty_like(qf)
@@ -411,13 +429,16 @@ def read_log(path, *, columns: dict | None = None, units: dict | None = None, ta
         note = "; saturation not checked (no tau_max)"
 
     if at == "midpoint":
-        def mid(x):
-            out = np.empty((len(x) - 1,) + x.shape[1:])
-            out[:] = (x[:-1] + x[1:]) / 2
-            if len(x) >= 4:
+        def mid(x, smooth):
+            out = (x[:-1] + x[1:]) / 2
+            if smooth and len(x) >= 4:
                 out[1:-1] = (-x[:-3] + 9 * x[1:-2] + 9 * x[2:-1] - x[3:]) / 16
             return out
-        t_out, q_out, qd_out, qdd_out = t[:-1] + h / 2, mid(qf), mid(qd), mid(qdd)
+        raw_qd = [f"qd{j + 1}" in given and not filter_given for j in (0, 1)]
+        raw_qdd = [f"qdd{j + 1}" in given and not filter_given for j in (0, 1)]
+        t_out, q_out = t[:-1] + h / 2, mid(qf, True)
+        qd_out = np.column_stack([mid(qd[:, j], not raw_qd[j]) for j in (0, 1)])
+        qdd_out = np.column_stack([mid(qdd[:, j], not raw_qdd[j]) for j in (0, 1)])
         u_out, valid = u[:-1], valid[:-1] & valid[1:]
     else:
         t_out, q_out, qd_out, qdd_out, u_out = t, qf, qd, qdd, u
