@@ -38,9 +38,10 @@ standard deviation sigma at sample rate fs the filter leaves, nearly as a brick 
 ``std(d^n q) = sigma sqrt(2/fs (2 pi)^(2n) fc^(2n+1)/(2n+1))``: at 1 kHz and 10 Hz,
 0.14 sigma on q, 5.1 sigma/s on qd, 250 sigma/s^2 on qdd. Central differences of the
 filtered signal add ``(2 pi f h)^2/6`` relative (4e-6 at the 10 Hz cut-off and 1 kHz).
-The default 10 Hz: encoder noise of 1e-6 rad then costs ~2.6e-4 rad/s^2 on qdd and
-~2.5e-7 rad on the nominal inverse's command, a tenth of a 10 % mass change on the
-training curve (tests/test_logs.py); 20 Hz triples that, 5 Hz distorts faster motions.
+The default 10 Hz: encoder steps of 1e-6 rad plus 1e-6 rad of noise then cost
+~2.4e-4 rad/s^2 RMS on qdd and 2.1e-7..2.4e-7 rad RMS on the nominal inverse's command,
+9 % / 15 % of what a 10 % mass change makes on the training curve (tests/test_logs.py);
+at 20 Hz four times that, at 5 Hz half (but less margin for faster motions).
 Raise ``cutoff`` for a fast motion on a clean log.
 
 The ends: ``filtfilt`` extends the signal by odd reflection over ``3 fs/cutoff`` samples;
