@@ -191,6 +191,11 @@ def test_units_can_be_declared(run, clean, tmp_path):
     p = read_log(path, units={"t": "ms", "u": "deg", "q": "deg"})
     np.testing.assert_allclose(p.qdd, clean.qdd, atol=1e-6)
     np.testing.assert_allclose(p.u, clean.u, atol=1e-15)
+    mixed = write(tmp_path / "mixed.csv", ("t[s]", "u1[deg]", "u2[deg]", "q1[rad]", "q2[rad]"),
+                  [r.t, np.degrees(r.u), r.q])
+    np.testing.assert_allclose(read_log(mixed, units={"u": "deg"}).u, clean.u, atol=1e-15)
+    with pytest.raises(LogError, match="the header says 'deg', units\\['q'\\] says 'rad'"):
+        read_log(path, units={"t": "ms", "u": "deg", "q": "rad"})
 
 
 # --- bad logs: one LogError naming the file, the column and the line ---------------------------

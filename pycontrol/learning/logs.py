@@ -273,7 +273,7 @@ def read_log(path, *, columns: dict | None = None, units: dict | None = None, ta
             continue
         factor[role] = UNITS[quantity][unit]
     angle_units = {found_units[r] or "rad" for r in ("u1", "u2", "q1", "q2") if r in index}
-    if len({UNITS["angle"].get(u, u) for u in angle_units}) > 1 and not ("u" in units and "q" in units):
+    if len({UNITS["angle"].get(u, u) for u in angle_units}) > 1 and not ("u" in units or "q" in units):
         problems.append("commands and angles in different units: " + ", ".join(
             f"{header[index[r]]!r}" for r in ("u1", "u2", "q1", "q2") if r in index))
 
