@@ -2,7 +2,7 @@
 
 :func:`read_log` reads a log of time, held commands and measured joint angles (joint
 velocities, accelerations and motor torques optional), checks it, filters and
-differentiates the angles and returns :class:`~pycontrol.learning.fit.TeachingPatterns`.
+differentiates the angles and returns :class:`~pycontrol.learning.patterns.TeachingPatterns`.
 A ``pycontrol run`` CSV (:func:`pycontrol.experiment.runner._write_csv`) is a valid log.
 
 Where the patterns are taken (``at``)
@@ -84,7 +84,7 @@ from pathlib import Path
 import numpy as np
 
 from pycontrol.errors import ContourError, did_you_mean
-from pycontrol.learning.fit import TeachingPatterns  # the one import of it (may move to learning.patterns)
+from pycontrol.learning.patterns import TeachingPatterns
 
 DEFAULT_COLUMNS = {
     "t": "t[s]", "u1": "u1[rad]", "u2": "u2[rad]", "q1": "q1[rad]", "q2": "q2[rad]",
