@@ -83,6 +83,28 @@ def _evaluate(model: NominalModel, patterns, p: np.ndarray):
     return u, np.stack([j1, j2], axis=1)  # (N, 2), (N, 2, n_p)
 
 
+def scaled_jacobian(model: NominalModel, q, qd, qdd, *, fixed=FIXED) -> tuple[list[str], np.ndarray]:
+    """The identification's Jacobian along a motion: ``(names, J)``, ``J`` (2 N, n) the
+    derivatives of the command (both joints, each weighed by one over the RMS of its
+    command beyond its angle on this motion) in the free parameters' ``theta`` (see the
+    module docstring) at ``model``'s parameters. ``J^T J`` is the motion's information
+    matrix: what an excitation design maximizes (its log-determinant, its conditioning)."""
+    names = [n for n in model.names if n not in fixed]
+    coords = _Coordinates(model, names)
+    q, qd, qdd = (np.atleast_2d(np.asarray(a, float)) for a in (q, qd, qdd))
+    u, jac = _evaluate(model, _Motion(q, qd, qdd), model.p)
+    weights = 1.0 / np.maximum(np.sqrt(np.mean((u - q) ** 2, axis=0)), 1e-300)
+    jt = jac[:, :, coords.index] * coords.dp_dtheta(model.p)[None, None, :] * weights[None, :, None]
+    return names, jt.reshape(-1, len(names))
+
+
+@dataclass(frozen=True)
+class _Motion:
+    q: np.ndarray
+    qd: np.ndarray
+    qdd: np.ndarray
+
+
 def data_digest(patterns) -> str:
     """SHA-256 of the patterns' arrays (what an identification was computed from)."""
     h = hashlib.sha256()
@@ -428,9 +450,12 @@ def _held_reasons(model, patterns, held: list[str], directions: np.ndarray, free
     for name in held:
         i = free.index(name)
         share = float(np.linalg.norm(directions[:, i])) if len(directions) else 0.0
-        partners = [b for b in base if len(directions) and abs(float(directions[:, i] @ directions[:, free.index(b)]))
-                    > 0.05 * max(share, 1e-300)]
-        if share < 0.1:
+        partners = []
+        if share >= 1e-3:  # its determined part in terms of the base parameters
+            columns = directions[:, [free.index(b) for b in base]]
+            c = np.linalg.lstsq(columns, directions[:, i], rcond=None)[0]
+            partners = [b for b, ck in zip(base, c) if abs(ck) > 0.05 * np.abs(c).max()]
+        if share < 1e-3:
             if name in friction and turns[friction[name]] < 2:
                 out[name] = (f"joint {friction[name] + 1} reverses its velocity {turns[friction[name]]} time(s) in "
                              f"the data: a motion with velocity reversals of that joint determines it")
