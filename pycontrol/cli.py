@@ -231,6 +231,66 @@ def _train(args) -> int:
     return 0
 
 
+def _identify(args) -> int:
+    """Identify the arm's physical parameters and write them as FILE (JSON: values, standard
+    errors, the parameters held at their nominal values and why, the digest of the data).
+    From a scenario: the teaching patterns of its training motions on the plant (cached
+    like a training). From a CSV log of a real arm (time, commands, joint angles; see
+    docs/logs.md): the patterns the log gives, the model starting from the Modelica
+    defaults or from --nominal SCENARIO's nominal model."""
+    from pycontrol.errors import ContourError
+    from pycontrol.learning.identify import identify
+
+    source = Path(args.source)
+    try:
+        if source.suffix.lower() == ".csv":
+            from pycontrol.learning.logs import read_log
+
+            model = _log_model(args)
+            tau = None if args.tau_max is None else tuple(float(v) for v in args.tau_max.split(","))
+            patterns = read_log(source, tau_max=tau)
+            result = identify(model, patterns, metadata={"log": str(source)})
+        else:
+            from pycontrol.experiment.runner import Session
+            from pycontrol.plant import Fmu
+
+            fmu_path = _fmu_path(args)
+            scenarios, problems = _load_all([args.source], fmu_path)
+            if problems:
+                print("\n".join(problems), file=sys.stderr)
+                return 2
+            base_dir, scenario, _ = scenarios[0]
+            if scenario.training is None:
+                print(f"{args.source}: training: missing: identification drives the training motions", file=sys.stderr)
+                return 2
+            with Fmu(fmu_path) as fmu:
+                session = Session(scenario, base_dir=base_dir, fmu=fmu, cache=_cache(args), log=_say)
+                result, _, cached = session.network("identified")
+    except ContourError as exc:
+        print(f"{args.source}: {exc}", file=sys.stderr)
+        return 2
+    print("\n".join(result.report()))
+    decision = result.metadata.get("decision")
+    if decision is not None and not decision["chosen"]:
+        print("the identified parameters predict the held-out training motion no better than the nominal ones: "
+              "the file keeps the nominal values")
+    print(f"wrote {result.save(args.out)}")
+    return 0
+
+
+def _log_model(args):
+    from pycontrol.model.dynamics import NominalModel, default_parameters
+
+    if args.nominal is None:
+        return NominalModel(sign_smoothing=default_parameters()["v_fric"])
+    from pycontrol.experiment.builders import controller_model
+
+    scenarios, problems = _load_all([args.nominal], None)
+    if problems:
+        raise SystemExit("\n".join(problems))
+    return controller_model(scenarios[0][1], default_parameters())
+
+
 def _sweep(args) -> int:
     """Run every point of a sweep file (a scenario file with a [sweep] table; all points are
     validated first) as tasks on Dask distributed: a local cluster of worker processes, or
@@ -382,6 +442,15 @@ def _parser() -> argparse.ArgumentParser:
     p = _command(sub, "train", _train, help="train a scenario's networks and save them")
     _scenario_argument(p)
     _out_option(p, "networks")
+    _fmu_options(p)
+
+    p = _command(sub, "identify", _identify, help="identify the arm's physical parameters from a scenario or a log")
+    p.add_argument("source", metavar="SCENARIO|LOG", help="scenario TOML file, shipped scenario name, or CSV log")
+    p.add_argument("--out", required=True, metavar="FILE", help="identified model to write (JSON)")
+    p.add_argument("--nominal", default=None, metavar="SCENARIO",
+                   help="with a log: the scenario whose nominal model is the start (default: the Modelica defaults)")
+    p.add_argument("--tau-max", default=None, metavar="A,B",
+                   help="with a log: the torque limits [N.m] that mark saturated samples (needs torque columns)")
     _fmu_options(p)
 
     p = _command(sub, "sweep", _sweep, help="run a sweep file's points on Dask: sweep.csv, plots, per-point outputs")

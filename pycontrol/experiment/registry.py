@@ -107,7 +107,8 @@ def _kinds() -> dict[str, ControllerKind]:
         ("identified", "identified model", False, NetworkRecipe(form="identified"),
          lambda model, identified: ctl.NominalInverse(identified.model, label="identified model")),
         ("gnn", "GNN, gated residual (default)", False, NetworkRecipe(form="gated"),
-         lambda model, network: ctl.GatedResidualGnn(network)),
+         lambda model, network: ctl.GatedResidualGnn(network) if network.corrects
+         else ctl.NominalInverse(network.nominal, label="GNN: identified model, no correction")),
     ]
     out = {}
     for name, label, paper, recipe, build in rows:

@@ -208,6 +208,11 @@ class GatedResidualNetwork(Artifact):
         object.__setattr__(self, "metadata", json.loads(json.dumps(self.metadata)))
 
     @property
+    def corrects(self) -> bool:
+        """False when every weight is zero: the network commands its nominal model alone."""
+        return bool(np.any(self.regressor_weights) or np.any(self.unit_weights))
+
+    @property
     def units(self) -> int:
         return self.unit_weights.shape[2]
 
