@@ -169,6 +169,11 @@ def export_scenario(scenario, *, out_dir: str | Path, base_dir: str | Path = "."
     if controller not in registry.REGISTRY:
         raise ExportError(f"unknown controller {controller!r}; known: {', '.join(registry.REGISTRY)}")
     kind = registry.kind(controller)
+    if kind.repeats:
+        # its command is the table the trials on the plant left, sampled at the hold
+        # instants: there is no continuous form (Controller.function) to generate as C
+        raise ExportError(f"{controller}: {kind.label} cannot be exported: it is a table of held commands learned by "
+                          "repeating the test motion on the plant, with no continuous form to generate as C")
     if kind.learned and controller not in scenario.controllers.networks and scenario.training is None:
         raise ExportError(f"{scenario.name}: {kind.label} needs a network, and the scenario has no [training] table "
                           f"to train one (nor controllers.networks.{controller} naming a saved network)")
