@@ -47,7 +47,8 @@ def test_validates_and_declares_a_feedforward_co_simulation(small_controller, op
     d = opened.description
     assert d.fmiVersion == f"{version}.0" and d.modelExchange is None and d.coSimulation is not None
     variables = {v.name: v for v in d.modelVariables}
-    assert set(variables) == {"time", "u1", "u2"}
+    # FMI 2.0: the independent variable is implicit (pycontrol.plant.fmu.description)
+    assert set(variables) == ({"time", "u1", "u2"} if version == 3 else {"u1", "u2"})
     for name in ("u1", "u2"):
         v = variables[name]
         assert (v.causality, v.variability, v.declaredType.unit) == ("output", "discrete", "rad")

@@ -49,15 +49,17 @@ def commands():
 
 def test_both_versions_have_the_same_variables(fmu_path, fmu2_path):
     """Names, value references, causalities, variabilities, units, descriptions, starts and
-    bounds are one contract, whichever FMI version carries it."""
+    bounds are one contract, whichever FMI version carries it; FMI 2.0 leaves the
+    independent variable implicit (``time`` [s]: pycontrol.plant.fmu.description)."""
     def contract(path):
         md = fmpy.read_model_description(str(path))
         return {v.name: (v.valueReference, v.causality, v.variability, v.description, v.start, v.min,
                          v.unit or (v.declaredType.unit if v.declaredType else None)) for v in md.modelVariables}
 
     three, two = contract(fmu_path), contract(fmu2_path)
+    assert three.pop("time") == (0, "independent", "continuous", "Simulation time", None, None, "s")
     assert three == two
-    assert len(three) == 51
+    assert len(three) == 50
 
 
 @pytest.mark.parametrize("set_name", list(PARAMETER_SETS))

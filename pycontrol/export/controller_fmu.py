@@ -40,8 +40,9 @@ import numpy as np
 
 from pycontrol.cache import atomic_write
 from pycontrol.errors import ContourError
-from pycontrol.plant.fmu.build import (COMMON, FRONT_ENDS, UNIT_TYPES, _attr, _fmt, build_description,
-                                       generate_c, instantiation_token, package_fmu)
+from pycontrol.plant.fmu.build import COMMON, FRONT_ENDS, generate_c, instantiation_token, package_fmu
+from pycontrol.plant.fmu.description import (Description, Unknown, Variable, build_description, model_description,
+                                             number)
 
 MODEL_IDENTIFIER = "Controller"
 CORE = Path(__file__).with_name("controller_core.c")
@@ -114,66 +115,17 @@ def _description_text(label: str, quadrature, about: str) -> str:
             f"(hold rule {quadrature.rule!r}) along the objective trajectory" + (f" of {about}" if about else ""))
 
 
-def _fmi3_description(token: str, tool: str, text: str, quadrature) -> str:
-    caps = ('canGetAndSetFMUState="true" canSerializeFMUState="true" canHandleVariableCommunicationStepSize="true" '
-            'canReturnEarlyAfterIntermediateUpdate="false" hasEventMode="false" maxOutputDerivativeOrder="0"')
-    out = ['<?xml version="1.0" encoding="UTF-8"?>',
-           f'<fmiModelDescription fmiVersion="3.0" {_attr(modelName=MODEL_IDENTIFIER, description=text, instantiationToken=token, generationTool=tool, variableNamingConvention="structured")}>',
-           f'  <CoSimulation modelIdentifier="{MODEL_IDENTIFIER}" {caps}/>',
-           *_units(3), *_log_categories(),
-           f'  <DefaultExperiment startTime="0.0" stopTime="{_fmt(quadrature.t[-1])}" stepSize="{_fmt(quadrature.dt)}"/>',
-           "  <ModelVariables>",
-           f'    <Float64 {_attr(name="time", valueReference=0, causality="independent", variability="continuous", description="Simulation time", declaredType="Time")}/>']
-    for i, name in enumerate(OUTPUTS):
-        out.append(f'    <Float64 {_attr(name=name, valueReference=1 + i, causality="output", variability="discrete", initial="calculated", description=_output_text(i), declaredType="Angle")}/>')
-    out += ["  </ModelVariables>", "  <ModelStructure>"]
-    out += [f'    <Output valueReference="{1 + i}" dependencies=""/>' for i in range(len(OUTPUTS))]
-    out += [f'    <InitialUnknown valueReference="{1 + i}" dependencies=""/>' for i in range(len(OUTPUTS))]
-    out += ["  </ModelStructure>", "</fmiModelDescription>", ""]
-    return "\n".join(out)
-
-
-def _fmi2_description(token: str, tool: str, text: str, quadrature, sources: list[str]) -> str:
-    files = "".join(f'<File name="{s}"/>' for s in sources)
-    out = ['<?xml version="1.0" encoding="UTF-8"?>',
-           f'<fmiModelDescription fmiVersion="2.0" {_attr(modelName=MODEL_IDENTIFIER, guid=token, description=text, generationTool=tool, variableNamingConvention="structured", numberOfEventIndicators=0)}>',
-           f'  <CoSimulation modelIdentifier="{MODEL_IDENTIFIER}" canHandleVariableCommunicationStepSize="true" '
-           'canInterpolateInputs="false" maxOutputDerivativeOrder="0" canGetAndSetFMUstate="true" '
-           f'canSerializeFMUstate="true" canNotUseMemoryManagementFunctions="true"><SourceFiles>{files}</SourceFiles>'
-           '</CoSimulation>',
-           *_units(2), *_log_categories(),
-           f'  <DefaultExperiment startTime="0.0" stopTime="{_fmt(quadrature.t[-1])}" stepSize="{_fmt(quadrature.dt)}"/>',
-           "  <ModelVariables>",
-           f'    <!-- 1 --><ScalarVariable {_attr(name="time", valueReference=0, causality="independent", variability="continuous", description="Simulation time")}><Real declaredType="Time"/></ScalarVariable>']
-    for i, name in enumerate(OUTPUTS):
-        out.append(f'    <!-- {2 + i} --><ScalarVariable {_attr(name=name, valueReference=1 + i, causality="output", variability="discrete", initial="calculated", description=_output_text(i))}><Real declaredType="Angle"/></ScalarVariable>')
-    out += ["  </ModelVariables>", "  <ModelStructure>", "    <Outputs>"]
-    out += [f'      <Unknown index="{2 + i}" dependencies=""/>' for i in range(len(OUTPUTS))]
-    out += ["    </Outputs>", "    <InitialUnknowns>"]
-    out += [f'      <Unknown index="{2 + i}" dependencies=""/>' for i in range(len(OUTPUTS))]
-    out += ["    </InitialUnknowns>", "  </ModelStructure>", "</fmiModelDescription>", ""]
-    return "\n".join(out)
-
-
-def _units(fmi_version: int) -> list[str]:
-    """UnitDefinitions and TypeDefinitions of the angle [rad] and time [s] types."""
-    out = ["  <UnitDefinitions>"]
-    for unit in ("rad", "s"):
-        base = " ".join(f'{k}="{e}"' for k, e in UNIT_TYPES[unit][1].items())
-        out.append(f'    <Unit name="{unit}"><BaseUnit {base}/></Unit>')
-    out += ["  </UnitDefinitions>", "  <TypeDefinitions>"]
-    for unit in ("rad", "s"):
-        name = UNIT_TYPES[unit][0]
-        out.append(f'    <Float64Type name="{name}" quantity="{name}" unit="{unit}"/>' if fmi_version == 3 else
-                   f'    <SimpleType name="{name}"><Real quantity="{name}" unit="{unit}"/></SimpleType>')
-    return out + ["  </TypeDefinitions>"]
-
-
-def _log_categories() -> list[str]:
-    return ["  <LogCategories>",
-            '    <Category name="logStatusError" description="Refused calls and failures: the message names the variable"/>',
-            '    <Category name="logStatusWarning" description="Warnings"/>',
-            "  </LogCategories>"]
+def _description(token: str, tool: str, text: str, quadrature) -> Description:
+    """What the controller FMU is: Co-Simulation only, time and the outputs, which depend
+    on nothing (feedforward), the trajectory's default experiment at the hold period."""
+    variables = [Variable("time", 0, "independent", "continuous", "Simulation time", unit="s")]
+    variables += [Variable(name, 1 + i, "output", "discrete", _output_text(i), unit="rad", initial="calculated")
+                  for i, name in enumerate(OUTPUTS)]
+    return Description(
+        model_identifier=MODEL_IDENTIFIER, model_name=MODEL_IDENTIFIER, description=text, token=token, tool=tool,
+        variables=tuple(variables), outputs=tuple(Unknown(name, ()) for name in OUTPUTS),
+        initial_unknowns=tuple(Unknown(name, ()) for name in OUTPUTS),
+        experiment={"startTime": number(0.0), "stopTime": number(quadrature.t[-1]), "stepSize": number(quadrature.dt)})
 
 
 def _output_text(i: int) -> str:
@@ -223,9 +175,7 @@ def build_controller_fmu(out: str | Path, controller, quadrature, *, fmi_version
         text = _description_text(controller.label, quadrature, about)
         if fmi_version == 3:
             (src / "buildDescription.xml").write_text(build_description(sources, MODEL_IDENTIFIER))
-            description = _fmi3_description(token, tool, text, quadrature)
-        else:
-            description = _fmi2_description(token, tool, text, quadrature, sources)
-        (tmp / "modelDescription.xml").write_text(description)
+        description = _description(token, tool, text, quadrature)
+        (tmp / "modelDescription.xml").write_text(model_description(description, fmi_version, sources))
         data = package_fmu(tmp, sources, fmi_version=fmi_version, model_identifier=MODEL_IDENTIFIER, cc=cc)
     return atomic_write(out, data)

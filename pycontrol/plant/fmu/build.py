@@ -27,12 +27,13 @@ import sys
 import tempfile
 import zipfile
 from pathlib import Path
-from xml.sax.saxutils import quoteattr
 
 import casadi as ca
 
 from pycontrol.cache import atomic_write
 from pycontrol.errors import ModelError
+from pycontrol.plant.fmu.description import (Description, Unknown, Variable, build_description, model_description,
+                                             number)
 from pycontrol.plant.modelica import TOP_MODEL, ExplicitModel, load_model
 from pycontrol.resources import modelica_dir
 
@@ -48,24 +49,6 @@ FIXED_PARAMETERS = ("q1_0", "q2_0", "qd1_0", "qd2_0")
 DEFAULT_OUT = Path("fmus") / f"{MODEL_IDENTIFIER}.fmu"
 #: The default FMI 2.0 archive, beside the FMI 3.0 one.
 DEFAULT_OUT_FMI2 = Path("fmus") / f"{MODEL_IDENTIFIER}-fmi2.fmu"
-
-#: Every unit the model uses: the FMI type declared for it and its SI base-unit exponents.
-#: Variables refer to these types (declaredType) rather than carrying a unit attribute,
-#: as Modelica tools do; some importers (fmi-sim) accept units only that way.
-UNIT_TYPES = {
-    "s": ("Time", {"s": 1}),
-    "1/s": ("LoopGain", {"s": -1}),
-    "rad": ("Angle", {"rad": 1}),
-    "rad/s": ("AngularVelocity", {"rad": 1, "s": -1}),
-    "rad/s2": ("AngularAcceleration", {"rad": 1, "s": -2}),
-    "m": ("Length", {"m": 1}),
-    "kg": ("Mass", {"kg": 1}),
-    "kg.m2": ("MomentOfInertia", {"kg": 1, "m": 2}),
-    "N.m": ("Torque", {"kg": 1, "m": 2, "s": -2}),
-    "N.m.s/rad": ("RotationalDampingConstant", {"kg": 1, "m": 2, "s": -1, "rad": -1}),
-    "N.m.s2/rad": ("TorqueConstant", {"kg": 1, "m": 2, "rad": -1}),
-}
-
 
 def fmi_headers_dir() -> Path:
     """The FMI 2.0 and 3.0 headers that ship with fmpy (its ``c-code`` folder)."""
@@ -156,97 +139,52 @@ def value_references(model: ExplicitModel) -> dict[str, int]:
     return {n: i for i, n in enumerate(names)}
 
 
-def _attr(**kw) -> str:
-    return " ".join(f"{k}={quoteattr(str(v))}" for k, v in kw.items() if v is not None)
-
-
-def _type(unit: str | None) -> str | None:
-    return UNIT_TYPES[unit][0] if unit else None
-
-
-def _fmt(v: float) -> str:
-    return repr(float(v))
-
-
-def model_description(model: ExplicitModel, token: str, tool: str) -> str:
-    """modelDescription.xml (FMI 3.0) of the FMU."""
+def plant_description(model: ExplicitModel, token: str, tool: str) -> Description:
+    """What the plant FMU is (:class:`pycontrol.plant.fmu.description.Description`): its
+    variables in value-reference order, its model structure, ME and CS with directional and
+    adjoint derivatives; :func:`pycontrol.plant.fmu.description.model_description` writes
+    it in FMI 3.0's or 2.0's schema."""
     vr = value_references(model)
-    units = sorted({v.unit for v in (*model.parameters, *model.inputs, *model.outputs, *model.states) if v.unit}
-                   | {"s"})
-    unknown = [u for u in units if u not in UNIT_TYPES]
-    if unknown:
-        raise ModelError(f"units without a base-unit definition in pycontrol.plant.fmu.build: {unknown}")
-    caps = ('canGetAndSetFMUState="true" canSerializeFMUState="true" '
-            'providesDirectionalDerivatives="true" providesAdjointDerivatives="true"')
     exp = model.experiment
-    out = ['<?xml version="1.0" encoding="UTF-8"?>',
-           f'<fmiModelDescription fmiVersion="3.0" {_attr(modelName=model.name, description=model.description, instantiationToken=token, generationTool=tool, variableNamingConvention="structured")}>',
-           f'  <ModelExchange modelIdentifier="{MODEL_IDENTIFIER}" {caps} needsCompletedIntegratorStep="false"/>',
-           f'  <CoSimulation modelIdentifier="{MODEL_IDENTIFIER}" {caps} '
-           'canHandleVariableCommunicationStepSize="true" canReturnEarlyAfterIntermediateUpdate="false" '
-           'hasEventMode="false" maxOutputDerivativeOrder="0"/>',
-           "  <UnitDefinitions>"]
-    for unit in units:
-        base = " ".join(f'{k}="{e}"' for k, e in UNIT_TYPES[unit][1].items())
-        out.append(f'    <Unit name={quoteattr(unit)}><BaseUnit {base}/></Unit>')
-    out.append("  </UnitDefinitions>")
-    out.append("  <TypeDefinitions>")
-    for unit in units:
-        out.append(f'    <Float64Type name="{UNIT_TYPES[unit][0]}" quantity="{UNIT_TYPES[unit][0]}" unit={quoteattr(unit)}/>')
-    out += ["  </TypeDefinitions>",
-            "  <LogCategories>",
-            '    <Category name="logStatusError" description="Refused calls and failures: the message names the variable or parameter"/>',
-            '    <Category name="logStatusWarning" description="Warnings"/>',
-            "  </LogCategories>",
-            f'  <DefaultExperiment startTime="{_fmt(exp.start_time)}" stopTime="{_fmt(exp.stop_time)}" '
-            f'tolerance="{_fmt(exp.tolerance)}" stepSize="{_fmt(exp.interval)}"/>',
-            "  <ModelVariables>",
-            f'    <Float64 {_attr(name="time", valueReference=0, causality="independent", variability="continuous", description="Simulation time", declaredType="Time")}/>']
+    variables = [Variable("time", vr["time"], "independent", "continuous", "Simulation time", unit="s")]
     for v in model.parameters:
-        variability = "fixed" if v.name in FIXED_PARAMETERS else "tunable"
-        mn = _fmt(v.min) if v.min > float("-inf") else None
-        out.append(f'    <Float64 {_attr(name=v.name, valueReference=vr[v.name], causality="parameter", variability=variability, description=v.description, declaredType=_type(v.unit), min=mn, start=_fmt(v.start))}/>')
+        variables.append(Variable(v.name, vr[v.name], "parameter", "fixed" if v.name in FIXED_PARAMETERS else "tunable",
+                                  v.description, unit=v.unit, start=v.start,
+                                  min=v.min if v.min > float("-inf") else None))
     # The commands are held, yet declared continuous: declared discrete, fmpy's own ME loop
     # held them exactly (3e-10 rad instead of ~1e-5), but fmpy 0.3.32 then scans all input
     # events at every step (O(N^2): 7.5 s instead of 0.5 s for 10 s at 1 ms through
     # fmpy.simulate_fmu, CS). Co-Simulation importers set them at communication points and
     # pycontrol.plant restarts at every hold, so both hold them exactly as they are.
     for v in model.inputs:
-        out.append(f'    <Float64 {_attr(name=v.name, valueReference=vr[v.name], causality="input", variability="continuous", description=v.description, declaredType=_type(v.unit), start=_fmt(v.start))}/>')
-    for v in model.outputs:
-        out.append(f'    <Float64 {_attr(name=v.name, valueReference=vr[v.name], causality="output", variability="continuous", initial="calculated", description=v.description, declaredType=_type(v.unit))}/>')
-    for v in model.states:
-        out.append(f'    <Float64 {_attr(name=v.name, valueReference=vr[v.name], causality="local", variability="continuous", initial="calculated", description=v.description, declaredType=_type(v.unit))}/>')
+        variables.append(Variable(v.name, vr[v.name], "input", "continuous", v.description, unit=v.unit,
+                                  start=v.start))
+    for causality, group in (("output", model.outputs), ("local", model.states)):
+        for v in group:
+            variables.append(Variable(v.name, vr[v.name], causality, "continuous", v.description, unit=v.unit,
+                                      initial="calculated"))
     for v, d in zip(model.states, model.derivatives):
-        dunit = {"rad": "rad/s", "rad/s": "rad/s2"}.get(v.unit)
-        out.append(f'    <Float64 {_attr(name=d, valueReference=vr[d], causality="local", variability="continuous", initial="calculated", derivative=vr[v.name], description="Time derivative of " + v.name, declaredType=_type(dunit))}/>')
-    out.append("  </ModelVariables>")
+        variables.append(Variable(d, vr[d], "local", "continuous", "Time derivative of " + v.name,
+                                  unit={"rad": "rad/s", "rad/s": "rad/s2"}.get(v.unit), initial="calculated",
+                                  derivative_of=v.name))
     pattern = _jacobian_pattern(model)
-    knowns = [vr[v.name] for v in model.states] + [vr[v.name] for v in model.inputs]
+    knowns = [v.name for v in model.states] + [v.name for v in model.inputs]
 
-    def deps(row: int) -> str:
-        refs = [str(k) for k, on in zip(knowns, pattern[row]) if on]
-        return f'dependencies="{" ".join(refs)}" dependenciesKind="{" ".join(["dependent"] * len(refs))}"'
+    def unknown(name: str, row: int) -> Unknown:
+        return Unknown(name, tuple(k for k, on in zip(knowns, pattern[row]) if on))
 
     nx = len(model.states)
-    out.append("  <ModelStructure>")
-    for i, v in enumerate(model.outputs):
-        out.append(f'    <Output valueReference="{vr[v.name]}" {deps(nx + i)}/>')
-    for i, d in enumerate(model.derivatives):
-        out.append(f'    <ContinuousStateDerivative valueReference="{vr[d]}" {deps(i)}/>')
-    for name in [v.name for v in model.outputs] + [v.name for v in model.states] + list(model.derivatives):
-        out.append(f'    <InitialUnknown valueReference="{vr[name]}"/>')
-    out += ["  </ModelStructure>", "</fmiModelDescription>", ""]
-    return "\n".join(out)
-
-
-def build_description(sources: list[str], model_identifier: str = MODEL_IDENTIFIER) -> str:
-    """sources/buildDescription.xml (FMI 3.0) naming the C ``sources`` to compile."""
-    files = "\n".join(f'      <SourceFile name="{s}"/>' for s in sources)
-    return ('<?xml version="1.0" encoding="UTF-8"?>\n<fmiBuildDescription fmiVersion="3.0">\n'
-            f'  <BuildConfiguration modelIdentifier="{model_identifier}">\n'
-            '    <SourceFileSet language="C99">\n'
-            f"{files}\n    </SourceFileSet>\n  </BuildConfiguration>\n</fmiBuildDescription>\n")
+    return Description(
+        model_identifier=MODEL_IDENTIFIER, model_name=model.name, description=model.description, token=token,
+        tool=tool, variables=tuple(sorted(variables, key=lambda v: v.value_reference)),
+        outputs=tuple(unknown(v.name, nx + i) for i, v in enumerate(model.outputs)),
+        derivatives=tuple(unknown(d, i) for i, d in enumerate(model.derivatives)),
+        initial_unknowns=tuple(Unknown(n) for n in [v.name for v in model.outputs] + [v.name for v in model.states]
+                               + list(model.derivatives)),
+        experiment={"startTime": number(exp.start_time), "stopTime": number(exp.stop_time),
+                    "tolerance": number(exp.tolerance), "stepSize": number(exp.interval)},
+        model_exchange=True, directional_derivatives=True, adjoint_derivatives=True,
+        error_category="Refused calls and failures: the message names the variable or parameter")
 
 
 def _platform(fmi_version: int = 3) -> str:
@@ -272,7 +210,7 @@ def source_digest(model_dir: str | Path | None = None, model_name: str = TOP_MOD
     here = Path(__file__).parent
     h = hashlib.sha256(f"{model_name}|pymoca {pymoca.__version__}|casadi {ca.__version__}|".encode())
     files = sorted(p for p in root.rglob("*") if p.is_file() and (p.suffix == ".mo" or p.name == "package.order"))
-    code = list(FRONT_ENDS.values()) + CORE + COMMON + [here / "build.py", here / "fmi2_description.py",
+    code = list(FRONT_ENDS.values()) + CORE + COMMON + [here / "build.py", here / "description.py",
                                               here.parent / "modelica.py"]
     for path in files + code:
         h.update(str(path.relative_to(root) if path.is_relative_to(root) else path.name).encode() + b"\0")
@@ -311,13 +249,9 @@ def build_fmu(out: str | Path = DEFAULT_OUT, *, fmi_version: int = 3, model_dir:
         token = instantiation_token(digest.hexdigest())
         (src / "model_info.h").write_text(_model_info(model, funcs, token))
         if fmi_version == 3:
-            (src / "buildDescription.xml").write_text(build_description(sources))
-            description = model_description(model, token, tool)
-        else:
-            from pycontrol.plant.fmu.fmi2_description import model_description_fmi2
-
-            description = model_description_fmi2(model, token, tool, sources)
-        (tmp / "modelDescription.xml").write_text(description)
+            (src / "buildDescription.xml").write_text(build_description(sources, MODEL_IDENTIFIER))
+        description = plant_description(model, token, tool)
+        (tmp / "modelDescription.xml").write_text(model_description(description, fmi_version, sources))
         data = package_fmu(tmp, sources, fmi_version=fmi_version, cc=cc)
     return atomic_write(out, data)
 
