@@ -168,7 +168,7 @@ def build_controller_fmu(out: str | Path, controller, quadrature, *, fmi_version
         (src / "controller_table.c").write_text(_table(quadrature))
         sources = [front_end.name, CORE.name, COMMON[0].name, "controller_functions.c", "controller_table.c"]
         digest = hashlib.sha256()
-        for name in sources + [COMMON[1].name]:
+        for name in sources + [p.name for p in COMMON[1:]]:
             digest.update((src / name).read_bytes())
         token = instantiation_token(digest.hexdigest())
         (src / "controller_info.h").write_text(_info_header(f, quadrature, token))

@@ -41,9 +41,11 @@ MODEL_IDENTIFIER = "ServoArm"
 #: The FMI front end of each version, and the model core they share.
 FRONT_ENDS = {2: Path(__file__).with_name("fmi2_wrapper.c"), 3: Path(__file__).with_name("fmi3_wrapper.c")}
 CORE = [Path(__file__).with_name("model_core.c"), Path(__file__).with_name("model_core.h")]
-#: What every FMU of the project shares with the front ends: the core interface
-#: (``fmu_core.h``) and ``fmu_common.c`` (logging, state-machine checks, FMU states).
-COMMON = [Path(__file__).with_name("fmu_common.c"), Path(__file__).with_name("fmu_core.h")]
+#: What every FMU of the project shares with the front ends: ``fmu_common.c`` (logging,
+#: state-machine checks, FMU states), the core interface (``fmu_core.h``) and the FMI
+#: functions the two front ends share (``fmu_front_end.h``); the headers follow the C file.
+COMMON = [Path(__file__).with_name("fmu_common.c"), Path(__file__).with_name("fmu_core.h"),
+          Path(__file__).with_name("fmu_front_end.h")]
 #: Initial-state parameters: fixed (take effect at initialization only); the rest are tunable.
 FIXED_PARAMETERS = ("q1_0", "q2_0", "qd1_0", "qd2_0")
 DEFAULT_OUT = Path("fmus") / f"{MODEL_IDENTIFIER}.fmu"
@@ -243,7 +245,7 @@ def build_fmu(out: str | Path = DEFAULT_OUT, *, fmi_version: int = 3, model_dir:
             shutil.copy(path, src / path.name)
         sources = [front_end.name, CORE[0].name, COMMON[0].name, "model_functions.c"]
         digest = hashlib.sha256()
-        for name in sources + [CORE[1].name, COMMON[1].name]:
+        for name in sources + [CORE[1].name] + [p.name for p in COMMON[1:]]:
             digest.update((src / name).read_bytes())
         digest.update(repr([(v.name, v.start, v.min, v.positive) for v in model.parameters]).encode())
         token = instantiation_token(digest.hexdigest())

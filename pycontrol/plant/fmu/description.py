@@ -98,7 +98,7 @@ class Unknown:
     dependencies: tuple[str, ...] | None = None
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class Description:
     """What an FMU is, independent of the FMI version it is written in.
 
@@ -106,13 +106,13 @@ class Description:
     ----------
     model_identifier, model_name, description, token, tool : the identification
         (``token`` is FMI 3.0's instantiationToken and FMI 2.0's guid).
-    variables : in value-reference order (FMI 2.0's indices follow this order).
-    outputs, derivatives, initial_unknowns : the model structure.
-    experiment : the DefaultExperiment's attributes (startTime, stopTime, tolerance,
-        stepSize; None values left out).
     model_exchange : the FMU offers Model Exchange beside Co-Simulation.
     directional_derivatives, adjoint_derivatives : it provides them (adjoint: FMI 3.0 only).
     error_category : the description of the ``logStatusError`` log category.
+    experiment : the DefaultExperiment's attributes (startTime, stopTime, tolerance,
+        stepSize; None values left out).
+    variables : in value-reference order (FMI 2.0's indices follow this order).
+    outputs, derivatives, initial_unknowns : the model structure.
     """
 
     model_identifier: str
@@ -120,15 +120,15 @@ class Description:
     description: str
     token: str
     tool: str
-    variables: tuple[Variable, ...]
-    outputs: tuple[Unknown, ...]
-    derivatives: tuple[Unknown, ...] = ()
-    initial_unknowns: tuple[Unknown, ...] = ()
-    experiment: dict = field(default_factory=dict)
     model_exchange: bool = False
     directional_derivatives: bool = False
     adjoint_derivatives: bool = False
     error_category: str = "Refused calls and failures: the message names the variable"
+    experiment: dict = field(default_factory=dict)
+    variables: tuple[Variable, ...]
+    outputs: tuple[Unknown, ...]
+    derivatives: tuple[Unknown, ...] = ()
+    initial_unknowns: tuple[Unknown, ...] = ()
 
     @property
     def units(self) -> list[str]:

@@ -24,11 +24,28 @@ typedef char value_reference_is_32_bit[sizeof(fmi2ValueReference) == sizeof(Valu
 #define MASK_ME_VALUES (MODE_INITIALIZATION | MODE_EVENT | MODE_CONTINUOUS_TIME | MODE_TERMINATED | MODE_ERROR)
 #define MASK_TERMINATE (MODE_EVENT | MODE_CONTINUOUS_TIME | MODE_STEP)
 
+#define MASK_ENTER_EVENT_MODE (MODE_EVENT | MODE_CONTINUOUS_TIME)
+
 #define S(status) ((fmi2Status)(status))
 #define I ((Instance*)c)
 #define REQUIRE(function, mask) if (!core_allowed(I, #function, (mask))) return fmi2Error
 #define REQUIRE_KIND(function, mask, kind) if (!core_allowed_kind(I, #function, (mask), (kind))) return fmi2Error
 #define VR(vr) ((const ValueReference*)(vr))
+
+/* The functions FMI 2.0 shares with FMI 3.0 (fmu_front_end.h), which names them as FMI 3.0
+   does: FMI 2.0's own names for the types and functions it spells otherwise. */
+#define fmi2Instance fmi2Component
+#define fmi2Float64 fmi2Real
+#define fmi2FMUState fmi2FMUstate
+#define fmi2GetFMUState fmi2GetFMUstate
+#define fmi2SetFMUState fmi2SetFMUstate
+#define fmi2FreeFMUState fmi2FreeFMUstate
+#define fmi2SerializedFMUStateSize fmi2SerializedFMUstateSize
+#define fmi2SerializeFMUState fmi2SerializeFMUstate
+#define fmi2DeserializeFMUState fmi2DeSerializeFMUstate
+#define fmi2GetContinuousStateDerivatives fmi2GetDerivatives
+#define FMI(name) fmi2##name
+#include "fmu_front_end.h"
 
 /* FMI 2.0's logger takes a printf format: the message goes through it with '%' doubled. */
 static void emit(const Instance* c, Status status, const char* category, const char* message) {
@@ -49,14 +66,6 @@ static void emit(const Instance* c, Status status, const char* category, const c
 const char* fmi2GetTypesPlatform(void) { return fmi2TypesPlatform; }
 const char* fmi2GetVersion(void) { return fmi2Version; }
 
-fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean loggingOn, size_t nCategories,
-                               const fmi2String categories[]) {
-    REQUIRE(fmi2SetDebugLogging, ANY_MODE);
-    if (!core_array_ok(I, "fmi2SetDebugLogging", "categories", categories, nCategories)) return fmi2Error;
-    COMMON(I)->logging_on = loggingOn != fmi2False;
-    return fmi2OK;
-}
-
 fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2String fmuGUID,
                               fmi2String fmuResourceLocation, const fmi2CallbackFunctions* functions,
                               fmi2Boolean visible, fmi2Boolean loggingOn) {
@@ -73,8 +82,6 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
                             (void (*)(void))functions->logger);
 }
 
-void fmi2FreeInstance(fmi2Component c) { core_free(I); }
-
 fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean toleranceDefined, fmi2Real tolerance,
                                fmi2Real startTime, fmi2Boolean stopTimeDefined, fmi2Real stopTime) {
     REQUIRE(fmi2SetupExperiment, MODE_INSTANTIATED);
@@ -85,21 +92,6 @@ fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean toleranceDefined, fm
 fmi2Status fmi2EnterInitializationMode(fmi2Component c) {
     REQUIRE(fmi2EnterInitializationMode, MODE_INSTANTIATED);
     return S(core_enter_initialization(I));
-}
-
-fmi2Status fmi2ExitInitializationMode(fmi2Component c) {
-    REQUIRE(fmi2ExitInitializationMode, MODE_INITIALIZATION);
-    return S(core_exit_initialization(I));
-}
-
-fmi2Status fmi2Terminate(fmi2Component c) {
-    REQUIRE(fmi2Terminate, MASK_TERMINATE);
-    return S(core_terminate(I));
-}
-
-fmi2Status fmi2Reset(fmi2Component c) {
-    REQUIRE(fmi2Reset, ANY_MODE);
-    return S(core_reset(I));
 }
 
 /* ---- variables ----------------------------------------------------------------------- */
@@ -121,49 +113,12 @@ fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nv
         REQUIRE(fun, mask);                                                                    \
         return S(core_no_variables(I, #fun, VR(vr), nvr));                                     \
     }
-NO_VARIABLES_OF_TYPE(fmi2GetInteger, fmi2Integer, MASK_GET)
-NO_VARIABLES_OF_TYPE(fmi2GetBoolean, fmi2Boolean, MASK_GET)
-NO_VARIABLES_OF_TYPE(fmi2GetString, fmi2String, MASK_GET)
-NO_VARIABLES_OF_TYPE(fmi2SetInteger, const fmi2Integer, MASK_SET)
-NO_VARIABLES_OF_TYPE(fmi2SetBoolean, const fmi2Boolean, MASK_SET)
-NO_VARIABLES_OF_TYPE(fmi2SetString, const fmi2String, MASK_SET)
-
-/* ---- FMU state ---------------------------------------------------------------------- */
-
-fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate* FMUstate) {
-    REQUIRE(fmi2GetFMUstate, ANY_MODE);
-    return S(core_get_state(I, FMUstate));
-}
-
-fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate FMUstate) {
-    REQUIRE(fmi2SetFMUstate, ANY_MODE);
-    return S(core_set_state(I, FMUstate));
-}
-
-fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate* FMUstate) {
-    REQUIRE(fmi2FreeFMUstate, ANY_MODE);
-    return S(core_free_state(I, FMUstate));
-}
-
-fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate FMUstate, size_t* size) {
-    REQUIRE(fmi2SerializedFMUstateSize, ANY_MODE);
-    if (!core_pointer_ok(I, "fmi2SerializedFMUstateSize", "the state", FMUstate)
-        || !core_pointer_ok(I, "fmi2SerializedFMUstateSize", "size", size))
-        return fmi2Error;
-    *size = core_state_size();
-    return fmi2OK;
-}
-
-fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate FMUstate, fmi2Byte serializedState[], size_t size) {
-    REQUIRE(fmi2SerializeFMUstate, ANY_MODE);
-    return S(core_serialize_state(I, FMUstate, (unsigned char*)serializedState, size));
-}
-
-fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte serializedState[], size_t size,
-                                   fmi2FMUstate* FMUstate) {
-    REQUIRE(fmi2DeSerializeFMUstate, ANY_MODE);
-    return S(core_deserialize_state(I, (const unsigned char*)serializedState, size, FMUstate));
-}
+/* the getter and the setter of type fmi2<T> */
+#define NO_VARIABLES(T) \
+    NO_VARIABLES_OF_TYPE(fmi2Get##T, fmi2##T, MASK_GET) NO_VARIABLES_OF_TYPE(fmi2Set##T, const fmi2##T, MASK_SET)
+NO_VARIABLES(Integer)
+NO_VARIABLES(Boolean)
+NO_VARIABLES(String)
 
 fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReference vUnknown_ref[], size_t nUnknown,
                                         const fmi2ValueReference vKnown_ref[], size_t nKnown,
@@ -173,12 +128,6 @@ fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReferenc
 }
 
 /* ---- Model Exchange ------------------------------------------------------------------- */
-
-fmi2Status fmi2EnterEventMode(fmi2Component c) {
-    REQUIRE_KIND(fmi2EnterEventMode, MODE_EVENT | MODE_CONTINUOUS_TIME, KIND_ME);
-    COMMON(I)->mode = MODE_EVENT;
-    return fmi2OK;
-}
 
 fmi2Status fmi2NewDiscreteStates(fmi2Component c, fmi2EventInfo* eventInfo) {
     REQUIRE_KIND(fmi2NewDiscreteStates, MODE_EVENT, KIND_ME);
@@ -192,75 +141,20 @@ fmi2Status fmi2NewDiscreteStates(fmi2Component c, fmi2EventInfo* eventInfo) {
     return fmi2OK;
 }
 
-fmi2Status fmi2EnterContinuousTimeMode(fmi2Component c) {
-    REQUIRE_KIND(fmi2EnterContinuousTimeMode, MODE_EVENT, KIND_ME);
-    COMMON(I)->mode = MODE_CONTINUOUS_TIME;
-    return fmi2OK;
-}
-
-fmi2Status fmi2CompletedIntegratorStep(fmi2Component c, fmi2Boolean noSetFMUStatePriorToCurrentPoint,
-                                       fmi2Boolean* enterEventMode, fmi2Boolean* terminateSimulation) {
-    (void)noSetFMUStatePriorToCurrentPoint;
-    REQUIRE_KIND(fmi2CompletedIntegratorStep, MODE_CONTINUOUS_TIME, KIND_ME);
-    if (!core_pointer_ok(I, "fmi2CompletedIntegratorStep", "enterEventMode", enterEventMode)
-        || !core_pointer_ok(I, "fmi2CompletedIntegratorStep", "terminateSimulation", terminateSimulation))
-        return fmi2Error;
-    *enterEventMode = fmi2False;
-    *terminateSimulation = fmi2False;
-    return fmi2OK;
-}
-
-fmi2Status fmi2SetTime(fmi2Component c, fmi2Real time) {
-    REQUIRE_KIND(fmi2SetTime, MODE_EVENT | MODE_CONTINUOUS_TIME, KIND_ME);
-    return S(core_set_time(I, time));
-}
-
-fmi2Status fmi2SetContinuousStates(fmi2Component c, const fmi2Real x[], size_t nx) {
-    REQUIRE_KIND(fmi2SetContinuousStates, MODE_CONTINUOUS_TIME, KIND_ME);
-    return S(core_set_states(I, x, nx));
-}
-
-fmi2Status fmi2GetDerivatives(fmi2Component c, fmi2Real derivatives[], size_t nx) {
-    REQUIRE_KIND(fmi2GetDerivatives, MASK_ME_VALUES, KIND_ME);
-    return S(core_get_derivatives(I, derivatives, nx));
-}
-
-fmi2Status fmi2GetEventIndicators(fmi2Component c, fmi2Real eventIndicators[], size_t ni) {
-    (void)eventIndicators;
-    REQUIRE_KIND(fmi2GetEventIndicators, MASK_ME_VALUES, KIND_ME);
-    if (ni != 0) return S(core_error(I, "fmi2GetEventIndicators: %zu asked, the model has no event indicators", ni));
-    return fmi2OK;
-}
-
-fmi2Status fmi2GetContinuousStates(fmi2Component c, fmi2Real x[], size_t nx) {
-    REQUIRE_KIND(fmi2GetContinuousStates, MASK_ME_VALUES, KIND_ME);
-    return S(core_get_states(I, x, nx));
-}
-
-fmi2Status fmi2GetNominalsOfContinuousStates(fmi2Component c, fmi2Real x_nominal[], size_t nx) {
-    REQUIRE_KIND(fmi2GetNominalsOfContinuousStates, MASK_ME_VALUES, KIND_ME);
-    return S(core_get_nominals(I, x_nominal, nx));
-}
-
 /* ---- Co-Simulation -------------------------------------------------------------------- */
 
 fmi2Status fmi2SetRealInputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
                                        const fmi2Integer order[], const fmi2Real value[]) {
     (void)order; (void)value;
     REQUIRE_KIND(fmi2SetRealInputDerivatives, MODE_INSTANTIATED | MODE_INITIALIZATION | MODE_STEP, KIND_CS);
-    if (!core_array_ok(I, "fmi2SetRealInputDerivatives", "the value references", vr, nvr)) return fmi2Error;
-    if (nvr == 0) return fmi2OK;
-    return S(core_error(I, "the inputs are held between communication points: input derivatives are not used "
-                        "(canInterpolateInputs = false)"));
+    return S(core_refuse_values(I, "fmi2SetRealInputDerivatives", VR(vr), nvr, NO_INPUT_DERIVATIVES));
 }
 
 fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
                                         const fmi2Integer order[], fmi2Real value[]) {
     (void)order; (void)value;
     REQUIRE_KIND(fmi2GetRealOutputDerivatives, MODE_STEP | MODE_TERMINATED | MODE_ERROR, KIND_CS);
-    if (!core_array_ok(I, "fmi2GetRealOutputDerivatives", "the value references", vr, nvr)) return fmi2Error;
-    if (nvr == 0) return fmi2OK;
-    return S(core_error(I, "output derivatives are not provided (maxOutputDerivativeOrder = 0)"));
+    return S(core_refuse_values(I, "fmi2GetRealOutputDerivatives", VR(vr), nvr, NO_OUTPUT_DERIVATIVES));
 }
 
 fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint, fmi2Real communicationStepSize,

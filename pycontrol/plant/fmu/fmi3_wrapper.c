@@ -21,10 +21,16 @@
 #define MASK_ME_VALUES (MODE_INITIALIZATION | MODE_EVENT | MODE_CONTINUOUS_TIME | MODE_TERMINATED | MODE_ERROR)
 #define MASK_TERMINATE (MODE_EVENT | MODE_CONTINUOUS_TIME | MODE_STEP)
 
+#define MASK_ENTER_EVENT_MODE MODE_CONTINUOUS_TIME
+
 #define S(status) ((fmi3Status)(status))
 #define C ((Instance*)instance)
 #define REQUIRE(function, mask) if (!core_allowed(C, #function, (mask))) return fmi3Error
 #define REQUIRE_KIND(function, mask, kind) if (!core_allowed_kind(C, #function, (mask), (kind))) return fmi3Error
+
+/* The functions FMI 3.0 shares with FMI 2.0 (fmu_front_end.h). */
+#define FMI(name) fmi3##name
+#include "fmu_front_end.h"
 
 static void emit(const Instance* c, Status status, const char* category, const char* message) {
     const Common* common = COMMON(c);
@@ -34,14 +40,6 @@ static void emit(const Instance* c, Status status, const char* category, const c
 /* ---- common functions ---------------------------------------------------------------- */
 
 const char* fmi3GetVersion(void) { return fmi3Version; }
-
-fmi3Status fmi3SetDebugLogging(fmi3Instance instance, fmi3Boolean loggingOn, size_t nCategories,
-                               const fmi3String categories[]) {
-    REQUIRE(fmi3SetDebugLogging, ANY_MODE);
-    if (!core_array_ok(C, "fmi3SetDebugLogging", "categories", categories, nCategories)) return fmi3Error;
-    COMMON(C)->logging_on = loggingOn;
-    return fmi3OK;
-}
 
 fmi3Instance fmi3InstantiateModelExchange(fmi3String instanceName, fmi3String instantiationToken,
                                           fmi3String resourcePath, fmi3Boolean visible,
@@ -53,12 +51,10 @@ fmi3Instance fmi3InstantiateModelExchange(fmi3String instanceName, fmi3String in
 }
 
 fmi3Instance fmi3InstantiateCoSimulation(fmi3String instanceName, fmi3String instantiationToken,
-                                         fmi3String resourcePath, fmi3Boolean visible,
-                                         fmi3Boolean loggingOn, fmi3Boolean eventModeUsed,
-                                         fmi3Boolean earlyReturnAllowed,
+                                         fmi3String resourcePath, fmi3Boolean visible, fmi3Boolean loggingOn,
+                                         fmi3Boolean eventModeUsed, fmi3Boolean earlyReturnAllowed,
                                          const fmi3ValueReference requiredIntermediateVariables[],
-                                         size_t nRequiredIntermediateVariables,
-                                         fmi3InstanceEnvironment env,
+                                         size_t nRequiredIntermediateVariables, fmi3InstanceEnvironment env,
                                          fmi3LogMessageCallback logMessage,
                                          fmi3IntermediateUpdateCallback intermediateUpdate) {
     (void)resourcePath; (void)visible; (void)earlyReturnAllowed;
@@ -72,10 +68,10 @@ fmi3Instance fmi3InstantiateCoSimulation(fmi3String instanceName, fmi3String ins
                             (void (*)(void))logMessage);
 }
 
+/* refused: the model has no clocks, the arguments are not used */
 fmi3Instance fmi3InstantiateScheduledExecution(fmi3String instanceName, fmi3String instantiationToken,
-                                               fmi3String resourcePath, fmi3Boolean visible,
-                                               fmi3Boolean loggingOn, fmi3InstanceEnvironment env,
-                                               fmi3LogMessageCallback logMessage,
+                                               fmi3String resourcePath, fmi3Boolean visible, fmi3Boolean loggingOn,
+                                               fmi3InstanceEnvironment env, fmi3LogMessageCallback logMessage,
                                                fmi3ClockUpdateCallback clockUpdate,
                                                fmi3LockPreemptionCallback lockPreemption,
                                                fmi3UnlockPreemptionCallback unlockPreemption) {
@@ -85,8 +81,6 @@ fmi3Instance fmi3InstantiateScheduledExecution(fmi3String instanceName, fmi3Stri
     return NULL;
 }
 
-void fmi3FreeInstance(fmi3Instance instance) { core_free(C); }
-
 fmi3Status fmi3EnterInitializationMode(fmi3Instance instance, fmi3Boolean toleranceDefined,
                                        fmi3Float64 tolerance, fmi3Float64 startTime,
                                        fmi3Boolean stopTimeDefined, fmi3Float64 stopTime) {
@@ -94,27 +88,6 @@ fmi3Status fmi3EnterInitializationMode(fmi3Instance instance, fmi3Boolean tolera
     if (core_setup(C, toleranceDefined, tolerance, startTime, stopTimeDefined, stopTime) != STATUS_OK)
         return fmi3Error;
     return S(core_enter_initialization(C));
-}
-
-fmi3Status fmi3ExitInitializationMode(fmi3Instance instance) {
-    REQUIRE(fmi3ExitInitializationMode, MODE_INITIALIZATION);
-    return S(core_exit_initialization(C));
-}
-
-fmi3Status fmi3EnterEventMode(fmi3Instance instance) {
-    REQUIRE_KIND(fmi3EnterEventMode, MODE_CONTINUOUS_TIME, KIND_ME);
-    COMMON(C)->mode = MODE_EVENT;
-    return fmi3OK;
-}
-
-fmi3Status fmi3Terminate(fmi3Instance instance) {
-    REQUIRE(fmi3Terminate, MASK_TERMINATE);
-    return S(core_terminate(C));
-}
-
-fmi3Status fmi3Reset(fmi3Instance instance) {
-    REQUIRE(fmi3Reset, ANY_MODE);
-    return S(core_reset(C));
 }
 
 /* ---- variables ----------------------------------------------------------------------- */
@@ -141,28 +114,20 @@ fmi3Status fmi3SetFloat64(fmi3Instance instance, const fmi3ValueReference vr[], 
         REQUIRE(fun, mask);                                                                     \
         return S(core_no_variables(C, #fun, vr, nvr));                                          \
     }
-NO_VARIABLES_OF_TYPE(fmi3GetFloat32, fmi3Float32, MASK_GET)
-NO_VARIABLES_OF_TYPE(fmi3GetInt8, fmi3Int8, MASK_GET)
-NO_VARIABLES_OF_TYPE(fmi3GetUInt8, fmi3UInt8, MASK_GET)
-NO_VARIABLES_OF_TYPE(fmi3GetInt16, fmi3Int16, MASK_GET)
-NO_VARIABLES_OF_TYPE(fmi3GetUInt16, fmi3UInt16, MASK_GET)
-NO_VARIABLES_OF_TYPE(fmi3GetInt32, fmi3Int32, MASK_GET)
-NO_VARIABLES_OF_TYPE(fmi3GetUInt32, fmi3UInt32, MASK_GET)
-NO_VARIABLES_OF_TYPE(fmi3GetInt64, fmi3Int64, MASK_GET)
-NO_VARIABLES_OF_TYPE(fmi3GetUInt64, fmi3UInt64, MASK_GET)
-NO_VARIABLES_OF_TYPE(fmi3GetBoolean, fmi3Boolean, MASK_GET)
-NO_VARIABLES_OF_TYPE(fmi3GetString, fmi3String, MASK_GET)
-NO_VARIABLES_OF_TYPE(fmi3SetFloat32, const fmi3Float32, MASK_SET)
-NO_VARIABLES_OF_TYPE(fmi3SetInt8, const fmi3Int8, MASK_SET)
-NO_VARIABLES_OF_TYPE(fmi3SetUInt8, const fmi3UInt8, MASK_SET)
-NO_VARIABLES_OF_TYPE(fmi3SetInt16, const fmi3Int16, MASK_SET)
-NO_VARIABLES_OF_TYPE(fmi3SetUInt16, const fmi3UInt16, MASK_SET)
-NO_VARIABLES_OF_TYPE(fmi3SetInt32, const fmi3Int32, MASK_SET)
-NO_VARIABLES_OF_TYPE(fmi3SetUInt32, const fmi3UInt32, MASK_SET)
-NO_VARIABLES_OF_TYPE(fmi3SetInt64, const fmi3Int64, MASK_SET)
-NO_VARIABLES_OF_TYPE(fmi3SetUInt64, const fmi3UInt64, MASK_SET)
-NO_VARIABLES_OF_TYPE(fmi3SetBoolean, const fmi3Boolean, MASK_SET)
-NO_VARIABLES_OF_TYPE(fmi3SetString, const fmi3String, MASK_SET)
+/* the getter and the setter of type fmi3<T> */
+#define NO_VARIABLES(T) \
+    NO_VARIABLES_OF_TYPE(fmi3Get##T, fmi3##T, MASK_GET) NO_VARIABLES_OF_TYPE(fmi3Set##T, const fmi3##T, MASK_SET)
+NO_VARIABLES(Float32)
+NO_VARIABLES(Int8)
+NO_VARIABLES(UInt8)
+NO_VARIABLES(Int16)
+NO_VARIABLES(UInt16)
+NO_VARIABLES(Int32)
+NO_VARIABLES(UInt32)
+NO_VARIABLES(Int64)
+NO_VARIABLES(UInt64)
+NO_VARIABLES(Boolean)
+NO_VARIABLES(String)
 
 fmi3Status fmi3GetBinary(fmi3Instance instance, const fmi3ValueReference vr[], size_t nvr,
                          size_t valueSizes[], fmi3Binary values[], size_t nValues) {
@@ -216,62 +181,31 @@ fmi3Status fmi3GetVariableDependencies(fmi3Instance instance, fmi3ValueReference
     return fmi3OK;
 }
 
+/* The checks of both derivative functions, then the product: the Jacobian of the unknowns
+   by the knowns times seed (adjoint 0), or its transpose times seed (adjoint 1). */
+static fmi3Status derivative_product(fmi3Instance instance, const char* function, const fmi3ValueReference unknowns[],
+                                     size_t nUnknowns, const fmi3ValueReference knowns[], size_t nKnowns,
+                                     const fmi3Float64 seed[], size_t nSeed, fmi3Float64 sensitivity[],
+                                     size_t nSensitivity, int adjoint) {
+    if (!core_allowed(C, function, MASK_DERIVATIVES)) return fmi3Error;
+    if (nSeed != (adjoint ? nUnknowns : nKnowns) || nSensitivity != (adjoint ? nKnowns : nUnknowns))
+        return S(core_error(C, "%s: sizes do not match", function));
+    return S(core_derivative_product(C, unknowns, nUnknowns, knowns, nKnowns, seed, sensitivity, adjoint));
+}
+
 fmi3Status fmi3GetDirectionalDerivative(fmi3Instance instance, const fmi3ValueReference unknowns[],
                                         size_t nUnknowns, const fmi3ValueReference knowns[], size_t nKnowns,
                                         const fmi3Float64 seed[], size_t nSeed, fmi3Float64 sensitivity[],
                                         size_t nSensitivity) {
-    REQUIRE(fmi3GetDirectionalDerivative, MASK_DERIVATIVES);
-    if (nSeed != nKnowns || nSensitivity != nUnknowns)
-        return S(core_error(C, "fmi3GetDirectionalDerivative: sizes do not match"));
-    return S(core_derivative_product(C, unknowns, nUnknowns, knowns, nKnowns, seed, sensitivity, 0));
+    return derivative_product(instance, "fmi3GetDirectionalDerivative", unknowns, nUnknowns, knowns, nKnowns, seed,
+                              nSeed, sensitivity, nSensitivity, 0);
 }
 
-fmi3Status fmi3GetAdjointDerivative(fmi3Instance instance, const fmi3ValueReference unknowns[],
-                                    size_t nUnknowns, const fmi3ValueReference knowns[], size_t nKnowns,
-                                    const fmi3Float64 seed[], size_t nSeed, fmi3Float64 sensitivity[],
-                                    size_t nSensitivity) {
-    REQUIRE(fmi3GetAdjointDerivative, MASK_DERIVATIVES);
-    if (nSeed != nUnknowns || nSensitivity != nKnowns)
-        return S(core_error(C, "fmi3GetAdjointDerivative: sizes do not match"));
-    return S(core_derivative_product(C, unknowns, nUnknowns, knowns, nKnowns, seed, sensitivity, 1));
-}
-
-/* ---- FMU state ---------------------------------------------------------------------- */
-
-fmi3Status fmi3GetFMUState(fmi3Instance instance, fmi3FMUState* FMUState) {
-    REQUIRE(fmi3GetFMUState, ANY_MODE);
-    return S(core_get_state(C, FMUState));
-}
-
-fmi3Status fmi3SetFMUState(fmi3Instance instance, fmi3FMUState FMUState) {
-    REQUIRE(fmi3SetFMUState, ANY_MODE);
-    return S(core_set_state(C, FMUState));
-}
-
-fmi3Status fmi3FreeFMUState(fmi3Instance instance, fmi3FMUState* FMUState) {
-    REQUIRE(fmi3FreeFMUState, ANY_MODE);
-    return S(core_free_state(C, FMUState));
-}
-
-fmi3Status fmi3SerializedFMUStateSize(fmi3Instance instance, fmi3FMUState FMUState, size_t* size) {
-    REQUIRE(fmi3SerializedFMUStateSize, ANY_MODE);
-    if (!core_pointer_ok(C, "fmi3SerializedFMUStateSize", "the state", FMUState)
-        || !core_pointer_ok(C, "fmi3SerializedFMUStateSize", "size", size))
-        return fmi3Error;
-    *size = core_state_size();
-    return fmi3OK;
-}
-
-fmi3Status fmi3SerializeFMUState(fmi3Instance instance, fmi3FMUState FMUState, fmi3Byte serializedState[],
-                                 size_t size) {
-    REQUIRE(fmi3SerializeFMUState, ANY_MODE);
-    return S(core_serialize_state(C, FMUState, serializedState, size));
-}
-
-fmi3Status fmi3DeserializeFMUState(fmi3Instance instance, const fmi3Byte serializedState[], size_t size,
-                                   fmi3FMUState* FMUState) {
-    REQUIRE(fmi3DeserializeFMUState, ANY_MODE);
-    return S(core_deserialize_state(C, serializedState, size, FMUState));
+fmi3Status fmi3GetAdjointDerivative(fmi3Instance instance, const fmi3ValueReference unknowns[], size_t nUnknowns,
+                                    const fmi3ValueReference knowns[], size_t nKnowns, const fmi3Float64 seed[],
+                                    size_t nSeed, fmi3Float64 sensitivity[], size_t nSensitivity) {
+    return derivative_product(instance, "fmi3GetAdjointDerivative", unknowns, nUnknowns, knowns, nKnowns, seed,
+                              nSeed, sensitivity, nSensitivity, 1);
 }
 
 /* ---- configuration and clocks: the model has none -------------------------------------- */
@@ -326,56 +260,6 @@ fmi3Status fmi3UpdateDiscreteStates(fmi3Instance instance, fmi3Boolean* discrete
 
 /* ---- Model Exchange ------------------------------------------------------------------- */
 
-fmi3Status fmi3EnterContinuousTimeMode(fmi3Instance instance) {
-    REQUIRE_KIND(fmi3EnterContinuousTimeMode, MODE_EVENT, KIND_ME);
-    COMMON(C)->mode = MODE_CONTINUOUS_TIME;
-    return fmi3OK;
-}
-
-fmi3Status fmi3CompletedIntegratorStep(fmi3Instance instance, fmi3Boolean noSetFMUStatePriorToCurrentPoint,
-                                       fmi3Boolean* enterEventMode, fmi3Boolean* terminateSimulation) {
-    (void)noSetFMUStatePriorToCurrentPoint;
-    REQUIRE_KIND(fmi3CompletedIntegratorStep, MODE_CONTINUOUS_TIME, KIND_ME);
-    if (!core_pointer_ok(C, "fmi3CompletedIntegratorStep", "enterEventMode", enterEventMode)
-        || !core_pointer_ok(C, "fmi3CompletedIntegratorStep", "terminateSimulation", terminateSimulation))
-        return fmi3Error;
-    *enterEventMode = fmi3False;
-    *terminateSimulation = fmi3False;
-    return fmi3OK;
-}
-
-fmi3Status fmi3SetTime(fmi3Instance instance, fmi3Float64 time) {
-    REQUIRE_KIND(fmi3SetTime, MODE_EVENT | MODE_CONTINUOUS_TIME, KIND_ME);
-    return S(core_set_time(C, time));
-}
-
-fmi3Status fmi3SetContinuousStates(fmi3Instance instance, const fmi3Float64 x[], size_t nx) {
-    REQUIRE_KIND(fmi3SetContinuousStates, MODE_CONTINUOUS_TIME, KIND_ME);
-    return S(core_set_states(C, x, nx));
-}
-
-fmi3Status fmi3GetContinuousStateDerivatives(fmi3Instance instance, fmi3Float64 derivs[], size_t nx) {
-    REQUIRE_KIND(fmi3GetContinuousStateDerivatives, MASK_ME_VALUES, KIND_ME);
-    return S(core_get_derivatives(C, derivs, nx));
-}
-
-fmi3Status fmi3GetEventIndicators(fmi3Instance instance, fmi3Float64 eventIndicators[], size_t ni) {
-    (void)eventIndicators;
-    REQUIRE_KIND(fmi3GetEventIndicators, MASK_ME_VALUES, KIND_ME);
-    if (ni != 0) return S(core_error(C, "fmi3GetEventIndicators: %zu asked, the model has no event indicators", ni));
-    return fmi3OK;
-}
-
-fmi3Status fmi3GetContinuousStates(fmi3Instance instance, fmi3Float64 x[], size_t nx) {
-    REQUIRE_KIND(fmi3GetContinuousStates, MASK_ME_VALUES, KIND_ME);
-    return S(core_get_states(C, x, nx));
-}
-
-fmi3Status fmi3GetNominalsOfContinuousStates(fmi3Instance instance, fmi3Float64 nominals[], size_t nx) {
-    REQUIRE_KIND(fmi3GetNominalsOfContinuousStates, MASK_ME_VALUES, KIND_ME);
-    return S(core_get_nominals(C, nominals, nx));
-}
-
 fmi3Status fmi3GetNumberOfEventIndicators(fmi3Instance instance, size_t* n) {
     REQUIRE(fmi3GetNumberOfEventIndicators, ANY_MODE);
     if (!core_pointer_ok(C, "fmi3GetNumberOfEventIndicators", "nEventIndicators", n)) return fmi3Error;
@@ -404,9 +288,7 @@ fmi3Status fmi3GetOutputDerivatives(fmi3Instance instance, const fmi3ValueRefere
                                     const fmi3Int32 orders[], fmi3Float64 values[], size_t nValues) {
     (void)orders; (void)values; (void)nValues;
     REQUIRE_KIND(fmi3GetOutputDerivatives, MODE_STEP | MODE_TERMINATED | MODE_ERROR, KIND_CS);
-    if (!core_array_ok(C, "fmi3GetOutputDerivatives", "the value references", vr, nvr)) return fmi3Error;
-    if (nvr == 0) return fmi3OK;
-    return S(core_error(C, "output derivatives are not provided (maxOutputDerivativeOrder = 0)"));
+    return S(core_refuse_values(C, "fmi3GetOutputDerivatives", vr, nvr, NO_OUTPUT_DERIVATIVES));
 }
 
 fmi3Status fmi3DoStep(fmi3Instance instance, fmi3Float64 currentCommunicationPoint,

@@ -91,6 +91,11 @@ int core_pointer_ok(Instance* c, const char* function, const char* what, const v
     return 0;
 }
 
+Status core_refuse_values(Instance* c, const char* function, const ValueReference vr[], size_t nvr, const char* why) {
+    if (!core_array_ok(c, function, "the value references", vr, nvr)) return STATUS_ERROR;
+    return nvr == 0 ? STATUS_OK : core_error(c, "%s", why);
+}
+
 Status core_no_variables(Instance* c, const char* function, const ValueReference vr[], size_t nvr) {
     if (!core_array_ok(c, function, "the value references", vr, nvr)) return STATUS_ERROR;
     if (nvr == 0) return STATUS_OK;

@@ -76,6 +76,9 @@ int core_array_ok(Instance* c, const char* function, const char* what, const voi
 /* 1 when a pointer argument the FMU writes to is not NULL. */
 int core_pointer_ok(Instance* c, const char* function, const char* what, const void* pointer);
 const char* core_mode_name(Mode mode);
+/* A request for values the FMU does not provide (input or output derivatives): refused
+   when the value references are not a usable array, OK for nvr == 0, else an error saying `why`. */
+Status core_refuse_values(Instance* c, const char* function, const ValueReference vr[], size_t nvr, const char* why);
 /* Accesses to a type the model has no variable of: OK for nvr == 0, else an error naming vr[0]. */
 Status core_no_variables(Instance* c, const char* function, const ValueReference vr[], size_t nvr);
 /* A Co-Simulation step from current_time by step, for an instance at time `now` with an

@@ -77,39 +77,40 @@ static void describe_point(const Instance* c, char* buf, size_t size) {
         used += (size_t)snprintf(buf + used, size - used, ", %s = %g", INPUT_NAMES[i], c->s.u[i]);
 }
 
-/* The derivatives at the current state; refused (NULL) when not finite. */
-static const double* derivatives(Instance* c) {
+/* 1 when the n values are finite; else 0, with an error naming the first that is not
+   (`before` name `after`: "output q1", "derivative der(q1)") and the point. */
+static int all_finite(Instance* c, const double* v, int n, const char* const names[], const char* before,
+                      const char* after) {
     int i;
-    if (c->xdot_valid) return c->xdot;
-    if (eval_ode(c, c->s.x, c->xdot) != STATUS_OK) return NULL;
-    for (i = 0; i < NX; i++)
-        if (!isfinite(c->xdot[i])) {
+    for (i = 0; i < n; i++)
+        if (!isfinite(v[i])) {
             char point[512];
             describe_point(c, point, sizeof point);
-            core_error(c, "derivative der(%s) = %g is not finite at t = %g s (%s): states or inputs out of "
-                       "the model's range", STATE_NAMES[i], c->xdot[i], c->s.time, point);
-            return NULL;
+            core_error(c, "%s%s%s = %g is not finite at t = %g s (%s): states or inputs out of the model's range",
+                       before, names[i], after, v[i], c->s.time, point);
+            return 0;
         }
+    return 1;
+}
+
+/* The derivatives at the current state; refused (NULL) when not finite. */
+static const double* derivatives(Instance* c) {
+    if (c->xdot_valid) return c->xdot;
+    if (eval_ode(c, c->s.x, c->xdot) != STATUS_OK) return NULL;
+    if (!all_finite(c, c->xdot, NX, STATE_NAMES, "derivative der(", ")")) return NULL;
     c->xdot_valid = 1;
     return c->xdot;
 }
 
 /* The outputs at the current state; refused (NULL) when not finite. */
 static const double* outputs(Instance* c) {
-    int status, i;
+    int status;
     if (c->y_valid) return c->y;
     c->arg[0] = c->s.x; c->arg[1] = c->s.u; c->arg[2] = c->s.p;
     c->res[0] = c->y;
     status = model_out(c->arg, c->res, c->iw, c->w, 0);
     if (status != 0) { failed(c, "model_out", status); return NULL; }
-    for (i = 0; i < NY; i++)
-        if (!isfinite(c->y[i])) {
-            char point[512];
-            describe_point(c, point, sizeof point);
-            core_error(c, "output %s = %g is not finite at t = %g s (%s): states or inputs out of the model's "
-                       "range", OUTPUT_NAMES[i], c->y[i], c->s.time, point);
-            return NULL;
-        }
+    if (!all_finite(c, c->y, NY, OUTPUT_NAMES, "output ", "")) return NULL;
     c->y_valid = 1;
     return c->y;
 }
