@@ -71,3 +71,4 @@ def test_the_check_sees_fmi_library_s_error_on_an_explicit_independent_variable(
             z.writestr(name, data)
     errors = [line for line in _fmi_library_log(explicit) if "[error]" in line]
     assert errors and all("Start attribute is required" in line for line in errors), errors
+

@@ -201,6 +201,14 @@ def _platform(fmi_version: int = 3) -> str:
     return f"{machine}-{system}"
 
 
+def code_files() -> list[Path]:
+    """The project's code a plant FMU is built from: the C front ends, core and common code,
+    this build code, the description builder and the Modelica translation."""
+    here = Path(__file__).parent
+    return list(FRONT_ENDS.values()) + CORE + COMMON + [here / "build.py", here / "description.py",
+                                                      here.parent / "modelica.py"]
+
+
 def source_digest(model_dir: str | Path | None = None, model_name: str = TOP_MODEL) -> str:
     """SHA-256 (hex) of everything an FMU of ``model_name`` is built from: the Modelica
     files (names and bytes), the C wrapper, this build code and the Modelica translation,
@@ -209,12 +217,9 @@ def source_digest(model_dir: str | Path | None = None, model_name: str = TOP_MOD
     import pymoca
 
     root = modelica_dir() if model_dir is None else Path(model_dir)
-    here = Path(__file__).parent
     h = hashlib.sha256(f"{model_name}|pymoca {pymoca.__version__}|casadi {ca.__version__}|".encode())
     files = sorted(p for p in root.rglob("*") if p.is_file() and (p.suffix == ".mo" or p.name == "package.order"))
-    code = list(FRONT_ENDS.values()) + CORE + COMMON + [here / "build.py", here / "description.py",
-                                              here.parent / "modelica.py"]
-    for path in files + code:
+    for path in files + code_files():
         h.update(str(path.relative_to(root) if path.is_relative_to(root) else path.name).encode() + b"\0")
         h.update(path.read_bytes() + b"\0")
     return h.hexdigest()
