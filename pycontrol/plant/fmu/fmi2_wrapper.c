@@ -10,6 +10,7 @@
  * is the core's step mode (fmi2DoStep is synchronous: it never returns fmi2Pending).
  * Memory comes from calloc/free (as in the FMI 3.0 front end), not from the importer's
  * allocateMemory callback.
+ * The functions whose logic FMI 3.0 shares are in fmu_front_end.h, included below.
  */
 #include <math.h>
 #include <string.h>
@@ -23,7 +24,6 @@ typedef char value_reference_is_32_bit[sizeof(fmi2ValueReference) == sizeof(Valu
 #define MASK_GET READABLE_MODES
 #define MASK_ME_VALUES (MODE_INITIALIZATION | MODE_EVENT | MODE_CONTINUOUS_TIME | MODE_TERMINATED | MODE_ERROR)
 #define MASK_TERMINATE (MODE_EVENT | MODE_CONTINUOUS_TIME | MODE_STEP)
-
 #define MASK_ENTER_EVENT_MODE (MODE_EVENT | MODE_CONTINUOUS_TIME)
 
 #define S(status) ((fmi2Status)(status))

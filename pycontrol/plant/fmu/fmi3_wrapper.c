@@ -6,6 +6,7 @@
  * the modes FMI 3.0 allows it in (the masks below; a call in another mode returns
  * fmi3Error with a logged message), translates FMI 3.0's types and calls to the core,
  * and returns the core's status.
+ * The functions whose logic FMI 2.0 shares are in fmu_front_end.h, included below.
  */
 #include <math.h>
 #include <string.h>
@@ -20,7 +21,6 @@
 #define MASK_DERIVATIVES (MODE_INITIALIZATION | MODE_EVENT | MODE_CONTINUOUS_TIME | MODE_STEP | MODE_TERMINATED)
 #define MASK_ME_VALUES (MODE_INITIALIZATION | MODE_EVENT | MODE_CONTINUOUS_TIME | MODE_TERMINATED | MODE_ERROR)
 #define MASK_TERMINATE (MODE_EVENT | MODE_CONTINUOUS_TIME | MODE_STEP)
-
 #define MASK_ENTER_EVENT_MODE MODE_CONTINUOUS_TIME
 
 #define S(status) ((fmi3Status)(status))
