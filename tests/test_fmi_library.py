@@ -2,7 +2,7 @@
 OMSimulator: it reads the plant's and the controller's modelDescription.xml without one
 ``[error]`` line in its log.
 
-FMI Library (the version libcosimpy 0.0.6 carries, before 3.0.4) logs ``Start attribute is
+FMI Library (the version libcosimpy 0.0.6 carries, before 3.0a4) logs ``Start attribute is
 required for this causality, variability and initial combination`` for an explicit
 independent variable, which FMI 2.0 (section 2.2.7) forbids a start value; the FMI 2.0
 descriptions therefore leave the independent variable implicit (``time`` [s], as the

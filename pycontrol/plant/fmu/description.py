@@ -17,9 +17,10 @@ What differs is FMI's, not the model's:
   carries the token; source files are listed in the interface elements. The independent
   variable is left out: FMI 2.0 (section 2.2.7) declares it implicitly present, as
   ``time`` [s], when no variable is ``independent``, and an explicit one must have no
-  ``start``, which FMI Library before 3.0.4 (libcosim, PyFMI, OMSimulator) reports as an
+  ``start``, which FMI Library before 3.0a4 (libcosim, PyFMI, OMSimulator) reports as an
   error ("Start attribute is required for this causality, variability and initial
-  combination"). Its value reference still answers ``fmi2GetReal`` with the time.
+  combination": modelon-community/fmi-library issue 21), and a start value makes fmpy's
+  validator refuse the FMU. Its value reference still answers ``fmi2GetReal`` with the time.
 
 Every variable's ``start`` is checked against its causality, variability and initial
 (FMI 2.0 section 2.2.7, FMI 3.0 section 2.4.7.5): required for inputs, parameters,
