@@ -59,10 +59,12 @@ def _select(patterns, mask):
 
 def command_error(u_model: np.ndarray, patterns) -> float:
     """RMS over both joints of ``(u_model - u) / rms(u - q)`` on the valid samples (each
-    joint weighed by its own command beyond its angle) [1]."""
+    joint weighed by its own command beyond its angle; a joint without one left out) [1]."""
     out = []
     for j in range(2):
         rows = patterns.valid[:, j]
+        if not rows.any():
+            continue
         scale = np.sqrt(np.mean((patterns.u[rows, j] - patterns.q[rows, j]) ** 2))
         out.append(np.mean(((u_model[rows, j] - patterns.u[rows, j]) / scale) ** 2))
     return float(np.sqrt(np.mean(out)))

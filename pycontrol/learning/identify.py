@@ -58,6 +58,8 @@ FORMAT = "pycontrol.identified/1"
 #: Directions the Gauss-Newton steps may move along, relative to the largest singular value
 #: (the steps are minimum-norm: the others stay where they started).
 ITERATION_RCOND = 1e-6
+#: How far a parameter may move, in e-folds of its start value.
+LOG_RANGE = 20.0
 
 
 class IdentificationError(ContourError):
@@ -234,7 +236,8 @@ class _Coordinates:
     def p(self, theta: np.ndarray) -> np.ndarray:
         p = self.start.copy()
         for k, (n, i) in enumerate(zip(self.free, self.index)):
-            p[i] = self.additive[n] * theta[k] if n in self.additive else self.start[i] * math.exp(theta[k])
+            p[i] = (self.additive[n] * theta[k] if n in self.additive
+                    else self.start[i] * math.exp(min(max(theta[k], -LOG_RANGE), LOG_RANGE)))
             p[i] = min(max(p[i], self.low[k]), self.high[k])
         return p
 
@@ -265,6 +268,7 @@ def _gauss_newton(model, patterns, coords: _Coordinates, theta, weights, *, trun
         return _residual(model, patterns, coords, theta, weights)
 
     r, jac = residual(theta)
+    damping = 1e-3  # Levenberg-Marquardt, relative to the largest eigenvalue
     for _ in range(iterations):
         cost = float(r @ r)
         # the normal equations' eigenvectors are J's right singular vectors (s^2 = eigenvalue):
@@ -274,21 +278,31 @@ def _gauss_newton(model, patterns, coords: _Coordinates, theta, weights, *, trun
         keep = eigenvalues > eigenvalues[-1] * rcond ** 2
         if not np.any(keep):
             break
-        step = -(vectors[:, keep] @ ((vectors[:, keep].T @ (jac.T @ r)) / eigenvalues[keep]))
-        alpha, improved = 1.0, False
-        for _ in range(20):
-            trial = theta + alpha * step
+        gradient = vectors[:, keep].T @ (jac.T @ r)
+        improved = False
+        for _ in range(30):
+            step = -(vectors[:, keep] @ (gradient / (eigenvalues[keep] + damping * eigenvalues[-1])))
+            trial = theta + step
             r_new, jac_new = residual(trial)
             if float(r_new @ r_new) < cost:
                 theta, r, jac, improved = trial, r_new, jac_new, True
+                damping = max(damping / 10, 1e-15)
                 break
-            alpha /= 2
-        if not improved or float(np.abs(alpha * step).max()) < 1e-12 or cost - float(r @ r) < 1e-14 * cost:
+            damping *= 10
+        if not improved or float(np.abs(step).max()) < 1e-12 or cost - float(r @ r) < 1e-14 * cost:
             break
     return theta, r, jac
 
 
-def identify(model: NominalModel, patterns, *, fixed=FIXED, metadata: dict | None = None) -> IdentifiedModel:
+def _away_from_reversals(patterns, min_speed: float):
+    """The patterns with the samples where a joint's speed is below ``min_speed`` marked
+    invalid for that joint."""
+    valid = np.asarray(patterns.valid, bool) & (np.abs(patterns.qd) >= min_speed)
+    return type(patterns)(patterns.t, patterns.q, patterns.qd, patterns.qdd, patterns.u, valid, source=patterns.source)
+
+
+def identify(model: NominalModel, patterns, *, fixed=FIXED, min_speed: float | None = None,
+             metadata: dict | None = None) -> IdentifiedModel:
     """Estimate ``model``'s parameters from teaching patterns of the actual plant.
 
     Parameters
@@ -297,15 +311,25 @@ def identify(model: NominalModel, patterns, *, fixed=FIXED, metadata: dict | Non
     patterns : :class:`pycontrol.learning.patterns.TeachingPatterns` (``u`` the applied command,
         ``valid`` False where a joint saturated).
     fixed : parameters taken as known.
+    min_speed : samples where a joint turns slower than this [rad/s] are left out for that
+        joint. There the Coulomb sign turns, and the command depends on the speed as steeply
+        as ``mu / v_fric``: a small error in a measured speed (a filtered log) becomes a large
+        command error. Default: twice the model's regularization velocity (1e-3 rad/s for
+        an exact-sign model), below the speeds where the Stribeck excess shows.
 
     Returns the :class:`IdentifiedModel` (see the module docstring).
     """
-    valid = np.asarray(patterns.valid, bool)
-    if valid.sum(axis=0).min() < 10:
-        raise IdentificationError(f"identification needs at least 10 valid patterns per joint, got "
-                                  f"{valid.sum(axis=0).tolist()} ({patterns.source or 'unnamed patterns'})")
+    if min_speed is None:
+        min_speed = 2 * (model.sign_smoothing or 5e-4)
+    patterns = _away_from_reversals(patterns, min_speed)
+    valid = patterns.valid
+    counts = valid.sum(axis=0)
+    if counts.max() < 10:
+        raise IdentificationError(f"identification needs at least 10 valid patterns of a joint, got "
+                                  f"{counts.tolist()} ({patterns.source or 'unnamed patterns'})")
     beyond = patterns.u - patterns.q
-    weights = np.array([1.0 / max(float(np.sqrt(np.mean(beyond[valid[:, j], j] ** 2))), 1e-300) for j in range(2)])
+    weights = np.array([1.0 / max(float(np.sqrt(np.mean(beyond[valid[:, j], j] ** 2))), 1e-300) if counts[j]
+                        else 0.0 for j in range(2)])
     free = [n for n in model.names if n not in fixed]
     coords = _Coordinates(model, free)
     theta0 = np.zeros(len(free))
@@ -346,8 +370,8 @@ def identify(model: NominalModel, patterns, *, fixed=FIXED, metadata: dict | Non
         standard_errors=errors, held=held, determined=determined,
         scales=dict(coords.additive),
         condition=float(s_b[0] / s_b[-1]) if len(s_b) else 1.0,
-        residual_rms={"before": [float(np.sqrt(np.mean((before - patterns.u)[valid[:, j], j] ** 2))) for j in range(2)],
-                      "after": [float(np.sqrt(np.mean((after - patterns.u)[valid[:, j], j] ** 2))) for j in range(2)]},
+        residual_rms={key: [float(np.sqrt(np.mean((u - patterns.u)[valid[:, j], j] ** 2))) if counts[j] else None
+                            for j in range(2)] for key, u in (("before", before), ("after", after))},
         data={"sha256": data_digest(patterns), "patterns": int(len(patterns.t)), "source": patterns.source},
         metadata=dict(metadata or {}))
     return result

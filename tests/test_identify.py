@@ -1,0 +1,136 @@
+"""Identification of the arm's parameters (pycontrol.learning.identify) on FMU data, on a
+noisy log made from the FMU, and on data that cannot determine everything; the gnn built on
+it (pycontrol.learning.grounded). Oracles: the plant's true parameters (the FMU's), finite
+differences, the nominal inverse's own run."""
+
+import numpy as np
+import pytest
+
+from pycontrol.control import controllers as ctl
+from pycontrol.control.drive import drive
+from pycontrol.control.metrics import run_metrics
+from pycontrol.control.teaching import collect_patterns
+from pycontrol.experiment import builders
+from pycontrol.experiment.scenario import load
+from pycontrol.learning.grounded import command_error, fit_grounded
+from pycontrol.learning.identify import coefficients, identify, scaled_jacobian
+from pycontrol.learning.patterns import TeachingPatterns
+from pycontrol.model.dynamics import NominalModel
+from pycontrol.motion.paths import Circle
+from pycontrol.motion.trajectory import fixed_period
+from pycontrol.resources import scenario_file
+
+#: mismatch.toml's actual arm: masses, torque constants, friction 1.5x, a Stribeck excess
+PLANT_A = {"m2": 2.628, "Kt1": 0.0936, "Kt2": 0.0549, "D1": 12.0, "D2": 12.0, "mu1": 0.48, "mu2": 0.48,
+           "mu_s1": 0.24, "mu_s2": 0.24, "v_st": 0.02}
+LIMITS = {"tau_max1": 3.0, "tau_max2": 3.0}
+NOMINAL = NominalModel({"D1": 8.0, "D2": 8.0, "mu1": 0.32, "mu2": 0.32}, sign_smoothing=1e-3)
+#: a motion no training motion comes near: the held-out check
+ELSEWHERE = fixed_period(Circle((0.20, 0.26), 0.03), period=3.0)
+
+
+def _true(model=NOMINAL):
+    return NominalModel({**model.parameters, **PLANT_A}, sign_smoothing=model.sign_smoothing)
+
+
+@pytest.fixture(scope="module")
+def region_patterns(fmu):
+    """The region plan's motions (data/region_plan.toml, as mismatch_a_far trains) on plant A."""
+    path = scenario_file("mismatch_a_far")
+    scenario = load(path)
+    motions = builders.training_motions(scenario, base_dir=path.parent, model=NOMINAL)
+    patterns = None
+    for i, (trajectory, _) in enumerate(motions):
+        part = collect_patterns(ctl.NominalInverse(NOMINAL), trajectory, params={**PLANT_A, **LIMITS}, fmu=fmu,
+                                source=f"motion {i}")
+        patterns = part if patterns is None else patterns.concatenate(part)
+    return patterns, len(motions)
+
+
+def test_the_jacobian_is_the_commands_derivative():
+    """Oracle: central finite differences of the model's command in each parameter."""
+    rng = np.random.default_rng(4)
+    q, qd, qdd = rng.uniform(0.2, 1.5, (5, 2)), rng.uniform(-0.5, 0.5, (5, 2)), rng.uniform(-2, 2, (5, 2))
+    model = _true()
+    names, jac = scaled_jacobian(model, q, qd, qdd)
+    u = model.inverse(q, qd, qdd)["u"]
+    weights = 1 / np.sqrt(np.mean((u - q) ** 2, axis=0))
+    for k, name in enumerate(names):
+        h = 1e-6
+        up = NominalModel({**model.parameters, name: model.parameters[name] * np.exp(h)}, sign_smoothing=1e-3)
+        down = NominalModel({**model.parameters, name: model.parameters[name] * np.exp(-h)}, sign_smoothing=1e-3)
+        fd = (up.inverse(q, qd, qdd)["u"] - down.inverse(q, qd, qdd)["u"]) / (2 * h) * weights
+        # the difference's rounding, eps |u| / h per unit weight (its truncation, h^2 u''' / 6, is far below)
+        rounding = 10 * np.finfo(float).eps * np.abs(u).max() * weights.max() / h
+        np.testing.assert_allclose(jac[:, k], fd.ravel(), rtol=1e-6, atol=rounding, err_msg=name)
+
+
+def test_a_stribeck_plant_is_identified_from_fmu_data(region_patterns, fmu):
+    """Every coefficient the data determine is within 1 % of the one the plant's true
+    parameters give; the identified model's command error on a motion it never saw is at
+    most 1/20 of the nominal model's."""
+    patterns, _ = region_patterns
+    result = identify(NOMINAL, patterns)
+    true = coefficients(_true())
+    got = result.coefficients()
+    assert len(result.determined) >= 12, result.determined
+    for name in result.determined:
+        assert got[name] == pytest.approx(true[name], rel=0.01), name
+    held_out = collect_patterns(ctl.NominalInverse(NOMINAL), ELSEWHERE, params={**PLANT_A, **LIMITS}, fmu=fmu)
+    errors = {name: command_error(m.inverse(held_out.q, held_out.qd, held_out.qdd)["u"], held_out)
+              for name, m in (("nominal", NOMINAL), ("identified", result.model))}
+    print(f"held-out command error: {errors}; held: {sorted(result.held)}")
+    assert errors["identified"] <= errors["nominal"] / 20
+
+
+def test_a_parameter_the_data_cannot_determine_is_named_with_the_motion_it_lacks():
+    """Patterns of a motion whose elbow never moves (q2 fixed: an arc about the base), made
+    by the true model itself: joint 2's friction cannot be identified, and the reason says
+    joint 2 never reverses. The identification still runs and fits joint 1."""
+    t = np.arange(0, 4, 1e-3)
+    q = np.column_stack([0.5 + 0.3 * np.sin(2 * np.pi * t / 2), np.full_like(t, 1.4)])
+    qd = np.column_stack([0.3 * np.pi * np.cos(2 * np.pi * t / 2), np.zeros_like(t)])
+    qdd = np.column_stack([-0.3 * np.pi ** 2 * np.sin(2 * np.pi * t / 2), np.zeros_like(t)])
+    u = _true().inverse(q, qd, qdd)["u"]
+    result = identify(NOMINAL, TeachingPatterns(t, q, qd, qdd, u, source="elbow fixed"))
+    assert "mu_s2" in result.held and "joint 2 reverses its velocity 0 time(s)" in result.held["mu_s2"]
+    assert "static1" in result.determined and "static2" not in result.determined
+    assert result.residual_rms["after"][0] < 1e-3 * result.residual_rms["before"][0]
+
+
+def test_a_noisy_log_identifies_within_5_percent_and_gnn_beats_nominal(fmu, tmp_path):
+    """A log made from the FMU (plant A along three circles; its motor torques logged, so
+    the saturated samples are marked) with encoder steps of 1e-6 rad plus white noise of
+    1e-6 rad on the angles: the determined coefficients within 5 % of
+    the true ones, and gnn fitted from the log at least 10x better than the nominal
+    inverse on a circle inside its coverage."""
+    from pycontrol.learning.logs import read_log
+
+    rng = np.random.default_rng(11)
+    motions = [fixed_period(Circle((0.27, 0.14), 0.03), period=8.0), fixed_period(Circle((0.30, 0.12), 0.02), period=6.0),
+               fixed_period(Circle((0.28, 0.16), 0.025), period=7.0)]
+    patterns = None
+    for i, motion in enumerate(motions):
+        run = drive(ctl.NominalInverse(NOMINAL), motion, params={**PLANT_A, **LIMITS}, fmu=fmu)
+        r = run.result
+        q = np.round(r.q / 1e-6) * 1e-6 + rng.normal(scale=1e-6, size=r.q.shape)
+        path = tmp_path / f"log{i}.csv"
+        np.savetxt(path, np.column_stack([r.t, r.u, q, r.tau]), delimiter=",", comments="", fmt="%.17g",
+                   header="t[s],u1[rad],u2[rad],q1[rad],q2[rad],tau1[N.m],tau2[N.m]")
+        part = read_log(path, tau_max=(3.0, 3.0))
+        patterns = part if patterns is None else patterns.concatenate(part)
+    result = identify(NOMINAL, patterns)
+    true, got = coefficients(_true()), result.coefficients()
+    # slow circles: the friction is what these data determine (the inertias need accelerations)
+    assert {"coulomb1", "coulomb2", "static1", "static2"} <= set(result.determined), result.determined
+    for name in result.determined:
+        assert got[name] == pytest.approx(true[name], rel=0.05), name
+    network, record = fit_grounded(NOMINAL, patterns, motions=len(motions), units=20)
+    inside = fixed_period(Circle((0.28, 0.14), 0.025), period=7.5)
+    errors = {}
+    for name, controller in (("nominal", ctl.NominalInverse(NOMINAL)), ("gnn", ctl.GatedResidualGnn(network))):
+        errors[name] = run_metrics(drive(controller, inside, params={**PLANT_A, **LIMITS}, fmu=fmu),
+                                   tau_max=(3.0, 3.0)).e_rms_cart_mm
+    print(f"noisy log: E_rms {errors}; decisions {record['identification'].get('chosen')}, "
+          f"{record['correction']['chosen']}")
+    assert errors["gnn"] * 10 <= errors["nominal"]
