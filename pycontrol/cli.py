@@ -74,6 +74,15 @@ def _check_plant(args) -> int:
     return 0 if report.ok else 1
 
 
+def _load_one(file, fmu) -> tuple:
+    """(folder, scenario) of one scenario file; :class:`ContourError` listing its problems."""
+    scenarios, problems = _load_all([file], fmu)
+    if problems:
+        raise ContourError("\n".join(problems))
+    base_dir, scenario, _ = scenarios[0]
+    return base_dir, scenario
+
+
 def _load_all(files, fmu) -> tuple[list, list[str]]:
     """Every scenario loaded (validated against ``fmu``, its ranges checked before any
     training: :mod:`pycontrol.experiment.ranges`), and every problem; warnings and notes
@@ -211,11 +220,11 @@ def _train(args) -> int:
     from pycontrol.plant import Fmu
 
     fmu_path = _fmu_path(args)
-    scenarios, problems = _load_all([args.file], fmu_path)
-    if problems:
-        print("\n".join(problems), file=sys.stderr)
+    try:
+        base_dir, scenario = _load_one(args.file, fmu_path)
+    except ContourError as exc:
+        print(exc, file=sys.stderr)
         return 2
-    base_dir, scenario, _ = scenarios[0]
     names = [n for n in scenario.controllers.compare if kind(n).learned and kind(n).network.trained
              and n not in scenario.controllers.networks]
     if not names:
@@ -238,7 +247,6 @@ def _identify(args) -> int:
     like a training). From a CSV log of a real arm (time, commands, joint angles; see
     docs/logs.md): the patterns the log gives, the model starting from the Modelica
     defaults or from --nominal SCENARIO's nominal model."""
-    from pycontrol.errors import ContourError
     from pycontrol.learning.identify import identify
 
     source = Path(args.source)
@@ -255,19 +263,14 @@ def _identify(args) -> int:
             from pycontrol.plant import Fmu
 
             fmu_path = _fmu_path(args)
-            scenarios, problems = _load_all([args.source], fmu_path)
-            if problems:
-                print("\n".join(problems), file=sys.stderr)
-                return 2
-            base_dir, scenario, _ = scenarios[0]
+            base_dir, scenario = _load_one(args.source, fmu_path)
             if scenario.training is None:
-                print(f"{args.source}: training: missing: identification drives the training motions", file=sys.stderr)
-                return 2
+                raise ContourError(f"{args.source}: training: missing: identification drives the training motions")
             with Fmu(fmu_path) as fmu:
                 session = Session(scenario, base_dir=base_dir, fmu=fmu, cache=_cache(args), log=_say)
                 result, _, cached = session.network("identified")
     except ContourError as exc:
-        print(f"{args.source}: {exc}", file=sys.stderr)
+        print(exc if str(exc).startswith(args.source) else f"{args.source}: {exc}", file=sys.stderr)
         return 2
     print("\n".join(result.report()))
     decision = result.metadata.get("decision")
@@ -285,10 +288,7 @@ def _log_model(args):
         return NominalModel(sign_smoothing=default_parameters()["v_fric"])
     from pycontrol.experiment.builders import controller_model
 
-    scenarios, problems = _load_all([args.nominal], None)
-    if problems:
-        raise SystemExit("\n".join(problems))
-    return controller_model(scenarios[0][1], default_parameters())
+    return controller_model(_load_one(args.nominal, None)[1], default_parameters())
 
 
 def _sweep(args) -> int:

@@ -134,3 +134,32 @@ def test_a_noisy_log_identifies_within_5_percent_and_gnn_beats_nominal(fmu, tmp_
     print(f"noisy log: E_rms {errors}; decisions {record['identification'].get('chosen')}, "
           f"{record['correction']['chosen']}")
     assert errors["gnn"] * 10 <= errors["nominal"]
+
+
+def test_pycontrol_identify_writes_an_artifact_from_a_log(fmu, tmp_path):
+    """`pycontrol identify LOG --out FILE`: the file loads through the one loader as an
+    identified model whose friction coefficients are the plant's (oracle: its true
+    parameters); a log that is not one is refused in one line, exit 2."""
+    from pycontrol.cli import main
+    from pycontrol.control.artifacts import load_artifact
+    from pycontrol.learning.identify import IdentifiedModel
+
+    run = drive(ctl.NominalInverse(NOMINAL), fixed_period(Circle((0.28, 0.14), 0.025), period=6.0),
+                params={**PLANT_A, **LIMITS}, fmu=fmu)
+    r = run.result
+    log = tmp_path / "arm.csv"
+    np.savetxt(log, np.column_stack([r.t, r.u, r.q, r.tau]), delimiter=",", comments="", fmt="%.17g",
+               header="t[s],u1[rad],u2[rad],q1[rad],q2[rad],tau1[N.m],tau2[N.m]")
+    nominal = tmp_path / "nominal.toml"
+    nominal.write_text('path = { kind = "circle", centre = [0.28, 0.14], radius = 0.02 }\n'
+                       'timing = { law = "fixed_period", period = 6.0 }\n'
+                       '[controllers]\ncompare = ["nominal"]\n'
+                       '[nominal]\nbase = "paper"\nparameters = { D1 = 8.0, D2 = 8.0, mu1 = 0.32, mu2 = 0.32 }\n')
+    out = tmp_path / "identified.json"
+    assert main(["identify", str(log), "--nominal", str(nominal), "--tau-max", "3,3", "--out", str(out)]) == 0
+    result = load_artifact(out, expect=IdentifiedModel)
+    true = coefficients(_true())
+    for name in ("coulomb1", "coulomb2", "static1", "static2"):
+        assert result.coefficients()[name] == pytest.approx(true[name], rel=0.01), name
+    (tmp_path / "bad.csv").write_text("t[s],u1[rad]\n0,0\n")
+    assert main(["identify", str(tmp_path / "bad.csv"), "--out", str(tmp_path / "x.json")]) == 2
