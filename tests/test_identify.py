@@ -163,3 +163,28 @@ def test_pycontrol_identify_writes_an_artifact_from_a_log(fmu, tmp_path):
         assert result.coefficients()[name] == pytest.approx(true[name], rel=0.01), name
     (tmp_path / "bad.csv").write_text("t[s],u1[rad]\n0,0\n")
     assert main(["identify", str(tmp_path / "bad.csv"), "--out", str(tmp_path / "x.json")]) == 2
+
+
+def test_a_scenario_trains_gnn_from_a_log(fmu, tmp_path):
+    """`[training] log = FILE`: the log's samples are the teaching patterns (nothing is
+    driven for training); gnn then runs on the plant, at least 10x better than the nominal
+    inverse (its own run is the oracle) on a circle inside what the log covered."""
+    import pycontrol
+
+    run = drive(ctl.NominalInverse(NOMINAL), fixed_period(Circle((0.28, 0.14), 0.025), period=6.0),
+                params={**PLANT_A, **LIMITS}, fmu=fmu)
+    r = run.result
+    np.savetxt(tmp_path / "arm.csv", np.column_stack([r.t, r.u, r.q, r.tau]), delimiter=",", comments="",
+               fmt="%.17g", header="t[s],u1[rad],u2[rad],q1[rad],q2[rad],tau1[N.m],tau2[N.m]")
+    plant = ", ".join(f"{k} = {v}" for k, v in PLANT_A.items())
+    (tmp_path / "s.toml").write_text(
+        'path = { kind = "circle", centre = [0.28, 0.14], radius = 0.02 }\n'
+        'timing = { law = "fixed_period", period = 7.0 }\n'
+        f'limits = {{ tau_max = [3.0, 3.0] }}\nplant = {{ {plant} }}\n'
+        '[nominal]\nbase = "paper"\nparameters = { D1 = 8.0, D2 = 8.0, mu1 = 0.32, mu2 = 0.32 }\n'
+        '[controllers]\ncompare = ["nominal", "identified", "gnn"]\n'
+        '[training]\nlog = "arm.csv"\n')
+    result = pycontrol.run(tmp_path / "s.toml", cache=None)
+    errors = {n: result.e_rms_cart_mm(n) for n in ("nominal", "identified", "gnn")}
+    print(f"trained from a log: E_rms {errors}")
+    assert errors["gnn"] * 10 <= errors["nominal"] and errors["identified"] * 10 <= errors["nominal"]

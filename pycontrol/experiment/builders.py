@@ -148,7 +148,7 @@ def training_motions(scenario, *, base_dir: FilePath, model: NominalModel) -> li
     """The training motions of ``[training]`` (its ``path``, then each of ``motions``), each
     as ``(trajectory, record)``; the record identifies the motion for cache keys."""
     tr, sim = scenario.training, scenario.simulation
-    out = []
+    out = []  # none for a log: its samples are the patterns
     if tr.path is not None:
         out.append((motion_trajectory(tr.path, law="fixed_period", period=tr.period, limits=scenario.limits,
                                       hold=sim.hold, base_dir=base_dir, model=model),

@@ -60,7 +60,12 @@ def range_findings(scenario, *, base_dir: Path, fmu_parameters: dict) -> list[Fi
     model = builders.controller_model(scenario, {k: v.start for k, v in fmu_parameters.items()})
     hold = scenario.simulation.hold
     test = builders.objective_trajectory(scenario, base_dir=base_dir, model=model).sample(hold)
-    training = [t.sample(hold) for t, _ in builders.training_motions(scenario, base_dir=base_dir, model=model)]
+    if scenario.training.log is not None:  # a log's samples are the training motion
+        from pycontrol.learning.logs import read_log
+
+        training = [read_log(base_dir / scenario.training.log)]
+    else:
+        training = [t.sample(hold) for t, _ in builders.training_motions(scenario, base_dir=base_dir, model=model)]
     level = "error" if scenario.controllers.out_of_range == "error" else "warning"
     out = []
     for name in learned:

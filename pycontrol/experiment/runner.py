@@ -226,9 +226,15 @@ class Session:
         plan = {"method": tr.method, "rounds": tr.rounds, "z_max_ratio": tr.z_max_ratio, "seed": tr.seed}
         if recipe.form in ("gated", "identified"):  # the paper's fit options do not apply, nor theirs to it
             plan = {"rounds": tr.rounds, "units": tr.units}
+        log, motions = "", tuple(r for _, r in self._training_motions)
+        if tr.log is not None:
+            from pycontrol.cache import file_digest
+
+            log = str(self.base_dir / tr.log)
+            motions = ({"log": Path(tr.log).name, "sha256": file_digest(log)},)
         return TrainingRequest(recipe=recipe, model=self.model,
-                               trajectories=tuple(t for t, _ in self._training_motions),
-                               motions=tuple(r for _, r in self._training_motions), plan=plan,
+                               trajectories=tuple(t for t, _ in self._training_motions), log=log,
+                               motions=motions, plan=plan,
                                params=self.params, fmu_digest=self.fmu.digest, hold=sc.simulation.hold,
                                hold_rule=sc.simulation.hold_rule, interface=sc.simulation.interface)
 

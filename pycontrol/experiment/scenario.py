@@ -202,10 +202,19 @@ class Training(_Table):
     units: Annotated[int, Field(ge=2, le=200)] = Field(
         40, description="gated residual network (gnn): units per input and joint")
 
+    log: str | None = Field(None, description="a CSV log of the arm (docs/logs.md), relative to the scenario "
+                                              "file: its samples are the teaching patterns (one round; no "
+                                              "training motion is driven)")
+
     @model_validator(mode="after")
     def _some_motion(self):
-        if self.path is None and not self.motions:
-            raise ValueError("give a training path, or motions, or both")
+        if self.log is not None:
+            if self.path is not None or self.motions:
+                raise ValueError("give either a log or training motions (path, motions), not both")
+            if self.rounds != 1:
+                raise ValueError(f"rounds = {self.rounds}: a log is one round of teaching patterns")
+        elif self.path is None and not self.motions:
+            raise ValueError("give a training path, or motions, or both, or a log")
         return self
 
 
@@ -371,6 +380,9 @@ def _model_checks(scenario: Scenario, source: str, base_dir: Path, parameters: d
         if kinematics is not None:
             out += path_problems(spec, key, source=source, base_dir=base_dir,
                                  a_c_max=scenario.limits.a_c_max, kinematics=kinematics)
+    log = None if scenario.training is None else scenario.training.log
+    if log is not None and not (base_dir / log).is_file():
+        out.append(f"{source}: training.log = {log!r}: no such file ({base_dir / log})")
     for name, file in scenario.controllers.networks.items():
         if not (base_dir / file).is_file():
             out.append(f"{source}: controllers.networks.{name} = {file!r}: no such file ({base_dir / file})")

@@ -73,6 +73,7 @@ class TrainingRequest:
     recipe : which network and how it is fitted.
     model : the controller's nominal model (its features, its initialization).
     trajectories : the training motions (:class:`pycontrol.motion.trajectory.Trajectory`).
+    log : a CSV log of the arm whose samples are the teaching patterns instead ("" for none).
     motions : per motion, a JSON description that identifies it (path table, file
         digests, time law); it is what the key sees of the motions.
     plan : ``{"method", "rounds", "z_max_ratio", "seed", "units"}`` of the scenario's ``[training]``.
@@ -84,6 +85,7 @@ class TrainingRequest:
     recipe: NetworkRecipe
     model: NominalModel
     trajectories: tuple = field(default=(), repr=False, compare=False)
+    log: str = ""
     motions: tuple = ()
     plan: dict = field(default_factory=dict)
     params: dict = field(default_factory=dict)
@@ -145,12 +147,14 @@ class TrainedNetwork:
     seconds: float = 0.0
 
 
-def start_network(request: TrainingRequest) -> GaussianNetwork:
+def start_network(request: TrainingRequest, log_patterns: TeachingPatterns | None = None) -> GaussianNetwork:
     """The appendix initialization for a paper-form ``request``: Z_max =
     ``plan.z_max_ratio`` x the range of the training motions' network inputs, sampled at the
-    hold period; a residual network starts at zero output. Its metadata records the request."""
+    hold period (or of a log's patterns); a residual network starts at zero output. Its
+    metadata records the request."""
     recipe, model = request.recipe, request.start_model
-    samples = [motion.sample(request.hold) for motion in request.trajectories]
+    samples = [motion.sample(request.hold) for motion in request.trajectories] if log_patterns is None \
+        else [log_patterns]
     z = np.concatenate([features(model, s.q, s.qd, s.qdd, friction=recipe.friction) for s in samples])
     z_max = choose_z_max(z, ratio=request.plan.get("z_max_ratio", 20.0))
     metadata = {"request": request.inputs(), "request_key": request.key()}
@@ -212,11 +216,16 @@ def _train(request: TrainingRequest, *, fmu, cache: Cache | None, memo: dict | N
                               seconds=time.perf_counter() - began)
     if log and recipe.trained:
         log(f"training {label}")
+    log_patterns = None
+    if request.log:  # the log's samples are round 0's patterns
+        from pycontrol.learning.logs import read_log
+
+        log_patterns = read_log(request.log, tau_max=(request.params["tau_max1"], request.params["tau_max2"]))
     metadata = {"request": request.inputs(), "request_key": key}
     if gated:
         model = request.model
         start = None
-        motions = len(request.trajectories)
+        motions = max(len(request.trajectories), 1)  # a log: one motion
 
         def controller_for(net):
             if net is None:
@@ -231,7 +240,7 @@ def _train(request: TrainingRequest, *, fmu, cache: Cache | None, memo: dict | N
                                 metadata=metadata, log=log)
         residual_of = None
     else:
-        start = start_network(request)
+        start = start_network(request, log_patterns)
         if not recipe.trained:
             return TrainedNetwork(start, [], key, seconds=time.perf_counter() - began)
         method = plan.get("method", "lm")
@@ -248,6 +257,12 @@ def _train(request: TrainingRequest, *, fmu, cache: Cache | None, memo: dict | N
             result = fit(net, patterns, **options)
             return result.network, result.summary()
         residual_of = start.nominal if recipe.residual else None
+    if log_patterns is not None:  # fit the log's patterns, drive nothing
+        network, record = refit(start, log_patterns)
+        trained = TrainedNetwork(network, [record], key, seconds=time.perf_counter() - began)
+        if cache is not None:
+            cache.put_json("networks", key, entry_of(trained), record=request.inputs())
+        return trained
     start_key = request.start_key()
     memo = {} if memo is None else memo
     patterns = memo.get(start_key)
