@@ -1,79 +1,30 @@
-"""Teaching patterns from the CSV log of a real arm (docs/logs.md).
+"""Teaching patterns from the CSV log of a real arm (docs/logs.md: format, filter, errors,
+and the accuracies measured on logs made from the FMU).
 
 :func:`read_log` reads a log of time, held commands and measured joint angles (joint
-velocities, accelerations and motor torques optional), checks it, filters and
-differentiates the angles and returns :class:`~pycontrol.learning.patterns.TeachingPatterns`.
-A ``pycontrol run`` CSV (:func:`pycontrol.experiment.runner._write_csv`) is a valid log.
+velocities, accelerations and motor torques optional), checks it (every problem at once,
+naming the column and the line), filters and differentiates the angles and returns
+:class:`~pycontrol.learning.patterns.TeachingPatterns`. A ``pycontrol run`` CSV
+(:func:`pycontrol.experiment.runner._write_csv`) is a valid log.
 
-Where the patterns are taken (``at``)
--------------------------------------
-The command of row k is held over ``[t_k, t_k+1)``. Under a hold the plant's acceleration
-jumps at every hold instant (on the training curve by up to 0.23 rad/s^2 for a motion
-whose own qdd peaks at 0.27), so no estimate from the logged samples can give the
-acceleration *at* ``t_k`` under ``u_k``. What the samples do determine is the motion
-averaged over a hold: ``(q_k+1 - q_k)/h`` and ``(qd_k+1 - qd_k)/h`` are exact hold
-averages, and since the servo law holds at every instant of the hold and is linear in
-``qd, qdd``, ``u_k`` is the inverse dynamics of the hold-averaged motion to second order
-in the within-hold variation (measured on the FMU: 3e-9 rad, against 1e-6 rad for a 10 %
-mass change). The smooth (low-passed) motion at the middle of the hold is that average,
-so by default (``at="midpoint"``) pattern k is ``u_k`` with the smoothed motion at
-``t_k + h/2`` (N - 1 patterns), the same place :func:`pycontrol.control.teaching` takes
-its patterns on the plant. ``at="sample"`` keeps the rows (N patterns, the smoothed
-motion at ``t_k``, a two-sided average of the accelerations around the jump).
-
-The filter
-----------
-A Butterworth low-pass of order ``order`` (default 4) at ``cutoff`` [Hz] (default
-10 Hz), run forward and backward (:func:`scipy.signal.filtfilt`: zero phase, so no lag
-between motion and command; magnitude ``1 / (1 + (f/fc)^(2 order))``, the Butterworth's
-squared by the two passes), then central differences on the filtered
-angles (``np.gradient`` for qd, the three-point second difference for qdd), and 4-point
-cubic interpolation to the hold midpoints. Chosen over a Savitzky-Golay derivative
-because its cut-off is a frequency (independent of the sample rate, stated in Hz), its
-pass band is maximally flat (the arm's motion, below 1 Hz on the paper's curves, passes
-with a relative error ~(f/fc)^8 ~ 1e-8) and its stop band has no side lobes (a
-Savitzky-Golay window lets noise through its side lobes; the second derivative amplifies
-noise by ``(2 pi f)^2``, so what passes near the cut-off dominates). For white noise of
-standard deviation sigma at sample rate fs the filter leaves, nearly as a brick wall,
-``std(d^n q) = sigma sqrt(2/fs (2 pi)^(2n) fc^(2n+1)/(2n+1))``: at 1 kHz and 10 Hz,
-0.14 sigma on q, 5.1 sigma/s on qd, 250 sigma/s^2 on qdd. Central differences of the
-filtered signal add ``(2 pi f h)^2/6`` relative (4e-6 at the 10 Hz cut-off and 1 kHz).
-The default 10 Hz: encoder steps of 1e-6 rad plus 1e-6 rad of noise then cost
-~2.4e-4 rad/s^2 RMS on qdd and 2.1e-7..2.4e-7 rad RMS on the nominal inverse's command,
-9 % / 15 % of what a 10 % mass change makes on the training curve (tests/test_logs.py);
-at 20 Hz four times that, at 5 Hz half (but less margin for faster motions).
-Raise ``cutoff`` for a fast motion on a clean log.
-
-The ends: ``filtfilt`` extends the signal by odd reflection over ``3 fs/cutoff`` samples;
-that extension is right in value and slope only, so the estimates within ``edge``
-seconds of the first and last sample (default ``3 / cutoff``) are marked invalid
-(measured at 10 Hz: qdd errors of 0.1 rad/s^2 at the very end, 6e-5 rad/s^2 at 0.3 s).
-
-Velocities and accelerations in the log are used as given (filtered too with
-``filter_given=True``; ignored with ``use_given=False``). At the midpoints a given
-(unfiltered) value is the mean of the hold's two ends. That is no better than the angles
-can do: inside a hold the acceleration varies strongly (the command's jump decays), so
-the velocity at the middle differs from the mean of the ends by up to 5.5e-5 rad/s on
-the training curve, while the angles' hold average ``(q_k+1 - q_k)/h`` is within
-1.8e-5 rad/s of it. A logged acceleration at a hold instant is one-sided (the value
-under one command or the other), so the mean of two is not the hold's either. For logs
-sampled at the hold instants prefer ``use_given=False`` (or ``at="sample"``).
-
-Uneven time steps (any step differing from the median by more than ``uniform_rtol``
-relative) are resampled to a uniform grid at the median step: commands by hold (the
-command in force, i.e. the last one logged at or before the grid time), angles,
-velocities and accelerations by cubic spline, torques linearly.
-
-Saturation: with torque columns and ``tau_max`` given, a sample with ``|tau_j| >=
-(1 - saturation) tau_max_j`` is invalid for joint j (at midpoints: either end of the
-hold). Without torque columns saturation cannot be seen: every sample stays valid (the
-``source`` string says so); keep the motion well inside the torque limits or log torques.
-
-Errors: every problem of a file found in one pass is reported together in one
-:class:`LogError`, each naming the column and the place as ``line L (data row R)``: L the
-line of the file, 1-based, header and comment lines counted (what an editor shows, and a
-spreadsheet's row number when the header is on line 1), R the 1-based count of lines
-after the header.
+* Where: the command of row k is held over ``[t_k, t_k+1)``; the samples determine the
+  motion averaged over each hold, and since the servo law is linear in ``qd, qdd``,
+  ``u_k`` is the inverse dynamics of that average. By default (``at="midpoint"``) pattern
+  k is ``u_k`` with the smoothed motion at ``t_k + h/2``, where
+  :mod:`pycontrol.control.teaching` takes its patterns on the plant; ``at="sample"``
+  keeps the rows.
+* The filter: a zero-phase Butterworth low-pass (:func:`scipy.signal.filtfilt`, order
+  ``order`` at ``cutoff`` Hz), then central differences and cubic interpolation to the
+  midpoints. A Butterworth rather than a Savitzky-Golay derivative: its cut-off is a
+  frequency whatever the sample rate, its pass band is maximally flat and its stop band
+  has no side lobes (the second derivative amplifies what passes near the cut-off).
+  Raise ``cutoff`` for a fast motion on a clean log.
+* The ends: ``filtfilt``'s odd extension is right in value and slope only, so estimates
+  within ``edge`` seconds of either end (default ``3 / cutoff``) are marked invalid.
+* Velocities and accelerations in the log are used as given (filtered with
+  ``filter_given``, ignored with ``use_given=False``); a value logged at the hold
+  instants is one end of the hold, not its middle, so for such logs prefer
+  ``use_given=False``.
 """
 
 from __future__ import annotations
