@@ -168,3 +168,54 @@ def coverage_figure(t: np.ndarray, errors: dict[str, np.ndarray], distance: np.n
     bottom.legend(fontsize=7, loc="upper left", ncol=3)
     fig.subplots_adjust(left=0.10, right=0.97, bottom=0.10, top=0.93, hspace=0.10)  # fixed margins: tight_layout costs 0.3 s a figure
     return fig
+
+
+def identification_figure(identified, plant: dict | None = None, *, title: str = ""):
+    """The identified parameters beside the nominal and the plant values, in one picture.
+
+    Top: each base parameter relative to its nominal value, with its standard error as
+    an error bar (two standard errors), and the plant's value where ``plant`` (name ->
+    value) gives it. Bottom: the model's coefficients the data determine
+    (:func:`pycontrol.learning.identify.coefficients`), relative to the nominal model's,
+    beside the plant's. ``identified``: a :class:`pycontrol.learning.identify.IdentifiedModel`.
+    """
+    from pycontrol.learning.identify import coefficients
+    from pycontrol.model.dynamics import NominalModel
+
+    fig = Figure(figsize=(8.0, 5.6))
+    top, bottom = fig.subplots(2, 1)
+    names = list(identified.base)
+    x = np.arange(len(names))
+    start = np.array([identified.start[n] for n in names])
+    scale = np.where(start != 0, np.abs(start), 1.0)  # a parameter that starts at 0: shown in its units
+    value = np.array([identified.parameters[n] for n in names])
+    error = np.array([identified.standard_errors[n] for n in names])
+    top.axhline(1.0, color="0.6", lw=0.8)
+    top.errorbar(x, np.where(start != 0, value / scale, value), yerr=2 * error / scale, fmt="o", ms=4, capsize=3,
+                 label="identified (+- 2 standard errors)")
+    top.plot(x, np.where(start != 0, 1.0, 0.0), "_", ms=14, color="k", label="nominal")
+    if plant:
+        truth = np.array([plant.get(n, identified.start[n]) for n in names])
+        top.plot(x, np.where(start != 0, truth / scale, truth), "x", color="tab:red", label="plant")
+    top.set_xticks(x, [n + ("" if s != 0 else " [SI]") for n, s in zip(names, start)], rotation=45, fontsize=7)
+    top.set_ylabel("value / nominal")
+    top.grid(alpha=0.3)
+    top.legend(fontsize=7)
+    top.set_title(title)
+    determined = list(identified.determined)
+    nominal_c = coefficients(NominalModel(identified.start, sign_smoothing=identified.sign_smoothing))
+    got = identified.coefficients()
+    xc = np.arange(len(determined))
+    bottom.axhline(1.0, color="0.6", lw=0.8)
+    bottom.errorbar(xc, [got[n] / nominal_c[n] for n in determined],
+                    yerr=[2 * identified.determined[n] / abs(nominal_c[n]) for n in determined], fmt="o", ms=4,
+                    capsize=3, label="identified")
+    bottom.plot(xc, np.ones(len(xc)), "_", ms=14, color="k", label="nominal")
+    if plant:
+        true_c = identified.coefficients({k: v for k, v in plant.items() if k in identified.start})
+        bottom.plot(xc, [true_c[n] / nominal_c[n] for n in determined], "x", color="tab:red", label="plant")
+    bottom.set_xticks(xc, determined, rotation=45, fontsize=7)
+    bottom.set_ylabel("coefficient / nominal")
+    bottom.grid(alpha=0.3)
+    fig.subplots_adjust(left=0.09, right=0.98, bottom=0.16, top=0.94, hspace=0.75)
+    return fig
