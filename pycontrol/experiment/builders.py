@@ -145,7 +145,7 @@ def sharp_polyline(spec, *, base_dir: FilePath) -> polylines.Polyline | None:
 
 
 def training_motions(scenario, *, base_dir: FilePath, model: NominalModel) -> list[tuple[object, dict]]:
-    """The training motions of ``[training]`` (its ``path``, then each of ``motions``), each
+    """The training motions of ``[training]`` (its ``path``, the circles of its ``design``, then each of ``motions``), each
     as ``(trajectory, record)``; the record identifies the motion for cache keys."""
     tr, sim = scenario.training, scenario.simulation
     out = []
@@ -153,7 +153,12 @@ def training_motions(scenario, *, base_dir: FilePath, model: NominalModel) -> li
         out.append((motion_trajectory(tr.path, law="fixed_period", period=tr.period, limits=scenario.limits,
                                       hold=sim.hold, base_dir=base_dir, model=model),
                     motion_record(tr.path, base_dir=base_dir, law={"law": "fixed_period", "period": tr.period})))
-    for motion in tr.motions:
+    motions = list(tr.motions)
+    if tr.design is not None:  # circles designed for identification (cached by content)
+        from pycontrol.experiment.plans import designed_motions
+
+        motions = designed_motions(scenario, model=model) + motions
+    for motion in motions:
         limits = scenario.limits
         if motion.test_motion:
             spec, law, period = scenario.path, scenario.timing.law, scenario.timing.period

@@ -179,6 +179,26 @@ class TrainingMotion(_Table):
         return self
 
 
+class TrainingDesign(_Table):
+    """Training motions designed for identification (:mod:`pycontrol.learning.excitation`):
+    circles in a workspace region maximizing the identification's information, under the
+    scenario's ``limits.tau_max`` and ``limits.v_s``; designed once, cached by content."""
+
+    region: Annotated[list[float], Field(min_length=3, max_length=3)] = Field(
+        description="(x, y, size) [m]: the square region of side size around (x, y)")
+    motions: Annotated[int, Field(ge=1, le=12)] = Field(4, description="number of circles")
+    seed: Annotated[int, Field(ge=0)] = Field(0, description="seed of the design's random starts")
+    reach_beyond: Annotated[float, Field(ge=0, le=0.2)] = Field(
+        0.03, description="how far the circles may leave the region [m]")
+
+    @field_validator("region")
+    @classmethod
+    def _positive_size(cls, value: list[float]):
+        if not value[2] > 0:
+            raise ValueError(f"size {value[2]!r} must be > 0 [m]")
+        return value
+
+
 class Training(_Table):
     """How the networks are trained (used when a learned controller is compared): on the
     plant, along ``path`` and/or every entry of ``motions``. ``plan`` names a TOML file
@@ -187,6 +207,8 @@ class Training(_Table):
 
     plan: str | None = Field(None, description="a training plan file (TOML with a [training] table), relative to "
                                                "the scenario file; the keys here override it")
+    design: TrainingDesign | None = Field(None, description="training motions designed for identification "
+                                                            "(instead of a plan; driven with path and motions, if given)")
     path: PathSpec | None = Field(None, description="training path (a path table as [path]; the paper: the "
                                                     "training curve), timed by the fixed-period law")
     period: Positive = Field(10.0, description="lap time of the training path [s] (fixed-period law)")
@@ -204,8 +226,10 @@ class Training(_Table):
 
     @model_validator(mode="after")
     def _some_motion(self):
-        if self.path is None and not self.motions:
-            raise ValueError("give a training path, or motions, or both")
+        if self.path is None and not self.motions and self.design is None:
+            raise ValueError("give a training path, or motions, or a design, or several")
+        if self.design is not None and self.plan is not None:
+            raise ValueError("give design or plan, not both: a design makes the training plan")
         return self
 
 
@@ -470,7 +494,7 @@ def schema_markdown() -> str:
         ("[path], kind = \"polyline\"", PolylinePath), ("[path], kind = \"csv\"", CsvPath),
         ("path.corner", CornerRule), ("[timing]", Timing), ("[limits]", Limits),
         ("[plant]", None), ("[nominal]", Nominal), ("[simulation]", Simulation),
-        ("[controllers]", Controllers), ("[training]", Training)])
+        ("[controllers]", Controllers), ("[training]", Training), ("training.design", TrainingDesign)])
 
 
 def tables_markdown(tables: list[tuple[str, type[BaseModel] | None]]) -> str:
