@@ -308,6 +308,56 @@ def _table1(args) -> int:
     return 0
 
 
+def _plan(args) -> int:
+    """Design a training plan for identification: circles in the workspace region (a square
+    of side SIZE around X, Y), each one lap at a fixed period, maximizing log det of the
+    identification's scaled information matrix under the torque limits, the arm's reach and
+    a tool speed limit (pycontrol.learning.excitation, CasADi and Ipopt). Writes the plan
+    (TOML, the format of scenarios/data/region_plan.toml: a scenario names it with
+    training.plan) and prints its identifiability next to the shipped region plan's."""
+    from pycontrol.cache import atomic_write
+    from pycontrol.experiment.plans import cached_design, plan_figures, read_plan, shipped_region_plan
+    from pycontrol.experiment.scenario import Limits
+    from pycontrol.learning import excitation
+    from pycontrol.model.dynamics import NominalModel, default_parameters
+
+    def numbers(option: str, text: str, count: int) -> tuple[float, ...]:
+        try:
+            values = tuple(float(v) for v in text.split(","))
+        except ValueError:
+            values = ()
+        if len(values) != count:
+            raise excitation.DesignError(f"{option} {text!r}: expected {count} comma-separated numbers")
+        return values
+
+    tau_max = numbers("--tau-max", args.tau_max, 2)
+    options = excitation.DesignOptions(region=numbers("--region", args.region, 3), motions=args.motions,
+                                       seed=args.seed, reach_beyond=args.reach_beyond, tau_max=tau_max,
+                                       speed_max=args.speed, duration=args.duration, starts=args.starts)
+    model = NominalModel(sign_smoothing=default_parameters()["v_fric"])  # the plant's Coulomb sign, as scenarios
+    cache = _cache(args)
+    result = cached_design(options, model, cache=cache, log=_say) if cache is not None else \
+        excitation.design(model, options, log=_say)
+    shipped_file = shipped_region_plan()
+    limits = Limits(tau_max=list(tau_max), v_s=args.speed)
+    shipped = plan_figures(read_plan(shipped_file), base_dir=shipped_file.parent, model=model, limits=limits,
+                           rate=options.rate, noise=options.noise)
+    out = Path(args.out)
+    text = excitation.plan_toml(result, comparison=[f"The shipped region plan ({shipped_file.name}): {shipped.line()}."])
+    atomic_write(out, text.encode())
+    designed = plan_figures(read_plan(out), base_dir=out.parent, model=model, limits=limits,
+                            rate=options.rate, noise=options.noise)
+    print(f"designed {len(result.motions)} circles in {result.seconds:.1f} s ({len(result.starts)} starts), "
+          f"{sum(m.period for m in result.motions):.4g} s of teaching, {result.beyond * 1000:.1f} mm beyond the "
+          f"region (reach_beyond {options.reach_beyond * 1000:g} mm) -> {out}")
+    print(f"identifiability at {options.rate:g} Hz over the {len(excitation.determinable_directions(model).T)} "
+          f"determinable directions (noise {options.noise:g}):")
+    print(f"  {'plan':24s} {'log det':>9s} {'condition':>10s}  coefficients determined")
+    for name, fig in (("designed", designed), (f"shipped {shipped_file.stem}", shipped)):
+        print(f"  {name:24s} {fig.logdet:9.4g} {fig.condition:10.4g}  {len(fig.coefficients)} of {fig.total}")
+    return 0
+
+
 def _command(sub, name: str, run, *, help: str) -> argparse.ArgumentParser:
     """The parser of sub-command ``name``, which calls ``run(args)``; its description is
     ``run``'s docstring (white space folded: the help re-wraps it anyway)."""
@@ -402,6 +452,24 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--controller", default="gnn_fc", metavar="NAME",
                    help="controller to export, any registry name (default: %(default)s; `pycontrol run` compares "
                         "them)")
+    _cache_options(p)
+
+    p = _command(sub, "plan", _plan, help="design a training plan for identification (circles in a region)")
+    p.add_argument("--region", required=True, metavar="X,Y,SIZE",
+                   help="the workspace region [m]: a square of side SIZE around (X, Y)")
+    p.add_argument("--motions", type=_positive_int, default=4, metavar="N", help="circles (default: %(default)s)")
+    p.add_argument("--tau-max", default="2.0,1.0", metavar="A,B",
+                   help="motor torque limits [N.m] (default: %(default)s, the scenarios' limits.tau_max)")
+    p.add_argument("--speed", type=float, default=0.2, metavar="V",
+                   help="tool speed limit [m/s] (default: %(default)s, the scenarios' limits.v_s)")
+    p.add_argument("--reach-beyond", type=float, default=0.03, metavar="M",
+                   help="how far the circles may leave the region [m] (default: %(default)s)")
+    p.add_argument("--duration", type=float, default=30.0, metavar="S",
+                   help="teaching time of the plan, the sum of the periods at most [s] (default: %(default)s)")
+    p.add_argument("--starts", type=_positive_int, default=4, metavar="N",
+                   help="random starts of the optimization (default: %(default)s)")
+    p.add_argument("--seed", type=int, default=0, metavar="S", help="seed of the random starts (default: %(default)s)")
+    p.add_argument("--out", required=True, metavar="FILE", help="training plan file to write (TOML)")
     _cache_options(p)
 
     p = _command(sub, "table1", _table1,
