@@ -333,7 +333,8 @@ def _plan(args) -> int:
     tau_max = numbers("--tau-max", args.tau_max, 2)
     options = excitation.DesignOptions(region=numbers("--region", args.region, 3), motions=args.motions,
                                        seed=args.seed, reach_beyond=args.reach_beyond, tau_max=tau_max,
-                                       speed_max=args.speed, duration=args.duration, starts=args.starts)
+                                       speed_max=args.speed, duration=args.duration, starts=args.starts,
+                                       noise=args.noise)
     model = NominalModel(sign_smoothing=default_parameters()["v_fric"])  # the plant's Coulomb sign, as scenarios
     cache = _cache(args)
     result = cached_design(options, model, cache=cache, log=_say) if cache is not None else \
@@ -469,6 +470,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--starts", type=_positive_int, default=4, metavar="N",
                    help="random starts of the optimization (default: %(default)s)")
     p.add_argument("--seed", type=int, default=0, metavar="S", help="seed of the random starts (default: %(default)s)")
+    p.add_argument("--noise", type=float, default=1e-3, metavar="SIGMA",
+                   help="assumed RMS of the identification's weighted command residual, for the counts of determined "
+                        "coefficients (default: %(default)s)")
     p.add_argument("--out", required=True, metavar="FILE", help="training plan file to write (TOML)")
     _cache_options(p)
 
