@@ -395,7 +395,12 @@ def _plan(args) -> int:
                                        seed=args.seed, reach_beyond=args.reach_beyond, tau_max=tau_max,
                                        speed_max=args.speed, duration=args.duration, starts=args.starts,
                                        noise=args.noise)
-    model = NominalModel(sign_smoothing=default_parameters()["v_fric"])  # the plant's Coulomb sign, as scenarios
+    if args.nominal is None:
+        model = NominalModel(sign_smoothing=default_parameters()["v_fric"])  # the plant's Coulomb sign, as scenarios
+    else:  # the model the torque limits are checked with: a scenario's own
+        from pycontrol.experiment.builders import controller_model
+
+        model = controller_model(_load_one(args.nominal, None)[1], default_parameters())
     cache = _cache(args)
     result = cached_design(options, model, cache=cache, log=_say) if cache is not None else \
         excitation.design(model, options, log=_say)
@@ -542,6 +547,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--noise", type=float, default=1e-3, metavar="SIGMA",
                    help="assumed RMS of the identification's weighted command residual, for the counts of determined "
                         "coefficients (default: %(default)s)")
+    p.add_argument("--nominal", default=None, metavar="SCENARIO",
+                   help="design with this scenario's nominal model (default: the Modelica defaults)")
     p.add_argument("--out", required=True, metavar="FILE", help="training plan file to write (TOML)")
     _cache_options(p)
 

@@ -188,3 +188,45 @@ def test_a_scenario_trains_gnn_from_a_log(fmu, tmp_path):
     errors = {n: result.e_rms_cart_mm(n) for n in ("nominal", "identified", "gnn")}
     print(f"trained from a log: E_rms {errors}")
     assert errors["gnn"] * 10 <= errors["nominal"] and errors["identified"] * 10 <= errors["nominal"]
+
+
+PLANTS = {  # the mismatch set's plants (scenarios/mismatch*.toml), their models and torque limits
+    "A": (PLANT_A, "{ D1 = 8.0, D2 = 8.0, mu1 = 0.32, mu2 = 0.32 }", (3.0, 3.0), 10.0),  # slower: D = 12
+    "B": ({"lg2": 0.12, "JM1": 5.0e-7, "JM2": 3.5e-7}, "{}", (2.0, 1.0), 2.0),
+    "C": ({"m1": 2.574, "m2": 1.971, "Kt1": 0.1092, "Kt2": 0.06405, "D1": 0.004, "D2": 0.004, "mu1": 0.0004,
+           "mu2": 0.0004}, "{ D1 = 0.008, D2 = 0.008, mu1 = 0.0008, mu2 = 0.0008 }", (2.0, 1.0), 2.0),
+}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("plant", sorted(PLANTS))
+def test_a_designed_plan_for_one_region_carries_over_the_workspace(plant, tmp_path, fmu_path):
+    """`pycontrol plan` for the region around (0.29, 0.14) m (one start: a quick design),
+    then gnn trained on that plan: at least 30x better than the nominal inverse (its own
+    run the oracle) on two circles elsewhere in the reachable workspace, as fast as the
+    plant's torque limits allow (none saturates: checked)."""
+    import pycontrol
+    from pycontrol.cache import Cache
+    from pycontrol.cli import main
+
+    params, nominal, tau, fast_period = PLANTS[plant]
+    top = (f'limits = {{ tau_max = [{tau[0]}, {tau[1]}] }}\n'
+           f'plant = {{ {", ".join(f"{k} = {v}" for k, v in params.items())} }}\n'
+           f'[nominal]\nbase = "paper"\nparameters = {nominal}\n')
+    (tmp_path / "model.toml").write_text('path = { kind = "circle", centre = [0.29, 0.14], radius = 0.02 }\n'
+                                         'timing = { law = "fixed_period", period = 6.0 }\n' + top
+                                         + '[controllers]\ncompare = ["nominal"]\n')
+    assert main(["plan", "--region", "0.29,0.14,0.08", "--tau-max", f"{tau[0]},{tau[1]}", "--starts", "1",
+                 "--nominal", str(tmp_path / "model.toml"), "--out", str(tmp_path / "plan.toml"),
+                 "--cache", str(tmp_path / "cache")]) == 0
+    cache = Cache(tmp_path / "cache")
+    for i, (centre, radius, period) in enumerate((((0.20, 0.27), 0.03, 6.0), ((0.36, -0.02), 0.02, fast_period))):
+        scenario = tmp_path / f"far{i}.toml"
+        scenario.write_text(f'path = {{ kind = "circle", centre = [{centre[0]}, {centre[1]}], radius = {radius} }}\n'
+                            f'timing = {{ law = "fixed_period", period = {period} }}\n' + top
+                            + '[controllers]\ncompare = ["nominal", "gnn"]\n[training]\nplan = "plan.toml"\n')
+        result = pycontrol.run(scenario, cache=cache)
+        errors = {n: result.e_rms_cart_mm(n) for n in ("nominal", "gnn")}
+        assert not any(r.saturated for r in result.controllers.values()), "the test circle must be feasible"
+        print(f"plant {plant}, circle at {centre}: E_rms {errors}, gain {errors['nominal'] / errors['gnn']:.3g}")
+        assert errors["gnn"] * 30 <= errors["nominal"]
