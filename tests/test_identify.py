@@ -10,15 +10,12 @@ from pycontrol.control import controllers as ctl
 from pycontrol.control.drive import drive
 from pycontrol.control.metrics import run_metrics
 from pycontrol.control.teaching import collect_patterns
-from pycontrol.experiment import builders
-from pycontrol.experiment.scenario import load
 from pycontrol.learning.grounded import command_error, fit_grounded
 from pycontrol.learning.identify import coefficients, identify, scaled_jacobian
 from pycontrol.learning.patterns import TeachingPatterns
 from pycontrol.model.dynamics import NominalModel
 from pycontrol.motion.paths import Circle
 from pycontrol.motion.trajectory import fixed_period
-from pycontrol.resources import scenario_file
 
 #: mismatch.toml's actual arm: masses, torque constants, friction 1.5x, a Stribeck excess
 PLANT_A = {"m2": 2.628, "Kt1": 0.0936, "Kt2": 0.0549, "D1": 12.0, "D2": 12.0, "mu1": 0.48, "mu2": 0.48,
@@ -34,17 +31,28 @@ def _true(model=NOMINAL):
 
 
 @pytest.fixture(scope="module")
-def region_patterns(fmu):
-    """The region plan's motions (data/region_plan.toml, as mismatch_a_far trains) on plant A."""
-    path = scenario_file("mismatch_a_far")
-    scenario = load(path)
-    motions = builders.training_motions(scenario, base_dir=path.parent, model=NOMINAL)
+def designed_patterns(fmu, tmp_path_factory):
+    """Plant A's teaching patterns along a plan from `pycontrol plan` (the region around
+    (0.29, 0.14) m, designed with plant A's nominal model and torque limits; one start)."""
+    from pycontrol.cli import main
+    from pycontrol.experiment.plans import plan_trajectories, read_plan
+    from pycontrol.experiment.scenario import Limits
+
+    folder = tmp_path_factory.mktemp("designed")
+    (folder / "model.toml").write_text(
+        'path = { kind = "circle", centre = [0.29, 0.14], radius = 0.02 }\n'
+        'timing = { law = "fixed_period", period = 6.0 }\n[controllers]\ncompare = ["nominal"]\n'
+        '[nominal]\nbase = "paper"\nparameters = { D1 = 8.0, D2 = 8.0, mu1 = 0.32, mu2 = 0.32 }\n')
+    assert main(["plan", "--region", "0.29,0.14,0.08", "--tau-max", "3,3", "--starts", "1", "--nominal",
+                 str(folder / "model.toml"), "--out", str(folder / "plan.toml"), "--cache", str(folder)]) == 0
+    motions = plan_trajectories(read_plan(folder / "plan.toml"), base_dir=folder, model=NOMINAL,
+                                limits=Limits(tau_max=[3.0, 3.0]))
     patterns = None
-    for i, (trajectory, _) in enumerate(motions):
+    for i, trajectory in enumerate(motions):
         part = collect_patterns(ctl.NominalInverse(NOMINAL), trajectory, params={**PLANT_A, **LIMITS}, fmu=fmu,
                                 source=f"motion {i}")
         patterns = part if patterns is None else patterns.concatenate(part)
-    return patterns, len(motions)
+    return patterns
 
 
 def test_the_jacobian_is_the_commands_derivative():
@@ -65,11 +73,11 @@ def test_the_jacobian_is_the_commands_derivative():
         np.testing.assert_allclose(jac[:, k], fd.ravel(), rtol=1e-6, atol=rounding, err_msg=name)
 
 
-def test_a_stribeck_plant_is_identified_from_fmu_data(region_patterns, fmu):
+def test_a_stribeck_plant_is_identified_from_fmu_data_of_a_designed_plan(designed_patterns, fmu):
     """Every coefficient the data determine is within 1 % of the one the plant's true
     parameters give; the identified model's command error on a motion it never saw is at
     most 1/20 of the nominal model's."""
-    patterns, _ = region_patterns
+    patterns = designed_patterns
     result = identify(NOMINAL, patterns)
     true = coefficients(_true())
     got = result.coefficients()
