@@ -1,6 +1,6 @@
 """Independent NumPy implementation of the paper's plant, eqs. 3-7, for the tests.
 
-Written from the paper (with the DESIGN.md glitch corrections), not from the Modelica
+Written from the paper (with the glitch corrections of docs/paper-notes.md), not from the Modelica
 source or pycontrol: servo loops tau = sat(Kt Kv (Kp (u - q) - qd)), friction
 D qd + (mu + mu_s exp(-(qd/v_st)^2)) tanh(qd/v_fric), mechanics
 M(q) qdd + c(q, qd) + friction = tau.

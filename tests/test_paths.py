@@ -9,7 +9,7 @@ from scipy.optimize import minimize_scalar
 
 from pycontrol.motion.paths import Circle, PathError, Polyline, RoundedPolyline, TrainingCurve
 
-CORNERS = [(0.35, 0.00), (0.41, 0.05), (0.28, 0.20), (0.35, 0.28)]  # Fig. 7 shifted (DESIGN.md)
+CORNERS = [(0.35, 0.00), (0.41, 0.05), (0.28, 0.20), (0.35, 0.28)]  # Fig. 7 shifted (docs/paper-notes.md#fig7-corners)
 
 PATHS = {
     "circle": Circle((0.3, 0.2), 0.02),

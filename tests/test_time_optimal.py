@@ -15,7 +15,7 @@ from pycontrol.motion import time_optimal
 from pycontrol.motion.phase_plane import LimitError, Limits, PathProblem
 from pycontrol.motion.trajectory import Trajectory, PhasePlaneLaw, limit_usage, optimal, paper
 
-CORNERS = [(0.35, 0.00), (0.41, 0.05), (0.28, 0.20), (0.35, 0.28)]  # Fig. 7 shifted (DESIGN.md)
+CORNERS = [(0.35, 0.00), (0.41, 0.05), (0.28, 0.20), (0.35, 0.28)]  # Fig. 7 shifted (docs/paper-notes.md#fig7-corners)
 PRINTED = [(0.35, 0.10), (0.41, 0.15), (0.28, 0.30), (0.35, 0.38)]  # Fig. 7 as printed
 COULOMB_ONLY = NominalModel({"D1": 0.0, "D2": 0.0})  # toppra cannot take viscous friction
 

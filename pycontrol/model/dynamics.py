@@ -5,7 +5,7 @@ the GNN inputs ``i_d``, ``f_d`` and initial weights, the MTD and nominal-inverse
 baselines, torque checks of trajectories and the time-optimal problem. The plant itself
 is the Modelica model (:mod:`pycontrol.plant.modelica`); the tests cross-check the two.
 
-Equations (glitches of the printed paper corrected, see ``shared/DESIGN.md``)::
+Equations (glitches of the printed paper corrected, see ``docs/paper-notes.md#interference``)::
 
     M_j qdd_j + Kv_j Kt_j qd_j + Kp_j Kv_j Kt_j q_j + i_j + f_j = Kp_j Kv_j Kt_j u_j
     M_1 = k1^2 JM1 + m1 lg1^2 + m2 (l1^2 + lg2^2) + m1 l1^2/3 + m2 l2^2/3

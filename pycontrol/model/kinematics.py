@@ -12,7 +12,7 @@ Inverse kinematics (eq. 11) takes the branch that inverts eq. 7 with ``0 < q2 < 
     q1 = atan2(x, y) - arccos((l1^2 - l2^2 + r^2) / (2 l1 r)),   r^2 = x^2 + y^2
 
 (the paper prints ``+ arctan(x/y)`` in front of a ``+ arccos``; with this ``q2`` only the
-difference reproduces eq. 7, see ``shared/DESIGN.md``).
+difference reproduces eq. 7, see ``docs/paper-notes.md#inverse-kinematics``).
 
 Units: lengths [m], angles [rad]. Arrays: points ``(N, 2)``, joint vectors ``(N, 2)``,
 Jacobians ``(N, 2, 2)``; single points/configurations ``(2,)`` are accepted too.

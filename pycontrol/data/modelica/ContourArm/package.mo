@@ -5,6 +5,6 @@ Plant model for high-precision contour control: two servo axes (position loop Kp
 velocity loop Kv, torque constant Kt, torque limit tau_max), viscous and Coulomb
 friction (Coulomb sign regularized with v_fric), and the two-link mechanics with
 the reflected motor inertia k^2*JM and the interference terms of eqs. 5-6, with
-the paper's glitches corrected (see shared/DESIGN.md). SI units throughout.
+the paper's glitches corrected (see docs/paper-notes.md in the repository). SI units throughout.
 </p></html>"));
 end ContourArm;
