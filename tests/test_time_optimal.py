@@ -1,5 +1,5 @@
-"""The limit-honouring time laws (paper, optimal) against independent oracles: the
-independent minimum time of the corner case, Ipopt on the exact time objective, toppra,
+"""The limit-honouring time laws (paper, optimal) against independent oracles: toppra's
+two discretizations bracketing the corner case's minimum time, Ipopt on the exact time objective, toppra,
 finite differences, and the exact nominal torque on a fine time grid."""
 
 import math
@@ -29,10 +29,31 @@ CASES = {
 }
 
 
-def test_optimal_lands_on_the_independent_minimum_time():
-    """eps 2 mm, tau_max (2, 1) N.m, v_s 0.2 m/s, Coulomb friction: T = 2.0675 s."""
-    traj = optimal(RoundedPolyline(CORNERS, eps_max=2e-3), Limits(tau_max=(2.0, 1.0), speed=0.2))
-    assert traj.duration == pytest.approx(2.0675, rel=1e-3)
+def test_optimal_lands_between_toppras_two_discretizations_on_the_same_grid():
+    """Fig. 7's corner path (eps 2 mm), tau_max (2, 1) N.m, v_s 0.2 m/s, on the model toppra
+    can take (Coulomb friction, D = 0), all on one grid (ds 0.25 mm, tangent turn
+    <= 0.005 rad per interval). The oracle is toppra (tests/toppra_oracle.py, its own
+    constraint coefficients from a NumPy inverse dynamics) on our grid points:
+
+    * collocation imposes the limits at each grid point s_i only, with that interval's
+      sddot; our LP imposes them at s_i *and* at s_i+1 with the interval's sddot, so its
+      feasible set is a subset of collocation's: T_collocation <= T_opt;
+    * toppra's interpolation scheme imposes them at both ends too, reached by toppra's own
+      reachability sweep; our LP is no slower: T_opt <= T_interpolation.
+
+    The tolerance is the width of that bracket, which the grid sets (it shrinks linearly
+    with ds): measured 2.06691 s <= 2.06802 s <= 2.06940 s here, 0.12 % wide; an optimal
+    time 0.07 % longer than ours would leave it."""
+    path, limits = RoundedPolyline(CORNERS, eps_max=2e-3), Limits(tau_max=(2.0, 1.0), speed=0.2)
+    opt = optimal(path, limits, model=COULOMB_ONLY, ds=2.5e-4, angle=5e-3)
+    kwargs = dict(tau_max=limits.tau_max, speed=limits.speed, model=COULOMB_ONLY)
+    low = toppra_oracle.solve(path, opt.law.s, interpolation=False, **kwargs).duration
+    high = toppra_oracle.solve(path, opt.law.s, interpolation=True, **kwargs).duration
+    print(f"toppra collocation {low:.6f} s <= ours {opt.duration:.6f} s <= toppra interpolation {high:.6f} s "
+          f"({opt.law.s.size} grid points)")
+    assert high / low - 1 < 2e-3  # the bracket is narrow enough to mean something on this grid
+    assert low <= opt.duration * (1 + 1e-9)
+    assert opt.duration <= high * (1 + 1e-9)
 
 
 def test_the_lp_solution_is_the_minimum_of_the_time_itself():
