@@ -12,12 +12,16 @@ side, in turn, ``--repeats`` times each (medians; these machines are noisy):
 
 Last line: ``experiments: cold_units=<c> warm_units=<w>`` (goals: <= 30 and <= 15).
 
-    python bench/experiments.py [--scenario table1_case1] [--repeats 3]
+    python bench/experiments.py [--scenario table1_case1] [--repeats 3] [--quick] [--json PATH]
+
+(``--quick``: ``fig7_corner``, one repeat, the FMU and kernels taken from the environment's
+cache, for CI: a smoke run, its units are not the goal's.)
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import shutil
 import statistics
@@ -53,16 +57,29 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--scenario", default="table1_case1")
     parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--quick", action="store_true",
+                        help="a smoke run: fig7_corner (no training), one repeat, the plant FMU and kernels copied "
+                             "from the environment's cache, no first-ever run")
+    parser.add_argument("--json", default=None, help="also write the results to this JSON file")
     args = parser.parse_args()
+    if args.quick:
+        args.scenario, args.repeats = "fig7_corner", 1
     python = sys.executable
+    from pycontrol.cache import Cache
+    from pycontrol.plant import default_fmu
+
     with tempfile.TemporaryDirectory(prefix="pycontrol-bench-") as tmp:
         tmp = Path(tmp)
         cache = tmp / "cache"
+        if args.quick:  # what is built once per machine, from the environment's cache (built there if missing)
+            default_fmu(Cache())
+            for kind in ("fmus", "kernels"):
+                if (Cache().root / kind).is_dir():
+                    shutil.copytree(Cache().root / kind, cache / kind)
         env = {**os.environ, "PYCONTROL_CACHE": str(cache), "MPLBACKEND": "agg"}
         run = [python, "-m", "pycontrol", "run", args.scenario, "--out", str(tmp / "out")]
-        first = timed(run, env)  # nothing cached: builds the FMU, compiles the kernels, trains
-        from pycontrol.cache import Cache
-        from pycontrol.plant import default_fmu
+        # nothing cached: builds the FMU, compiles the kernels, trains (not run in a quick run)
+        first = None if args.quick else timed(run, env)
 
         fmu = default_fmu(Cache(cache))
         unit, cold, warm = [], [], []
@@ -79,8 +96,15 @@ def main() -> None:
               f"(min {min(unit):.2f}, max {max(unit):.2f})")
         print(f"  cold (no networks cached):  {c:6.2f} s  = {c / u:5.1f} units (min {min(cold):.2f}, max {max(cold):.2f})")
         print(f"  warm (networks cached):     {w:6.2f} s  = {w / u:5.1f} units (min {min(warm):.2f}, max {max(warm):.2f})")
-        print(f"  first ever (empty cache: FMU build, kernel compilation, training): {first:.1f} s")
+        if first is not None:
+            print(f"  first ever (empty cache: FMU build, kernel compilation, training): {first:.1f} s")
         print(f"experiments: cold_units={c / u:.1f} warm_units={w / u:.1f}")
+    if args.json:
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.json).write_text(json.dumps({
+            "bench": "experiments", "quick": args.quick, "scenario": args.scenario, "repeats": args.repeats,
+            "unit_s": u, "cold_s": c, "warm_s": w, "first_s": first, "cold_units": c / u, "warm_units": w / u,
+            "load_average": load}, indent=1))
 
 
 if __name__ == "__main__":

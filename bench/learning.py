@@ -13,7 +13,9 @@ keeps within ``1.05 x nominal + 1e-4 mm``. Last line::
 ``median_gain_in_coverage``: the median ``nominal / gnn`` over the scenarios whose test
 motion is at least :data:`IN_COVERAGE` inside gnn's training envelope (>= 10 the goal).
 
-    python bench/learning.py [--no-paper] [--trials 5] [--cache DIR]
+    python bench/learning.py [--no-paper] [--trials 5] [--cache DIR] [--quick] [--json PATH]
+
+(``--quick``: ``mismatch.toml`` alone, no GNN-FC, one ILC trial, no re-teaching, for CI.)
 
 Then re-teaching on the job: ``--reteach`` (default ``mismatch_c_pentagon``) with the test
 motion added to its training plan (``training.motions``, ``test_motion = true``), after 1,
@@ -27,6 +29,7 @@ plant. ``--no-paper`` skips GNN-FC (its fit is the slow part).
 from __future__ import annotations
 
 import argparse
+import json
 import statistics
 import sys
 import time
@@ -53,9 +56,17 @@ def main() -> None:
     parser.add_argument("--trials", type=int, default=5, help="ILC trials (default %(default)s)")
     parser.add_argument("--cache", default=None, help="cache folder")
     parser.add_argument("--reteach", default="mismatch_c_pentagon", help="scenario re-taught on its own motion")
+    parser.add_argument("--quick", action="store_true", help="a smoke run: mismatch.toml only (the paper's single "
+                        "training curve), no GNN-FC, 1 ILC trial, no re-teaching")
+    parser.add_argument("--json", default=None, help="also write the results to this JSON file")
     args = parser.parse_args()
+    if args.quick:
+        args.no_paper, args.trials, args.reteach = True, 1, ""
     compare = ["nominal", *([] if args.no_paper else ["gnn_fc"]), "gnn", "ilc"]
     names = [n for n in shipped_scenarios() if n.startswith("mismatch")]
+    if args.quick:
+        names = ["mismatch"]
+    rows = {}
     print(f"{'scenario':22s}{'nominal':>10s}{'GNN-FC':>10s}{'gnn':>10s}{'ILC k=' + str(args.trials):>10s}"
           f"{'gain':>10s}{'inside':>8s}{'bound':>7s}{'s':>6s}   (Cartesian E_rms [mm])")
     ratios, gains = [], []
@@ -74,6 +85,7 @@ def main() -> None:
             if coverage >= IN_COVERAGE:
                 gains.append(e["nominal"] / e["gnn"])
             fc = "" if args.no_paper else f"{e['gnn_fc']:10.3g}"
+            rows[name] = {"e_rms_cart_mm": e, "inside": coverage, "bound_ok": ok}
             print(f"{name:22s}{e['nominal']:10.3g}{fc:>10s}{e['gnn']:10.3g}{e['ilc']:10.3g}"
                   f"{e['nominal'] / e['gnn']:10.3g}{100 * coverage:7.0f}%{'ok' if ok else 'NO':>7s}"
                   f"{time.perf_counter() - began:6.0f}")
@@ -83,6 +95,11 @@ def main() -> None:
         reteach(args.reteach, Cache(args.cache))
     median = statistics.median(gains) if gains else float("nan")
     print(f"learning: worst_vs_nominal={max(ratios):.3g} median_gain_in_coverage={median:.3g}")
+    if args.json:
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.json).write_text(json.dumps({
+            "bench": "learning", "quick": args.quick, "scenarios": rows, "worst_vs_nominal": max(ratios),
+            "median_gain_in_coverage": None if not gains else median}, indent=1))
 
 
 def reteach(name: str, cache) -> None:

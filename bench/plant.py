@@ -35,13 +35,15 @@ the fastest SciPy path 5 s: ratios of ~20 and ~10.
 Each path's max |q error| is taken against a tight reference: CasADi IDAS at rtol 1e-12,
 atol 1e-14 (validated in the tests against an independent NumPy model of eqs. 3-7).
 
-Run: ``python bench/plant.py``. The last line is
+Run: ``python bench/plant.py [--repeat 3] [--quick] [--json PATH]`` (``--quick``: the first
+0.5 s of the circle, one run per path, for CI; ``--json``: the results as JSON). The last line is
 ``plant: fmu_speedup_vs_scipy=<r> fmu_err_rad=<e> scipy_err_rad=<e>``.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import math
 import sys
 import time
@@ -52,7 +54,8 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from pycontrol.plant import ensure_fmu, reference_simulate, simulate  # noqa: E402
+from pycontrol.cache import Cache  # noqa: E402
+from pycontrol.plant import default_fmu, reference_simulate, simulate  # noqa: E402
 
 PARAMS = {"D1": 8.0, "D2": 8.0, "mu1": 0.32, "mu2": 0.32}
 CENTRE = (0.35, 0.15)  # [m]
@@ -70,9 +73,10 @@ class Timing:
     error: float
 
 
-def circle_commands(l1: float = 0.25, l2: float = 0.215) -> tuple[np.ndarray, np.ndarray]:
-    """Hold instants t (N,) [s] and joint commands u (N, 2) [rad] on the circle (elbow q2 > 0)."""
-    t = np.arange(round(DURATION / HOLD) + 1) * HOLD
+def circle_commands(l1: float = 0.25, l2: float = 0.215, duration: float = DURATION) -> tuple[np.ndarray, np.ndarray]:
+    """Hold instants t (N,) [s] and joint commands u (N, 2) [rad] on the circle (elbow q2 > 0),
+    the first ``duration`` [s] of the 10 s turn."""
+    t = np.arange(round(duration / HOLD) + 1) * HOLD
     x = CENTRE[0] + RADIUS * np.cos(0.2 * np.pi * t)
     y = CENTRE[1] + RADIUS * np.sin(0.2 * np.pi * t)
     c2 = (x ** 2 + y ** 2 - l1 ** 2 - l2 ** 2) / (2 * l1 * l2)
@@ -185,15 +189,20 @@ def best_of(repeat: int, fun, *args) -> tuple[float, np.ndarray]:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--repeat", type=int, default=3, help="runs per path, best kept (default 3)")
+    parser.add_argument("--quick", action="store_true",
+                        help="a smoke run: the first 0.5 s of the circle, one run per path (timings not comparable)")
+    parser.add_argument("--json", default=None, help="also write the results to this JSON file")
     args = parser.parse_args(argv)
+    duration = 0.5 if args.quick else DURATION
+    repeat = 1 if args.quick else args.repeat
 
     import fmpy
 
     from pycontrol.plant.modelica import load_model
 
-    fmu_path = ensure_fmu()
+    fmu_path = default_fmu(Cache())
     tolerance = float(fmpy.read_model_description(str(fmu_path)).defaultExperiment.tolerance)
-    t, u = circle_commands()
+    t, u = circle_commands(duration=duration)
     start = {**PARAMS, "q1_0": float(u[0, 0]), "q2_0": float(u[0, 1])}
     p = {**load_model().parameter_defaults, **start}
     rhs = numpy_rhs(p)
@@ -210,10 +219,10 @@ def main(argv: list[str] | None = None) -> int:
             ("scipy (solve_ivp DOP853 per hold)", run_scipy_solve_ivp, (t, u, x0, rhs, tolerance))]
     results = []
     for name, fun, fun_args in runs:
-        wall, q = best_of(args.repeat, fun, *fun_args)
+        wall, q = best_of(repeat, fun, *fun_args)
         results.append(Timing(name, wall, float(np.abs(q - reference).max())))
 
-    print(f"10 s circle, R = {RADIUS * 100:g} cm at {CENTRE} m, 1 ms holds and output, big friction; "
+    print(f"{duration:g} s of the 10 s circle, R = {RADIUS * 100:g} cm at {CENTRE} m, 1 ms holds and output, big friction; "
           f"tolerance {tolerance:g} (the FMU's default experiment) unless noted; "
           f"error = max |q - q_reference| (IDAS rtol 1e-12)")
     print(f"{'path':<40}{'wall [s]':>10}{'error [rad]':>14}")
@@ -227,6 +236,13 @@ def main(argv: list[str] | None = None) -> int:
           f"through fmpy.simulate_fmu's own loop: {scipy.wall / via_simulate_fmu.wall:.1f}x")
     print(f"plant: fmu_speedup_vs_scipy={scipy.wall / fmu.wall:.1f} fmu_err_rad={fmu.error:.2e} "
           f"scipy_err_rad={scipy.error:.2e}")
+    if args.json:
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.json).write_text(json.dumps({
+            "bench": "plant", "quick": args.quick, "duration_s": duration, "repeat": repeat, "tolerance": tolerance,
+            "paths": {r.name: {"wall_s": r.wall, "error_rad": r.error} for r in results},
+            "fmu_speedup_vs_scipy": scipy.wall / fmu.wall, "fmu_err_rad": fmu.error, "scipy_err_rad": scipy.error},
+            indent=1))
     return 0
 
 

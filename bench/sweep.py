@@ -3,7 +3,9 @@ overhead against calling the runner directly, side by side in one run.
 
 Run from the repository root::
 
-    .venv/bin/python bench/sweep.py [--repeats 2]
+    .venv/bin/python bench/sweep.py [--repeats 2] [--quick] [--json PATH]
+
+(``--quick``: 2 points, no warm-up, one repeat, for CI.)
 
 The 16 points: Table 1's 2 cm circle in 10 s, viscous friction D1 = D2 over 4 levels
 times 4 lap times (6 to 12 s), the model-based controllers taught data, MTD and nominal
@@ -31,6 +33,7 @@ core from the 2-worker run first. Last line:
 from __future__ import annotations
 
 import argparse
+import json
 import os
 
 # one thread per process, here as in the Dask workers (distributed sets these for them)
@@ -57,8 +60,8 @@ BASE = {"path": {"kind": "circle", "centre": [0.28, 0.12], "radius": 0.02},
         "controllers": {"compare": ["taught", "mtd", "nominal"]}}
 
 
-def _spec(periods: list[float], fmu_path: Path):
-    sweep = {"grid": {"plant.D1": [0.008, 0.08, 0.8, 8.0], "timing.period": periods},
+def _spec(periods: list[float], fmu_path: Path, levels=(0.008, 0.08, 0.8, 8.0)):
+    sweep = {"grid": {"plant.D1": list(levels), "timing.period": periods},
              "together": {"plant.D2": "plant.D1"}}
     return parse_sweep({**BASE, "sweep": sweep}, source="bench", fmu=fmu_path)
 
@@ -70,17 +73,25 @@ def _load() -> str:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--repeats", type=int, default=2, help="timed runs per configuration (default: 2)")
+    parser.add_argument("--quick", action="store_true", help="a smoke run: 2 points (D1 0.008 and 8, 1 s laps), "
+                        "no warm-up, one repeat (timings not comparable)")
+    parser.add_argument("--json", default=None, help="also write the results to this JSON file")
     args = parser.parse_args()
     fmu_path = default_fmu(Cache())
-    spec = _spec([6.0, 8.0, 10.0, 12.0], fmu_path)
-    warm = _spec([2.0], fmu_path)
+    if args.quick:
+        args.repeats = 1
+        spec, warm = _spec([1.0], fmu_path, levels=(0.008, 8.0)), None  # no warm-up
+    else:
+        spec = _spec([6.0, 8.0, 10.0, 12.0], fmu_path)
+        warm = _spec([2.0], fmu_path)
     print(f"{len(spec.points)} points ({', '.join(spec.axes)}), controllers {BASE['controllers']['compare']}; "
           f"{_load()} before")
     work = Path(tempfile.mkdtemp(prefix="bench-sweep-"))
     best = {"direct": float("inf"), 1: float("inf"), 2: float("inf")}
     try:
-        with Fmu(fmu_path) as fmu:
-            run_scenario(warm.points[0].scenario, fmu=fmu).write(work / "warm-direct")
+        if warm is not None:
+            with Fmu(fmu_path) as fmu:
+                run_scenario(warm.points[0].scenario, fmu=fmu).write(work / "warm-direct")
         for repeat in range(args.repeats):
             with Fmu(fmu_path) as fmu:
                 began = time.perf_counter()
@@ -91,8 +102,9 @@ def main() -> None:
             print(f"direct runner:    {seconds:7.2f} s (repeat {repeat + 1}; {_load()})")
             for workers in (1, 2):
                 with dask_client(workers=workers) as client:
-                    run_sweep(warm, out=work / f"warm-{workers}-{repeat}", fmu_path=fmu_path, client=client,
-                              progress=False)
+                    if warm is not None:
+                        run_sweep(warm, out=work / f"warm-{workers}-{repeat}", fmu_path=fmu_path, client=client,
+                                  progress=False)
                     result = run_sweep(spec, out=work / f"sweep-{workers}-{repeat}", fmu_path=fmu_path,
                                        client=client, progress=False)
                 seconds = result.seconds["points"]
@@ -106,6 +118,12 @@ def main() -> None:
     print(f"fastest: direct {t_direct:.2f} s ({t_direct / len(spec.points):.2f} s per point), 1 worker "
           f"{best[1]:.2f} s, 2 workers {best[2]:.2f} s; {_load()} after")
     print(f"sweep: speedup_2v1={speedup:.3g} overhead={overhead:.3g}")
+    if args.json:
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.json).write_text(json.dumps({
+            "bench": "sweep", "quick": args.quick, "points": len(spec.points), "repeats": args.repeats,
+            "direct_s": t_direct, "one_worker_s": best[1], "two_workers_s": best[2], "speedup_2v1": speedup,
+            "overhead": overhead, "load_average": list(os.getloadavg())}, indent=1))
 
 
 if __name__ == "__main__":

@@ -3,7 +3,9 @@ batch Levenberg-Marquardt fit, side by side on the same teaching patterns.
 
 Run from the repository root::
 
-    .venv/bin/python bench/training.py [--epochs 200] [--patterns 2000] [--repeats 3]
+    .venv/bin/python bench/training.py [--epochs 200] [--patterns 2000] [--repeats 3] [--quick] [--json PATH]
+
+(``--quick``: 800 patterns, 5 epochs, one timed run, for CI.)
 
 Teaching patterns as the paper: the untrained GNN-FC (appendix initialization) drives the
 plant FMU along Table 1's training curve (``scenarios/table1_case1.toml``); the same set of
@@ -22,6 +24,7 @@ warm-up, whose time is printed. The last line is the summary.
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 import time
 from pathlib import Path
@@ -51,7 +54,12 @@ def main() -> None:
     parser.add_argument("--epochs", type=int, default=200, help="backpropagation epoch limit (default 200)")
     parser.add_argument("--patterns", type=int, default=2000, help="teaching patterns (default 2000)")
     parser.add_argument("--repeats", type=int, default=3, help="timed runs of the batch fit to L_bp (default 3)")
+    parser.add_argument("--quick", action="store_true",
+                        help="a smoke run: 800 patterns (the fit needs 2 per parameter), 5 epochs, one timed run (timings not comparable)")
+    parser.add_argument("--json", default=None, help="also write the results to this JSON file")
     args = parser.parse_args()
+    if args.quick:
+        args.patterns, args.epochs, args.repeats = 800, 5, 1
 
     case = load("table1_case1")
     with Fmu() as fmu:
@@ -102,6 +110,13 @@ def main() -> None:
           f"evaluations {[j.iterations for j in full.joints]}")
     print(f"training: batch_speedup={t_bp / t_reach:.3g} loss_backprop={loss_bp:.3e} "
           f"loss_batch={loss_batch:.3e}")
+    if args.json:
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.json).write_text(json.dumps({
+            "bench": "training", "quick": args.quick, "patterns": len(patterns), "epochs_limit": args.epochs,
+            "t_backprop_s": t_bp, "t_batch_to_backprop_loss_s": t_reach, "t_batch_full_s": t_full,
+            "batch_speedup": t_bp / t_reach, "loss_start": start_loss, "loss_backprop": loss_bp,
+            "loss_batch": loss_batch}, indent=1))
 
 
 if __name__ == "__main__":

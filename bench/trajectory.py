@@ -4,7 +4,9 @@ raw, paper and optimal trajectories on the plant FMU, with a plot.
 
 Run from the repository root::
 
-    .venv/bin/python bench/trajectory.py [--out results] [--repeats 3]
+    .venv/bin/python bench/trajectory.py [--out results] [--repeats 3] [--quick] [--json PATH]
+
+(``--quick``: one run per solver, fewer toppra grids and plant cases, for CI.)
 
 Every law sees the same torque limits (2, 1) N.m, speed limit v_s = 0.2 m/s and nominal
 model: rigid body plus Coulomb friction (toppra cannot express viscous friction, which
@@ -18,6 +20,7 @@ the corner path.
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 import time
 from pathlib import Path
@@ -82,13 +85,13 @@ def compare(name: str, path, repeats: int) -> dict:
     return dict(T=t, solve=s, usage=usage, grid=grid)
 
 
-def toppra_at_equal_accuracy(path, repeats: int) -> None:
+def toppra_at_equal_accuracy(path, repeats: int, refines=(1, 2, 4, 8)) -> None:
     """toppra's torque excess between grid points shrinks with its grid: what it costs."""
     import toppra_oracle
     from pycontrol.motion.phase_plane import path_grid
 
     print("  toppra on finer grids (interpolation scheme):")
-    for refine in (1, 2, 4, 8):
+    for refine in refines:
         grid = path_grid(path, ds=5e-4 / refine, angle=0.01 / refine)
         ref, seconds = best_of(repeats, lambda: toppra_oracle.solve(path, grid, tau_max=LIMITS.tau_max,
                                                                      speed=LIMITS.speed, model=MODEL))
@@ -97,7 +100,7 @@ def toppra_at_equal_accuracy(path, repeats: int) -> None:
               f"max |tau|/tau_max - 1 = {u.max_torque_ratio - 1:+.2e}")
 
 
-def plant_runs(out: Path) -> None:
+def plant_runs(out: Path, *, quick: bool = False) -> None:
     """Raw, paper and optimal trajectories on the plant FMU, 1 ms holds; plot of eps 2 mm."""
     from pycontrol import plant
     from pycontrol.control.controllers import NominalInverse
@@ -111,8 +114,9 @@ def plant_runs(out: Path) -> None:
           f"{'contour [mm]':>14}{'tracking [mm]':>15}")
     plotted = {}
     with plant.Fmu() as fmu:
-        for case, eps, tau_max in (("eps 2 mm", 2e-3, (2.0, 1.0)), ("eps 0.5 mm", 5e-4, (2.0, 1.0)),
-                                   ("eps 2 mm, tau (1, 0.5)", 2e-3, (1.0, 0.5))):
+        cases = (("eps 2 mm", 2e-3, (2.0, 1.0)), ("eps 0.5 mm", 5e-4, (2.0, 1.0)),
+                 ("eps 2 mm, tau (1, 0.5)", 2e-3, (1.0, 0.5)))
+        for case, eps, tau_max in cases[:1] if quick else cases:
             rounded = RoundedPolyline(CORNERS, eps_max=eps)
             held = Limits(tau_max=tau_max, speed=LIMITS.speed, command_period=1e-3)
             for label, traj in (("raw", constant_speed(objective, speed=LIMITS.speed)),
@@ -179,23 +183,37 @@ def main(argv=None) -> int:
     parser.add_argument("--out", default=str(ROOT / "results"),
                         help="directory for the plot (default: results/)")
     parser.add_argument("--repeats", type=int, default=3, help="timed runs per solver, best kept (default 3)")
+    parser.add_argument("--quick", action="store_true", help="a smoke run: one timed run per solver, limit use on a "
+                        "0.1 ms grid, toppra refined x1 and x2 only, the plant on the eps 2 mm case only (timings not comparable)")
+    parser.add_argument("--json", default=None, help="also write the corner path's results to this JSON file")
     args = parser.parse_args(argv)
+    repeats = 1 if args.quick else args.repeats
+    if args.quick:  # limit use on a 0.1 ms grid instead of 10 us
+        global FINE_DT
+        FINE_DT = 1e-4
 
     corner_path = RoundedPolyline(CORNERS, eps_max=2e-3)
     optimal(corner_path, LIMITS, model=MODEL)  # build CasADi functions once (not timed)
-    corner = compare("corner path, eps_max 2 mm", corner_path, args.repeats)
-    toppra_at_equal_accuracy(corner_path, args.repeats)
+    corner = compare("corner path, eps_max 2 mm", corner_path, repeats)
+    toppra_at_equal_accuracy(corner_path, repeats, refines=(1, 2) if args.quick else (1, 2, 4, 8))
     full = optimal(corner_path, LIMITS)
     print(f"  independent minimum time {INDEPENDENT_T} s: optimal {corner['T']['optimal']:.5f} s "
           f"({corner['T']['optimal'] / INDEPENDENT_T - 1:+.3%}); with viscous friction too (D = 0.008): "
           f"{full.duration:.5f} s ({full.duration / INDEPENDENT_T - 1:+.3%})")
-    compare("circle, centre (0.23, 0.20) m, radius 20 mm", Circle((0.23, 0.20), 0.02), args.repeats)
-    plant_runs(Path(args.out))
+    compare("circle, centre (0.23, 0.20) m, radius 20 mm", Circle((0.23, 0.20), 0.02), repeats)
+    plant_runs(Path(args.out), quick=args.quick)
     t, s = corner["T"], corner["solve"]
     print(f"trajectory: T_opt/T_toppra={t['optimal'] / t['toppra']:.5f} "
           f"T_opt/T_paper={t['optimal'] / t['paper']:.5f} "
           f"solve_opt/solve_toppra={s['optimal'] / s['toppra']:.3f} "
           f"max_tau_ratio={corner['usage']['optimal'].max_torque_ratio:.7f}")
+    if args.json:
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.json).write_text(json.dumps({
+            "bench": "trajectory", "quick": args.quick, "repeats": repeats, "T_s": t, "solve_s": s,
+            "T_opt_over_toppra": t["optimal"] / t["toppra"], "T_opt_over_paper": t["optimal"] / t["paper"],
+            "solve_opt_over_toppra": s["optimal"] / s["toppra"],
+            "max_tau_ratio": corner["usage"]["optimal"].max_torque_ratio}, indent=1))
     return 0
 
 

@@ -4,7 +4,9 @@ the Table 1 circle, and how far out the network's output falls to zero.
 
 Run from the repository root::
 
-    .venv/bin/python bench/zmax.py [--ratios 3,5,10,20,30,100] [--cases case1,case2]
+    .venv/bin/python bench/zmax.py [--ratios 3,5,10,20,30,100] [--cases case1,case2] [--quick] [--json PATH]
+
+(``--quick``: ratio 10 on case 1 only, for CI.)
 
 The Table 1 scenario files run through :func:`pycontrol.experiment.runner.run_scenario` with only
 ``training.z_max_ratio`` changed; the "limiting" column is where, in multiples of the
@@ -15,6 +17,7 @@ operating range, a sub-network's output has fallen below 1 % of ``a Z_max`` (abo
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 from pathlib import Path
 
@@ -23,11 +26,14 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from pycontrol import scenario  # noqa: E402
+from pycontrol.experiment import scenario  # noqa: E402
+from pycontrol.experiment.runner import run_scenario  # noqa: E402
+from pycontrol.experiment.table1 import TABLE1  # noqa: E402
 from pycontrol.learning.network import subnetwork  # noqa: E402
 from pycontrol.plant import Fmu  # noqa: E402
-from pycontrol.experiment.runner import run_scenario  # noqa: E402
-from pycontrol.experiment.table1 import SCENARIO_DIR, TABLE1  # noqa: E402
+from pycontrol.resources import scenario_dir  # noqa: E402
+
+SCENARIO_DIR = scenario_dir()
 
 
 def limiting_multiple(ratio: float) -> float:
@@ -41,7 +47,11 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--ratios", default="3,5,10,20,30,100")
     parser.add_argument("--cases", default="case1,case2")
+    parser.add_argument("--quick", action="store_true", help="a smoke run: ratio 10 on case 1 only")
+    parser.add_argument("--json", default=None, help="also write the results to this JSON file")
     args = parser.parse_args()
+    if args.quick:
+        args.ratios, args.cases = "10", "case1"
     ratios = [float(r) for r in args.ratios.split(",")]
     keys = args.cases.split(",")
     rows = {}
@@ -65,6 +75,12 @@ def main() -> None:
             f"{rows[(k, ratio)][0]:16.3e} {rows[(k, ratio)][1]:14.3e}" for k in keys))
     best = min(ratios, key=lambda r: max(rows[(k, r)][1] for k in keys))
     print(f"zmax: best_ratio={best:g} " + " ".join(f"{k}_trained_mm={rows[(k, best)][1]:.3e}" for k in keys))
+    if args.json:
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.json).write_text(json.dumps({
+            "bench": "zmax", "quick": args.quick, "best_ratio": best,
+            "rows": [{"case": k, "ratio": r, "limiting_multiple": limiting_multiple(r), "untrained_mm": rows[(k, r)][0],
+                      "trained_mm": rows[(k, r)][1]} for k in keys for r in ratios]}, indent=1))
 
 
 if __name__ == "__main__":
