@@ -1,0 +1,71 @@
+"""Every benchmark script runs: ``bench/<name>.py --quick --json PATH`` in a fresh process
+(the package on PYTHONPATH, the run's shared cache from the environment) exits 0 and
+writes its JSON with the keys below, strict JSON (no NaN), flagged as a quick run.
+
+A quick run is a smoke run (small sizes, one repeat): its timings are not the benches'
+figures and are not checked; what is checked is that the script still runs against the
+package as it is (``bench/plant.py`` once imported a function that had been removed). A
+bench script not listed in KEYS fails the test, so a new bench gets a quick mode too."""
+
+import json
+import math
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+SCRIPTS = sorted(p.stem for p in (ROOT / "bench").glob("*.py") if not p.name.startswith("_"))
+
+#: The keys each bench's JSON must hold, and those of them that must be finite numbers.
+KEYS = {
+    "experiments": ({"scenario", "unit_s", "cold_s", "warm_s", "cold_units", "warm_units"},
+                    {"unit_s", "cold_s", "warm_s", "cold_units", "warm_units"}),
+    "learning": ({"scenarios", "worst_vs_nominal", "median_gain_in_coverage"}, {"worst_vs_nominal"}),
+    "plant": ({"paths", "fmu_speedup_vs_scipy", "fmu_err_rad", "scipy_err_rad"},
+              {"fmu_speedup_vs_scipy", "fmu_err_rad", "scipy_err_rad"}),
+    "sweep": ({"points", "direct_s", "one_worker_s", "two_workers_s", "speedup_2v1", "overhead"},
+              {"direct_s", "one_worker_s", "two_workers_s", "speedup_2v1", "overhead"}),
+    "training": ({"patterns", "t_backprop_s", "t_batch_to_backprop_loss_s", "batch_speedup", "loss_backprop",
+                  "loss_batch"}, {"t_backprop_s", "batch_speedup", "loss_backprop", "loss_batch"}),
+    "trajectory": ({"T_s", "solve_s", "T_opt_over_toppra", "T_opt_over_paper", "max_tau_ratio"},
+                   {"T_opt_over_toppra", "T_opt_over_paper", "max_tau_ratio"}),
+    "zmax": ({"best_ratio", "rows"}, {"best_ratio"}),
+}
+
+
+def _strict(text: str) -> dict:
+    def refuse(name):
+        raise ValueError(f"not JSON: {name}")
+    return json.loads(text, parse_constant=refuse)
+
+
+def test_every_bench_script_is_covered():
+    assert SCRIPTS == sorted(KEYS), f"bench scripts {SCRIPTS}, quick-mode checks for {sorted(KEYS)}"
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", SCRIPTS)
+def test_bench_script_runs_in_quick_mode_and_writes_its_json(name, tmp_path):
+    out = tmp_path / f"{name}.json"
+    args = [sys.executable, str(ROOT / "bench" / f"{name}.py"), "--quick", "--json", str(out)]
+    if name == "trajectory":
+        args += ["--out", str(tmp_path)]  # its plot, not into the work tree
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")]).rstrip(os.pathsep),
+           "MPLBACKEND": "agg"}
+    began = time.perf_counter()
+    proc = subprocess.run(args, cwd=ROOT, env=env, capture_output=True, text=True, timeout=600)
+    seconds = time.perf_counter() - began
+    print(f"bench/{name}.py --quick: {seconds:.1f} s")
+    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-3000:]
+    assert "Traceback" not in proc.stderr
+    assert proc.stdout.strip().splitlines()[-1].startswith(f"{name}: "), proc.stdout[-500:]  # its summary line
+    data = _strict(out.read_text())
+    keys, numbers = KEYS[name]
+    assert data["bench"] == name and data["quick"] is True
+    assert keys <= set(data), keys - set(data)
+    for key in numbers:
+        assert isinstance(data[key], (int, float)) and math.isfinite(data[key]), (key, data[key])
