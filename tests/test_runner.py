@@ -2,11 +2,13 @@
 reproducible; the Fig. 7 scenarios show what realizable trajectories are for."""
 
 import json
+import math
 import subprocess
 import sys
 import tomllib
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -34,16 +36,97 @@ def _summary(out_dir, scenario: Path) -> dict:
     return json.loads((folder / "summary.json").read_text())
 
 
+#: PNG size of each plot: ``pycontrol.experiment.report``'s figure sizes [in] at its 120 dpi;
+#: the contour figure has one 4.2 x 4.0 in panel per controller run, three to a row.
+DPI = 120
+
+
+def _png_size(name: str, runs: int) -> tuple[int, int]:
+    if name == "contour.png":
+        cols = min(3, runs)
+        return round(4.2 * cols * DPI), round(4.0 * math.ceil(runs / cols) * DPI)
+    return {"error.png": (840, 432), "torque.png": (840, 600)}[name]
+
+
+def _csv(path: Path) -> dict[str, np.ndarray]:
+    with path.open() as f:
+        head = f.readline().strip().split(",")
+    data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+    return {name.split("[")[0]: data[:, i] for i, name in enumerate(head)}
+
+
 @pytest.mark.parametrize("scenario", SCENARIOS, ids=[s.stem for s in SCENARIOS])
-def test_scenario_runs_and_its_summary_has_every_key(out_dir, scenario):
+def test_scenario_runs_and_its_summary_is_what_its_csv_and_plots_hold(out_dir, scenario):
+    """Oracles: the paper's E_rms formula (section IV.3, docs/paper-notes.md#e-rms) and the
+    torque use recomputed here with NumPy from each controller's saved CSV must equal the
+    summary's (rel 1e-9: the CSV holds 17 significant digits); each plot decodes as a PNG
+    (Pillow) of the size its figure is specified at."""
+    from PIL import Image
+
     summary = _summary(out_dir, scenario)
-    assert summary["controllers"], scenario
-    for name, metrics in summary["controllers"].items():
+    folder = out_dir / scenario.stem
+    ran = {name: m for name, m in summary["controllers"].items() if "error" not in m}
+    assert ran, summary["controllers"]
+    tau_max = np.array(summary["tau_max"])
+    for name, metrics in ran.items():
         assert KEYS <= set(metrics), (name, KEYS - set(metrics))
-        assert metrics["e_rms_cart_mm"] >= 0 and metrics["tau_ratio_max"] > 0
-        assert (out_dir / scenario.stem / f"{name}.csv").stat().st_size > 0
+        c = _csv(folder / f"{name}.csv")
+        n = c["t"].size
+        cart = np.sqrt(np.sum((c["x_d"] - c["x"]) ** 2 + (c["y_d"] - c["y"]) ** 2) / (2 * n)) * 1e3
+        joint = np.sqrt(np.sum((c["q1_d"] - c["q1"]) ** 2 + (c["q2_d"] - c["q2"]) ** 2) / (2 * n))
+        use = np.array([np.abs(c["tau1"]).max(), np.abs(c["tau2"]).max()]) / tau_max
+        assert metrics["e_rms_cart_mm"] == pytest.approx(cart, rel=1e-9), name
+        assert metrics["e_rms_joint_rad"] == pytest.approx(joint, rel=1e-9), name
+        assert metrics["tau_ratio"] == pytest.approx(use.tolist(), rel=1e-9), name
+        assert metrics["saturated"] == bool(use.max() >= 1 - 1e-9), name
     for png in ("contour.png", "error.png", "torque.png"):
-        assert (out_dir / scenario.stem / png).stat().st_size > 10_000
+        with Image.open(folder / png) as image:
+            assert image.format == "PNG", png
+            assert image.size == _png_size(png, len(ran)), (png, image.size, len(ran))
+            image.verify()
+
+
+def _exact_case(path: Path) -> str | None:
+    """Why the exact-model check does not apply to a scenario file, or None if it does."""
+    doc = tomllib.loads(path.read_text())
+    if any(doc.get("plant", {}).get(k, 0.0) for k in ("mu_s1", "mu_s2")):
+        return "its plant has a Stribeck term, which the nominal model has not: no exact parameters"
+    if doc["timing"]["law"] == "raw":
+        return "its raw trajectory asks for more than the motor torque by design (it saturates)"
+    return None
+
+
+EXACT = [s for s in SCENARIOS if _exact_case(s) is None]
+#: The floor of the exact inverse [mm]: the nominal inverse given the plant's own parameters
+#: (``[nominal] base = "plant"``, no overrides) leaves only what the 1 ms command hold, the
+#: plant's integration and the Coulomb smoothing leave: measured 1.1e-6 mm (slow circles)
+#: to 2.5e-4 mm (the pentagon's and Fig. 7's torque-limited corners) of contour error.
+#: The floor is 1 um, 20 x below the smallest error the paper reports (0.0211 mm).
+EXACT_FLOOR_MM = 1e-3
+
+
+def test_the_exact_model_check_applies_to_all_but_the_stribeck_and_raw_scenarios():
+    skipped = {s.stem: _exact_case(s) for s in SCENARIOS if s not in EXACT}
+    for name, why in skipped.items():
+        print(f"exact-model check does not apply to {name}: {why}")
+    assert len(EXACT) == len(SCENARIOS) - 5 and len(EXACT) >= 16, (len(EXACT), skipped)
+
+
+@pytest.mark.parametrize("scenario", EXACT, ids=[s.stem for s in EXACT])
+def test_nominal_inverse_with_the_plants_own_parameters_tracks_within_the_floor(scenario, fmu):
+    from pycontrol.experiment.runner import run_scenario
+    from pycontrol.experiment.scenario import Nominal, load
+
+    sc = load(scenario, fmu=fmu)
+    sc = sc.model_copy(update={"nominal": Nominal(base="plant"), "training": None,
+                               "controllers": sc.controllers.model_copy(update={"compare": ["nominal"]})})
+    run = run_scenario(sc, base_dir=scenario.parent, fmu=fmu).controllers["nominal"]
+    m = run.metrics
+    print(f"{scenario.stem}: exact inverse contour error max {m.contour_err_max_mm:.3g} mm, "
+          f"E_rms {m.e_rms_cart_mm:.3g} mm")
+    assert not run.saturated
+    assert m.contour_err_max_mm <= EXACT_FLOOR_MM
+    assert m.e_rms_cart_mm <= EXACT_FLOOR_MM
 
 
 def test_same_scenario_twice_gives_identical_summary(out_dir, tmp_path):
