@@ -1,10 +1,11 @@
 """Table 1 (issue 4), reduced to case 3 (1 s circle) to keep CI short; the full run of
 all cases is the project's main job (``python -m pycontrol table1 --json PATH``). The
-oracle is the paper's own Table 1 (our goal: a tenth of its E_fc, at least its ratio)."""
+oracle is the paper's own Table 1, each figure in the direction the paper claims (below)."""
 
 import json
 import shutil
 
+import numpy as np
 import pytest
 
 from pycontrol.cli import main
@@ -16,17 +17,49 @@ def case3(fmu, cache):
     return run_all(fmu=fmu, cache=cache, parts=("table1",), keys=("case3",), variants=False).table1[0]
 
 
+#: Table 1 of the paper, case 3, copied from the paper itself (not from PAPER_TABLE1):
+#: V_max [rad/s], D1 = D2 [N.m.s/rad], mu1 = mu2 [N.m], E_fc, E_nfc [mm], E_nfc / E_fc.
+PAPER_CASE3 = {"v_max": 0.720, "D": 0.0080, "mu": 0.0008, "e_fc_mm": 0.0473, "e_nfc_mm": 0.1154, "ratio": 2.440}
+#: GNN-FC's bound [mm]. In Table 1's simulations the plant is the nominal model, so the
+#: nominal inverse is the exact inverse: 5.2e-5 mm on this 1 s circle (the hold and the
+#: integration's floor, checked in test_runner.py). The bound allows the trained network
+#: about twice that, and is 470 x below the paper's 0.0473 mm.
+E_FC_MAX_MM = 1e-4
+
+
+def test_the_codes_paper_figures_are_the_papers():
+    assert {k: PAPER_TABLE1["case3"][k] for k in ("v_max", "e_fc_mm", "e_nfc_mm", "ratio")} == \
+        {k: PAPER_CASE3[k] for k in ("v_max", "e_fc_mm", "e_nfc_mm", "ratio")}
+
+
 def test_case3_meets_the_goal_and_every_controller_is_scored(case3):
-    paper = PAPER_TABLE1["case3"]
-    assert case3.e_fc_mm <= 0.1 * paper["e_fc_mm"]
-    assert case3.ratio >= paper["ratio"]
+    """Each figure against the paper's, in the direction the paper claims: GNN-FC within
+    E_FC_MAX_MM; GNN-NFC no worse than the paper's GNN-NFC; and the paper's ratio
+    E_nfc / E_fc (what friction compensation buys) a lower bound on ours. Bounding E_nfc
+    keeps the ratio from being met by a GNN-NFC that got worse."""
     m = {name: c.metrics for name, c in case3.result.controllers.items()}
     assert set(m) == {"taught", "mtd", "nominal", "gnn_untrained", "gnn_nfc", "gnn_fc"}
+    e_fc, e_nfc, nominal = m["gnn_fc"].e_rms_cart_mm, m["gnn_nfc"].e_rms_cart_mm, m["nominal"].e_rms_cart_mm
+    print(f"case 3: E_fc {e_fc:.3g} mm, E_nfc {e_nfc:.3g} mm (ratio {e_nfc / e_fc:.3g}), nominal inverse "
+          f"{nominal:.3g} mm; paper: {PAPER_CASE3}")
+    assert case3.e_fc_mm == e_fc and case3.e_nfc_mm == e_nfc
+    assert nominal < E_FC_MAX_MM  # the exact-inverse floor lies below the bound, or nothing could meet it
+    assert e_fc <= E_FC_MAX_MM
+    assert e_nfc <= PAPER_CASE3["e_nfc_mm"]
+    assert e_nfc / e_fc >= PAPER_CASE3["ratio"]
     # the paper's ranking: taught data worst, then MTD, then the networks
-    assert m["taught"].e_rms_cart_mm > m["mtd"].e_rms_cart_mm > m["gnn_nfc"].e_rms_cart_mm > case3.e_fc_mm
+    assert m["taught"].e_rms_cart_mm > m["mtd"].e_rms_cart_mm > e_nfc > e_fc
     assert max(m["gnn_fc"].torque_use) < 1.0  # no saturation on the test circle
     # the circle's largest joint speed is the paper's V_max (ten times faster in case 3)
-    assert case3.v_max == pytest.approx(paper["v_max"], rel=0.01)
+    assert case3.v_max == pytest.approx(PAPER_CASE3["v_max"], rel=0.01)
+
+
+def _e_rms_mm(csv_path) -> float:
+    """The paper's E_rms on (x, y), from a saved run with NumPy (docs/paper-notes.md#e-rms)."""
+    head = csv_path.read_text().splitlines()[0].split(",")
+    data = np.loadtxt(csv_path, delimiter=",", skiprows=1)
+    col = {name.split("[")[0]: data[:, i] for i, name in enumerate(head)}
+    return float(np.sqrt(np.sum((col["x_d"] - col["x"]) ** 2 + (col["y_d"] - col["y"]) ** 2) / (2 * len(data))) * 1e3)
 
 
 def test_cli_writes_json_report_and_the_case_outputs(tmp_path, capsys):
@@ -46,8 +79,18 @@ def test_cli_writes_json_report_and_the_case_outputs(tmp_path, capsys):
     assert (folder / "case3" / "networks" / "gnn_fc.json").exists()
     summary = json.loads((folder / "case3" / "summary.json").read_text())
     assert summary["controllers"]["gnn_fc"]["e_rms_cart_mm"] == case["e_fc_mm"]
+    # the printed table's case 3 row: the paper's figures, and ours as recomputed from the
+    # saved CSVs, each to the digits printed (3 significant: rel 5e-3)
     out = capsys.readouterr().out
-    assert "case3" in out and "0.0473" in out  # our numbers beside the paper's
+    rows = [line for line in out.splitlines() if line.startswith("case3 ")]
+    assert len(rows) == 1, out[-3000:]
+    left, paper, ours, goal = (part.split() for part in rows[0].split("|"))
+    e_fc, e_nfc = _e_rms_mm(folder / "case3" / "gnn_fc.csv"), _e_rms_mm(folder / "case3" / "gnn_nfc.csv")
+    assert [float(v) for v in left[1:]] == pytest.approx(
+        [case["v_max"], PAPER_CASE3["D"], PAPER_CASE3["mu"]], rel=5e-3)
+    assert [float(v) for v in paper] == [PAPER_CASE3["e_fc_mm"], PAPER_CASE3["e_nfc_mm"], PAPER_CASE3["ratio"]]
+    assert [float(v) for v in ours] == pytest.approx([e_fc, e_nfc, e_nfc / e_fc], rel=5e-3)
+    assert goal == ["met"]
 
 
 def test_unknown_case_or_part_is_refused_before_running(capsys, tmp_path):
