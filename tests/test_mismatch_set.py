@@ -1,29 +1,75 @@
-"""The shipped mismatch set on the plant (issue 10): against its own oracle, the nominal
-inverse run on the same plant and contour, the gated residual network ``gnn`` is never
-worse (<= 1.05 x its E_rms + 1e-4 mm) and, where the test motion lies inside its training
-envelope, at least 10 x better. ``bench/learning.py`` prints the whole table with the
-paper's GNN-FC and ILC beside it."""
+"""The shipped mismatch set on the plant (issue 10): the gated residual network ``gnn``
+against its oracle, the nominal inverse run on the same plant and contour.
+
+* Never worse: ``gnn <= 1.05 x nominal + floor``, where ``floor`` is the scenario's own
+  exact-model floor, measured here: the nominal inverse on a plant set to the controller's
+  model exactly (the model's parameters, no Stribeck term, the scenario's torque limits),
+  so only the 1 ms hold, the integration and the Coulomb smoothing remain (measured
+  8e-7 .. 6e-5 mm over the set, far below the ~1 um where nominal is smallest). The 5 %
+  is the relative margin of the project's goal (README, bench/learning.py).
+* Far better inside its coverage: ``gnn <= nominal / 10`` (the goal's factor) where the
+  test motion lies >= 90 % inside ``gnn``'s training envelope. Which scenarios those are is
+  the scenario files' own design (their descriptions say "inside the trained region"),
+  independent of the envelope code: the coverage must agree with it, and the 10 x check is
+  said to apply to exactly those; for the others the test says it does not apply.
+
+``bench/learning.py`` prints the whole table with the paper's GNN-FC and ILC beside it."""
+
+import warnings
 
 import pytest
 
+from pycontrol.experiment import builders
 from pycontrol.experiment.runner import run_scenario
 from pycontrol.experiment.scenario import load
 from pycontrol.resources import shipped_scenarios
 
 MISMATCH = sorted(n for n in shipped_scenarios() if n.startswith("mismatch"))
+#: Test motions inside the region plan by design (their descriptions: "inside the trained region").
+INSIDE_BY_DESIGN = {"mismatch_a_circle", "mismatch_a_square", "mismatch_b_square", "mismatch_c_circle"}
+FACTOR, GAIN, IN_COVERAGE = 1.05, 10.0, 0.9
+
+
+def test_the_set_and_where_the_10x_check_applies():
+    """9 scenarios; the 10 x check applies to the 4 designed inside the trained region."""
+    assert len(MISMATCH) == 9, MISMATCH
+    for name in MISMATCH:
+        description = load(name).description
+        assert ("inside the trained region" in description) == (name in INSIDE_BY_DESIGN), (name, description)
+    print(f"10 x check applies to {len(INSIDE_BY_DESIGN)} of {len(MISMATCH)}: {sorted(INSIDE_BY_DESIGN)}")
+    assert len(INSIDE_BY_DESIGN) == 4
+
+
+def exact_floor_mm(scenario, name, fmu) -> float:
+    """E_rms [mm] of the nominal inverse on a plant that is the controller's model."""
+    model = builders.controller_model(scenario, fmu.parameters)
+    plant = {**model.parameters, **{k: v for k, v in scenario.plant.items() if k in ("tau_max1", "tau_max2")}}
+    exact = scenario.model_copy(update={"plant": plant, "training": None, "controllers": scenario.controllers.model_copy(
+        update={"compare": ["nominal"]})})
+    run = run_scenario(exact, base_dir=shipped_scenarios()[name].parent, fmu=fmu)
+    assert not run.controllers["nominal"].saturated, name
+    return run.e_rms_cart_mm("nominal")
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("name", MISMATCH)
 def test_gnn_is_never_worse_than_the_nominal_inverse_and_far_better_inside_its_coverage(name, fmu, cache):
     scenario = load(name, fmu=fmu)
+    floor = exact_floor_mm(scenario, name, fmu)
     scenario = scenario.model_copy(update={"controllers": scenario.controllers.model_copy(
         update={"compare": ["nominal", "gnn"]})})
     result = run_scenario(scenario, base_dir=shipped_scenarios()[name].parent, fmu=fmu, cache=cache)
     nominal, gnn = result.e_rms_cart_mm("nominal"), result.e_rms_cart_mm("gnn")
     inside = result.controllers["gnn"].coverage.inside
-    print(f"{name}: nominal {nominal:.3g} mm, gnn {gnn:.3g} mm ({nominal / gnn:.3g} x), {100 * inside:.0f} % inside")
+    print(f"{name}: nominal {nominal:.3g} mm, gnn {gnn:.3g} mm ({nominal / gnn:.3g} x), {100 * inside:.0f} % inside, "
+          f"exact-model floor {floor:.2g} mm")
+    assert floor <= 1e-4 and floor <= 0.01 * nominal  # the floor is small beside what is compared
     assert not result.controllers["nominal"].saturated
-    assert gnn <= 1.05 * nominal + 1e-4
-    if inside >= 0.9:
-        assert gnn <= nominal / 10
+    assert gnn <= FACTOR * nominal + floor
+    assert (inside >= IN_COVERAGE) == (name in INSIDE_BY_DESIGN), (name, inside)
+    if name in INSIDE_BY_DESIGN:
+        assert gnn <= nominal / GAIN
+    else:
+        message = f"{name}: 10 x check does not apply ({100 * inside:.0f} % inside; not designed inside the region)"
+        print(message)
+        warnings.warn(message)
