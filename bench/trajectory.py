@@ -39,7 +39,6 @@ from pycontrol.motion.trajectory import (PhasePlaneLaw, Trajectory, constant_spe
 CORNERS = [(0.35, 0.00), (0.41, 0.05), (0.28, 0.20), (0.35, 0.28)]
 LIMITS = Limits(tau_max=(2.0, 1.0), speed=0.2)
 MODEL = NominalModel({"D1": 0.0, "D2": 0.0})
-INDEPENDENT_T = 2.0675  # issue 3: corner path, eps 2 mm, Coulomb friction
 FINE_DT = 1e-5
 
 
@@ -197,9 +196,13 @@ def main(argv=None) -> int:
     corner = compare("corner path, eps_max 2 mm", corner_path, repeats)
     toppra_at_equal_accuracy(corner_path, repeats, refines=(1, 2) if args.quick else (1, 2, 4, 8))
     full = optimal(corner_path, LIMITS)
-    print(f"  independent minimum time {INDEPENDENT_T} s: optimal {corner['T']['optimal']:.5f} s "
-          f"({corner['T']['optimal'] / INDEPENDENT_T - 1:+.3%}); with viscous friction too (D = 0.008): "
-          f"{full.duration:.5f} s ({full.duration / INDEPENDENT_T - 1:+.3%})")
+    # the grid-converged minimum time: the time converges linearly in ds, so Richardson's
+    # extrapolation from ds and ds/2 estimates its limit
+    half = optimal(corner_path, LIMITS, model=MODEL, ds=2.5e-4, angle=5e-3)
+    limit = 2 * half.duration - corner["T"]["optimal"]
+    print(f"  grid-converged minimum time (Richardson, ds 0.5 and 0.25 mm) {limit:.5f} s: optimal "
+          f"{corner['T']['optimal']:.5f} s ({corner['T']['optimal'] / limit - 1:+.3%}); with viscous friction "
+          f"too (D = 0.008): {full.duration:.5f} s ({full.duration / limit - 1:+.3%})")
     compare("circle, centre (0.23, 0.20) m, radius 20 mm", Circle((0.23, 0.20), 0.02), repeats)
     plant_runs(Path(args.out), quick=args.quick)
     t, s = corner["T"], corner["solve"]
