@@ -13,8 +13,8 @@ derivatives ``(qd, qdd)`` are known; the command ``u`` and every algebraic varia
 are the unknowns. Below torque saturation (the limits :data:`SATURATION_LIMITS` taken to
 infinity) the equations are linear in them and are solved symbolically, equation by
 equation, as :func:`pycontrol.plant.modelica.load_model` solves the forward model. For the
-shipped package the result is eq. 12 of the paper (``docs/paper-notes.md`` gives it with
-the printed misprints corrected), plus the Stribeck excess of the plant's friction::
+shipped package the result is eq. 12 of the paper (``docs/paper-notes.md#interference``
+gives it with the printed misprints corrected), plus the Stribeck excess of the plant's friction::
 
     M_j qdd_j + Kv_j Kt_j qd_j + Kp_j Kv_j Kt_j q_j + i_j + f_j = Kp_j Kv_j Kt_j u_j
     f_j = D_j qd_j + (mu_j + mu_s_j exp(-(qd_j / v_st)^2)) sgn(qd_j)
