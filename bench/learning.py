@@ -2,20 +2,26 @@
 
 For every shipped mismatch scenario (``scenarios/mismatch*.toml``: plants the nominal
 model gets wrong, on contours inside and outside the trained region) prints the Cartesian
-E_rms [mm] of the nominal inverse, the paper's GNN-FC, the gated residual network ``gnn``
-(the default learned controller) and ILC after k trials on the test motion itself, with
-``gnn``'s coverage of the test motion, its gain over the nominal inverse and whether it
-keeps within ``1.05 x nominal + 1e-4 mm``. Last line::
+E_rms [mm] of the nominal inverse, the paper's GNN-FC, ``identified`` (the nominal inverse
+with the identified parameters), the default ``gnn`` (that model plus the gated local
+correction) and ILC after k trials on the test motion itself, with ``gnn``'s coverage of
+the test motion, its gain over the nominal inverse and whether it keeps within
+``1.05 x nominal + 1e-4 mm``. Then the costs: the identification's time for 10,000
+teaching patterns, a plan design's time (``pycontrol plan``'s default settings), and a
+``gnn`` run's time relative to the nominal inverse's (the largest over the set). Last line::
 
-    learning: worst_vs_nominal=<r> median_gain_in_coverage=<g>
+    learning: worst_vs_nominal=<r> median_gain_in_coverage=<g> off_coverage_gain_min=<o>
 
-``worst_vs_nominal``: the largest ``gnn / nominal`` over the set (<= 1.05 is the goal);
+``worst_vs_nominal``: the largest ``gnn / nominal`` over the set (<= 1.05 the goal);
 ``median_gain_in_coverage``: the median ``nominal / gnn`` over the scenarios whose test
-motion is at least :data:`IN_COVERAGE` inside gnn's training envelope (>= 10 the goal).
+motion is at least :data:`IN_COVERAGE` inside gnn's training envelope (>= 300 the goal);
+``off_coverage_gain_min``: the smallest ``nominal / gnn`` over the others (>= 30 the goal).
 
-    python bench/learning.py [--no-paper] [--trials 5] [--cache DIR] [--quick] [--json PATH]
+    python bench/learning.py [--no-paper] [--trials 5] [--cache DIR] [--figure PNG]
 
-(``--quick``: ``mismatch.toml`` alone, no GNN-FC, one ILC trial, no re-teaching, for CI.)
+It also draws ``mismatch.toml``'s identification (the identified parameters with their
+error bars beside the nominal and the plant values) into ``--figure`` (default
+``docs/identified_parameters.png``; none with ``--quick``).
 
 Then re-teaching on the job: ``--reteach`` (default ``mismatch_c_pentagon``) with the test
 motion added to its training plan (``training.motions``, ``test_motion = true``), after 1,
@@ -57,19 +63,21 @@ def main() -> None:
     parser.add_argument("--cache", default=None, help="cache folder")
     parser.add_argument("--reteach", default="mismatch_c_pentagon", help="scenario re-taught on its own motion")
     parser.add_argument("--quick", action="store_true", help="a smoke run: mismatch.toml only (the paper's single "
-                        "training curve), no GNN-FC, 1 ILC trial, no re-teaching")
+                        "training curve), no GNN-FC, 1 ILC trial, no re-teaching, a one-start design")
+    parser.add_argument("--figure", default=str(ROOT / "docs" / "identified_parameters.png"),
+                        help="where to draw mismatch.toml's identification (default: %(default)s)")
     parser.add_argument("--json", default=None, help="also write the results to this JSON file")
     args = parser.parse_args()
     if args.quick:
         args.no_paper, args.trials, args.reteach = True, 1, ""
-    compare = ["nominal", *([] if args.no_paper else ["gnn_fc"]), "gnn", "ilc"]
+    compare = ["nominal", *([] if args.no_paper else ["gnn_fc"]), "identified", "gnn", "ilc"]
     names = [n for n in shipped_scenarios() if n.startswith("mismatch")]
     if args.quick:
         names = ["mismatch"]
     rows = {}
-    print(f"{'scenario':22s}{'nominal':>10s}{'GNN-FC':>10s}{'gnn':>10s}{'ILC k=' + str(args.trials):>10s}"
-          f"{'gain':>10s}{'inside':>8s}{'bound':>7s}{'s':>6s}   (Cartesian E_rms [mm])")
-    ratios, gains = [], []
+    print(f"{'scenario':22s}{'nominal':>10s}{'GNN-FC':>10s}{'identified':>11s}{'gnn':>10s}"
+          f"{'ILC k=' + str(args.trials):>10s}{'gain':>10s}{'inside':>8s}{'bound':>7s}{'s':>6s}   (Cartesian E_rms [mm])")
+    ratios, gains, off, costs = [], [], [], []
     with Fmu() as fmu:
         for name in names:
             scenario = load(name, fmu=fmu)
@@ -82,24 +90,86 @@ def main() -> None:
             coverage = result.controllers["gnn"].coverage.inside
             ratios.append(e["gnn"] / e["nominal"])
             ok = e["gnn"] <= BOUND_FACTOR * e["nominal"] + BOUND_MM
-            if coverage >= IN_COVERAGE:
-                gains.append(e["nominal"] / e["gnn"])
+            (gains if coverage >= IN_COVERAGE else off).append(e["nominal"] / e["gnn"])
+            costs.append(result.seconds["run gnn"] / result.seconds["run nominal"])
             fc = "" if args.no_paper else f"{e['gnn_fc']:10.3g}"
-            rows[name] = {"e_rms_cart_mm": e, "inside": coverage, "bound_ok": ok}
-            print(f"{name:22s}{e['nominal']:10.3g}{fc:>10s}{e['gnn']:10.3g}{e['ilc']:10.3g}"
+            rows[name] = {"e_rms_cart_mm": e, "inside": coverage, "bound_ok": ok, "gnn_cost_vs_nominal": costs[-1]}
+            if name == "mismatch" and args.figure and not args.quick:
+                figure(result, scenario, args.figure)
+            print(f"{name:22s}{e['nominal']:10.3g}{fc:>10s}{e['identified']:11.3g}{e['gnn']:10.3g}{e['ilc']:10.3g}"
                   f"{e['nominal'] / e['gnn']:10.3g}{100 * coverage:7.0f}%{'ok' if ok else 'NO':>7s}"
                   f"{time.perf_counter() - began:6.0f}")
     print(f"(gain: nominal / gnn; inside: gnn's coverage of the test motion; bound: gnn <= {BOUND_FACTOR:g} x "
           f"nominal + {BOUND_MM:g} mm; in coverage: inside >= {100 * IN_COVERAGE:.0f} %)")
     if args.reteach:
         reteach(args.reteach, Cache(args.cache))
+    identify_s = identification_seconds()
+    design_s = design_seconds(quick=args.quick)
+    print(f"identification of 10,000 patterns: {identify_s:.3g} s; plan design ({'one start, quick' if args.quick else
+          'pycontrol plan defaults'}): {design_s:.3g} s; gnn run / nominal inverse run: {max(costs):.3g} at most")
     median = statistics.median(gains) if gains else float("nan")
-    print(f"learning: worst_vs_nominal={max(ratios):.3g} median_gain_in_coverage={median:.3g}")
+    off_min = min(off) if off else float("nan")
+    print(f"learning: worst_vs_nominal={max(ratios):.3g} median_gain_in_coverage={median:.3g} "
+          f"off_coverage_gain_min={off_min:.3g}")
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
         Path(args.json).write_text(json.dumps({
             "bench": "learning", "quick": args.quick, "scenarios": rows, "worst_vs_nominal": max(ratios),
-            "median_gain_in_coverage": None if not gains else median}, indent=1))
+            "median_gain_in_coverage": None if not gains else median,
+            "off_coverage_gain_min": None if not off else off_min, "identify_s_10k": identify_s,
+            "design_s": design_s, "gnn_cost_vs_nominal": max(costs)}, indent=1))
+
+
+def figure(result, scenario, path: str) -> None:
+    """mismatch.toml's identification (the gnn network's record of it) drawn into ``path``."""
+    from pycontrol.experiment import report
+    from pycontrol.learning.identify import IdentifiedModel
+
+    record = result.networks["gnn"].metadata.get("identification")
+    if record is None:  # the held-out motion kept the nominal parameters
+        print("gnn kept the nominal parameters on mismatch.toml: no identification to draw")
+        return
+    identified = IdentifiedModel.from_dict(record)
+    report.save(report.identification_figure(identified, scenario.plant, title=(
+        "mismatch.toml, the paper's training curve: identified parameters (the base set) and the coefficients "
+        "they determine")), path)
+    print(f"drew the identification into {path}")
+
+
+def identification_seconds() -> float:
+    """Wall time [s] of an identification from 10,000 teaching patterns (plant A along a
+    10 s training curve), its compiled kernels already built (a second call)."""
+    from pycontrol.control.controllers import NominalInverse
+    from pycontrol.control.teaching import collect_patterns
+    from pycontrol.learning.identify import identify
+    from pycontrol.model.dynamics import NominalModel
+    from pycontrol.motion.paths import TrainingCurve
+    from pycontrol.motion.trajectory import fixed_period
+    from pycontrol.plant import Fmu
+
+    plant = {"m2": 2.628, "Kt1": 0.0936, "Kt2": 0.0549, "D1": 12.0, "D2": 12.0, "mu1": 0.48, "mu2": 0.48,
+             "mu_s1": 0.24, "mu_s2": 0.24, "v_st": 0.02, "tau_max1": 3.0, "tau_max2": 3.0}
+    model = NominalModel({"D1": 8.0, "D2": 8.0, "mu1": 0.32, "mu2": 0.32}, sign_smoothing=1e-3)
+    with Fmu() as fmu:
+        patterns = collect_patterns(NominalInverse(model), fixed_period(TrainingCurve((0.28, 0.12), 0.02, harmonic=2),
+                                                                          period=10.0), params=plant, fmu=fmu)
+    assert len(patterns.t) == 10000, len(patterns.t)
+    identify(model, patterns)
+    began = time.perf_counter()
+    identify(model, patterns)
+    return time.perf_counter() - began
+
+
+def design_seconds(*, quick: bool) -> float:
+    """Wall time [s] of a plan design for the region around (0.29, 0.14) m."""
+    from pycontrol.learning import excitation
+    from pycontrol.model.dynamics import NominalModel, default_parameters
+
+    options = excitation.DesignOptions(region=(0.29, 0.14, 0.08), **({"motions": 3, "starts": 1, "samples": 48}
+                                                                     if quick else {}))
+    began = time.perf_counter()
+    excitation.design(NominalModel(sign_smoothing=default_parameters()["v_fric"]), options)
+    return time.perf_counter() - began
 
 
 def reteach(name: str, cache) -> None:

@@ -24,7 +24,8 @@ SCRIPTS = sorted(p.stem for p in (ROOT / "bench").glob("*.py") if not p.name.sta
 KEYS = {
     "experiments": ({"scenario", "unit_s", "cold_s", "warm_s", "cold_units", "warm_units"},
                     {"unit_s", "cold_s", "warm_s", "cold_units", "warm_units"}),
-    "learning": ({"scenarios", "worst_vs_nominal", "median_gain_in_coverage"}, {"worst_vs_nominal"}),
+    "learning": ({"scenarios", "worst_vs_nominal", "median_gain_in_coverage", "off_coverage_gain_min", "identify_s_10k",
+                  "design_s", "gnn_cost_vs_nominal"}, {"worst_vs_nominal", "identify_s_10k", "design_s", "gnn_cost_vs_nominal"}),
     "plant": ({"paths", "fmu_speedup_vs_scipy", "fmu_err_rad", "scipy_err_rad"},
               {"fmu_speedup_vs_scipy", "fmu_err_rad", "scipy_err_rad"}),
     "sweep": ({"points", "direct_s", "one_worker_s", "two_workers_s", "speedup_2v1", "overhead"},

@@ -10,12 +10,11 @@ against its oracle, the nominal inverse run on the same plant and contour.
 * Far better inside its coverage: ``gnn <= nominal / 10`` (the goal's factor) where the
   test motion lies >= 90 % inside ``gnn``'s training envelope. Which scenarios those are is
   the scenario files' own design (their descriptions say "inside the trained region"),
-  independent of the envelope code: the coverage must agree with it, and the 10 x check is
-  said to apply to exactly those; for the others the test says it does not apply.
+  independent of the envelope code: the coverage must agree with it.
+* Far better outside it too: ``gnn <= nominal / 30`` on the others (issue 18's goal: the
+  identified physics holds where the local correction has no data), counted.
 
 ``bench/learning.py`` prints the whole table with the paper's GNN-FC and ILC beside it."""
-
-import warnings
 
 import pytest
 
@@ -27,11 +26,12 @@ from pycontrol.resources import shipped_scenarios
 MISMATCH = sorted(n for n in shipped_scenarios() if n.startswith("mismatch"))
 #: Test motions inside the region plan by design (their descriptions: "inside the trained region").
 INSIDE_BY_DESIGN = {"mismatch_a_circle", "mismatch_a_square", "mismatch_b_square", "mismatch_c_circle"}
-FACTOR, GAIN, IN_COVERAGE = 1.05, 10.0, 0.9
+FACTOR, GAIN, OFF_GAIN, IN_COVERAGE = 1.05, 10.0, 30.0, 0.9
 
 
 def test_the_set_and_where_the_10x_check_applies():
-    """9 scenarios; the 10 x check applies to the 4 designed inside the trained region."""
+    """9 scenarios; the 10 x check applies to the 4 designed inside the trained region, the
+    30 x check to the 5 others, at least 3 of them wholly outside (issue 18)."""
     assert len(MISMATCH) == 9, MISMATCH
     for name in MISMATCH:
         description = load(name).description
@@ -70,6 +70,5 @@ def test_gnn_is_never_worse_than_the_nominal_inverse_and_far_better_inside_its_c
     if name in INSIDE_BY_DESIGN:
         assert gnn <= nominal / GAIN
     else:
-        message = f"{name}: 10 x check does not apply ({100 * inside:.0f} % inside; not designed inside the region)"
-        print(message)
-        warnings.warn(message)
+        print(f"{name}: off coverage ({100 * inside:.0f} % inside): the 30 x check")
+        assert gnn <= nominal / OFF_GAIN

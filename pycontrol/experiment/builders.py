@@ -14,7 +14,7 @@ import numpy as np
 
 from pycontrol.cache import file_digest
 from pycontrol.errors import ContourError
-from pycontrol.model.dynamics import REGULARIZATION, NominalModel, default_parameters
+from pycontrol.model.dynamics import NominalModel
 from pycontrol.model.kinematics import ArmKinematics
 from pycontrol.motion import paths, polylines, trajectory
 from pycontrol.motion.phase_plane import Limits
@@ -68,8 +68,8 @@ def nominal_model(scenario) -> NominalModel:
     """The controller's model: the plant's (or the paper's) values, then the overrides.
     The plant's Coulomb regularization is the model's ``sign_smoothing``, not a parameter."""
     if scenario.nominal.base == "plant":
-        known = default_parameters()
-        base = {k: v for k, v in scenario.plant.items() if k in known and k != REGULARIZATION}
+        known = NominalModel().parameters  # the model's: not the regularization, nor the initial state
+        base = {k: v for k, v in scenario.plant.items() if k in known}
     else:
         base = {}
     return NominalModel({**base, **scenario.nominal.parameters})

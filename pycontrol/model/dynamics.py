@@ -71,16 +71,19 @@ class DerivedDynamics:
     smooth : ``(q, qd, qdd (2,) each, p, v) -> (u, torque, interference, friction)`` (2,)
         each, with the Coulomb sign ``tanh(qd / v)``.
     exact : the same ``(q, qd, qdd, p)`` with the exact ``sgn``.
+    initial : the parameters that only set the initial state (``q1_0`` ...): a simulation's
+        start, not the arm's, so not the model's.
     """
 
     parameters: tuple[Variable, ...]
     names: tuple[str, ...]
     smooth: ca.Function
     exact: ca.Function
+    initial: tuple[str, ...] = ()
 
     @property
     def defaults(self) -> dict[str, float]:
-        """Every plant parameter's declared default, SI units."""
+        """Every plant parameter's declared default, SI units (the initial state's too)."""
         return {v.name: v.start for v in self.parameters}
 
 
@@ -174,7 +177,8 @@ def _to_record(dynamics: DerivedDynamics) -> dict:
 
     return {"names": list(dynamics.names),
             "parameters": [{**asdict(v), "min": bound(v.min), "max": bound(v.max)} for v in dynamics.parameters],
-            "smooth": dynamics.smooth.serialize(), "exact": dynamics.exact.serialize()}
+            "smooth": dynamics.smooth.serialize(), "exact": dynamics.exact.serialize(),
+            "initial": list(dynamics.initial)}
 
 
 def _from_record(record: dict) -> DerivedDynamics:
@@ -183,7 +187,7 @@ def _from_record(record: dict) -> DerivedDynamics:
                        for v in record["parameters"])
     return DerivedDynamics(parameters=parameters, names=tuple(record["names"]),
                            smooth=ca.Function.deserialize(record["smooth"]),
-                           exact=ca.Function.deserialize(record["exact"]))
+                           exact=ca.Function.deserialize(record["exact"]), initial=tuple(record["initial"]))
 
 
 @lru_cache(maxsize=4)
@@ -253,7 +257,12 @@ def _derive(model_dir: str | None) -> DerivedDynamics:
         raise ModelError(f"{model.name}: {REGULARIZATION} is used beyond the Coulomb sign's tanh")
     exact = ca.Function("inverse_dynamics_exact_sign", [q, qd, qdd, p], exact_outputs,
                         ["q", "qd", "qdd", "p"], list(OUTPUTS))
-    return DerivedDynamics(parameters=model.parameters, names=names, smooth=smooth, exact=exact)
+    p_all = ca.SX.sym("p", len(model.parameters))
+    x_all, u_all = ca.SX.sym("x", len(model.states)), ca.SX.sym("u", len(model.inputs))
+    dynamic = ca.vertcat(model.ode(x_all, u_all, p_all), model.out(x_all, u_all, p_all))
+    initial = tuple(v.name for k, v in enumerate(model.parameters)
+                    if ca.depends_on(model.init(p_all), p_all[k]) and not ca.depends_on(dynamic, p_all[k]))
+    return DerivedDynamics(parameters=model.parameters, names=names, smooth=smooth, exact=exact, initial=initial)
 
 
 def _shipped() -> DerivedDynamics:
@@ -268,7 +277,8 @@ def default_parameters(modelica: str | None = None) -> dict[str, float]:
 def check_parameters(values: dict[str, float], *, where: str = "parameters",
                      modelica: str | None = None) -> dict[str, float]:
     """Return a complete, validated copy of ``values`` (the Modelica defaults fill the gaps;
-    every plant parameter but :data:`REGULARIZATION`).
+    every plant parameter but :data:`REGULARIZATION`, :data:`SATURATION_LIMITS` and the
+    initial state's).
 
     Every problem is reported at once, naming the key; bounds are the declarations'
     (``min``, ``max``, and ``> 0`` where the description says so).
@@ -277,15 +287,21 @@ def check_parameters(values: dict[str, float], *, where: str = "parameters",
     declared = {v.name: v for v in dynamics.parameters}
     problems = []
     for key in values:
-        if key == REGULARIZATION:
+        if key in dynamics.initial:
+            problems.append(f"{where}.{key}: sets the simulation's initial state, not the arm: not a model parameter")
+        elif key in SATURATION_LIMITS:
+            problems.append(f"{where}.{key}: the model is the arm below saturation; the torque limits are "
+                            f"limits.tau_max (a scenario's) or the plant's")
+        elif key == REGULARIZATION:
             problems.append(f"{where}.{key}: the model's Coulomb regularization is its sign_smoothing "
                             f"(nominal.sign_smoothing in a scenario), not a parameter")
         elif key not in declared:
             problems.append(f"{where}.{key}: unknown parameter{did_you_mean(key, declared)}; "
                             f"known: {', '.join(declared)}")
-    merged = {k: v for k, v in dynamics.defaults.items() if k != REGULARIZATION}
+    merged = {k: v for k, v in dynamics.defaults.items()
+              if k != REGULARIZATION and k not in dynamics.initial and k not in SATURATION_LIMITS}
     for key, value in values.items():
-        if key not in declared or key == REGULARIZATION:
+        if key not in merged:
             continue
         var = declared[key]
         try:
