@@ -87,6 +87,7 @@ def _load_all(files, fmu) -> tuple[list, list[str]]:
     """Every scenario loaded (validated against ``fmu``, its ranges checked before any
     training: :mod:`pycontrol.experiment.ranges`), and every problem; warnings and notes
     are printed."""
+    from pycontrol.experiment.forecast import ignored_keys, torque_findings
     from pycontrol.experiment.ranges import range_findings
     from pycontrol.experiment.scenario import ScenarioError, load
     from pycontrol.plant import parameter_info
@@ -102,10 +103,16 @@ def _load_all(files, fmu) -> tuple[list, list[str]]:
         base_dir = scenario_file(name).parent
         try:
             findings = range_findings(scenario, base_dir=base_dir, fmu_parameters=parameter_info(fmu))
+            forecast = ignored_keys(scenario, source=str(name)) + torque_findings(
+                scenario, base_dir=base_dir, fmu_parameters=parameter_info(fmu), source=str(name))
         except ContourError as exc:  # a motion that cannot be built: the scenario's own problem
             problems.append(f"{name}: {exc}")
             continue
         errors = [f.line(str(name)) for f in findings if f.level == "error"]
+        errors += [line for level, line in forecast if level == "error"]
+        for level, line in forecast:
+            if level != "error":
+                _say(line)
         for finding in findings:
             if finding.level != "error":
                 _say(finding.line(str(name)))

@@ -77,19 +77,44 @@ def nominal_model(scenario) -> NominalModel:
 
 def path_problems(spec, key: str, *, source: str, base_dir: FilePath, a_c_max: float | None,
                   kinematics) -> list[str]:
-    """Build the path of ``spec`` and check it is reachable; problems as scenario lines."""
+    """Build the path of ``spec`` and check it is reachable; every problem as a scenario
+    line: the corner points out of reach and the path's own refusal (a corner arc that
+    does not fit) both. Points that would be reachable in millimetres are said to be
+    millimetres, in one line."""
+    out, points = [], None
+    if spec.kind in ("polyline", "csv"):
+        try:
+            points = np.asarray(spec.points if spec.kind == "polyline" else read_points_csv(base_dir / spec.file),
+                                dtype=float)
+        except (ValueError, OSError) as exc:
+            return [f"{source}: {key}: {exc}"]
+        try:
+            kinematics.check_reachable(points, what="point")
+        except ContourError as exc:
+            if _reachable(kinematics, points * 1e-3):
+                where = f"{key}.file = {spec.file!r}" if spec.kind == "csv" else f"{key}.points"
+                return [f"{source}: {where}: the points look like millimetres (largest |x|, |y| = "
+                        f"{np.abs(points).max():.4g}; the arm reaches {kinematics.l1 + kinematics.l2:.4g} m): "
+                        "give them in metres"]
+            out.append(f"{source}: {key}: {exc}")
     try:
         path = build_path(spec, base_dir=base_dir, a_c_max=a_c_max)
     except (ContourError, ValueError, OSError) as exc:
-        return [f"{source}: {key}: {exc}"]
-    try:
-        if spec.kind == "polyline":
-            kinematics.check_reachable(spec.points, what="point")
-        kinematics.check_reachable(path.extreme_points(), what="path point")
-    except ContourError as exc:
-        return [f"{source}: {key}: {exc}"]
-    return []
+        return out + [f"{source}: {key}: {exc}"]
+    if not out:  # the arcs and lines between reachable corners
+        try:
+            kinematics.check_reachable(path.extreme_points(), what="path point")
+        except ContourError as exc:
+            out.append(f"{source}: {key}: {exc}")
+    return out
 
+
+def _reachable(kinematics, points) -> bool:
+    try:
+        kinematics.check_reachable(points)
+    except ContourError:
+        return False
+    return True
 
 
 def plant_parameters(scenario) -> dict[str, float]:

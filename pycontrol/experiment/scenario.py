@@ -10,15 +10,16 @@ Every key is documented in the README (generated from this schema by
 
 from __future__ import annotations
 
-import difflib
+import copy
 import math
+import re
 import tomllib
 from pathlib import Path
 from typing import Annotated, Literal, Union, get_args, get_origin
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, create_model, field_validator, model_validator
 
-from pycontrol.errors import ContourError
+from pycontrol.errors import ContourError, did_you_mean
 from pycontrol.experiment.registry import PAPER, REGISTRY
 
 Positive = Annotated[float, Field(gt=0, allow_inf_nan=False)]
@@ -119,6 +120,10 @@ class Limits(_Table):
     torque_rate: Positive | None = Field(None, description="bound on the rate of torque change, optimal law [N.m/s]")
     hold_aware: bool = Field(True, description="plan for the command hold (simulation.hold): the torque "
                                                "ripple within each hold stays inside tau_max")
+    saturation: Literal["error", "warn"] = Field(
+        "error", description="a fixed_period or raw trajectory whose torque, forecast by `pycontrol validate` "
+                             "with the nominal model, exceeds the plant's limits: refuse the scenario (error), or "
+                             "warn and run it")
 
 
 class Simulation(_Table):
@@ -310,8 +315,7 @@ def problems_from(exc: ValidationError, source: str, *, root: type[BaseModel] = 
         key = _key(prefix + loc, tags)
         if err["type"] == "extra_forbidden":
             allowed = _allowed_keys(loc, root, tags)
-            hint = difflib.get_close_matches(str(loc[-1]), allowed, n=1)
-            msg = "unknown key" + (f" (did you mean {hint[0]!r}?)" if hint else "")
+            msg = "unknown key" + did_you_mean(str(loc[-1]), allowed)
             if allowed:
                 msg += f"; allowed here: {', '.join(allowed)}"
             out.append(f"{source}: {key}: {msg}")
@@ -322,8 +326,54 @@ def problems_from(exc: ValidationError, source: str, *, root: type[BaseModel] = 
             shown = repr(value) if not isinstance(value, dict) else "{...}"
             if len(shown) > 60:
                 shown = shown[:57] + "..."
-            out.append(f"{source}: {key} = {shown}: {err['msg'].removeprefix('Value error, ')}")
+            msg = err["msg"].removeprefix("Value error, ")
+            if err["type"] == "literal_error" and isinstance(value, str):  # a misspelt name
+                msg += did_you_mean(value, re.findall(r"'([^']*)'", str(err.get("ctx", {}).get("expected", ""))))
+            out.append(f"{source}: {key} = {shown}: {msg}")
     return out
+
+
+#: The scenario with every table optional: what validates of a document that does not (the
+#: model checks then run on the parts that are valid themselves).
+_Partial = create_model("_Partial", __base__=Scenario, path=(PathSpec | None, None), timing=(Timing | None, None))
+
+
+def _salvage(document: dict, exc: ValidationError, rounds: int = 8) -> tuple[BaseModel | None, list[str]]:
+    """What validates of ``document`` after the schema refused it: every key an error
+    points at is dropped (a list of names loses the bad name, other lists and a table's
+    own errors drop the key holding them) and the rest is validated again, until it does.
+    Returns the partial scenario (its refused tables None or at their defaults; None when
+    nothing validates) and the dropped keys (as :func:`_key` writes them)."""
+    doc, dropped = copy.deepcopy(document), []
+    for _ in range(rounds):
+        targets = []
+        for err in exc.errors(include_url=False):
+            target, node = (), doc
+            for step in err["loc"]:
+                if isinstance(node, dict) and step in node or isinstance(node, list) and isinstance(step, int) \
+                        and 0 <= step < len(node):
+                    if isinstance(node, list) and not isinstance(node[step], dict) \
+                            and not all(isinstance(v, str) for v in node):
+                        break  # a point's coordinate: the list's key goes, not one number
+                    target, node = target + (step,), node[step]
+                elif step not in PATH_TAGS:
+                    break
+            if not target:
+                return None, dropped
+            if target not in targets:
+                targets.append(target)
+            dropped.append(_key(err["loc"]))
+        order = lambda t: (len(t), [(x, "") if isinstance(x, int) else (0, str(x)) for x in t])  # noqa: E731
+        for target in sorted(targets, key=order, reverse=True):  # the deepest first, a list's last item first
+            node = doc
+            for step in target[:-1]:
+                node = node[step]
+            del node[target[-1]]
+        try:
+            return _Partial.model_validate(doc), dropped
+        except ValidationError as again:
+            exc = again
+    return None, dropped
 
 
 def _model_checks(scenario: Scenario, source: str, base_dir: Path, parameters: dict) -> list[str]:
@@ -335,12 +385,10 @@ def _model_checks(scenario: Scenario, source: str, base_dir: Path, parameters: d
     from pycontrol.model.kinematics import ArmKinematics
 
     out = []
-    for name, value in scenario.plant.items():
+    for name, value in scenario.plant.items():  # (``scenario`` may be partial: path, timing None)
         info = parameters.get(name)
         if info is None:
-            hint = difflib.get_close_matches(name, list(parameters), n=1)
-            out.append(f"{source}: plant.{name}: unknown FMU parameter"
-                       + (f" (did you mean {hint[0]!r}?)" if hint else "")
+            out.append(f"{source}: plant.{name}: unknown FMU parameter" + did_you_mean(name, parameters)
                        + f"; known: {', '.join(parameters)}")
         elif (problem := info.problem(value)) is not None:
             out.append(f"{source}: plant.{name} = {value!r}: {problem}")
@@ -348,7 +396,7 @@ def _model_checks(scenario: Scenario, source: str, base_dir: Path, parameters: d
         check_parameters(scenario.nominal.parameters, where=f"{source}: nominal.parameters")
     except ParameterError as exc:
         out += str(exc).splitlines()
-    if scenario.timing.law == "fixed_period":
+    if scenario.timing is not None and scenario.path is not None and scenario.timing.law == "fixed_period":
         if scenario.timing.period is None:
             out.append(f"{source}: timing.period: missing: timing.law = 'fixed_period' needs a lap time [s]")
         if scenario.path.kind in ("polyline", "csv"):
@@ -359,7 +407,7 @@ def _model_checks(scenario: Scenario, source: str, base_dir: Path, parameters: d
         kinematics = ArmKinematics.of(nominal_model(scenario))
     except ContourError as exc:
         out.append(f"{source}: nominal: {exc}")
-    specs = [("path", scenario.path, scenario.timing.law)]
+    specs = [("path", scenario.path, None if scenario.timing is None else scenario.timing.law)]
     if scenario.training is not None:
         specs.append(("training.path", scenario.training.path, "fixed_period"))
         specs += [(f"training.motions[{i}].path", m.path, m.law) for i, m in enumerate(scenario.training.motions)]
@@ -434,8 +482,14 @@ def parse(document: dict, *, source: str = "<scenario>", base_dir: str | Path = 
     document = _with_plan(document, source, Path(base_dir))
     try:
         scenario = Scenario.model_validate(document)
-    except ValidationError as exc:
-        raise ScenarioError(problems_from(exc, source)) from None
+    except ValidationError as exc:  # the schema's problems, and the model checks of what is valid
+        problems = problems_from(exc, source)
+        partial, dropped = _salvage(document, exc)
+        if partial is not None:
+            checked = _model_checks(partial, source, Path(base_dir), parameter_info(fmu))
+            heads = tuple(f"{source}: {key}{end}" for key in dropped for end in " :.[=")
+            problems += [p for p in checked if not p.startswith(heads) and p not in problems]
+        raise ScenarioError(problems) from None
     problems = _model_checks(scenario, source, Path(base_dir), parameter_info(fmu))
     if problems:
         raise ScenarioError(problems)
