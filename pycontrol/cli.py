@@ -202,17 +202,36 @@ def _run(args) -> int:
                 result = run_scenario(scenario, base_dir=base_dir, fmu=fmu, cache=cache, log=log)
                 result.write(out / scenario.name)
                 print(_run_line(result, out / scenario.name))
+                for name, rounds in result.training.items():
+                    for line in _fit_lines(name, rounds, f"{scenario.name}: "):
+                        _say(line)
                 failed |= not all(r.ok for r in result.controllers.values())
     return 1 if failed else 0
 
 
+def _fit_lines(name: str, rounds, where: str = "") -> list[str]:
+    """Warnings for the fits of controller ``name`` that did not converge, with what that
+    means for its result (``where``: a prefix, e.g. the scenario)."""
+    from pycontrol.learning.training import unconverged
+
+    stops = unconverged(rounds)
+    if not stops:
+        return []
+    return [f"{where}{name}: warning: the fit did not converge ({'; '.join(stops)}): the network is where the fit "
+            "stopped, not a minimum of its loss, so its errors may be larger than a converged fit's would be (more "
+            "training motions or rounds, or fewer network units, may help)"]
+
+
 def _run_line(result, folder: Path) -> str:
     from pycontrol.experiment.registry import label
+    from pycontrol.experiment.runner import SATURATION_FRACTION
 
     parts = []
     for name, r in result.controllers.items():
         if r.ok:
-            parts.append(f"{name} {r.metrics.e_rms_cart_mm:.3g} mm" + (" SATURATED" if r.saturated else ""))
+            joints = [str(j + 1) for j, use in enumerate(r.metrics.torque_use) if use >= SATURATION_FRACTION]
+            parts.append(f"{name} {r.metrics.e_rms_cart_mm:.3g} mm"
+                         + (f" SATURATED (joint {', '.join(joints)})" if r.saturated else ""))
         else:
             parts.append(f"{name} FAILED ({label(name)}: {r.error})")
     return f"{result.scenario.name}: E_rms (x, y): " + ", ".join(parts) + f"  -> {folder}"
@@ -241,9 +260,11 @@ def _train(args) -> int:
     with Fmu(fmu_path) as fmu:
         session = Session(scenario, base_dir=base_dir, fmu=fmu, cache=_cache(args), log=_say)
         for name in names:
-            network, _, cached = session.network(name)
+            network, fits, cached = session.network(name)
             path = network.save(out / f"{name}.json")
             print(f"{name}: {path}" + (" (from the cache)" if cached else ""))
+            for line in _fit_lines(name, fits):
+                _say(line)
     return 0
 
 
@@ -370,6 +391,10 @@ def _table1(args) -> int:
                      jobs=args.jobs or default_jobs())
     written = report.write(args.json)
     print(report.text())
+    for case in [*report.table1, *report.fig9, *([report.mismatch] if report.mismatch else [])]:
+        for name, rounds in case.result.training.items():
+            for line in _fit_lines(name, rounds, f"{case.key}: "):
+                _say(line)
     print(f"wrote {len(written)} files into {Path(args.json).parent}/ ({Path(args.json).name}, "
           f"{Path(args.json).stem}.txt, and per case its summary, CSV, plots and networks)")
     return 0
@@ -426,10 +451,30 @@ def _plan(args) -> int:
     return 0
 
 
+def _codes_of(name: str) -> list[str]:
+    """The lines of :data:`EXIT_CODES` about command ``name``."""
+    lines = EXIT_CODES.splitlines()
+    for i, line in enumerate(lines):
+        if line.startswith(f"  {name} "):
+            return [line[len(name) + 2:], *_continuation(lines, i)]
+    return []
+
+
+def _continuation(lines: list[str], i: int) -> list[str]:
+    out = []
+    for more in lines[i + 1:]:
+        if not more.startswith("   "):
+            break
+        out.append(more)
+    return out
+
+
 def _command(sub, name: str, run, *, help: str) -> argparse.ArgumentParser:
     """The parser of sub-command ``name``, which calls ``run(args)``; its description is
     ``run``'s docstring (white space folded: the help re-wraps it anyway)."""
-    p = sub.add_parser(name, help=help, description=" ".join(run.__doc__.split()) if run.__doc__ else None)
+    codes = " ".join(" ".join(_codes_of(name)).split())
+    p = sub.add_parser(name, help=help, description=" ".join(run.__doc__.split()) if run.__doc__ else None,
+                       epilog=f"exit codes: {codes}" if codes else None)
     p.set_defaults(run=run)
     return p
 
@@ -469,11 +514,35 @@ def _out_option(p, default: str | None = None) -> None:
         p.add_argument("--out", default=default, metavar="DIR", help="output folder (default: %(default)s)")
 
 
+#: The exit codes of every command (the help's epilog; a test checks each command is listed).
+EXIT_CODES = """\
+exit codes (every command: 2 is bad input or a refused call, with a message and no traceback):
+  build-fmu    0 built or up to date; 2 error
+  check-plant  0 every interface within tolerance; 1 a check failed; 2 error
+  scenarios    0
+  validate     0 every file valid (warnings and notes, on stderr, do not change it); 2 a problem
+               in any file, a forecast saturation included unless limits.saturation = "warn"
+  run          0 every controller ran; 1 a controller failed (its line says FAILED, the others ran);
+               2 an invalid scenario (nothing is run). A controller whose torque reached the plant's
+               limit still ran: its line says SATURATED (joint j), summary.json has saturated: true
+               and the plots label it; exit 0, since the baselines (MTD, taught) saturate at sharp
+               corners by design. A fit that did not converge is a warning on stderr
+  train        0 trained (a fit that did not converge: a warning on stderr); 2 error
+  identify     0 written; 2 error
+  sweep        0 every point ran; 1 a point or controller failed (sweep.csv's status; saturated
+               ones are its saturated column); 2 an invalid sweep; 130 interrupted
+  export       0 written; 2 an invalid scenario or a controller that cannot be exported
+  plan         0 written; 2 error (e.g. no design within the limits)
+  table1       0 written (a fit that did not converge: a warning on stderr); 2 error
+"""
+
+
 def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="pycontrol",
         description="High-precision contour control of a two-link servo arm "
-                    "(Zhang & Nakamura): plant FMU, realizable trajectories, Gaussian network feedforward.")
+                    "(Zhang & Nakamura): plant FMU, realizable trajectories, Gaussian network feedforward.",
+        epilog=EXIT_CODES, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     p = _command(sub, "build-fmu", _build_fmu, help="build the plant FMU from the Modelica source")

@@ -177,3 +177,13 @@ def test_the_raw_corners_of_fig7_are_forecast_to_saturate():
     proc = _validate("fig7_corner_raw")  # limits.saturation = "warn": it runs, saying so
     assert proc.returncode == 0
     assert "warning: timing.law = 'raw'" in proc.stderr and "torque limit of joint 1" in proc.stderr
+
+
+def test_the_help_documents_the_exit_codes_of_every_command():
+    from pycontrol.cli import EXIT_CODES, _parser
+
+    commands = _parser()._subparsers._group_actions[0].choices
+    for name, sub in commands.items():
+        assert f"\n  {name} " in EXIT_CODES, name
+        assert sub.epilog and sub.epilog.startswith("exit codes: ") and " 0 " in sub.epilog + " ", name
+    assert "SATURATED" in EXIT_CODES and "limits.saturation" in EXIT_CODES

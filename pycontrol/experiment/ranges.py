@@ -66,6 +66,8 @@ def range_findings(scenario, *, base_dir: Path, fmu_parameters: dict) -> list[Fi
         training = [read_log(base_dir / scenario.training.log)]
     else:
         training = [t.sample(hold) for t, _ in builders.training_motions(scenario, base_dir=base_dir, model=model)]
+    # the times join consecutive samples into motions, as the trained envelope's patterns are joined
+    t_train = np.concatenate([s.t for s in training])
     level = "error" if scenario.controllers.out_of_range == "error" else "warning"
     out = []
     for name in learned:
@@ -89,7 +91,7 @@ def range_findings(scenario, *, base_dir: Path, fmu_parameters: dict) -> list[Fi
                                    f"{inputs[e]} of joint {j + 1} reaches {peak[j, e]:.4g} {FEATURE_UNITS[inputs[e]]}, "
                                    f"Z_max will be {z_max[j, e]:.4g} ({scenario.training.z_max_ratio:g} x the "
                                    "training motions' largest)"))
-        coverage = Envelope.of(z_train, inputs).coverage(z_test)
+        coverage = Envelope.of(z_train, inputs, t=t_train).coverage(z_test)
         if coverage.inside < 1.0:
             then = ("the correction holds a little outside, then falls back to the identified model"
                     if recipe.form == "gated" else "the network extrapolates there")

@@ -49,7 +49,10 @@ def auto_magnification(objective: np.ndarray, runs: dict[str, np.ndarray], *, ta
 def contour_figure(objective: np.ndarray, runs: dict[str, np.ndarray], *, title: str = "",
                    factor: float | None = None, cols: int = 3):
     """Objective contour and each run's actual contour, one panel per run, each with its
-    deviation magnified (the factor in the panel's title) as in the paper's figures.
+    deviation magnified (the factor in the panel's title) as in the paper's figures. The
+    title gives the run's largest tracking error |p_d(t) - p(t)|, the distance to where the
+    arm should be at that instant (docs/measures.md; the contour error, to the path, is
+    error.png's).
 
     Parameters
     ----------
@@ -73,7 +76,7 @@ def contour_figure(objective: np.ndarray, runs: dict[str, np.ndarray], *, title:
         ax.plot(objective[rows, 0] * 1e3, objective[rows, 1] * 1e3, "k-", lw=2.5, alpha=0.3, label="objective")
         ax.plot(shown[rows, 0] * 1e3, shown[rows, 1] * 1e3, lw=1.0, label="actual")
         ax.set_aspect("equal", adjustable="datalim")
-        ax.set_title(f"{name}\nmax deviation {worst:.2e} mm, shown x{k:g}", fontsize=8)
+        ax.set_title(f"{name}\nlargest tracking error {worst:.3g} mm, shown x{k:g}", fontsize=8)
         ax.tick_params(labelsize=7)
         ax.set_xlabel("x [mm]", fontsize=7)
         ax.set_ylabel("y [mm]", fontsize=7)
@@ -103,8 +106,11 @@ def error_figure(t: np.ndarray, errors: dict[str, np.ndarray], *, title: str = "
     return fig
 
 
-def torque_figure(t: np.ndarray, torques: dict[str, np.ndarray], tau_max, *, title: str = ""):
-    """Motor torque (N, 2) [N.m] per controller against the limits ``tau_max`` (2,)."""
+def torque_figure(t: np.ndarray, torques: dict[str, np.ndarray], tau_max, *, planned=None, title: str = ""):
+    """Motor torque (N, 2) [N.m] per controller against the plant's limits ``tau_max`` (2,)
+    (its saturation, red dashed) and the limits the trajectory was planned within,
+    ``planned`` (2,) (``limits.tau_max`` of the paper and optimal laws, grey dotted; None:
+    a law that plans without them)."""
     fig = Figure(figsize=(7.0, 5.0))
     axes = fig.subplots(2, 1, sharex=True)
     for j, ax in enumerate(axes):
@@ -112,7 +118,11 @@ def torque_figure(t: np.ndarray, torques: dict[str, np.ndarray], tau_max, *, tit
             rows = _thin(len(t))
             ax.plot(t[rows], tau[rows, j], lw=1, label=name)
         for sign in (1, -1):
-            ax.axhline(sign * tau_max[j], color="r", ls="--", lw=1)
+            ax.axhline(sign * tau_max[j], color="r", ls="--", lw=1,
+                       label="plant limit (saturation)" if sign == 1 else None)
+            if planned is not None:
+                ax.axhline(sign * planned[j], color="0.35", ls=":", lw=1.4,
+                           label="planned within (limits.tau_max)" if sign == 1 else None)
         ax.set_ylabel(f"tau{j + 1} [N.m]")
         ax.grid(alpha=0.3)
     axes[0].set_title(title)

@@ -145,7 +145,8 @@ class ScenarioResult:
             written.append(net.save(folder / "networks" / f"{name}.json"))
         if not ok:
             return written
-        runs = {registry.label(n): r.run for n, r in ok.items()}
+        shown_as = {n: registry.label(n) + (" (saturated)" if r.saturated else "") for n, r in ok.items()}
+        runs = {shown_as[n]: r.run for n, r in ok.items()}
         first = next(iter(runs.values()))
         title = self.scenario.name
         written.append(report.save(report.contour_figure(
@@ -154,14 +155,15 @@ class ScenarioResult:
         errors = {k: contour_errors(path, r.result.xy) * 1e3 for k, r in runs.items()}
         written.append(report.save(report.error_figure(first.result.t, errors, title=f"{title}: contour error"),
                                    folder / "error.png"))
+        planned = self.scenario.limits.tau_max if self.scenario.timing.law in ("paper", "optimal") else None
         written.append(report.save(report.torque_figure(first.result.t, {k: r.result.tau for k, r in runs.items()},
-                                                        self.tau_max, title=f"{title}: motor torque"),
+                                                        self.tau_max, planned=planned, title=f"{title}: motor torque"),
                                    folder / "torque.png"))
         gated = next((n for n in ok if n in self.networks and registry.kind(n).network.form == "gated"), None)
         if gated is not None:  # the default learned controller: where it holds, along the motion
             net, desired = self.networks[gated], ok[gated].run.desired
             distance = net.envelope.distance(net.features(desired.q, desired.qd, desired.qdd)).max(axis=(1, 2))
-            shown = {registry.label(n): errors[registry.label(n)] for n in ("nominal", gated) if n in ok}
+            shown = {shown_as[n]: errors[shown_as[n]] for n in ("nominal", gated) if n in ok}
             written.append(report.save(report.coverage_figure(
                 desired.t, shown, distance, gate=net.evaluate(desired.q, desired.qd, desired.qdd)["gate"],
                 margin=net.margin, title=f"{title}: {registry.label(gated)} and its training envelope"),

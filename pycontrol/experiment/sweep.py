@@ -292,7 +292,9 @@ def _write_point(out: Path, point: SweepPoint, key: str, *, summary: dict | None
 
 def sweep_rows(spec: SweepSpec, records: dict[str, dict]) -> list[dict]:
     """One row per point and controller: ``point``, the parameters, ``controller``, the
-    :data:`METRICS` (None when missing) and ``status`` (``ok`` or the error)."""
+    :data:`METRICS` (None when missing), ``saturated`` (a torque reached the plant's limit:
+    the errors are then the saturation's, not the controller's; None when it failed) and
+    ``status`` (``ok`` when it ran, or the error)."""
     rows = []
     for point in spec.points:
         record = records[point.name]
@@ -300,18 +302,18 @@ def sweep_rows(spec: SweepSpec, records: dict[str, dict]) -> list[dict]:
             row = {"point": point.name, **{k: point.values[k] for k in spec.parameters}, "controller": controller}
             metrics = None if record["summary"] is None else record["summary"]["controllers"][controller]
             if record["error"] is not None:
-                row.update({m: None for m in METRICS}, status=record["error"])
+                row.update({m: None for m in METRICS}, saturated=None, status=record["error"])
             elif "error" in metrics:
-                row.update({m: None for m in METRICS}, status=metrics["error"])
+                row.update({m: None for m in METRICS}, saturated=None, status=metrics["error"])
             else:
-                row.update({m: metrics[m] for m in METRICS}, status="ok")
+                row.update({m: metrics[m] for m in METRICS}, saturated=bool(metrics.get("saturated")), status="ok")
             rows.append(row)
     return rows
 
 
 def _csv_bytes(spec: SweepSpec, rows: list[dict]) -> bytes:
     buffer = io.StringIO()
-    writer = csv.DictWriter(buffer, fieldnames=["point", *spec.parameters, "controller", *METRICS, "status"],
+    writer = csv.DictWriter(buffer, fieldnames=["point", *spec.parameters, "controller", *METRICS, "saturated", "status"],
                             lineterminator="\n")
     writer.writeheader()
     for row in rows:

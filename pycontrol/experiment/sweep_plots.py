@@ -7,7 +7,8 @@
 
 Errors span decades, so metric axes and colours are logarithmic, and so is a parameter
 axis whose positive values span 100x or more. Failed points are left out (heat map:
-grey, marked "failed"). Matplotlib :class:`~matplotlib.figure.Figure` objects without
+grey, marked "failed"); saturated ones (a torque at the plant's limit) are ringed in red
+(heat map: "sat." under the value). Matplotlib :class:`~matplotlib.figure.Figure` objects without
 pyplot, as in :mod:`pycontrol.experiment.report`.
 """
 
@@ -41,6 +42,16 @@ def _positions(values: list) -> tuple[list, list[str] | None]:
     return list(range(len(values))), [str(v) for v in values]
 
 
+def _mark_saturated(ax, x: list, rows: list[dict], metric: str, *, labelled: list) -> None:
+    """A red ring on each point of ``rows`` (at positions ``x``) that saturated; the first
+    ring drawn on ``ax`` carries the legend entry (``labelled``: a one-item flag list)."""
+    hit = [(xi, r[metric]) for xi, r in zip(x, rows) if r.get("saturated") and r[metric] is not None]
+    if hit:
+        ax.plot(*zip(*hit), "o", ms=10, mfc="none", mec="red", mew=1.4,
+                label=None if labelled[0] else "saturated (torque at its limit)")
+        labelled[0] = True
+
+
 def _by_controller(rows: list[dict], metric: str) -> dict[str, list[dict]]:
     out: dict[str, list[dict]] = {}
     for row in rows:
@@ -54,9 +65,11 @@ def _line_figure(spec, rows: list[dict], metric: str, title: str) -> Figure:
     x, ticks = _positions(levels)
     fig = Figure(figsize=(7.0, 4.2))
     ax = fig.subplots()
+    labelled = [False]
     for controller, own in _by_controller(rows, metric).items():
         y = [np.nan if r[metric] is None else r[metric] for r in own]
         ax.plot(x, y, "o-", lw=1.2, label=label(controller))
+        _mark_saturated(ax, x, own, metric, labelled=labelled)
     if _log_scale(levels):
         ax.set_xscale("log")
     if ticks:
@@ -100,6 +113,8 @@ def _heat_figure(spec, rows: list[dict], metric: str, title: str) -> Figure:
             for j in range(n2):
                 value = grid[i, j]
                 text = "failed" if not np.isfinite(value) else f"{value:.2g}"
+                if rows_of[controller][i * n2 + j].get("saturated"):
+                    text += "\nsat."
                 ax.text(i, j, text, ha="center", va="center", fontsize=7,
                         color="k" if not np.isfinite(value) or norm is None or norm(value) > 0.6 else "w")
         ax.set_xticks(range(n1), [f"{v:g}" if _numeric([v]) else str(v) for v in levels1], fontsize=7)
@@ -119,6 +134,7 @@ def _scatter_figure(spec, rows: list[dict], metric: str, title: str) -> Figure:
     fig = Figure(figsize=(4.6 * len(spec.axes), 4.0))
     axes = fig.subplots(1, len(spec.axes), squeeze=False)[0]
     for ax, axis in zip(axes, spec.axes):
+        labelled = [False]
         levels = [p.values[axis] for p in spec.points]
         categories = None if _numeric(levels) else sorted(set(map(str, levels)))
         for controller, own in _by_controller(rows, metric).items():
@@ -126,6 +142,7 @@ def _scatter_figure(spec, rows: list[dict], metric: str, title: str) -> Figure:
             x = values if categories is None else [categories.index(str(v)) for v in values]
             ax.plot(x, [np.nan if r[metric] is None else r[metric] for r in own], "o", ms=4, alpha=0.7,
                     label=label(controller))
+            _mark_saturated(ax, x, own, metric, labelled=labelled)
         if _log_scale(levels):
             ax.set_xscale("log")
         if categories is not None:

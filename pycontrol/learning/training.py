@@ -65,6 +65,31 @@ class TrainingResult:
                            for j in self.joints]}
 
 
+def unconverged(rounds) -> list[str]:
+    """Where the fits of a controller's rounds of fit summaries (as ``summary.json``'s
+    ``training`` lists them) stopped without converging: one ``"round R, joint J: message"``
+    (or ``"round R: message"``) per fit whose ``converged`` is false."""
+    out = []
+
+    def walk(item, where: str) -> None:
+        if isinstance(item, dict):
+            if item.get("converged") is False:
+                out.append(f"{where}: {item.get('message') or 'not converged'}")
+            for key, value in item.items():
+                if key == "joints" and isinstance(value, list):
+                    for j, joint in enumerate(value, 1):
+                        walk(joint, f"{where}, joint {j}")
+                elif isinstance(value, (dict, list)):
+                    walk(value, where)
+        elif isinstance(item, list):
+            for value in item:
+                walk(value, where)
+
+    for r, fit in enumerate(rounds or [], 1):
+        walk(fit, f"round {r}")
+    return out
+
+
 def _pattern_mask(patterns: TeachingPatterns, j: int, min_speed: float) -> np.ndarray:
     mask = patterns.valid[:, j]
     return mask & (np.abs(patterns.qd[:, j]) >= min_speed) if min_speed > 0 else mask

@@ -1,0 +1,81 @@
+"""Saturation is never silent (issue 22): a run whose controller reaches the plant's torque
+limit says so on its CLI line, in summary.json, in sweep.csv's saturated column and on the
+plots; torque.png draws the plant's limits and the planned ones."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+
+CIRCLE = """
+[path]
+kind = "circle"
+centre = [0.28, 0.12]
+radius = 0.02
+[timing]
+law = "fixed_period"
+period = {period}
+[limits]
+tau_max = [2.0, 1.0]
+saturation = "warn"
+[controllers]
+compare = ["nominal"]
+"""
+
+
+def run_cli(*args, **kwargs):
+    return subprocess.run([sys.executable, "-m", "pycontrol", *map(str, args)], capture_output=True, text=True,
+                          **kwargs)
+
+
+def test_a_saturated_run_says_so_on_its_line_in_the_summary_and_on_the_plots(tmp_path, fmu_path):
+    scenario = tmp_path / "fast.toml"
+    scenario.write_text(CIRCLE.format(period=0.3))
+    proc = run_cli("run", scenario, "--out", tmp_path / "out", "--fmu", fmu_path)
+    assert proc.returncode == 0, proc.stderr[-3000:]  # documented: it ran (pycontrol --help, exit codes)
+    assert "nominal" in proc.stdout and "SATURATED (joint 1" in proc.stdout, proc.stdout
+    assert "warning: timing.law = 'fixed_period'" in proc.stderr  # forecast before the run
+    summary = json.loads((tmp_path / "out" / "fast" / "summary.json").read_text())
+    assert summary["controllers"]["nominal"]["saturated"] is True
+    for png in ("contour.png", "error.png", "torque.png"):
+        assert (tmp_path / "out" / "fast" / png).stat().st_size > 10_000
+
+
+def test_the_sweep_csv_has_a_saturated_column_and_its_plot_rings_the_saturated_points(tmp_path, fmu_path):
+    from pycontrol.experiment.sweep import read_sweep_csv
+    from pycontrol.experiment.sweep_plots import sweep_figures
+    from pycontrol.experiment.sweep_spec import load_sweep
+
+    sweep = tmp_path / "periods.toml"
+    sweep.write_text(CIRCLE.format(period=1.0) + '\n[sweep]\ngrid = { "timing.period" = [0.3, 10.0] }\n')
+    proc = run_cli("sweep", sweep, "--out", tmp_path / "out", "--workers", "1", "--fmu", fmu_path)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    rows = read_sweep_csv(tmp_path / "out" / "sweep.csv")
+    assert [(r["timing.period"], r["saturated"], r["status"]) for r in rows] == \
+        [("0.3", "True", "ok"), ("10.0", "False", "ok")]
+    spec = load_sweep(sweep, fmu=fmu_path)
+    parsed = [{**r, "saturated": r["saturated"] == "True",
+               **{m: float(r[m]) for m in ("e_rms_cart_mm", "contour_err_max_mm")}} for r in rows]
+    figure = sweep_figures(spec, parsed)["e_rms_cart_mm"]
+    labels = figure.axes[0].get_legend_handles_labels()[1]
+    assert "saturated (torque at its limit)" in labels, labels
+    ringed = [line for line in figure.axes[0].lines if line.get_label().startswith("saturated")]
+    assert list(ringed[0].get_xdata()) == [0.3]
+
+
+def test_torque_png_draws_the_plant_limits_and_the_planned_ones():
+    from pycontrol.experiment.report import contour_figure, torque_figure
+
+    t = np.linspace(0, 1, 50)
+    tau = np.column_stack([np.sin(t), np.cos(t)])
+    figure = torque_figure(t, {"nominal (saturated)": tau}, (2.0, 1.0), planned=(1.5, 0.8))
+    for j, (plant, planned) in enumerate(((2.0, 1.5), (1.0, 0.8))):
+        levels = {line.get_label(): abs(line.get_ydata()[0]) for line in figure.axes[j].lines
+                  if not line.get_label().startswith("_")}
+        assert levels["plant limit (saturation)"] == plant and levels["planned within (limits.tau_max)"] == planned
+    assert "nominal (saturated)" in figure.axes[0].get_legend_handles_labels()[1]
+    # the contour panels name the measure they show: the tracking error, not a "deviation"
+    p = np.column_stack([np.cos(t), np.sin(t)])
+    title = contour_figure(p, {"nominal": p + 1e-4}, title="x").axes[0].get_title()
+    assert "largest tracking error 0.141 mm" in title and "deviation" not in title
