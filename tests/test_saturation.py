@@ -79,3 +79,37 @@ def test_torque_png_draws_the_plant_limits_and_the_planned_ones():
     p = np.column_stack([np.cos(t), np.sin(t)])
     title = contour_figure(p, {"nominal": p + 1e-4}, title="x").axes[0].get_title()
     assert "largest tracking error 0.141 mm" in title and "deviation" not in title
+
+
+def test_the_measures_have_one_name_each_defined_in_the_docs():
+    from pathlib import Path
+
+    from pycontrol.control.metrics import TrackingMetrics
+    from pycontrol.experiment.runner import ControllerResult
+    from pycontrol.experiment.sweep import METRICS
+    from pycontrol.experiment.sweep_plots import PLOTTED
+
+    docs = (Path(__file__).resolve().parent.parent / "docs" / "measures.md").read_text()
+    result = ControllerResult("nominal", TrackingMetrics(1e-3, 0.5, 0.1, (0.5, 0.2)), contour_err_sharp_max_mm=2.0)
+    for key in [*result.summary(), *METRICS]:
+        if key != "label":
+            assert f"`{key}`" in docs, key
+    for name in ("**E_rms**", "**contour error**", "**error to the sharp polyline**", "**tracking error**",
+                 "E_rms = sqrt(", "c_k = min_s", "largest tracking error", "forecast coverage"):
+        assert name in docs, name
+    for _, title in PLOTTED.values():  # the sweep plots' titles use the names the docs define
+        assert "E_rms" in title or "contour error" in title, title
+
+
+def test_a_fit_that_did_not_converge_is_said_on_the_command_line():
+    from pycontrol.cli import _fit_lines
+    from pycontrol.learning.training import unconverged
+
+    rounds = [{"method": "lm", "joints": [
+        {"converged": True, "message": "ok"},
+        {"converged": False, "message": "The maximum number of function evaluations is exceeded."}]}]
+    assert unconverged(rounds) == ["round 1, joint 2: The maximum number of function evaluations is exceeded."]
+    (line,) = _fit_lines("gnn_fc", rounds, "case1: ")
+    assert line.startswith("case1: gnn_fc: warning: the fit did not converge (round 1, joint 2: The maximum")
+    assert "not a minimum" in line
+    assert _fit_lines("gnn_fc", [{"joints": [{"converged": True}]}]) == [] and unconverged([]) == []
