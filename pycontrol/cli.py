@@ -373,7 +373,7 @@ def _export(args) -> int:
         print(f"wrote {path}")
     print(f"{scenario.name}: {export.controller} over {export.t.size} holds of {export.step:g} s "
           f"(0 .. {export.stop_time:g} s); run system.ssp in an FMI 2.0 master, e.g. fmpy's SSP runner or libcosim "
-          "(README: Using the FMUs elsewhere)")
+          f"({export.files['readme']} says how)")
     return 0
 
 

@@ -89,7 +89,7 @@ def test_export_writes_the_fmus_and_a_system_with_the_scenario_s_parameters(expo
     folder, run = exported("nominal")
     names = {p.name for p in folder.iterdir()}
     assert names == {"ServoArm.fmu", "ServoArm-fmi2.fmu", "Controller.fmu", "Controller-fmi2.fmu", "system.ssp",
-                     "export.json"}
+                     "export.json", "README.txt"}
     for version, name in ((3, "ServoArm.fmu"), (2, "ServoArm-fmi2.fmu")):  # the shipped source's plant
         assert (folder / name).read_bytes() == default_fmu(cache, fmi_version=version).read_bytes()
     for name, version in (("Controller.fmu", "3.0"), ("Controller-fmi2.fmu", "2.0")):

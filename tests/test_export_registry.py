@@ -32,7 +32,8 @@ mu2 = 0.0008
 [controllers]
 compare = ["taught", "mtd", "nominal"]
 """
-FILES = {"ServoArm.fmu", "ServoArm-fmi2.fmu", "Controller.fmu", "Controller-fmi2.fmu", "system.ssp", "export.json"}
+FILES = {"ServoArm.fmu", "ServoArm-fmi2.fmu", "Controller.fmu", "Controller-fmi2.fmu", "system.ssp", "export.json",
+         "README.txt"}
 
 
 @pytest.fixture(scope="module")

@@ -13,6 +13,7 @@ from dataclasses import asdict, dataclass
 from typing import Callable
 
 from pycontrol.control import controllers as ctl
+from pycontrol.errors import did_you_mean
 
 
 @dataclass(frozen=True)
@@ -135,7 +136,8 @@ def kind(name: str) -> ControllerKind:
     try:
         return REGISTRY[name]
     except KeyError:
-        raise KeyError(f"unknown controller {name!r}; known: {', '.join(REGISTRY)}") from None
+        raise KeyError(f"unknown controller {name!r}{did_you_mean(name, REGISTRY)}; known: {', '.join(REGISTRY)}") \
+            from None
 
 
 def label(name: str) -> str:

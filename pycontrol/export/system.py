@@ -14,6 +14,8 @@
   experiment from 0 to the last hold instant at the hold period;
 * ``export.json``: what was exported (scenario, controller, hold rule and period, the
   parameters, the files and their SHA-256).
+* ``README.txt`` (:func:`readme_text`): the first steps: the stop time and the step, and
+  how to run ``system.ssp`` in fmpy's SSP runner and in libcosim (its log level set).
 
 The SSP carries the FMI 2.0 archives because its readers are FMI 1.0/2.0 masters (SSP 1.0
 predates FMI 3.0). Each binding is written twice, with the same values, because the two
@@ -44,7 +46,8 @@ PLANT_INPUTS = ("u1", "u2")
 PLANT_OUTPUTS = ("q1", "q2", "qd1", "qd2", "tau1", "tau2", "x", "y")
 #: The files :func:`export_scenario` writes, by role.
 FILES = {"plant": "ServoArm.fmu", "plant_fmi2": "ServoArm-fmi2.fmu", "controller": "Controller.fmu",
-         "controller_fmi2": "Controller-fmi2.fmu", "system": "system.ssp", "manifest": "export.json"}
+         "controller_fmi2": "Controller-fmi2.fmu", "system": "system.ssp", "manifest": "export.json",
+         "readme": "README.txt"}
 #: The controller exported when none is named: the paper's.
 DEFAULT_CONTROLLER = "gnn_fc"
 
@@ -209,9 +212,57 @@ def export_scenario(scenario, *, out_dir: str | Path, base_dir: str | Path = "."
                 "hold_rule": sim.hold_rule, "hold_s": step, "stop_time_s": stop_time, "holds": int(held.t.size),
                 "plant_parameters": params,
                 "files": {role: {"name": p.name, "sha256": file_digest(p)} for role, p in files.items()
-                          if role != "manifest"}}
+                          if role not in ("manifest", "readme")}}
     atomic_write(files["manifest"], (json.dumps(manifest, indent=1, sort_keys=True) + "\n").encode())
+    atomic_write(files["readme"], readme_text(scenario=scenario.name, label=kind.label, stop_time=stop_time,
+                                              step=step, holds=int(held.t.size)).encode())
     for path in files.values():
         path.chmod(0o644)  # for other users' tools too (atomic_write's temporary files are private)
     return Export(files=files, controller=controller, t=held.t, u=held.u, params=params, step=step,
                   stop_time=stop_time)
+
+
+def readme_text(*, scenario: str, label: str, stop_time: float, step: float, holds: int) -> str:
+    """The export folder's ``README.txt``: what is in it, the stop time and the step, and
+    how to run ``system.ssp`` in fmpy's SSP runner (which runs 1 s unless told the stop time)
+    and in libcosim (its log level set first: at the default level it prints dozens of
+    info lines). The snippets run from the export folder."""
+    ns = round(stop_time * 1e9)
+    return f"""\
+Exported by `pycontrol export`: scenario {scenario}, controller {label}.
+
+  ServoArm.fmu, ServoArm-fmi2.fmu        the plant (FMI 3.0, FMI 2.0)
+  Controller.fmu, Controller-fmi2.fmu    the controller: the objective trajectory and {label},
+                                         Co-Simulation, outputs u1, u2 held per step
+  system.ssp                             SSP 1.0: Controller-fmi2.fmu drives ServoArm-fmi2.fmu,
+                                         with the scenario's plant parameters and initial state
+  export.json                            what was exported, the files' SHA-256
+
+Stop time: {stop_time!r} s (the last hold instant). Step: {step!r} s (the hold: {holds} holds).
+Run the system from 0 to the stop time at that step; the controller's table ends there.
+
+fmpy's SSP runner (pass the stop time and the step: without them it runs 1 s; pass the
+system's parameter bindings as parameter_set):
+
+    from fmpy.ssp.simulation import simulate_ssp
+    from fmpy.ssp.ssd import read_ssd
+    binding = read_ssd("system.ssp").system.parameterBindings[0].parameterValues[0]
+    r = simulate_ssp("system.ssp", stop_time={stop_time!r}, step_size={step!r}, parameter_set=binding)
+    print(r["plant.q1"][-1], r["plant.x"][-1])
+
+libcosim (Python: libcosimpy; FMI 2.0; its clock counts nanoseconds; the step is read from
+system.ssp; set the log level before anything else, or it prints its info and debug lines):
+
+    from libcosimpy.CosimExecution import CosimExecution
+    from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
+    from libcosimpy.CosimObserver import CosimObserver
+    log_output_level(CosimLogLevel.WARNING)
+    ex = CosimExecution.from_ssp_file("system.ssp")
+    observer = CosimObserver.create_last_value(); ex.add_observer(observer)
+    plant = ex.slave_index_from_instance_name("plant")
+    vr = {{v.name.decode(): v.reference for v in ex.slave_variables(plant)}}
+    ex.simulate_until(target_time={ns})
+    print(observer.last_real_values(plant, [vr["q1"], vr["q2"]]))
+
+More: the README of pycontrol, "Using the FMUs elsewhere".
+"""
