@@ -54,7 +54,9 @@ def test_every_problem_is_reported_at_once():
     problems = info.value.problems
     assert any("path.radius" in p for p in problems)
     assert any("path.colour" in p and "unknown key" in p for p in problems)
-    # schema problems are reported first; a schema-valid document gets the model checks
+    # the model checks of the valid parts in the same round (issue 22): [plant] is valid itself
+    assert any("plant.m2 = -1.0: expected a number > 0" in p for p in problems), problems
+    assert any("plant.D3: unknown FMU parameter" in p for p in problems), problems
     doc["path"] = {"kind": "circle", "centre": [0.3, 0.2], "radius": 0.02}
     with pytest.raises(ScenarioError) as info:
         parse(doc, source="doc.toml")
