@@ -75,6 +75,8 @@ def test_torque_png_draws_the_plant_limits_and_the_planned_ones():
                   if not line.get_label().startswith("_")}
         assert levels["plant limit (saturation)"] == plant and levels["planned within (limits.tau_max)"] == planned
     assert "nominal (saturated)" in figure.axes[0].get_legend_handles_labels()[1]
+    same = torque_figure(t, {"nominal": tau}, (2.0, 1.0), planned=(2.0, 1.0)).axes[0].get_legend_handles_labels()[1]
+    assert "planned within (limits.tau_max = the plant's)" in same
     # the contour panels name the measure they show: the tracking error, not a "deviation"
     p = np.column_stack([np.cos(t), np.sin(t)])
     title = contour_figure(p, {"nominal": p + 1e-4}, title="x").axes[0].get_title()

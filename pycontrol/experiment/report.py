@@ -121,8 +121,9 @@ def torque_figure(t: np.ndarray, torques: dict[str, np.ndarray], tau_max, *, pla
             ax.axhline(sign * tau_max[j], color="r", ls="--", lw=1,
                        label="plant limit (saturation)" if sign == 1 else None)
             if planned is not None:
+                same = " = the plant's" if float(planned[j]) == float(tau_max[j]) else ""
                 ax.axhline(sign * planned[j], color="0.35", ls=":", lw=1.4,
-                           label="planned within (limits.tau_max)" if sign == 1 else None)
+                           label=f"planned within (limits.tau_max{same})" if sign == 1 else None)
         ax.set_ylabel(f"tau{j + 1} [N.m]")
         ax.grid(alpha=0.3)
     axes[0].set_title(title)
