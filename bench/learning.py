@@ -105,8 +105,9 @@ def main() -> None:
         reteach(args.reteach, Cache(args.cache))
     identify_s = identification_seconds()
     design_s = design_seconds(quick=args.quick)
-    print(f"identification of 10,000 patterns: {identify_s:.3g} s; plan design ({'one start, quick' if args.quick else
-          'pycontrol plan defaults'}): {design_s:.3g} s; gnn run / nominal inverse run: {max(costs):.3g} at most")
+    settings = "one start, quick" if args.quick else "pycontrol plan defaults"
+    print(f"identification of 10,000 patterns: {identify_s:.3g} s; plan design ({settings}): {design_s:.3g} s; "
+          f"gnn run / nominal inverse run: {max(costs):.3g} at most")
     median = statistics.median(gains) if gains else float("nan")
     off_min = min(off) if off else float("nan")
     print(f"learning: worst_vs_nominal={max(ratios):.3g} median_gain_in_coverage={median:.3g} "
