@@ -21,7 +21,6 @@ cache, for CI: a smoke run, its units are not the goal's.)
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import shutil
 import statistics
@@ -33,15 +32,11 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "bench"))
 
-UNIT = """
-import sys, numpy as np, fmpy
-t = np.arange(0.0, 10.0 + 5e-4, 1e-3)
-u = np.zeros(t.size, dtype=[("time", float), ("u1", float), ("u2", float)])
-u["time"], u["u1"], u["u2"] = t, 0.5 + 0.05 * np.sin(t), 1.4 + 0.05 * np.cos(t)
-fmpy.simulate_fmu(sys.argv[1], fmi_type="CoSimulation", stop_time=10.0, step_size=1e-3, output_interval=1e-3,
-                  input=u)
-"""
+import _record  # noqa: E402
+
+UNIT = _record.UNIT
 
 
 def timed(cmd, env) -> float:
@@ -99,12 +94,12 @@ def main() -> None:
         if first is not None:
             print(f"  first ever (empty cache: FMU build, kernel compilation, training): {first:.1f} s")
         print(f"experiments: cold_units={c / u:.1f} warm_units={w / u:.1f}")
-    if args.json:
-        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.json).write_text(json.dumps({
-            "bench": "experiments", "quick": args.quick, "scenario": args.scenario, "repeats": args.repeats,
+    written = _record.write("experiments", {
+            "scenario": args.scenario, "repeats": args.repeats,
             "unit_s": u, "cold_s": c, "warm_s": w, "first_s": first, "cold_units": c / u, "warm_units": w / u,
-            "load_average": load}, indent=1))
+            "load_average": load}, path=args.json, quick=args.quick, unit_s=u)
+    if written:
+        print(f"wrote {written}", file=sys.stderr)
 
 
 if __name__ == "__main__":

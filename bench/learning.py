@@ -35,7 +35,6 @@ plant. ``--no-paper`` skips GNN-FC (its fit is the slow part).
 from __future__ import annotations
 
 import argparse
-import json
 import statistics
 import sys
 import time
@@ -43,6 +42,9 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "bench"))
+
+import _record  # noqa: E402
 
 #: A test motion counts as inside gnn's coverage when at least this fraction is inside.
 IN_COVERAGE = 0.9
@@ -112,13 +114,13 @@ def main() -> None:
     off_min = min(off) if off else float("nan")
     print(f"learning: worst_vs_nominal={max(ratios):.3g} median_gain_in_coverage={median:.3g} "
           f"off_coverage_gain_min={off_min:.3g}")
-    if args.json:
-        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.json).write_text(json.dumps({
-            "bench": "learning", "quick": args.quick, "scenarios": rows, "worst_vs_nominal": max(ratios),
+    written = _record.write("learning", {
+            "scenarios": rows, "worst_vs_nominal": max(ratios),
             "median_gain_in_coverage": None if not gains else median,
             "off_coverage_gain_min": None if not off else off_min, "identify_s_10k": identify_s,
-            "design_s": design_s, "gnn_cost_vs_nominal": max(costs)}, indent=1))
+            "design_s": design_s, "gnn_cost_vs_nominal": max(costs)}, path=args.json, quick=args.quick)
+    if written:
+        print(f"wrote {written}", file=sys.stderr)
 
 
 def figure(result, scenario, path: str) -> None:
@@ -132,8 +134,8 @@ def figure(result, scenario, path: str) -> None:
         return
     identified = IdentifiedModel.from_dict(record)
     report.save(report.identification_figure(identified, scenario.plant, title=(
-        "mismatch.toml, the paper's training curve: identified parameters (the base set) and the coefficients "
-        "they determine")), path)
+        "mismatch.toml (the paper's training curve): the identified base parameters, and the coefficients they "
+        "determine")), path)
     print(f"drew the identification into {path}")
 
 

@@ -43,7 +43,6 @@ Run: ``python bench/plant.py [--repeat 3] [--quick] [--json PATH]`` (``--quick``
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import sys
 import time
@@ -236,13 +235,12 @@ def main(argv: list[str] | None = None) -> int:
           f"through fmpy.simulate_fmu's own loop: {scipy.wall / via_simulate_fmu.wall:.1f}x")
     print(f"plant: fmu_speedup_vs_scipy={scipy.wall / fmu.wall:.1f} fmu_err_rad={fmu.error:.2e} "
           f"scipy_err_rad={scipy.error:.2e}")
-    if args.json:
-        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.json).write_text(json.dumps({
-            "bench": "plant", "quick": args.quick, "duration_s": duration, "repeat": repeat, "tolerance": tolerance,
+    written = _record.write("plant", {
+            "duration_s": duration, "repeat": repeat, "tolerance": tolerance,
             "paths": {r.name: {"wall_s": r.wall, "error_rad": r.error} for r in results},
-            "fmu_speedup_vs_scipy": scipy.wall / fmu.wall, "fmu_err_rad": fmu.error, "scipy_err_rad": scipy.error},
-            indent=1))
+            "fmu_speedup_vs_scipy": scipy.wall / fmu.wall, "fmu_err_rad": fmu.error, "scipy_err_rad": scipy.error}, path=args.json, quick=args.quick)
+    if written:
+        print(f"wrote {written}", file=sys.stderr)
     return 0
 
 

@@ -24,7 +24,6 @@ warm-up, whose time is printed. The last line is the summary.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
 from pathlib import Path
@@ -33,6 +32,9 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "bench"))
+
+import _record  # noqa: E402
 
 from pycontrol.control.controllers import GnnController  # noqa: E402
 from pycontrol.control.drive import drive  # noqa: E402
@@ -111,13 +113,13 @@ def main() -> None:
           f"evaluations {[j.iterations for j in full.joints]}")
     print(f"training: batch_speedup={t_bp / t_reach:.3g} loss_backprop={loss_bp:.3e} "
           f"loss_batch={loss_batch:.3e}")
-    if args.json:
-        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.json).write_text(json.dumps({
-            "bench": "training", "quick": args.quick, "patterns": len(patterns), "epochs_limit": args.epochs,
+    written = _record.write("training", {
+            "patterns": len(patterns), "epochs_limit": args.epochs,
             "t_backprop_s": t_bp, "t_batch_to_backprop_loss_s": t_reach, "t_batch_full_s": t_full,
             "batch_speedup": t_bp / t_reach, "loss_start": start_loss, "loss_backprop": loss_bp,
-            "loss_batch": loss_batch}, indent=1))
+            "loss_batch": loss_batch}, path=args.json, quick=args.quick)
+    if written:
+        print(f"wrote {written}", file=sys.stderr)
 
 
 if __name__ == "__main__":

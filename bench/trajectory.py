@@ -20,7 +20,6 @@ the corner path.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
 from pathlib import Path
@@ -211,13 +210,13 @@ def main(argv=None) -> int:
           f"T_opt/T_paper={t['optimal'] / t['paper']:.5f} "
           f"solve_opt/solve_toppra={s['optimal'] / s['toppra']:.3f} "
           f"max_tau_ratio={corner['usage']['optimal'].max_torque_ratio:.7f}")
-    if args.json:
-        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.json).write_text(json.dumps({
-            "bench": "trajectory", "quick": args.quick, "repeats": repeats, "T_s": t, "solve_s": s,
+    written = _record.write("trajectory", {
+            "repeats": repeats, "T_s": t, "solve_s": s,
             "T_opt_over_toppra": t["optimal"] / t["toppra"], "T_opt_over_paper": t["optimal"] / t["paper"],
             "solve_opt_over_toppra": s["optimal"] / s["toppra"],
-            "max_tau_ratio": corner["usage"]["optimal"].max_torque_ratio}, indent=1))
+            "max_tau_ratio": corner["usage"]["optimal"].max_torque_ratio}, path=args.json, quick=args.quick)
+    if written:
+        print(f"wrote {written}", file=sys.stderr)
     return 0
 
 

@@ -17,7 +17,6 @@ operating range, a sub-network's output has fallen below 1 % of ``a Z_max`` (abo
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 
@@ -25,6 +24,9 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "bench"))
+
+import _record  # noqa: E402
 
 from pycontrol.experiment import scenario  # noqa: E402
 from pycontrol.experiment.runner import run_scenario  # noqa: E402
@@ -75,12 +77,12 @@ def main() -> None:
             f"{rows[(k, ratio)][0]:16.3e} {rows[(k, ratio)][1]:14.3e}" for k in keys))
     best = min(ratios, key=lambda r: max(rows[(k, r)][1] for k in keys))
     print(f"zmax: best_ratio={best:g} " + " ".join(f"{k}_trained_mm={rows[(k, best)][1]:.3e}" for k in keys))
-    if args.json:
-        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.json).write_text(json.dumps({
-            "bench": "zmax", "quick": args.quick, "best_ratio": best,
+    written = _record.write("zmax", {
+            "best_ratio": best,
             "rows": [{"case": k, "ratio": r, "limiting_multiple": limiting_multiple(r), "untrained_mm": rows[(k, r)][0],
-                      "trained_mm": rows[(k, r)][1]} for k in keys for r in ratios]}, indent=1))
+                      "trained_mm": rows[(k, r)][1]} for k in keys for r in ratios]}, path=args.json, quick=args.quick)
+    if written:
+        print(f"wrote {written}", file=sys.stderr)
 
 
 if __name__ == "__main__":

@@ -67,6 +67,17 @@ def test_bench_script_runs_in_quick_mode_and_writes_its_json(name, tmp_path):
     data = _strict(out.read_text())
     keys, numbers = KEYS[name]
     assert data["bench"] == name and data["quick"] is True
+    assert {"date", "commit", "unit_s"} <= set(data) and data["unit_s"] > 0  # what the benchmarks page shows
     assert keys <= set(data), keys - set(data)
     for key in numbers:
         assert isinstance(data[key], (int, float)) and math.isfinite(data[key]), (key, data[key])
+
+
+def test_the_benchmarks_page_is_the_rendering_of_what_the_benchmarks_wrote():
+    """docs/benchmarks.md is bench/_page.py's rendering of docs/bench/*.json (a full run of
+    every bench wrote one), so no figure on it is written by hand."""
+    proc = subprocess.run([sys.executable, str(ROOT / "bench" / "_page.py"), "--check"], cwd=ROOT,
+                          capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    names = {p.stem for p in (ROOT / "docs" / "bench").glob("*.json")}
+    assert names == set(SCRIPTS), f"full runs written for {sorted(names)}, benches {SCRIPTS}"

@@ -212,7 +212,7 @@ def identification_figure(identified, plant: dict | None = None, *, title: str =
     top.set_ylabel("value / nominal")
     top.grid(alpha=0.3)
     top.legend(fontsize=7)
-    top.set_title(title)
+    top.set_title(title, fontsize=9)
     determined = list(identified.determined)
     nominal_c = coefficients(NominalModel(identified.start, sign_smoothing=identified.sign_smoothing))
     got = identified.coefficients()

@@ -200,6 +200,8 @@ class Session:
         controller then fails with it instead of training here).
     log : callable taking progress lines, or None.
 
+    Notes
+    -----
     The objective trajectory is built when first used (:attr:`trajectory`), so asking for
     the training requests alone does not time the test path.
     """

@@ -80,7 +80,7 @@ class PolylinePath(_Table):
     """Straight segments between points, every corner rounded by a tangent arc."""
 
     kind: Literal["polyline"] = Field(description="path kind")
-    points: Annotated[list[Point], Field(min_length=2)] = Field(description="corner points [(x, y), ...] [m]")
+    points: Annotated[list[Point], Field(min_length=2)] = Field(description="corner points, a list of (x, y) [m]")
     corner: CornerRule = Field(description="corner rounding rule")
 
 

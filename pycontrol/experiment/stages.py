@@ -189,6 +189,8 @@ def train(request: TrainingRequest, *, fmu, cache: Cache | None = None, memo: di
     log : callable taking one progress line (``training <label>`` when it trains).
     label : what is trained, for ``log``.
 
+    Notes
+    -----
     Runs that need the same network at once (processes sharing ``cache``: ``pycontrol
     table1``'s workers, pytest-xdist, Dask workers on one machine) train it once: the
     entry's lock (:meth:`pycontrol.cache.Cache.lock`) is held while it is looked up and

@@ -147,8 +147,17 @@ def build_controller_fmu(out: str | Path, controller, quadrature, *, fmi_version
     about : what the trajectory is, for the modelDescription (e.g. the scenario's name).
     cc : the C compiler.
 
-    Returns the path written. Raises :class:`ExportError` for a bad FMI version or a
-    command that is not finite, :class:`pycontrol.errors.ModelError` when compiling fails.
+    Returns
+    -------
+    Path
+        The path written.
+
+    Raises
+    ------
+    ExportError
+        A bad FMI version, or a command that is not finite.
+    pycontrol.errors.ModelError
+        Compiling failed.
     """
     if fmi_version not in FRONT_ENDS:
         raise ExportError(f"fmi_version must be 2 or 3, not {fmi_version!r}")

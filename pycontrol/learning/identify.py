@@ -317,7 +317,11 @@ def identify(model: NominalModel, patterns, *, fixed=FIXED, min_speed: float | N
         command error. Default: twice the model's regularization velocity (1e-3 rad/s for
         an exact-sign model), below the speeds where the Stribeck excess shows.
 
-    Returns the :class:`IdentifiedModel` (see the module docstring).
+
+    Returns
+    -------
+    IdentifiedModel
+        See the module docstring.
     """
     if min_speed is None:
         min_speed = 2 * (model.sign_smoothing or 5e-4)

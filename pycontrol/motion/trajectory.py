@@ -459,7 +459,10 @@ def paper(path: Path, limits: Limits | None = None, *, a_c_max: float | None = N
         the largest value (less 1e-5) at which every arc at its v_t stays within the torque
         limits.
         A value some arc cannot honour raises :class:`LimitError` naming the arc.
-    Other parameters as :func:`optimal`.
+
+    Notes
+    -----
+    The other parameters are :func:`optimal`'s.
     """
     start = time.perf_counter()
     model = model or NominalModel()

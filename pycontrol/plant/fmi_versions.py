@@ -30,7 +30,10 @@ def open_fmu(description, unzip_dir: str, interface: str, log: Callable[[int, st
     interface : ``"ModelExchange"`` or ``"CoSimulation"``.
     log : called with (status, message) for every message the FMU logs.
 
-    Raises whatever fmpy raises when instantiation fails (the FMU logged why).
+
+    Notes
+    -----
+    When instantiation fails, the error is fmpy's (the FMU logged why).
     """
     if interface not in ("ModelExchange", "CoSimulation"):
         raise ValueError(f"interface must be 'ModelExchange' or 'CoSimulation', not {interface!r}")
