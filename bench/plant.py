@@ -52,6 +52,9 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+import _record  # noqa: E402
 
 from pycontrol.cache import Cache  # noqa: E402
 from pycontrol.plant import default_fmu, reference_simulate, simulate  # noqa: E402

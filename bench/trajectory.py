@@ -27,7 +27,9 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
-sys.path[:0] = [str(ROOT), str(ROOT / "tests")]  # the package, and toppra_oracle beside the tests
+sys.path[:0] = [str(ROOT), str(ROOT / "tests"), str(ROOT / "bench")]  # the package, toppra_oracle, _record
+
+import _record  # noqa: E402
 
 from pycontrol.model.dynamics import NominalModel  # noqa: E402
 from pycontrol.motion.paths import Circle  # noqa: E402
