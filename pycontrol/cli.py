@@ -54,9 +54,10 @@ def _build_fmu(args) -> int:
 
     out = Path(args.out)
     if args.no_cache:
-        print(f"built {build_fmu(out, fmi_version=args.fmi_version)}")
+        print(f"built {build_fmu(out, fmi_version=args.fmi_version, platforms=args.platforms, objects=None)}")
         return 0
-    data = default_fmu(Cache(args.cache), fmi_version=args.fmi_version, log=_say).read_bytes()
+    data = default_fmu(Cache(args.cache), fmi_version=args.fmi_version, platforms=args.platforms,
+                       log=_say).read_bytes()
     if out.is_file() and out.read_bytes() == data:
         print(f"{out} is up to date (the FMI {args.fmi_version}.0 FMU of the shipped Modelica source)")
     else:
@@ -340,7 +341,7 @@ def _export(args) -> int:
         return 2
     base_dir, scenario, _ = scenarios[0]
     export = export_scenario(scenario, out_dir=args.out, base_dir=base_dir, controller=args.controller,
-                             fmu_cache=fmu_cache, network_cache=_cache(args), log=_say)
+                             fmu_cache=fmu_cache, network_cache=_cache(args), platforms=args.platforms, log=_say)
     for path in export.files.values():
         print(f"wrote {path}")
     print(f"{scenario.name}: {export.controller} over {export.t.size} holds of {export.step:g} s "
@@ -384,6 +385,14 @@ def _cache_options(p) -> None:
     p.add_argument("--no-cache", action="store_true", help="neither read nor write cached networks")
 
 
+def _platforms_option(p) -> None:
+    """``--platforms``: the binaries the FMUs carry."""
+    p.add_argument("--platforms", default=None, metavar="LIST",
+                   help="comma-separated platforms to carry binaries for, of x86_64-linux, x86_64-windows, "
+                        "aarch64-linux (default: all this machine can build; the cross compilers come from "
+                        "scripts/install-tools.sh; docs/platforms.md)")
+
+
 def _fmu_options(p, *, networks: bool = True) -> None:
     """``--fmu`` and the cache options; only ``--cache``, the folder of the default FMU,
     for a command that trains no networks (``networks=False``)."""
@@ -422,6 +431,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="fmus/ServoArm.fmu", help="FMU path to write (default: %(default)s)")
     p.add_argument("--fmi-version", type=int, choices=(2, 3), default=3,
                    help="FMI version of the archive: 3 (default) or 2; one archive holds one version")
+    _platforms_option(p)
     _cache_options(p)
 
     p = _command(sub, "check-plant", _check_plant, help="compare the FMU (ME and CS) with the reference simulation")
@@ -471,6 +481,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--controller", default="gnn_fc", metavar="NAME",
                    help="controller to export, any registry name (default: %(default)s; `pycontrol run` compares "
                         "them)")
+    _platforms_option(p)
     _cache_options(p)
 
     p = _command(sub, "table1", _table1,

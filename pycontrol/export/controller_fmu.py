@@ -40,7 +40,8 @@ import numpy as np
 
 from pycontrol.cache import atomic_write
 from pycontrol.errors import ContourError
-from pycontrol.plant.fmu.build import COMMON, FRONT_ENDS, generate_c, instantiation_token, package_fmu
+from pycontrol.plant.fmu.build import (COMMON, FRONT_ENDS, generate_c, instantiation_token, package_fmu,
+                                       resolve_platforms)
 from pycontrol.plant.fmu.description import (Description, Unknown, Variable, build_description, model_description,
                                              number)
 
@@ -134,7 +135,7 @@ def _output_text(i: int) -> str:
 
 
 def build_controller_fmu(out: str | Path, controller, quadrature, *, fmi_version: int = 3, about: str = "",
-                         cc: str = "cc") -> Path:
+                         cc: str = "cc", platforms=None, objects=True) -> Path:
     """Write the controller FMU (Co-Simulation) of ``controller`` along a trajectory.
 
     Parameters
@@ -145,7 +146,12 @@ def build_controller_fmu(out: str | Path, controller, quadrature, *, fmi_version
         the objective trajectory (hold period, hold rule, nodes, the trajectory there).
     fmi_version : 3 (default) or 2.
     about : what the trajectory is, for the modelDescription (e.g. the scenario's name).
-    cc : the C compiler.
+    cc : the C compiler (of this machine's platform).
+    platforms : the platforms to carry binaries for
+        (:func:`pycontrol.plant.fmu.build.resolve_platforms`; default all this machine can
+        build: x86_64-linux, x86_64-windows, aarch64-linux with the cross compilers).
+    objects : the compiled-object cache (:func:`pycontrol.plant.fmu.build.compile_binaries`):
+        the table of a trajectory is compiled once per platform for both FMI versions.
 
     Returns the path written. Raises :class:`ExportError` for a bad FMI version or a
     command that is not finite, :class:`pycontrol.errors.ModelError` when compiling fails.
@@ -155,6 +161,7 @@ def build_controller_fmu(out: str | Path, controller, quadrature, *, fmi_version
     held = quadrature.apply()
     if not np.all(np.isfinite(held.u)):
         raise ExportError(f"{controller.label}: the command is not finite along the trajectory")
+    platforms = resolve_platforms(platforms, cc)
     f = _controller_function(controller)
     front_end = FRONT_ENDS[fmi_version]
     tool = f"pycontrol export (CasADi {ca.__version__})"
@@ -177,5 +184,6 @@ def build_controller_fmu(out: str | Path, controller, quadrature, *, fmi_version
             (src / "buildDescription.xml").write_text(build_description(sources, MODEL_IDENTIFIER))
         description = _description(token, tool, text, quadrature)
         (tmp / "modelDescription.xml").write_text(model_description(description, fmi_version, sources))
-        data = package_fmu(tmp, sources, fmi_version=fmi_version, model_identifier=MODEL_IDENTIFIER, cc=cc)
+        data = package_fmu(tmp, sources, fmi_version=fmi_version, model_identifier=MODEL_IDENTIFIER, cc=cc,
+                           platforms=platforms, objects=objects)
     return atomic_write(out, data)

@@ -147,7 +147,7 @@ class Export:
 
 
 def export_scenario(scenario, *, out_dir: str | Path, base_dir: str | Path = ".", controller: str = DEFAULT_CONTROLLER,
-                    fmu_cache=None, network_cache=None, log=None) -> Export:
+                    fmu_cache=None, network_cache=None, platforms=None, log=None) -> Export:
     """Write the FMUs, ``system.ssp`` and ``export.json`` of ``scenario`` into ``out_dir``.
 
     Parameters
@@ -159,6 +159,8 @@ def export_scenario(scenario, *, out_dir: str | Path, base_dir: str | Path = "."
         :data:`pycontrol.experiment.registry.REGISTRY`; default the paper's GNN-FC).
     fmu_cache : the :class:`pycontrol.cache.Cache` of the plant FMUs (default the environment's).
     network_cache : a :class:`pycontrol.cache.Cache` for trained networks, or None (train).
+    platforms : the platforms the four FMUs carry binaries for
+        (:func:`pycontrol.plant.fmu.build.resolve_platforms`; default all this machine can build).
     log : callable taking progress lines, or None.
     """
     from pycontrol.cache import Cache
@@ -178,7 +180,7 @@ def export_scenario(scenario, *, out_dir: str | Path, base_dir: str | Path = "."
         raise ExportError(f"{scenario.name}: {kind.label} needs a network, and the scenario has no [training] table "
                           f"to train one (nor controllers.networks.{controller} naming a saved network)")
     fmu_cache = fmu_cache if fmu_cache is not None else Cache()
-    plants = {version: default_fmu(fmu_cache, fmi_version=version, log=log) for version in (3, 2)}
+    plants = {version: default_fmu(fmu_cache, fmi_version=version, platforms=platforms, log=log) for version in (3, 2)}
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     files = {role: out / name for role, name in FILES.items()}
@@ -195,7 +197,8 @@ def export_scenario(scenario, *, out_dir: str | Path, base_dir: str | Path = "."
     for role, version in (("controller", 3), ("controller_fmi2", 2)):
         if log:
             log(f"building {files[role].name} (FMI {version}.0)")
-        build_controller_fmu(files[role], built, quadrature, fmi_version=version, about=about)
+        build_controller_fmu(files[role], built, quadrature, fmi_version=version, about=about, platforms=platforms,
+                             objects=fmu_cache)
     shutil.copyfile(plants[3], files["plant"])
     shutil.copyfile(plants[2], files["plant_fmi2"])
     params = {**session.params, **session.trajectory.initial_state}

@@ -5,7 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 
-def default_fmu(cache=None, *, fmi_version: int = 3, log=None) -> Path:
+def default_fmu(cache=None, *, fmi_version: int = 3, platforms=None, log=None) -> Path:
     """The plant FMU built from the shipped Modelica source, from the cache.
 
     The entry is keyed by :func:`pycontrol.plant.fmu.build.source_digest` (the Modelica
@@ -17,23 +17,29 @@ def default_fmu(cache=None, *, fmi_version: int = 3, log=None) -> Path:
     cache : a :class:`pycontrol.cache.Cache`; default the environment's
         (:func:`pycontrol.cache.default_root`).
     fmi_version : 3 (default) or 2: the archive's FMI version.
+    platforms : the platforms it carries binaries for (part of the key;
+        :func:`pycontrol.plant.fmu.build.resolve_platforms`): default all this machine can
+        build (x86_64-linux, and x86_64-windows and aarch64-linux with the cross compilers).
     log : callable taking one line (e.g. ``print``): says when the FMU is built.
     """
     import tempfile
 
     from pycontrol.cache import Cache, digest
-    from pycontrol.plant.fmu.build import MODEL_IDENTIFIER, build_fmu, source_digest
+    from pycontrol.plant.fmu.build import MODEL_IDENTIFIER, build_fmu, resolve_platforms, source_digest
 
     cache = cache if cache is not None else Cache()
-    key = digest({"sources": source_digest(), "fmi_version": fmi_version})
+    platforms = resolve_platforms(platforms)
+    key = digest({"sources": source_digest(platforms=platforms), "fmi_version": fmi_version})
     with cache.lock("fmus", key):  # processes needing it at once build it once
         found = cache.get("fmus", key, suffix=".fmu", log=log)
         if found is not None:
             return found
         if log:
-            log(f"building the FMI {fmi_version}.0 plant FMU from the Modelica source into {cache.root / 'fmus'}")
+            log(f"building the FMI {fmi_version}.0 plant FMU ({', '.join(platforms)}) from the Modelica source "
+                f"into {cache.root / 'fmus'}")
         with tempfile.TemporaryDirectory() as tmp:
-            built = build_fmu(Path(tmp) / f"{MODEL_IDENTIFIER}.fmu", fmi_version=fmi_version)
+            built = build_fmu(Path(tmp) / f"{MODEL_IDENTIFIER}.fmu", fmi_version=fmi_version, platforms=platforms,
+                              objects=cache)
             return cache.put("fmus", key, built.read_bytes(), suffix=".fmu",
                              record={"model": "ContourArm.ServoArm", "fmi_version": fmi_version,
-                                     "built_by": "pycontrol.plant.default_fmu"})
+                                     "platforms": list(platforms), "built_by": "pycontrol.plant.default_fmu"})

@@ -19,13 +19,17 @@ second importer (fmi-sim).
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import io
+import os
 import shutil
 import subprocess
 import sys
 import tempfile
 import zipfile
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
 from pathlib import Path
 
 import casadi as ca
@@ -189,16 +193,106 @@ def plant_description(model: ExplicitModel, token: str, tool: str) -> Descriptio
         error_category="Refused calls and failures: the message names the variable or parameter")
 
 
-def _platform(fmi_version: int = 3) -> str:
-    """The binaries/ folder name: FMI 3.0's ``x86_64-linux`` style, FMI 2.0's ``linux64``."""
+@dataclass(frozen=True)
+class Platform:
+    """A platform an FMU carries a binary for.
+
+    Attributes
+    ----------
+    name : the FMI 3.0 platform tuple, the ``binaries/`` folder of an FMI 3.0 archive.
+    fmi2 : the folder of an FMI 2.0 archive. FMI 2.0 names six (``win32 win64 linux32
+        linux64 darwin32 darwin64``) and none for 64-bit ARM; ``aarch64-linux`` there is
+        FMI 3.0's tuple, read only by FMI 2.0 importers that look for FMI 3.0-style names
+        (fmpy 0.3.32 does not: on an aarch64 Linux host it loads ``binaries/linux64`` of an
+        FMI 2.0 archive; there, use the FMI 3.0 archive, or compile the shipped sources).
+    suffix : the shared library's file suffix.
+    compiler : the compiler that builds it on another host (the cross compiler).
+    flags : its flags beyond the common ones.
+    """
+
+    name: str
+    fmi2: str
+    suffix: str
+    compiler: str
+    flags: tuple[str, ...] = ()
+    #: the Debian package of the cross compiler (the error message's advice)
+    package: str = ""
+
+    def folder(self, fmi_version: int) -> str:
+        """The ``binaries/`` folder of this platform in an archive of ``fmi_version``."""
+        return self.fmi2 if fmi_version == 2 else self.name
+
+
+#: The platforms the FMUs can carry, by FMI 3.0 tuple. The Windows DLL is linked with
+#: ``-static-libgcc`` so that it imports only Windows system DLLs (KERNEL32.dll and the C
+#: runtime msvcrt.dll; no libgcc_s or libwinpthread beside it).
+PLATFORMS = {
+    "x86_64-linux": Platform("x86_64-linux", "linux64", ".so", "x86_64-linux-gnu-gcc", ("-fPIC",),
+                             "gcc-x86-64-linux-gnu"),
+    "x86_64-windows": Platform("x86_64-windows", "win64", ".dll", "x86_64-w64-mingw32-gcc", ("-static-libgcc",),
+                               "gcc-mingw-w64-x86-64"),
+    "aarch64-linux": Platform("aarch64-linux", "aarch64-linux", ".so", "aarch64-linux-gnu-gcc", ("-fPIC",),
+                              "gcc-aarch64-linux-gnu libc6-dev-arm64-cross"),
+}
+
+
+def host_platform() -> Platform:
+    """This machine's platform (its compiler is ``cc``)."""
     import platform
 
-    if fmi_version == 2:
-        system = {"Darwin": "darwin", "Windows": "win"}.get(platform.system(), platform.system().lower())
-        return f"{system}{64 if sys.maxsize > 2 ** 32 else 32}"
     machine = {"AMD64": "x86_64", "arm64": "aarch64"}.get(platform.machine(), platform.machine())
     system = {"Darwin": "darwin", "Windows": "windows"}.get(platform.system(), platform.system().lower())
-    return f"{machine}-{system}"
+    name = f"{machine}-{system}"
+    if name in PLATFORMS:
+        return PLATFORMS[name]
+    fmi2 = {"darwin": "darwin", "windows": "win"}.get(system, system) + ("64" if sys.maxsize > 2 ** 32 else "32")
+    suffix = {"darwin": ".dylib", "windows": ".dll"}.get(system, ".so")
+    return Platform(name, fmi2, suffix, "cc", () if system == "windows" else ("-fPIC",))
+
+
+def _platform(fmi_version: int = 3) -> str:
+    """The binaries/ folder name of this machine: FMI 3.0's ``x86_64-linux`` style, FMI 2.0's ``linux64``."""
+    return host_platform().folder(fmi_version)
+
+
+def _compiler(platform: Platform, cc: str) -> str:
+    return cc if platform.name == host_platform().name else platform.compiler
+
+
+def available_platforms(cc: str = "cc") -> tuple[str, ...]:
+    """The platforms this machine can build: its own, and each whose cross compiler is on
+    the PATH; in :data:`PLATFORMS` order, the host first when it is not there."""
+    host = host_platform().name
+    found = [name for name, p in PLATFORMS.items() if name == host or shutil.which(p.compiler)]
+    return tuple(found if host in found else [host] + found)
+
+
+def resolve_platforms(platforms=None, cc: str = "cc") -> tuple[str, ...]:
+    """The platform tuples to build: ``platforms`` (names, or one comma-separated string),
+    checked, in :data:`PLATFORMS` order; None: :func:`available_platforms`.
+
+    Raises :class:`ModelError` for an unknown name or a platform whose cross compiler is
+    missing (the message names the compiler and its Debian package)."""
+    if platforms is None:
+        return available_platforms(cc)
+    if isinstance(platforms, str):
+        platforms = [p for p in platforms.split(",") if p.strip()]
+    names = [p.strip() for p in platforms]
+    host = host_platform()
+    known = {**PLATFORMS, host.name: host}
+    unknown = [n for n in names if n not in known]
+    if unknown or not names:
+        raise ModelError(f"unknown platform {', '.join(unknown) or '(none given)'}: known are "
+                         f"{', '.join(known)}")
+    for name in names:
+        compiler = _compiler(known[name], cc)
+        if shutil.which(compiler) is None:
+            advice = (f" (Debian: apt-get install {known[name].package}; or bash scripts/install-tools.sh)"
+                      if known[name].package else "")
+            raise ModelError(f"building for {name} needs the cross compiler {compiler}, which is not on the "
+                             f"PATH{advice}")
+    order = list(known)
+    return tuple(sorted(set(names), key=order.index))
 
 
 def code_files() -> list[Path]:
@@ -209,15 +303,18 @@ def code_files() -> list[Path]:
                                                       here.parent / "modelica.py"]
 
 
-def source_digest(model_dir: str | Path | None = None, model_name: str = TOP_MODEL) -> str:
+def source_digest(model_dir: str | Path | None = None, model_name: str = TOP_MODEL, platforms=None) -> str:
     """SHA-256 (hex) of everything an FMU of ``model_name`` is built from: the Modelica
     files (names and bytes), the C wrapper, this build code and the Modelica translation,
-    and the versions of pymoca and CasADi. Two builds with the same digest give the same
-    FMU bytes (the archive has fixed member dates), so it keys the default FMU's cache entry."""
+    the versions of pymoca and CasADi, and the platforms it carries binaries for
+    (``platforms`` as :func:`resolve_platforms` takes them; None: all this machine can
+    build). Two builds with the same digest give the same FMU bytes (the archive has fixed
+    member dates, the DLL no link time stamp), so it keys the default FMU's cache entry."""
     import pymoca
 
     root = modelica_dir() if model_dir is None else Path(model_dir)
     h = hashlib.sha256(f"{model_name}|pymoca {pymoca.__version__}|casadi {ca.__version__}|".encode())
+    h.update(("platforms " + ",".join(resolve_platforms(platforms)) + "|").encode())
     files = sorted(p for p in root.rglob("*") if p.is_file() and (p.suffix == ".mo" or p.name == "package.order"))
     for path in files + code_files():
         h.update(str(path.relative_to(root) if path.is_relative_to(root) else path.name).encode() + b"\0")
@@ -226,16 +323,20 @@ def source_digest(model_dir: str | Path | None = None, model_name: str = TOP_MOD
 
 
 def build_fmu(out: str | Path = DEFAULT_OUT, *, fmi_version: int = 3, model_dir: str | Path | None = None,
-              model_name: str = TOP_MODEL, cc: str = "cc") -> Path:
+              model_name: str = TOP_MODEL, cc: str = "cc", platforms=None, objects=True) -> Path:
     """Build ``out`` (an FMI 3.0 or 2.0 FMU with ME and CS) from the Modelica package.
 
+    ``platforms``: the binaries it carries (:func:`resolve_platforms`; default all this
+    machine can build); ``objects``: the compiled-object cache (:func:`package_fmu`).
     Returns the FMU path. Raises :class:`ModelError` when a step fails, with the
-    compiler's own output, or when ``fmi_version`` is neither 2 nor 3.
+    compiler's own output, when a platform's cross compiler is missing, or when
+    ``fmi_version`` is neither 2 nor 3.
     """
     import pymoca
 
     if fmi_version not in FRONT_ENDS:
         raise ModelError(f"fmi_version must be 2 or 3, not {fmi_version!r}")
+    platforms = resolve_platforms(platforms, cc)
     front_end = FRONT_ENDS[fmi_version]
     out = Path(out)
     model = load_model(None if model_dir is None else str(model_dir), model_name)
@@ -259,7 +360,7 @@ def build_fmu(out: str | Path = DEFAULT_OUT, *, fmi_version: int = 3, model_dir:
             (src / "buildDescription.xml").write_text(build_description(sources, MODEL_IDENTIFIER))
         description = plant_description(model, token, tool)
         (tmp / "modelDescription.xml").write_text(model_description(description, fmi_version, sources))
-        data = package_fmu(tmp, sources, fmi_version=fmi_version, cc=cc)
+        data = package_fmu(tmp, sources, fmi_version=fmi_version, cc=cc, platforms=platforms, objects=objects)
     return atomic_write(out, data)
 
 
@@ -278,24 +379,114 @@ def instantiation_token(hex_digest: str) -> str:
     return f"{{{h[:8]}-{h[8:12]}-{h[12:16]}-{h[16:20]}-{h[20:32]}}}"
 
 
+#: The flags of every compile, on every platform (a platform's own follow: -fPIC).
+COMPILE_FLAGS = ("-O2", "-std=c99", "-fvisibility=hidden", "-Wall", "-Werror", "-Wno-unused-function",
+                 "-Wno-unused-variable", "-Wno-unused-but-set-variable")
+
+
+@functools.lru_cache(maxsize=None)
+def _compiler_identity(compiler: str) -> str:
+    """What names the compiler in an object's cache key: its path, target and version."""
+    out = [shutil.which(compiler) or compiler]
+    for flag in ("-dumpmachine", "-dumpfullversion"):
+        proc = subprocess.run([compiler, flag], capture_output=True, text=True)
+        out.append(proc.stdout.strip())
+    return "|".join(out)
+
+
+def _object_cache(objects):
+    if objects is True:
+        from pycontrol.cache import Cache
+
+        return Cache()
+    return objects or None
+
+
+def _run(cmd: list[str], what: str) -> None:
+    proc = subprocess.run(cmd, capture_output=True, text=True)
+    if proc.returncode != 0:
+        raise ModelError(f"{what} failed ({' '.join(cmd)}):\n{proc.stdout}{proc.stderr}")
+
+
+def _compile(platform: Platform, compiler: str, src: Path, source: str, obj: Path, cache) -> None:
+    """``src/source`` into the object file ``obj``, through the object cache: the key is the
+    compiler (path, target, version), the flags and the preprocessed source, so an object
+    is compiled once per cache folder."""
+    cmd = [compiler, "-c", *COMPILE_FLAGS, *platform.flags, f"-I{fmi_headers_dir()}", f"-I{src}"]
+    if cache is None:
+        _run(cmd + ["-o", str(obj), str(src / source)], f"compiling {source} for {platform.name}")
+        return
+    # the key: the source as preprocessed (-P: no line markers, which name the temporary
+    # folder), so a source is keyed by what it uses of its headers: the controller's table
+    # is the same object in the FMI 3.0 and 2.0 archives, whose instantiation tokens differ
+    proc = subprocess.run([compiler, "-E", "-P", *cmd[2:], str(src / source)], capture_output=True)
+    if proc.returncode != 0:
+        _run(cmd + ["-o", str(obj), str(src / source)], f"compiling {source} for {platform.name}")
+    h = hashlib.sha256("\0".join([_compiler_identity(compiler), *cmd[1:-2], source]).encode())
+    h.update(proc.stdout)
+    key = h.hexdigest()
+    with cache.lock("fmu-objects", key):
+        found = cache.get("fmu-objects", key, suffix=".o")
+        if found is None:
+            _run(cmd + ["-o", str(obj), str(src / source)], f"compiling {source} for {platform.name}")
+            found = cache.put("fmu-objects", key, obj.read_bytes(), suffix=".o",
+                              record={"source": source, "platform": platform.name, "compiler": compiler})
+        else:
+            shutil.copyfile(found, obj)
+
+
+def compile_binaries(root: Path, sources: list[str], *, fmi_version: int, model_identifier: str = MODEL_IDENTIFIER,
+                     cc: str = "cc", platforms=None, objects=True) -> dict[str, Path]:
+    """Compile ``root/sources/<sources>`` into ``root/binaries/<folder>/<model_identifier><suffix>``
+    for each platform (:func:`resolve_platforms`), the compiles in parallel (one per CPU);
+    returns platform tuple -> library. ``objects``: the object cache (True: the default
+    :class:`pycontrol.cache.Cache`; a Cache; None or False: compile everything)."""
+    src = root / "sources"
+    host = host_platform()
+    known = {**PLATFORMS, host.name: host}
+    chosen = [known[name] for name in resolve_platforms(platforms, cc)]
+    cache = _object_cache(objects)
+    libraries: dict[str, Path] = {}
+    with tempfile.TemporaryDirectory() as build, ThreadPoolExecutor(max_workers=os.cpu_count() or 1) as pool:
+        build = Path(build)
+        compiles = {}
+        for platform in chosen:
+            (build / platform.name).mkdir()
+            for source in sources:
+                obj = build / platform.name / (Path(source).stem + ".o")
+                compiles[platform.name, source] = pool.submit(_compile, platform, _compiler(platform, cc), src,
+                                                              source, obj, cache)
+        for job in compiles.values():
+            job.result()
+
+        def link(platform: Platform) -> None:
+            folder = root / "binaries" / platform.folder(fmi_version)
+            folder.mkdir(parents=True, exist_ok=True)
+            library = folder / f"{model_identifier}{platform.suffix}"
+            # a DLL without a link time stamp, at a fixed preferred base (ld's automatic one
+            # hashes the output path, a temporary folder): the same sources, the same bytes
+            extra = (["-Wl,--no-insert-timestamp", "-Wl,--disable-auto-image-base"]
+                     if platform.suffix == ".dll" and platform is not host else [])
+            objs = [str(build / platform.name / (Path(s).stem + ".o")) for s in sources]
+            _run([_compiler(platform, cc), "-shared", *platform.flags, *extra, "-o", str(library), *objs, "-lm"],
+                 f"linking {library.name} for {platform.name}")
+            libraries[platform.name] = library
+
+        for job in [pool.submit(link, platform) for platform in chosen]:
+            job.result()
+    return libraries
+
+
 def package_fmu(root: Path, sources: list[str], *, fmi_version: int, model_identifier: str = MODEL_IDENTIFIER,
-                cc: str = "cc") -> bytes:
-    """Compile ``root/sources/<sources>`` into ``root/binaries/<platform>/`` and zip ``root``
-    (modelDescription.xml, sources/, binaries/) with fixed member dates; returns the bytes.
+                cc: str = "cc", platforms=None, objects=True) -> bytes:
+    """Compile ``root/sources/<sources>`` into ``root/binaries/<platform>/`` for each
+    platform (:func:`compile_binaries`) and zip ``root`` (modelDescription.xml, sources/,
+    binaries/) with fixed member dates; returns the bytes.
 
     Raises :class:`ModelError` with the compiler's output when compiling fails.
     """
-    src = root / "sources"
-    bindir = root / "binaries" / _platform(fmi_version)
-    bindir.mkdir(parents=True)
-    suffix = ".dll" if sys.platform == "win32" else ".dylib" if sys.platform == "darwin" else ".so"
-    so = bindir / f"{model_identifier}{suffix}"
-    cmd = [cc, "-shared", "-fPIC", "-O2", "-std=c99", "-fvisibility=hidden", "-Wall", "-Werror",
-           "-Wno-unused-function", "-Wno-unused-variable", "-Wno-unused-but-set-variable",
-           f"-I{fmi_headers_dir()}", f"-I{src}", "-o", str(so)] + [str(src / s) for s in sources] + ["-lm"]
-    proc = subprocess.run(cmd, capture_output=True, text=True)
-    if proc.returncode != 0:
-        raise ModelError(f"compiling the FMU failed ({' '.join(cmd)}):\n{proc.stdout}{proc.stderr}")
+    compile_binaries(root, sources, fmi_version=fmi_version, model_identifier=model_identifier, cc=cc,
+                     platforms=platforms, objects=objects)
     archive = io.BytesIO()
     with zipfile.ZipFile(archive, "w", zipfile.ZIP_DEFLATED) as z:
         for path in sorted(p for p in root.rglob("*") if p.is_file()):
