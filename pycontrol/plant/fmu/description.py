@@ -282,10 +282,14 @@ def _fmi2(d: Description, sources: list[str]) -> str:
 
 
 def build_description(sources: list[str], model_identifier: str) -> str:
-    """sources/buildDescription.xml (FMI 3.0) naming the C ``sources`` to compile."""
+    """sources/buildDescription.xml (FMI 3.0) naming the C ``sources`` to compile, and the
+    one library to link, the C math library (external: libm on Linux, which a loader
+    without it already loaded does not supply; part of the C runtime on Windows and macOS)."""
     root = _element(None, "fmiBuildDescription", fmiVersion="3.0")
     configuration = _element(root, "BuildConfiguration", modelIdentifier=model_identifier)
     files = _element(configuration, "SourceFileSet", language="C99")
     for s in sources:
         _element(files, "SourceFile", name=s)
+    _element(configuration, "Library", name="m", external="true",
+             description="the C math library (-lm on Linux; in the C runtime on Windows and macOS)")
     return _text(root)

@@ -165,7 +165,11 @@ int main(int argc, char** argv) {
         }
 
     lib = open_library(argv[1]);
-    if (!lib) fail("cannot load the library");
+#ifdef _WIN32
+    if (!lib) fail("cannot load the library (LoadLibrary failed)");
+#else
+    if (!lib) fail(dlerror());
+#endif
     double y[MAXV], x[MAXV], x0[MAXV], kk[4][MAXV];
 
 #if FMI_VERSION == 3
