@@ -5,14 +5,19 @@
 #   fmi-sim 0.7.0 (crates.io)    the independent FMI importer (tests/test_fmu_importers.py),
 #                                built into .tools/bin; its build (bindgen, through clang-sys
 #                                1.8) loads libclang, from Debian's libclang-dev
+#   the cross tools (Debian)     the FMUs' Windows and ARM binaries (pycontrol build-fmu,
+#                                pycontrol export) and running them (tests/test_platforms.py):
+#                                MinGW-w64 and its objdump, the aarch64 cross gcc and C library,
+#                                wine64, qemu-user; cmake (fmpy's build from the FMU's sources)
 # As root, missing Debian packages are installed with apt-get; otherwise the script stops
 # at once and names the package to install. Safe to run again.
 #
 #   bash scripts/install-tools.sh               everything above
 #   bash scripts/install-tools.sh --libclang    only the libclang step (tested by
 #                                               tests/test_install_tools.py)
-# Overrides, for that test: LIBCLANG_SEARCH_ROOT (a folder standing for /), APT_GET (the
-# apt-get command), AS_ROOT (1 or 0 instead of asking id -u).
+#   bash scripts/install-tools.sh --cross       only the cross tools (tested there too)
+# Overrides, for those tests: LIBCLANG_SEARCH_ROOT and CROSS_ROOT (a folder standing for /),
+# APT_GET (the apt-get command), AS_ROOT (1 or 0 instead of asking id -u).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 FMI_SIM_VERSION=0.7.0
@@ -84,8 +89,56 @@ ensure_libclang() {
   say "libclang for the fmi-sim build: $found"
 }
 
+# The cross tools, each checked by the exact file the build or the tests use, with the
+# Debian package that installs it. All missing packages go in one apt-get call: on a
+# Debian 12 machine without them, 131 packages, ~1.4 GB installed (wine64 the most), 41 s
+# for the install after apt-get update (measured once, December 2026).
+CROSS_TOOLS=(
+  "/usr/bin/x86_64-w64-mingw32-gcc gcc-mingw-w64-x86-64"        # the Windows DLLs
+  "/usr/bin/x86_64-w64-mingw32-objdump binutils-mingw-w64-x86-64"  # their imports, checked
+  "/usr/bin/aarch64-linux-gnu-gcc gcc-aarch64-linux-gnu"        # the aarch64 binaries
+  "/usr/aarch64-linux-gnu/include/stdio.h libc6-dev-arm64-cross" # their C library
+  "/usr/lib/wine/wine64 wine64"                                 # running the DLLs
+  "/usr/lib/wine/wineserver64 wine64"
+  "/usr/bin/qemu-aarch64 qemu-user"                             # running the aarch64 binaries
+  "/usr/bin/cmake cmake"                                        # fmpy's build from the sources
+)
+
+ensure_cross() {
+  local root=${CROSS_ROOT:-} entry file package missing=()
+  for entry in "${CROSS_TOOLS[@]}"; do
+    read -r file package <<<"$entry"
+    if [ ! -e "$root$file" ]; then
+      case " ${missing[*]:-} " in *" $package "*) ;; *) missing+=("$package") ;; esac
+    fi
+  done
+  if [ ${#missing[@]} -gt 0 ]; then
+    if [ "$AS_ROOT" = 1 ]; then
+      say "installing Debian packages ${missing[*]} (for the FMUs' Windows and ARM binaries)"
+      "$APT_GET" update -qq >/dev/null
+      DEBIAN_FRONTEND=noninteractive "$APT_GET" install -y -qq "${missing[@]}" >/dev/null
+    else
+      echo "install-tools: the FMUs' Windows and ARM binaries need the Debian packages ${missing[*]}:" \
+           "run 'sudo apt-get install ${missing[*]}', then this script again" >&2
+      exit 1
+    fi
+  fi
+  for entry in "${CROSS_TOOLS[@]}"; do
+    read -r file package <<<"$entry"
+    if [ ! -e "$root$file" ]; then
+      echo "install-tools: $file is still missing after installing $package" >&2
+      exit 1
+    fi
+  done
+  say "cross tools: MinGW-w64, aarch64 gcc, wine64, qemu-aarch64, cmake"
+}
+
 if [ "${1:-}" = "--libclang" ]; then
   ensure_libclang
+  exit 0
+fi
+if [ "${1:-}" = "--cross" ]; then
+  ensure_cross
   exit 0
 fi
 
@@ -95,6 +148,7 @@ else
   apt_install valgrind "the FMU leak test"
 fi
 command -v cc >/dev/null 2>&1 || apt_install gcc "building the FMUs"
+ensure_cross
 
 # fmi-sim 0.7.0 prints its version on stderr, as an error (exit code 1): read the text only,
 # or pipefail fails the check whatever it printed

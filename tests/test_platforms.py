@@ -219,3 +219,26 @@ def test_the_platform_set_is_part_of_the_cache_key():
     digests = {source_digest(platforms=p) for p in ("x86_64-linux", "x86_64-linux,aarch64-linux", ALL)}
     assert len(digests) == 3 and source_digest() == source_digest(platforms=ALL)
     assert set(PLATFORMS) == set(ALL)
+
+
+def test_install_tools_names_or_installs_the_missing_cross_tools(tmp_path):
+    """scripts/install-tools.sh --cross on an empty fake root (CROSS_ROOT) with a fake
+    apt-get: a user is told every package; as root they are installed in one call, each
+    tool then checked by its file."""
+    import os
+
+    from test_install_tools import SCRIPT, fake_apt
+
+    root = tmp_path / "root"
+    root.mkdir()
+    env = {**os.environ, "CROSS_ROOT": str(root)}
+    proc = subprocess.run(["bash", str(SCRIPT), "--cross"], capture_output=True, text=True,
+                          env={**env, "AS_ROOT": "0"}, timeout=60)
+    packages = ["gcc-mingw-w64-x86-64", "binutils-mingw-w64-x86-64", "gcc-aarch64-linux-gnu",
+                "libc6-dev-arm64-cross", "wine64", "qemu-user", "cmake"]
+    assert proc.returncode == 1 and f"sudo apt-get install {' '.join(packages)}" in proc.stderr
+    apt, log = fake_apt(tmp_path)  # installs nothing: the check after it fails, naming the file
+    proc = subprocess.run(["bash", str(SCRIPT), "--cross"], capture_output=True, text=True,
+                          env={**env, "AS_ROOT": "1", "APT_GET": str(apt)}, timeout=60)
+    assert proc.returncode == 1 and "x86_64-w64-mingw32-gcc is still missing" in proc.stderr
+    assert ["install", "-y", "-qq", *packages] in [c.split() for c in log.read_text().splitlines()]
