@@ -189,6 +189,7 @@ int main(int argc, char** argv) {
     fmi3SetContinuousStatesTYPE* set_x = need("fmi3SetContinuousStates");
     fmi3GetContinuousStateDerivativesTYPE* get_dx = need("fmi3GetContinuousStateDerivatives");
     fmi3CompletedIntegratorStepTYPE* completed = need("fmi3CompletedIntegratorStep");
+    fmi3ResetTYPE* reset = need("fmi3Reset");
 #define SET(vr, v, k) set(inst, vr, k, v, k)
 #define GET(vr, v, k) get(inst, vr, k, v, k)
     Inst inst = me ? instantiate_me("driver", argv[2], NULL, fmi3False, fmi3False, NULL, logger)
@@ -222,6 +223,7 @@ int main(int argc, char** argv) {
     fmi2SetContinuousStatesTYPE* set_x = me ? need("fmi2SetContinuousStates") : NULL;
     fmi2GetDerivativesTYPE* get_dx = me ? need("fmi2GetDerivatives") : NULL;
     fmi2CompletedIntegratorStepTYPE* completed = me ? need("fmi2CompletedIntegratorStep") : NULL;
+    fmi2ResetTYPE* reset = need("fmi2Reset");
 #define SET(vr, v, k) set(inst, vr, k, v)
 #define GET(vr, v, k) get(inst, vr, k, v)
     fmi2CallbackFunctions callbacks = {logger, calloc, free, NULL, NULL};
@@ -241,10 +243,22 @@ int main(int argc, char** argv) {
     }
 #endif
 
-    if (repeat > 0) {  /* timing: doStep only, the run repeated */
+    if (repeat > 0) {  /* timing: doStep only, the run repeated from a reset instance */
         if (me) fail("REPEAT is for cs");
-        double elapsed = 0.0, t = times[0];
-        for (long r = 0; r < repeat; r++)
+        double elapsed = 0.0;
+        for (long r = 0; r < repeat; r++) {
+            double t = times[0];
+            if (r > 0) {
+                check(reset(inst), "Reset");
+                if (np) check(SET(p_vr, p_value, np), "Set parameters");
+#if FMI_VERSION == 3
+                check(enter_init(inst, fmi3False, 0.0, times[0], fmi3False, 0.0), "EnterInitializationMode");
+#else
+                check(setup(inst, fmi2False, 0.0, times[0], fmi2False, 0.0), "SetupExperiment");
+                check(enter_init(inst), "EnterInitializationMode");
+#endif
+                check(exit_init(inst), "ExitInitializationMode");
+            }
             for (long k = 0; k + 1 < n; k++) {
                 const double dt = times[k + 1] - times[k];
                 if (nu) check(SET(in_vr, u + k * nu, nu), "Set inputs");
@@ -259,6 +273,7 @@ int main(int argc, char** argv) {
                 elapsed += now_s() - start;
                 t += dt;
             }
+        }
         printf("step_us=%.6g\n", 1e6 * elapsed / ((double)repeat * (double)(n - 1)));
         fflush(stdout);
         return 0;
