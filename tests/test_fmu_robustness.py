@@ -30,7 +30,7 @@ from fmpy.fmi1 import FMICallException
 
 from pycontrol.errors import PlantError
 from pycontrol.plant.fmi_versions import open_fmu
-from pycontrol.plant.fmu.build import fmi_headers_dir
+from pycontrol.plant.fmu.build import fmi_headers_dir, host_platform
 from pycontrol.plant import reference_simulate, simulate
 from tools import missing
 
@@ -350,7 +350,7 @@ def test_1000_instantiate_free_cycles_leak_nothing_under_valgrind(fmu, tmp_path)
     exe = tmp_path / "cycles"
     subprocess.run([cc, "-std=c99", "-O1", "-g", "-Wall", "-Werror", f"-I{fmi_headers_dir()}", str(source),
                     "-o", str(exe), "-ldl", "-lm"], check=True, capture_output=True, text=True)
-    binary = next(Path(fmu._dir, "binaries").glob("*/ServoArm.so"))
+    binary = Path(fmu._dir, "binaries", host_platform().name, "ServoArm.so")  # not the aarch64-linux one beside it
     md = fmpy.read_model_description(str(fmu.path))
     args = [str(binary), md.guid, str(fmu.vr["u1"]), str(fmu.vr["m1"]), str(fmu.vr["q1"]), "1000"]
     proc = subprocess.run([valgrind, "--tool=memcheck", "--leak-check=full", "--show-leak-kinds=all",
