@@ -4,7 +4,7 @@
 the shipped Table 1 case 1 scenario (its networks trained once into the cache, or taken
 from it), for NAME = ``gnn`` (the gated residual GNN, the default learned controller) and
 ``gnn_fc`` (the paper's GNN-FC). Each is stepped natively by the project's C importer
-(``pycontrol/plant/fmu/driver.c``): the FMU's whole objective trajectory (10 s, 10 001
+(``pycontrol/export/platform_driver.c``): the FMU's whole objective trajectory (10 s, 10 001
 holds of 1 ms) ``--repeat`` times, ``fmi3DoStep`` timed alone (a monotonic clock around
 each call). ``step_us`` is the mean wall time of one doStep; ``share_of_1ms`` that over the
 hold period, the share of a 1 ms real-time step the controller takes. Beside it, the plant
@@ -31,7 +31,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 import _record  # noqa: E402
 
-from pycontrol.plant.fmu import driver  # noqa: E402
+from pycontrol.export import platform_driver as driver  # noqa: E402
 from pycontrol.plant.fmu.build import host_platform  # noqa: E402
 
 SCENARIO = "table1_case1"

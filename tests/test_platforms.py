@@ -5,7 +5,7 @@ x86_64-linux, x86_64-windows and aarch64-linux, and each binary is run where it 
   FMI 2.0 ``linux64``, ``win64`` and ``aarch64-linux``; the sources, FMI 3.0's
   buildDescription.xml and FMI 2.0's ``<SourceFiles>`` stay. The Windows DLLs import only
   Windows system DLLs (KERNEL32 and the C runtime msvcrt), so they load on a bare Windows.
-* A small C importer (``pycontrol/plant/fmu/driver.c``), built for each platform, loads
+* A small C importer (``pycontrol/export/platform_driver.c``), built for each platform, loads
   each binary and steps it: natively, under wine64, under qemu-aarch64. The plant (both FMI
   versions; Co-Simulation, and Model Exchange through the driver's own RK4) over 2 s of
   the nominal inverse's held commands along Table 1 case 1's circle agrees with the native
@@ -28,7 +28,7 @@ import zipfile
 import numpy as np
 import pytest
 
-from pycontrol.plant.fmu import driver
+from pycontrol.export import platform_driver as driver
 from pycontrol.plant.fmu.build import PLATFORMS, fmi_headers_dir, host_platform, resolve_platforms
 from tools import missing
 

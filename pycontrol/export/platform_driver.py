@@ -1,5 +1,5 @@
 """Run an FMU's binary for one platform where it runs, through the small C importer
-``driver.c``: natively for this machine's platform, under wine64 for x86_64-windows,
+``platform_driver.c``: natively for this machine's platform, under wine64 for x86_64-windows,
 under qemu-aarch64 for aarch64-linux. For tests/test_platforms.py and
 bench/controller_fmu.py.
 
@@ -27,7 +27,7 @@ import numpy as np
 from pycontrol.errors import ModelError
 from pycontrol.plant.fmu.build import PLATFORMS, _compiler, fmi_headers_dir, host_platform
 
-SOURCE = Path(__file__).with_name("driver.c")
+SOURCE = Path(__file__).with_name("platform_driver.c")
 #: Wine's 64-bit loader (Debian's wine64 package); ``wine64`` on the PATH otherwise.
 WINE64 = "/usr/lib/wine/wine64"
 #: qemu-user's aarch64 emulator and the root of the aarch64 C library (libc6-arm64-cross).
@@ -98,7 +98,7 @@ def wine_session(prefix: str | Path):
 
 
 def build_driver(platform: str, fmi_version: int, folder: str | Path) -> Path:
-    """Compile ``driver.c`` for ``platform`` and ``fmi_version`` into ``folder`` (once: an
+    """Compile ``platform_driver.c`` for ``platform`` and ``fmi_version`` into ``folder`` (once: an
     existing executable built from the same source is reused). Raises :class:`ToolMissing`
     when the platform's compiler is absent."""
     host = host_platform()

@@ -3,7 +3,7 @@
  * under qemu-aarch64): loads the shared library (dlopen / LoadLibrary), instantiates it,
  * and steps it through the commands read from stdin, printing the outputs as CSV on stdout.
  * Built per platform with -DFMI_VERSION=2 or 3 against the FMI headers (fmpy's c-code);
- * pycontrol/plant/fmu/driver.py builds and runs it (tests/test_platforms.py,
+ * pycontrol/export/platform_driver.py builds and runs it (tests/test_platforms.py,
  * bench/controller_fmu.py).
  *
  *   driver LIBRARY TOKEN MODE N NX INPUT_VRS OUTPUT_VRS PARAMETERS [REPEAT]
