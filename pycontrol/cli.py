@@ -50,8 +50,9 @@ def _build_fmu(args) -> int:
     code -> FMI 3.0 or 2.0 FMU (Model Exchange + Co-Simulation)."""
     from pycontrol.cache import Cache, atomic_write
     from pycontrol.plant import default_fmu
-    from pycontrol.plant.fmu.build import build_fmu
+    from pycontrol.plant.fmu.build import build_fmu, resolve_platforms
 
+    resolve_platforms(args.platforms)  # a missing cross compiler named before any work
     out = Path(args.out)
     if args.no_cache:
         print(f"built {build_fmu(out, fmi_version=args.fmi_version, platforms=args.platforms, objects=None)}")
@@ -333,15 +334,17 @@ def _export(args) -> int:
     from pycontrol.cache import Cache
     from pycontrol.export.system import export_scenario
     from pycontrol.plant import default_fmu
+    from pycontrol.plant.fmu.build import resolve_platforms
 
+    platforms = resolve_platforms(args.platforms)  # a missing cross compiler named before any training
     fmu_cache = Cache(args.cache)
-    scenarios, problems = _load_all([args.file], default_fmu(fmu_cache, log=_say))
+    scenarios, problems = _load_all([args.file], default_fmu(fmu_cache, platforms=platforms, log=_say))
     if problems:
         print("\n".join(problems), file=sys.stderr)
         return 2
     base_dir, scenario, _ = scenarios[0]
     export = export_scenario(scenario, out_dir=args.out, base_dir=base_dir, controller=args.controller,
-                             fmu_cache=fmu_cache, network_cache=_cache(args), platforms=args.platforms, log=_say)
+                             fmu_cache=fmu_cache, network_cache=_cache(args), platforms=platforms, log=_say)
     for path in export.files.values():
         print(f"wrote {path}")
     print(f"{scenario.name}: {export.controller} over {export.t.size} holds of {export.step:g} s "

@@ -39,6 +39,7 @@ SUFFIX = {"x86_64-linux": ".so", "x86_64-windows": ".dll", "aarch64-linux": ".so
 #: Table 1 case 1's plant: small friction, the paper's parameters otherwise
 CASE1 = {"D1": 0.008, "D2": 0.008, "mu1": 0.0008, "mu2": 0.0008}
 SYSTEM_DLLS = {"kernel32.dll", "msvcrt.dll"}
+CROSS = {p.compiler for p in PLATFORMS.values()}
 
 if host_platform().name != "x86_64-linux":  # pragma: no cover - the tests run on x86_64 Linux
     pytest.skip("the platform tests run on an x86_64 Linux host", allow_module_level=True)
@@ -200,16 +201,21 @@ def test_the_source_fmu_builds_from_its_build_description(fmu_path, fmu2_path, c
         assert np.abs(a - b).max() <= 1e-12, mode
 
 
-def test_a_missing_cross_compiler_is_named(tmp_path, monkeypatch):
+def test_a_missing_cross_compiler_is_named(tmp_path, monkeypatch, capsys):
     from pycontrol.errors import ModelError
 
-    (tmp_path / "cc").symlink_to(shutil.which("cc"))
-    monkeypatch.setenv("PATH", str(tmp_path))
+    which = shutil.which  # no cross compiler on this machine
+    monkeypatch.setattr(shutil, "which", lambda name, *a, **k: None if name in CROSS else which(name, *a, **k))
     assert resolve_platforms() == ("x86_64-linux",)  # the default: what the machine can build
     with pytest.raises(ModelError, match="x86_64-w64-mingw32-gcc.*gcc-mingw-w64-x86-64"):
         resolve_platforms("x86_64-linux,x86_64-windows")
     with pytest.raises(ModelError, match="unknown platform sparc-solaris"):
         resolve_platforms(["sparc-solaris"])
+    from pycontrol.cli import main
+
+    for command in (["build-fmu", "--out", str(tmp_path / "a.fmu")], ["export", "table1_case1", "--out", str(tmp_path)]):
+        assert main(command + ["--platforms", "x86_64-linux,x86_64-windows", "--cache", str(tmp_path / "c")]) == 2
+        assert "needs the cross compiler x86_64-w64-mingw32-gcc" in capsys.readouterr().err
 
 
 def test_the_platform_set_is_part_of_the_cache_key():

@@ -179,6 +179,9 @@ def export_scenario(scenario, *, out_dir: str | Path, base_dir: str | Path = "."
     if kind.learned and controller not in scenario.controllers.networks and scenario.training is None:
         raise ExportError(f"{scenario.name}: {kind.label} needs a network, and the scenario has no [training] table "
                           f"to train one (nor controllers.networks.{controller} naming a saved network)")
+    from pycontrol.plant.fmu.build import resolve_platforms
+
+    platforms = resolve_platforms(platforms)  # a missing cross compiler named before any training
     fmu_cache = fmu_cache if fmu_cache is not None else Cache()
     plants = {version: default_fmu(fmu_cache, fmi_version=version, platforms=platforms, log=log) for version in (3, 2)}
     out = Path(out_dir)
