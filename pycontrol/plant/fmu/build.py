@@ -9,6 +9,12 @@ Co-Simulation) or ``fmi2_wrapper.c`` (FMI 2.0: the same, directional derivatives
 The two versions are separate archives built from the same source and generated code,
 as the Modelica Association's Reference FMUs are.
 
+Each archive carries a binary per platform (:data:`PLATFORMS`: x86_64-linux with ``cc``,
+x86_64-windows with MinGW-w64, aarch64-linux with the aarch64 cross gcc; by default all
+the machine can build) and its C sources with their build description, so an importer
+elsewhere can compile them (docs/platforms.md). The compiles run in parallel through a
+cache of object files (:func:`compile_binaries`): the cross builds cost once per cache.
+
 Why not ``casadi.DaeBuilder.export_fmu``: it writes Model Exchange only (no
 Co-Simulation for importers that need it), its exported initial states ignore
 ``set_init`` (the states start from their ``start`` values, not from ``q1_0 ...``), and
