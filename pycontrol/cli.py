@@ -50,13 +50,15 @@ def _build_fmu(args) -> int:
     code -> FMI 3.0 or 2.0 FMU (Model Exchange + Co-Simulation)."""
     from pycontrol.cache import Cache, atomic_write
     from pycontrol.plant import default_fmu
-    from pycontrol.plant.fmu.build import build_fmu
+    from pycontrol.plant.fmu.build import build_fmu, resolve_platforms
 
+    resolve_platforms(args.platforms)  # a missing cross compiler named before any work
     out = Path(args.out)
     if args.no_cache:
-        print(f"built {build_fmu(out, fmi_version=args.fmi_version)}")
+        print(f"built {build_fmu(out, fmi_version=args.fmi_version, platforms=args.platforms, objects=None)}")
         return 0
-    data = default_fmu(Cache(args.cache), fmi_version=args.fmi_version, log=_say).read_bytes()
+    data = default_fmu(Cache(args.cache), fmi_version=args.fmi_version, platforms=args.platforms,
+                       log=_say).read_bytes()
     if out.is_file() and out.read_bytes() == data:
         print(f"{out} is up to date (the FMI {args.fmi_version}.0 FMU of the shipped Modelica source)")
     else:
@@ -360,15 +362,17 @@ def _export(args) -> int:
     from pycontrol.cache import Cache
     from pycontrol.export.system import export_scenario
     from pycontrol.plant import default_fmu
+    from pycontrol.plant.fmu.build import resolve_platforms
 
+    platforms = resolve_platforms(args.platforms)  # a missing cross compiler named before any training
     fmu_cache = Cache(args.cache)
-    scenarios, problems = _load_all([args.file], default_fmu(fmu_cache, log=_say))
+    scenarios, problems = _load_all([args.file], default_fmu(fmu_cache, platforms=platforms, log=_say))
     if problems:
         print("\n".join(problems), file=sys.stderr)
         return 2
     base_dir, scenario, _ = scenarios[0]
     export = export_scenario(scenario, out_dir=args.out, base_dir=base_dir, controller=args.controller,
-                             fmu_cache=fmu_cache, network_cache=_cache(args), log=_say)
+                             fmu_cache=fmu_cache, network_cache=_cache(args), platforms=platforms, log=_say)
     for path in export.files.values():
         print(f"wrote {path}")
     print(f"{scenario.name}: {export.controller} over {export.t.size} holds of {export.step:g} s "
@@ -492,6 +496,14 @@ def _cache_options(p) -> None:
     p.add_argument("--no-cache", action="store_true", help="neither read nor write cached networks")
 
 
+def _platforms_option(p) -> None:
+    """``--platforms``: the binaries the FMUs carry."""
+    p.add_argument("--platforms", default=None, metavar="LIST",
+                   help="comma-separated platforms to carry binaries for, of x86_64-linux, x86_64-windows, "
+                        "aarch64-linux (default: all this machine can build; the cross compilers come from "
+                        "scripts/install-tools.sh; docs/platforms.md)")
+
+
 def _fmu_options(p, *, networks: bool = True) -> None:
     """``--fmu`` and the cache options; only ``--cache``, the folder of the default FMU,
     for a command that trains no networks (``networks=False``)."""
@@ -554,6 +566,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="fmus/ServoArm.fmu", help="FMU path to write (default: %(default)s)")
     p.add_argument("--fmi-version", type=int, choices=(2, 3), default=3,
                    help="FMI version of the archive: 3 (default) or 2; one archive holds one version")
+    _platforms_option(p)
     _cache_options(p)
 
     p = _command(sub, "check-plant", _check_plant, help="compare the FMU (ME and CS) with the reference simulation")
@@ -603,6 +616,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--controller", default="gnn_fc", metavar="NAME",
                    help="controller to export, any registry name (default: %(default)s; `pycontrol run` compares "
                         "them)")
+    _platforms_option(p)
     _cache_options(p)
 
     p = _command(sub, "plan", _plan, help="design a training plan for identification (circles in a region)")
