@@ -177,6 +177,75 @@ class Cache:
             return "data does not match its SHA-256 (altered?)"
         return None
 
+    def entries(self) -> list[dict]:
+        """Every entry's manifest (``kind``, ``key``, ``suffix``, ``size``, ``sha256``,
+        ``record``; ``manifest``: its path), sorted by kind and key; a manifest that cannot
+        be read is listed with ``problem`` set (:meth:`verify` says more)."""
+        out = []
+        if not self.root.is_dir():
+            return out
+        for manifest in sorted(self.root.glob("*/*.json")):
+            if manifest.name.endswith(JSON_SUFFIX):
+                continue  # the data file of a JSON entry
+            kind, key = manifest.parent.name, manifest.name.removesuffix(".json")
+            try:
+                meta = json.loads(manifest.read_text())
+                if not isinstance(meta, dict):
+                    raise ValueError("not a JSON object")
+            except (OSError, ValueError) as exc:
+                meta = {"problem": f"unreadable manifest: {exc}"}
+            out.append({"record": {}, "size": 0, "suffix": "", **meta, "kind": kind, "key": key,
+                        "manifest": manifest})
+        return out
+
+    def verify(self, *, remove: bool = False) -> list[tuple[str, str, str]]:
+        """``(kind, key, problem)`` of every entry that fails the check made on load (size
+        and SHA-256 of its data against its manifest), and of every data file without a
+        manifest; with ``remove``, such entries are removed (as a load would)."""
+        problems = []
+        seen = set()
+        for entry in self.entries():
+            kind, key, suffix = entry["kind"], entry["key"], entry.get("suffix", "")
+            data_path = entry["manifest"].with_name(f"{key}{suffix}")
+            seen.add(data_path)
+            problem = entry.get("problem") or self._verify(data_path, entry["manifest"], kind, key, suffix)
+            if problem is not None:
+                problems.append((kind, key, problem))
+                if remove:
+                    for p in (entry["manifest"], data_path):
+                        p.unlink(missing_ok=True)
+        if self.root.is_dir():
+            for data_path in sorted(self.root.glob("*/*")):
+                name = data_path.name
+                if data_path in seen or name.endswith((".lock", ".part")) or name.startswith(".") or \
+                        (name.endswith(".json") and not name.endswith(JSON_SUFFIX)) or not data_path.is_file():
+                    continue
+                key = name.split(".", 1)[0]
+                if not data_path.with_name(f"{key}.json").exists():
+                    problems.append((data_path.parent.name, key, "its manifest is missing"))
+                    if remove:
+                        data_path.unlink(missing_ok=True)
+        return problems
+
+    def clear(self, kind: str | None = None) -> int:
+        """Remove every entry (of ``kind`` only, if given): its data, manifest and lock
+        files, nothing else (a folder that is not a cache loses nothing but entries);
+        returns how many were removed."""
+        count = 0
+        for entry in self.entries():
+            if kind is not None and entry["kind"] != kind:
+                continue
+            manifest, key = entry["manifest"], entry["key"]
+            for p in (manifest.with_name(f"{key}{entry.get('suffix', '')}"), manifest.with_name(f"{key}.lock"),
+                      manifest):
+                p.unlink(missing_ok=True)
+            count += 1
+            try:
+                manifest.parent.rmdir()  # once empty
+            except OSError:
+                pass
+        return count
+
     def holds_json(self, kind: str, key: str) -> bool:
         """Whether JSON entry ``kind/key`` is present and verifies (without parsing it)."""
         return self.get(kind, key, suffix=JSON_SUFFIX) is not None

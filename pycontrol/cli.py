@@ -3,6 +3,10 @@
 Thin by design: each sub-command parses its arguments and calls the library; imports
 are lazy so ``--help`` is instant. Expected failures (bad input, refused FMU calls)
 print a clear message and exit 2, never a traceback.
+
+The options every command shares have the same names and defaults everywhere
+(:data:`SHARED_OPTIONS`; docs/cli.md lists them and a test checks both): ``--out``,
+``--jobs``, ``--fmu``, ``--cache``, ``--no-cache``, ``--set``, ``--quiet``, ``--verbose``.
 """
 
 from __future__ import annotations
@@ -10,24 +14,54 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
+from typing import Any, Callable
 
 from pycontrol.errors import ContourError
 
+#: 0 quiet (no progress or notes on stderr), 1 normal, 2 verbose (the library's progress
+#: lines too); set by ``--quiet``/``--verbose``.
+_verbosity = 1
 
-def _cache(args):
+
+def _cache(args: argparse.Namespace):
     """The :class:`pycontrol.cache.Cache` the options ask for (None with ``--no-cache``)."""
     from pycontrol.cache import Cache
 
-    return None if args.no_cache else Cache(args.cache)
+    return None if getattr(args, "no_cache", False) else Cache(args.cache)
 
 
-def _fmu_path(args) -> Path:
+_built_fmus: dict[int, Path] = {}
+
+
+def _uncached_fmu(fmi_version: int = 3) -> Path:
+    """The FMU of the shipped Modelica source built into a temporary folder (``--no-cache``
+    without ``--fmu``), once per process; removed at exit."""
+    if fmi_version not in _built_fmus:
+        import atexit
+        import shutil
+        import tempfile
+
+        from pycontrol.plant.fmu.build import build_fmu
+
+        folder = tempfile.mkdtemp(prefix="pycontrol-fmu-")
+        atexit.register(shutil.rmtree, folder, True)
+        _say("--no-cache: building the plant FMU of the shipped Modelica source in a temporary folder")
+        _built_fmus[fmi_version] = Path(build_fmu(Path(folder) / "ServoArm.fmu", fmi_version=fmi_version))
+    return _built_fmus[fmi_version]
+
+
+def _fmu_path(args: argparse.Namespace) -> Path:
     """The plant FMU the options name: ``--fmu``, else the FMU of the shipped Modelica
-    source from the cache folder (``--cache``), built there once."""
+    source from the cache folder (``--cache``), built there once (with ``--no-cache``:
+    built into a temporary folder)."""
     from pycontrol.cache import Cache
     from pycontrol.plant import default_fmu
 
-    return Path(args.fmu) if args.fmu else default_fmu(Cache(args.cache), log=_say)
+    if getattr(args, "fmu", None):
+        return Path(args.fmu)
+    if getattr(args, "no_cache", False):
+        return _uncached_fmu()
+    return default_fmu(Cache(args.cache), log=_say)
 
 
 def _positive_int(text: str) -> int:
@@ -42,7 +76,33 @@ def _positive_int(text: str) -> int:
 
 
 def _say(line: str) -> None:
+    """A progress line or note on stderr (not with ``--quiet``)."""
+    if _verbosity >= 1:
+        print(line, file=sys.stderr, flush=True)
+
+
+def _warn(line: str) -> None:
+    """A warning on stderr (always)."""
     print(line, file=sys.stderr, flush=True)
+
+
+def _detail(line: str) -> None:
+    """A library progress line, on stderr with ``--verbose`` only."""
+    if _verbosity >= 2:
+        print(line, file=sys.stderr, flush=True)
+
+
+def _folder_name(name: str) -> str:
+    """The output folder of a scenario or sweep named ``name`` (as ``run`` writes
+    ``DIR/<scenario>``)."""
+    return str(name)
+
+
+def _overrides(args: argparse.Namespace) -> dict[str, Any]:
+    """The ``--set KEY=VALUE`` scenario overrides (dotted keys, as sweeps use)."""
+    from pycontrol.experiment.overrides import parse_assignments
+
+    return parse_assignments(getattr(args, "set", None))
 
 
 def _build_fmu(args) -> int:
@@ -74,29 +134,31 @@ def _check_plant(args) -> int:
     return 0 if report.ok else 1
 
 
-def _load_one(file, fmu) -> tuple:
+def _load_one(file, fmu, overrides: dict[str, Any] | None = None) -> tuple:
     """(folder, scenario) of one scenario file; :class:`ContourError` listing its problems."""
-    scenarios, problems = _load_all([file], fmu)
+    scenarios, problems = _load_all([file], fmu, overrides)
     if problems:
         raise ContourError("\n".join(problems))
     base_dir, scenario, _ = scenarios[0]
     return base_dir, scenario
 
 
-def _load_all(files, fmu) -> tuple[list, list[str]]:
-    """Every scenario loaded (validated against ``fmu``, its ranges checked before any
-    training: :mod:`pycontrol.experiment.ranges`), and every problem; warnings and notes
-    are printed."""
+def _load_all(files, fmu, overrides: dict[str, Any] | None = None) -> tuple[list, list[str]]:
+    """Every scenario loaded (``overrides``, dotted key -> value, set first; validated
+    against ``fmu``, its ranges checked before any training:
+    :mod:`pycontrol.experiment.ranges`), and every problem; warnings and notes are
+    printed."""
     from pycontrol.experiment.forecast import ignored_keys, torque_findings
+    from pycontrol.experiment.overrides import load
     from pycontrol.experiment.ranges import range_findings
-    from pycontrol.experiment.scenario import ScenarioError, load
+    from pycontrol.experiment.scenario import ScenarioError
     from pycontrol.plant import parameter_info
     from pycontrol.resources import scenario_file
 
     scenarios, problems = [], []
     for name in files:
         try:
-            scenario = load(name, fmu=fmu)
+            scenario = load(name, fmu=fmu, overrides=overrides)
         except ScenarioError as exc:
             problems += exc.problems
             continue
@@ -112,10 +174,10 @@ def _load_all(files, fmu) -> tuple[list, list[str]]:
         errors += [line for level, line in forecast if level == "error"]
         for level, line in forecast:
             if level != "error":
-                _say(line)
+                (_warn if level == "warning" else _say)(line)
         for finding in findings:
             if finding.level != "error":
-                _say(finding.line(str(name)))
+                (_warn if finding.level == "warning" else _say)(finding.line(str(name)))
         if errors:
             problems += errors
         else:
@@ -126,23 +188,23 @@ def _load_all(files, fmu) -> tuple[list, list[str]]:
 def _validate(args) -> int:
     """Load and validate scenario files (paths or shipped names) without running them,
     against the plant FMU's declared parameters. Exit 2 if any is invalid."""
+    from pycontrol.experiment.overrides import load_sweep
     from pycontrol.experiment.scenario import ScenarioError, read_toml
-    from pycontrol.experiment.sweep_spec import load_sweep
 
-    fmu_path = _fmu_path(args)
+    fmu_path, overrides = _fmu_path(args), _overrides(args)
     plain, problems = [], []
     for name in args.files:
         try:
             is_sweep = "sweep" in read_toml(name)[1]
             if is_sweep:
-                spec = load_sweep(name, fmu=fmu_path)
+                spec = load_sweep(name, fmu=fmu_path, overrides=overrides)
                 print(f"{name}: ok (sweep {spec.name}: {len(spec.points)} points over {', '.join(spec.axes)})")
         except ScenarioError as exc:
             problems += exc.problems
         else:
             if not is_sweep:
                 plain.append(name)
-    scenarios, more = _load_all(plain, fmu_path)
+    scenarios, more = _load_all(plain, fmu_path, overrides)
     problems += more
     for _, scenario, name in scenarios:
         print(f"{name}: ok ({scenario.name}: {scenario.path.kind}, {scenario.timing.law}; "
@@ -173,7 +235,7 @@ def _progress(total: int, desc: str):
     """A tqdm bar on a terminal, nothing otherwise."""
     from tqdm import tqdm
 
-    return tqdm(total=total, desc=desc, disable=not sys.stderr.isatty(), leave=False, unit="step")
+    return tqdm(total=total, desc=desc, disable=not sys.stderr.isatty() or _verbosity == 0, leave=False, unit="step")
 
 
 def _run(args) -> int:
@@ -184,7 +246,7 @@ def _run(args) -> int:
     from pycontrol.plant import Fmu
 
     fmu_path = _fmu_path(args)
-    scenarios, problems = _load_all(args.files, fmu_path)  # validate them all before running any
+    scenarios, problems = _load_all(args.files, fmu_path, _overrides(args))  # validate them all before running any
     if problems:
         print("\n".join(problems), file=sys.stderr)
         return 2
@@ -194,6 +256,7 @@ def _run(args) -> int:
         steps = sum(len(sc.controllers.compare) for _, sc, _ in scenarios)
         with _progress(steps, "scenarios") as bar:
             def log(message: str) -> None:
+                _detail(message)
                 bar.set_postfix_str(message[:40])
                 if message.startswith("running"):
                     bar.update(1)
@@ -204,7 +267,7 @@ def _run(args) -> int:
                 print(_run_line(result, out / scenario.name))
                 for name, rounds in result.training.items():
                     for line in _fit_lines(name, rounds, f"{scenario.name}: "):
-                        _say(line)
+                        _warn(line)
                 failed |= not all(r.ok for r in result.controllers.values())
     return 1 if failed else 0
 
@@ -247,7 +310,7 @@ def _train(args) -> int:
 
     fmu_path = _fmu_path(args)
     try:
-        base_dir, scenario = _load_one(args.file, fmu_path)
+        base_dir, scenario = _load_one(args.file, fmu_path, _overrides(args))
     except ContourError as exc:
         print(exc, file=sys.stderr)
         return 2
@@ -256,15 +319,15 @@ def _train(args) -> int:
     if not names:
         print(f"{args.file}: no controller to train in controllers.compare", file=sys.stderr)
         return 2
-    out = Path(args.out)
+    out = Path(args.out) if args.out is not None else Path("results") / _folder_name(scenario.name) / "networks"
     with Fmu(fmu_path) as fmu:
-        session = Session(scenario, base_dir=base_dir, fmu=fmu, cache=_cache(args), log=_say)
+        session = Session(scenario, base_dir=base_dir, fmu=fmu, cache=_cache(args), log=_detail)
         for name in names:
             network, fits, cached = session.network(name)
             path = network.save(out / f"{name}.json")
             print(f"{name}: {path}" + (" (from the cache)" if cached else ""))
             for line in _fit_lines(name, fits):
-                _say(line)
+                _warn(line)
     return 0
 
 
@@ -291,7 +354,7 @@ def _identify(args) -> int:
             from pycontrol.plant import Fmu
 
             fmu_path = _fmu_path(args)
-            base_dir, scenario = _load_one(args.source, fmu_path)
+            base_dir, scenario = _load_one(args.source, fmu_path, _overrides(args))
             if scenario.training is None:
                 raise ContourError(f"{args.source}: training: missing: identification drives the training motions")
             with Fmu(fmu_path) as fmu:
@@ -305,7 +368,8 @@ def _identify(args) -> int:
     if decision is not None and not decision["chosen"]:
         print("the identified parameters predict the held-out training motion no better than the nominal ones: "
               "the file keeps the nominal values")
-    print(f"wrote {result.save(args.out)}")
+    out = args.out if args.out is not None else Path("results") / Path(args.source).stem / "identified.json"
+    print(f"wrote {result.save(out)}")
     return 0
 
 
@@ -326,19 +390,25 @@ def _sweep(args) -> int:
     that share one train it once. Writes DIR/sweep.csv (a row per point and controller),
     plots, and DIR/points/<point>/ (each point's scenario outputs). Exit 1 if a point or
     controller failed (its message is in sweep.csv; the others ran)."""
+    from pycontrol.experiment.overrides import load_sweep
     from pycontrol.experiment.scenario import ScenarioError
     from pycontrol.experiment.sweep import run_sweep
-    from pycontrol.experiment.sweep_spec import load_sweep
 
+    if args.workers is not None:
+        _warn("pycontrol sweep: warning: --workers is deprecated, use --jobs")
+        args.jobs = args.jobs or args.workers
     fmu_path = _fmu_path(args)
     try:
-        spec = load_sweep(args.file, fmu=fmu_path)
+        spec = load_sweep(args.file, fmu=fmu_path, overrides=_overrides(args))
     except ScenarioError as exc:
         print("\n".join(exc.problems), file=sys.stderr)
         return 2
+    if args.out is None:
+        args.out = str(Path("results") / _folder_name(spec.name))
     try:
-        result = run_sweep(spec, out=args.out, fmu_path=fmu_path, scheduler=args.scheduler, workers=args.workers,
-                           resume=args.resume, cache=_cache(args), log=None if sys.stderr.isatty() else _say)
+        result = run_sweep(spec, out=args.out, fmu_path=fmu_path, scheduler=args.scheduler, workers=args.jobs,
+                           resume=args.resume, cache=_cache(args),
+                           log=None if sys.stderr.isatty() or _verbosity == 0 else _say)
     except KeyboardInterrupt:
         print(f"pycontrol sweep: interrupted; the points done are kept in {args.out}/points/ "
               f"(--resume computes the others)", file=sys.stderr)
@@ -359,16 +429,17 @@ def _export(args) -> int:
     network comes from the cache, a saved file the scenario names, or is trained."""
     from pycontrol.cache import Cache
     from pycontrol.export.system import export_scenario
-    from pycontrol.plant import default_fmu
 
     fmu_cache = Cache(args.cache)
-    scenarios, problems = _load_all([args.file], default_fmu(fmu_cache, log=_say))
+    scenarios, problems = _load_all([args.file], _fmu_path(args), _overrides(args))
     if problems:
         print("\n".join(problems), file=sys.stderr)
         return 2
     base_dir, scenario, _ = scenarios[0]
-    export = export_scenario(scenario, out_dir=args.out, base_dir=base_dir, controller=args.controller,
-                             fmu_cache=fmu_cache, network_cache=_cache(args), log=_say)
+    out = args.out if args.out is not None else Path("results") / _folder_name(scenario.name) / "export"
+    export = export_scenario(scenario, out_dir=out, base_dir=base_dir, controller=args.controller,
+                             fmu_cache=fmu_cache, network_cache=_cache(args), log=_say,
+                             plant_fmu=Path(args.fmu) if args.fmu else None)
     for path in export.files.values():
         print(f"wrote {path}")
     print(f"{scenario.name}: {export.controller} over {export.t.size} holds of {export.step:g} s "
@@ -385,6 +456,10 @@ def _table1(args) -> int:
     CSV, plots, networks)."""
     from pycontrol.experiment.table1 import default_jobs, run_all
 
+    if args.json is not None:
+        _warn("pycontrol table1: warning: --json is deprecated, use --out")
+        args.out = args.json
+    args.json = args.out
     report = run_all(scenario_dir=args.scenarios, fmu=_fmu_path(args), cache=_cache(args), parts=tuple(args.parts.split(",")),
                      keys=tuple(args.cases.split(",")) if args.cases else None, variants=not args.no_variants,
                      log=_say, out=Path(args.json).parent,
@@ -394,7 +469,7 @@ def _table1(args) -> int:
     for case in [*report.table1, *report.fig9, *([report.mismatch] if report.mismatch else [])]:
         for name, rounds in case.result.training.items():
             for line in _fit_lines(name, rounds, f"{case.key}: "):
-                _say(line)
+                _warn(line)
     print(f"wrote {len(written)} files into {Path(args.json).parent}/ ({Path(args.json).name}, "
           f"{Path(args.json).stem}.txt, and per case its summary, CSV, plots and networks)")
     return 0
@@ -456,6 +531,91 @@ def _plan(args) -> int:
     return 0
 
 
+def _info(args) -> int:
+    """What PATH is and what is in it. An FMU: its variables, parameters with units and
+    bounds, and platforms (its binaries/ folders). A scenario file or shipped name: its
+    resolved settings (every key, defaults included; --set applies). A saved artifact (a
+    Gaussian network, gated residual network, ILC command table or identified model, as
+    pycontrol.control.artifacts.load_artifact reads them): what it is and what it was
+    trained or identified on (its metadata). A cache folder (or --cache alone): its size
+    and entries per kind."""
+    from pycontrol.experiment import describe
+
+    if args.path is None:
+        if args.cache is None:
+            raise ContourError("give PATH (an FMU, a scenario, an artifact file or a cache folder) or --cache")
+        from pycontrol.cache import Cache
+
+        print(describe.cache_text(Cache(args.cache or None)))
+        return 0
+    print(describe.text(args.path, overrides=_overrides(args)))
+    return 0
+
+
+def _simulate(args) -> int:
+    """Simulate an FMU with fmpy (fmpy.simulate_fmu, the options of `fmpy simulate`): an
+    input CSV (fmpy's format: a "time" column, then inputs by name), start values (--set
+    NAME=VALUE, FMU variables here), the stop time, and the result written as CSV (fmpy's
+    write_csv) or printed. The default FMU is the plant of the shipped Modelica source."""
+    from pycontrol.plant.fmpy_run import simulate_fmu
+    from pycontrol.experiment.overrides import parse_value
+
+    start_values = {}
+    for item in args.set or ():
+        name, sep, text = item.partition("=")
+        if not sep:
+            raise ContourError(f"--set {item!r}: expected NAME=VALUE (an FMU variable's start value)")
+        start_values[name.strip()] = parse_value(text.strip())
+    fmu = Path(args.fmu_file) if args.fmu_file else _fmu_path(args)
+    try:
+        result = simulate_fmu(fmu, input=args.input, start_values=start_values, start_time=args.start_time,
+                              stop_time=args.stop_time, step_size=args.step_size,
+                              output_interval=args.output_interval, relative_tolerance=args.relative_tolerance,
+                              solver=args.solver, output=args.output_variables, fmi_type=args.interface)
+    except ContourError:
+        raise
+    except Exception as exc:  # fmpy's refusals (an unknown variable, a bad CSV) are bad input
+        raise ContourError(f"{fmu}: {type(exc).__name__}: {exc}") from None
+    if args.output:
+        result.write_csv(args.output)
+        _say(f"wrote {len(result.array)} rows of {', '.join(result.array.dtype.names)} to {args.output}")
+    else:
+        from io import StringIO
+
+        buffer = StringIO()
+        result.write_csv(buffer)
+        sys.stdout.write(buffer.getvalue())
+    return 0
+
+
+def _cache_command(args) -> int:
+    """The cache folder (--cache, else $PYCONTROL_CACHE, else ~/.cache/pycontrol): list its
+    entries (kind, key, size, what each was made from), clear them (all, or --kind), or
+    verify them (the size and SHA-256 check every load makes; exit 1 naming each entry that
+    fails, by kind/key; --remove removes those)."""
+    from pycontrol.experiment import describe
+    from pycontrol.cache import Cache
+
+    cache = Cache(args.cache)
+    if args.action == "list":
+        entries = [e for e in cache.entries() if args.kind is None or e["kind"] == args.kind]
+        for e in entries:
+            print(f"{e['kind']}/{e['key']}  {describe.size_text(int(e.get('size') or 0)):>9s}  "
+                  f"{describe.record_text(e.get('record') or {})}")
+        print(describe.cache_text(cache) if not args.kind else f"{len(entries)} {args.kind} entries in {cache.root}")
+        return 0
+    if args.action == "clear":
+        removed = cache.clear(args.kind)
+        print(f"removed {removed} entries from {cache.root}" + (f" ({args.kind})" if args.kind else ""))
+        return 0
+    problems = [p for p in cache.verify(remove=args.remove) if args.kind is None or p[0] == args.kind]
+    for kind, key, problem in problems:
+        print(f"{kind}/{key}: {problem}" + (" (removed)" if args.remove else ""))
+    checked = len([e for e in cache.entries() if args.kind is None or e["kind"] == args.kind])
+    print(f"{cache.root}: {len(problems)} bad of {checked + (len(problems) if args.remove else 0)} entries")
+    return 1 if problems else 0
+
+
 def _codes_of(name: str) -> list[str]:
     """The lines of :data:`EXIT_CODES` about command ``name``."""
     lines = EXIT_CODES.splitlines()
@@ -484,47 +644,77 @@ def _command(sub, name: str, run, *, help: str) -> argparse.ArgumentParser:
     return p
 
 
+#: The options commands share: name -> (argparse keywords, the commands that take it).
+#: One definition, so the names, defaults and help are the same everywhere (docs/cli.md
+#: lists them; tests/test_cli.py checks the two and every command's ``--help``).
+SHARED_OPTIONS: dict[str, dict[str, Any]] = {
+    "--fmu": dict(default=None, metavar="PATH",
+                  help="plant FMU (default: the FMU of the shipped Modelica source, built into the cache)"),
+    "--cache": dict(default=None, metavar="DIR",
+                    help="cache folder of the plant FMU, compiled kernels and trained networks (default: "
+                         "$PYCONTROL_CACHE, else ~/.cache/pycontrol)"),
+    "--no-cache": dict(action="store_true",
+                       help="neither read nor write the cache (the default FMU is built into a temporary folder)"),
+    "--jobs": dict(type=_positive_int, default=None, metavar="N",
+                   help="worker processes (default: the cores this process may use)"),
+    "--set": dict(action="append", default=None, metavar="KEY=VALUE",
+                  help="override a scenario key by its dotted name, as sweeps do (plant.D1=8.0, timing.period=2, "
+                       "path.centre[0]=0.3); a TOML value, else a string; repeatable"),
+    "--quiet": dict(action="store_true", help="no progress or notes on stderr (warnings and errors still)"),
+    "--verbose": dict(action="store_true", help="the library's progress lines on stderr too"),
+}
+
+
+def _add(p, name: str, **changes) -> None:
+    """Add shared option ``name`` (:data:`SHARED_OPTIONS`) to parser ``p``."""
+    keywords = {**SHARED_OPTIONS[name], **changes}
+    flags = {"--quiet": ("-q", "--quiet"), "--verbose": ("-v", "--verbose")}.get(name, (name,))
+    p.add_argument(*flags, **keywords)
+
+
 def _cache_options(p) -> None:
-    """``--cache`` and ``--no-cache``: the cache of the plant FMU and the trained networks."""
-    p.add_argument("--cache", default=None, metavar="DIR",
-                   help="cache folder for the plant FMU and trained networks (default: $PYCONTROL_CACHE, "
-                        "else ~/.cache/pycontrol)")
-    p.add_argument("--no-cache", action="store_true", help="neither read nor write cached networks")
+    """``--cache`` and ``--no-cache``."""
+    _add(p, "--cache")
+    _add(p, "--no-cache")
 
 
-def _fmu_options(p, *, networks: bool = True) -> None:
-    """``--fmu`` and the cache options; only ``--cache``, the folder of the default FMU,
-    for a command that trains no networks (``networks=False``)."""
-    p.add_argument("--fmu", default=None, metavar="PATH",
-                   help="plant FMU (default: the FMU of the shipped Modelica source, built into the cache)")
-    if networks:
-        _cache_options(p)
-    else:
-        p.add_argument("--cache", default=None, metavar="DIR", help="cache folder of the default FMU")
+def _fmu_options(p) -> None:
+    """``--fmu``, ``--cache`` and ``--no-cache``."""
+    _add(p, "--fmu")
+    _cache_options(p)
 
 
 def _scenario_argument(p, *, many: bool = False) -> None:
-    """The positional scenario: ``files`` (one or more) with ``many``, else ``file``."""
+    """The positional scenario: ``files`` (one or more) with ``many``, else ``file``; and
+    ``--set``."""
     if many:
         p.add_argument("files", nargs="+", metavar="SCENARIO", help="scenario TOML files or shipped scenario names")
     else:
         p.add_argument("file", metavar="SCENARIO", help="scenario TOML file or shipped scenario name")
+    _add(p, "--set")
 
 
-def _out_option(p, default: str | None = None) -> None:
-    """``--out DIR``, the output folder: required where there is no ``default``."""
-    if default is None:
-        p.add_argument("--out", required=True, metavar="DIR", help="output folder")
-    else:
-        p.add_argument("--out", default=default, metavar="DIR", help="output folder (default: %(default)s)")
+def _out_option(p, default: str, *, metavar: str = "DIR", what: str = "output folder") -> None:
+    """``--out``: every default is under ``results/`` (but build-fmu's ``fmus/``), named
+    after the scenario or sweep where there is one; ``default`` is what the help shows (a
+    literal path, or one with SCENARIO/SWEEP/SOURCE the command fills in: the option's
+    value is then None)."""
+    literal = not any(word in default for word in ("SCENARIO", "SWEEP", "SOURCE"))
+    p.add_argument("--out", default=default if literal else None, metavar=metavar,
+                   help=f"{what} (default: {default})")
 
 
-#: The exit codes of every command (the help's epilog; a test checks each command is listed).
+#: The exit codes of every command (the help's epilog; a test checks each command is
+#: listed). The scheme: 0 ok; 1 the work ran but a controller (or a check) failed;
+#: 2 bad input or a refused call, with a message and no traceback.
 EXIT_CODES = """\
-exit codes (every command: 2 is bad input or a refused call, with a message and no traceback):
+exit codes (every command: 0 ok; 1 a controller or check failed, the rest ran; 2 bad input
+or a refused call, with a message and no traceback):
   build-fmu    0 built or up to date; 2 error
   check-plant  0 every interface within tolerance; 1 a check failed; 2 error
   scenarios    0
+  info         0 described; 2 a path that is none of an FMU, scenario, artifact or cache
+  simulate     0 simulated and written; 2 error (a bad input CSV, an unknown variable, ...)
   validate     0 every file valid (warnings and notes, on stderr, do not change it); 2 a problem
                in any file, a forecast saturation included unless limits.saturation = "warn"
   run          0 every controller ran; 1 a controller failed (its line says FAILED, the others ran);
@@ -539,7 +729,15 @@ exit codes (every command: 2 is bad input or a refused call, with a message and 
   export       0 written; 2 an invalid scenario or a controller that cannot be exported
   plan         0 written; 2 error (e.g. no design within the limits)
   table1       0 written (a fit that did not converge: a warning on stderr); 2 error
+  cache        0 listed, cleared, or every entry verified; 1 verify found a bad entry (each is
+               named by kind/key); 2 error
 """
+
+
+def _version() -> str:
+    from pycontrol import __version__
+
+    return __version__
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -548,37 +746,71 @@ def _parser() -> argparse.ArgumentParser:
         description="High-precision contour control of a two-link servo arm "
                     "(Zhang & Nakamura): plant FMU, realizable trajectories, Gaussian network feedforward.",
         epilog=EXIT_CODES, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--version", action="version", version=f"pycontrol {_version()}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     p = _command(sub, "build-fmu", _build_fmu, help="build the plant FMU from the Modelica source")
-    p.add_argument("--out", default="fmus/ServoArm.fmu", help="FMU path to write (default: %(default)s)")
+    _out_option(p, "fmus/ServoArm.fmu", metavar="FILE", what="FMU path to write")
     p.add_argument("--fmi-version", type=int, choices=(2, 3), default=3,
                    help="FMI version of the archive: 3 (default) or 2; one archive holds one version")
     _cache_options(p)
 
     p = _command(sub, "check-plant", _check_plant, help="compare the FMU (ME and CS) with the reference simulation")
-    _fmu_options(p, networks=False)
+    _fmu_options(p)
     p.add_argument("--duration", type=float, default=2.0, help="simulated time [s] (default: %(default)s)")
 
     _command(sub, "scenarios", _scenarios, help="list the shipped scenarios")
 
+    p = _command(sub, "info", _info, help="describe an FMU, a scenario, a saved network or model, or the cache")
+    p.add_argument("path", nargs="?", metavar="PATH",
+                   help="an FMU, a scenario file or shipped name, an artifact file (.json), or a cache folder")
+    _add(p, "--set")
+    _add(p, "--cache", nargs="?", const="",
+         help="describe the cache: DIR, or without a value the default one ($PYCONTROL_CACHE, else "
+              "~/.cache/pycontrol)")
+
+    p = _command(sub, "simulate", _simulate, help="simulate an FMU with fmpy: input CSV, start values, output CSV")
+    p.add_argument("fmu_file", nargs="?", metavar="FMU", help="the FMU (default: the plant of the shipped source)")
+    p.add_argument("--input", default=None, metavar="CSV",
+                   help="input signals: a CSV with a \"time\" column, then inputs by name (fmpy's format)")
+    _add(p, "--set", help="start value of an FMU variable (a parameter, a start state); repeatable")
+    p.add_argument("--start-time", type=float, default=None, metavar="T",
+                   help="start time [s] (default: the FMU's default experiment, else 0)")
+    p.add_argument("--stop-time", type=float, default=None, metavar="T",
+                   help="stop time [s] (default: the FMU's default experiment)")
+    p.add_argument("--step-size", type=float, default=None, metavar="H",
+                   help="communication step of Co-Simulation, step of the Euler solver [s] (default: fmpy's)")
+    p.add_argument("--output-interval", type=float, default=None, metavar="H",
+                   help="interval of the output rows [s] (default: fmpy's)")
+    p.add_argument("--relative-tolerance", type=float, default=None, metavar="TOL",
+                   help="relative tolerance of CVode (default: the FMU's default experiment)")
+    p.add_argument("--solver", choices=("CVode", "Euler"), default="CVode",
+                   help="Model Exchange solver (default: %(default)s)")
+    p.add_argument("--interface", choices=("ModelExchange", "CoSimulation"), default=None,
+                   help="the FMU interface (default: fmpy's choice)")
+    p.add_argument("--output-variables", nargs="+", default=None, metavar="NAME",
+                   help="variables to record (default: the outputs)")
+    p.add_argument("--output", default=None, metavar="CSV", help="result CSV to write (default: print it)")
+    _cache_options(p)
+
     p = _command(sub, "validate", _validate, help="check scenario files; every problem is reported")
     _scenario_argument(p, many=True)
-    _fmu_options(p, networks=False)
+    _fmu_options(p)
 
     p = _command(sub, "run", _run, help="run scenarios: metrics, CSV and plots per scenario")
     _scenario_argument(p, many=True)
-    _out_option(p, "results")
+    _out_option(p, "results", what="output folder: DIR/<scenario>/ per scenario")
     _fmu_options(p)
 
     p = _command(sub, "train", _train, help="train a scenario's networks and save them")
     _scenario_argument(p)
-    _out_option(p, "networks")
+    _out_option(p, "results/SCENARIO/networks")
     _fmu_options(p)
 
     p = _command(sub, "identify", _identify, help="identify the arm's physical parameters from a scenario or a log")
     p.add_argument("source", metavar="SCENARIO|LOG", help="scenario TOML file, shipped scenario name, or CSV log")
-    p.add_argument("--out", required=True, metavar="FILE", help="identified model to write (JSON)")
+    _add(p, "--set")
+    _out_option(p, "results/SOURCE/identified.json", metavar="FILE", what="identified model to write (JSON)")
     p.add_argument("--nominal", default=None, metavar="SCENARIO",
                    help="with a log: the scenario whose nominal model is the start (default: the Modelica defaults)")
     p.add_argument("--tau-max", default=None, metavar="A,B",
@@ -587,23 +819,24 @@ def _parser() -> argparse.ArgumentParser:
 
     p = _command(sub, "sweep", _sweep, help="run a sweep file's points on Dask: sweep.csv, plots, per-point outputs")
     p.add_argument("file", metavar="SWEEP", help="sweep TOML file or shipped name (e.g. sweep_friction)")
-    _out_option(p)
+    _add(p, "--set")
+    _out_option(p, "results/SWEEP")
     p.add_argument("--scheduler", default=None, metavar="ADDRESS",
                    help="an existing Dask scheduler (tcp://HOST:PORT; tls:// with the TLS settings of the Dask "
                         "configuration); default: a local cluster")
-    p.add_argument("--workers", type=int, default=None, metavar="N",
-                   help="worker processes of the local cluster (default: the CPU count)")
+    _add(p, "--jobs")
+    p.add_argument("--workers", type=_positive_int, default=None, metavar="N", help="deprecated: use --jobs")
     p.add_argument("--resume", action="store_true",
                    help="keep the points DIR holds that were made from the same inputs, compute the others")
     _fmu_options(p)
 
     p = _command(sub, "export", _export, help="a scenario's controller and plant as FMUs and an SSP system")
     _scenario_argument(p)
-    _out_option(p)
-    p.add_argument("--controller", default="gnn_fc", metavar="NAME",
-                   help="controller to export, any registry name (default: %(default)s; `pycontrol run` compares "
-                        "them)")
-    _cache_options(p)
+    _out_option(p, "results/SCENARIO/export")
+    p.add_argument("--controller", default="gnn", metavar="NAME",
+                   help="controller to export, any registry name (default: %(default)s, the project's default; "
+                        "`pycontrol run` compares them)")
+    _fmu_options(p)
 
     p = _command(sub, "plan", _plan, help="design a training plan for identification (circles in a region)")
     p.add_argument("--region", required=True, metavar="X,Y,SIZE",
@@ -625,12 +858,14 @@ def _parser() -> argparse.ArgumentParser:
                         "coefficients (default: %(default)s)")
     p.add_argument("--nominal", default=None, metavar="SCENARIO",
                    help="design with this scenario's nominal model (default: the Modelica defaults)")
-    p.add_argument("--out", required=True, metavar="FILE", help="training plan file to write (TOML)")
+    _out_option(p, "results/plan.toml", metavar="FILE", what="training plan file to write (TOML)")
     _cache_options(p)
 
     p = _command(sub, "table1", _table1,
                  help="the paper's Table 1 (and Fig. 9, and a mismatched plant): GNN vs baselines")
-    p.add_argument("--json", required=True, metavar="PATH", help="JSON file to write (other outputs go beside it)")
+    _out_option(p, "results/table1/table1.json", metavar="FILE",
+                what="JSON file to write (other outputs go beside it)")
+    p.add_argument("--json", default=None, metavar="PATH", help="deprecated: use --out")
     _fmu_options(p)
     p.add_argument("--parts", default="table1,fig9,mismatch",
                    help="comma-separated parts to run: table1, fig9, mismatch (default: all)")
@@ -640,8 +875,18 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--scenarios", default=None, metavar="DIR",
                    help="folder of the case scenario files (default: the shipped scenarios)")
     p.add_argument("--no-variants", action="store_true", help="skip the variants beyond the paper")
-    p.add_argument("--jobs", type=_positive_int, default=None, metavar="N",
-                   help="worker processes (default: the cores this process may use)")
+    _add(p, "--jobs")
+
+    p = _command(sub, "cache", _cache_command, help="list, clear or verify the cache's entries")
+    p.add_argument("action", choices=("list", "clear", "verify"), help="what to do")
+    p.add_argument("--kind", default=None, metavar="KIND",
+                   help="only the entries of this kind (fmus, kernels, networks, ...; default: all)")
+    p.add_argument("--remove", action="store_true", help="with verify: remove the entries that fail")
+    _add(p, "--cache")
+
+    for p in sub.choices.values():  # every command
+        _add(p, "--quiet")
+        _add(p, "--verbose")
     return parser
 
 
@@ -649,7 +894,13 @@ def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``pycontrol`` console script; returns the exit code."""
     import os
 
+    global _verbosity
+
     args = _parser().parse_args(argv)
+    if args.quiet and args.verbose:
+        print(f"pycontrol {args.command}: error: --quiet and --verbose together", file=sys.stderr)
+        return 2
+    _verbosity = 0 if args.quiet else 2 if args.verbose else 1
     before = os.environ.get("PYCONTROL_CACHE")
     if getattr(args, "cache", None):  # the compiled kernels follow the cache folder too
         os.environ["PYCONTROL_CACHE"] = str(Path(args.cache).expanduser())

@@ -49,7 +49,7 @@ FILES = {"plant": "ServoArm.fmu", "plant_fmi2": "ServoArm-fmi2.fmu", "controller
          "controller_fmi2": "Controller-fmi2.fmu", "system": "system.ssp", "manifest": "export.json",
          "readme": "README.txt"}
 #: The controller exported when none is named: the paper's.
-DEFAULT_CONTROLLER = "gnn_fc"
+DEFAULT_CONTROLLER = "gnn"  # the project's default learned controller (registry.DEFAULT_LEARNED)
 
 _NAMESPACES = ('xmlns:ssc="http://ssp-standard.org/SSP1/SystemStructureCommon" '
                'xmlns:ssd="http://ssp-standard.org/SSP1/SystemStructureDescription" '
@@ -150,7 +150,7 @@ class Export:
 
 
 def export_scenario(scenario, *, out_dir: str | Path, base_dir: str | Path = ".", controller: str = DEFAULT_CONTROLLER,
-                    fmu_cache=None, network_cache=None, log=None) -> Export:
+                    fmu_cache=None, network_cache=None, log=None, plant_fmu: str | Path | None = None) -> Export:
     """Write the FMUs, ``system.ssp`` and ``export.json`` of ``scenario`` into ``out_dir``.
 
     Parameters
@@ -159,10 +159,13 @@ def export_scenario(scenario, *, out_dir: str | Path, base_dir: str | Path = "."
     out_dir : the folder to write (created).
     base_dir : the scenario file's folder (CSV paths, saved network files).
     controller : the registry name of the controller to export (any of
-        :data:`pycontrol.experiment.registry.REGISTRY`; default the paper's GNN-FC).
+        :data:`pycontrol.experiment.registry.REGISTRY`; default the project's, ``gnn``).
     fmu_cache : the :class:`pycontrol.cache.Cache` of the plant FMUs (default the environment's).
     network_cache : a :class:`pycontrol.cache.Cache` for trained networks, or None (train).
     log : callable taking progress lines, or None.
+    plant_fmu : a plant FMU to export in place of the shipped source's build of its FMI
+        version (the network is trained on it; the other version's archive is the
+        shipped source's); default both built from the shipped source.
     """
     from pycontrol.cache import Cache
     from pycontrol.experiment import registry
@@ -182,10 +185,15 @@ def export_scenario(scenario, *, out_dir: str | Path, base_dir: str | Path = "."
                           f"to train one (nor controllers.networks.{controller} naming a saved network)")
     fmu_cache = fmu_cache if fmu_cache is not None else Cache()
     plants = {version: default_fmu(fmu_cache, fmi_version=version, log=log) for version in (3, 2)}
+    if plant_fmu is not None:
+        from fmpy import read_model_description
+
+        plants[int(read_model_description(str(plant_fmu)).fmiVersion.split(".")[0])] = Path(plant_fmu)
+    session_plant = Path(plant_fmu) if plant_fmu is not None else plants[3]
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     files = {role: out / name for role, name in FILES.items()}
-    with Fmu(plants[3]) as fmu:
+    with Fmu(session_plant) as fmu:
         session = Session(scenario, base_dir=Path(base_dir), fmu=fmu, cache=network_cache, log=log)
         network = session.network(controller)[0] if kind.learned else None
     built = kind.build(session.model, network)

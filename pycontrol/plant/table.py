@@ -1,0 +1,68 @@
+"""Tabular results: a NumPy structured array with ``write_csv`` and, when pandas is
+installed, ``to_dataframe`` (the shape of fmpy's results: a ``time`` column, then one
+column per variable)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import IO, Any
+
+import numpy as np
+
+
+class ResultTable:
+    """A structured array (``array``: one field per column, ``time`` first) and its views.
+
+    ``table["q1"]`` is a column; ``table.names`` the column names.
+    """
+
+    def __init__(self, array: np.ndarray):
+        if array.dtype.names is None:
+            raise TypeError("a ResultTable holds a NumPy structured array")
+        self.array = array
+
+    @classmethod
+    def from_columns(cls, columns: dict[str, Any]) -> "ResultTable":
+        """A table of equally long 1-D columns (name -> values), in that order."""
+        values = [np.asarray(v, dtype=float) for v in columns.values()]
+        array = np.empty(values[0].shape[0] if values else 0, dtype=[(name, float) for name in columns])
+        for name, value in zip(columns, values):
+            array[name] = value
+        return cls(array)
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        return tuple(self.array.dtype.names or ())
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        return self.array[name]
+
+    def __len__(self) -> int:
+        return len(self.array)
+
+    def as_array(self) -> np.ndarray:
+        """The structured array itself."""
+        return self.array
+
+    def write_csv(self, file: str | Path | IO[str]) -> None:
+        """Write the table as CSV: a header of quoted names, then the rows, every number
+        with ``repr`` (it reads back exactly); fmpy's ``write_csv`` format."""
+        lines = [",".join(f'"{name}"' for name in self.names)]
+        columns = [self.array[name] for name in self.names]
+        for i in range(len(self.array)):
+            lines.append(",".join(repr(c[i].item()) for c in columns))
+        text = "\n".join(lines) + "\n"
+        if isinstance(file, (str, Path)):
+            Path(file).write_text(text)
+        else:
+            file.write(text)
+
+    def to_dataframe(self):
+        """The table as a :class:`pandas.DataFrame` (needs pandas, which pycontrol does not
+        require: without it use :meth:`as_array`)."""
+        try:
+            import pandas as pd
+        except ImportError:
+            raise ImportError("to_dataframe() needs pandas (pip install pandas); as_array() gives the same "
+                              "columns as a NumPy structured array") from None
+        return pd.DataFrame.from_records(self.array)
