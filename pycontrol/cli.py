@@ -890,6 +890,34 @@ def _parser() -> argparse.ArgumentParser:
     return parser
 
 
+def markdown() -> str:
+    """The tables of docs/cli.md: every command with its options, and the shared options
+    with their defaults (a test keeps the page in sync with the parser)."""
+    parser = _parser()
+    commands = parser._subparsers._group_actions[0].choices  # type: ignore[union-attr]
+    helps = {a.dest: a.help for a in parser._subparsers._group_actions[0]._choices_actions}  # type: ignore[union-attr]
+
+    def flags(p) -> list[str]:
+        return [a.option_strings[-1] for a in p._actions if a.option_strings and a.option_strings[-1] != "--help"]
+
+    lines = ["| command | what it does | `--out` default | options (shared ones in the second table) |",
+             "|---|---|---|---|"]
+    for name, p in commands.items():
+        positional = " ".join(a.metavar or a.dest for a in p._actions if not a.option_strings)
+        options = ", ".join(f"`{f}`" for f in flags(p))
+        out = next((a.help for a in p._actions if "--out" in a.option_strings), None)
+        out_default = f"`{out.rsplit('(default: ', 1)[1].rstrip(')')}`" if out else ""
+        what = f"{helps.get(name, '')}{f' ({positional})' if positional else ''}".replace("|", "\\|")
+        lines.append(f"| `{name}` | {what} | {out_default} | {options} |")
+    lines += ["", "| shared option | default | meaning |", "|---|---|---|"]
+    for flag, spec in SHARED_OPTIONS.items():
+        default = "off" if spec.get("action") == "store_true" else "none" if spec.get("default") is None else \
+            spec["default"]
+        short = {"--quiet": "`-q`, ", "--verbose": "`-v`, "}.get(flag, "")
+        lines.append(f"| `{flag}` | {default} | {short}{spec['help']} |")
+    return "\n".join(lines) + "\n"
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``pycontrol`` console script; returns the exit code."""
     import os
