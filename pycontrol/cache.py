@@ -29,8 +29,9 @@ import math
 import os
 import tempfile
 from contextlib import contextmanager, nullcontext
+from contextvars import ContextVar
 from pathlib import Path
-from typing import Callable
+from typing import Callable, Iterator
 
 FORMAT = "pycontrol.cache/1"
 #: Data-file suffix of the JSON entries (:meth:`Cache.put_json`, :meth:`Cache.get_json`).
@@ -259,6 +260,27 @@ class Cache:
         """Store a JSON value as entry ``kind/key``."""
         return self.put(kind, key, json.dumps(value, sort_keys=True, allow_nan=False).encode(),
                         suffix=JSON_SUFFIX, record=record)
+
+
+_current: ContextVar["Cache | None"] = ContextVar("pycontrol_cache", default=None)
+
+
+@contextmanager
+def using(cache: "Cache | None") -> Iterator[None]:
+    """Make ``cache`` the one :func:`current` returns in this context (the CLI's ``--cache``
+    and the API's ``cache=`` pass it so to what has no cache argument of its own: the
+    compiled kernels, :func:`pycontrol.kernels.compiled`). None leaves the default."""
+    token = _current.set(cache)
+    try:
+        yield
+    finally:
+        _current.reset(token)
+
+
+def current() -> "Cache":
+    """The cache :func:`using` set in this context, else ``Cache()`` (the environment's)."""
+    cache = _current.get()
+    return cache if cache is not None else Cache()
 
 
 def locked(cache: Cache | None, kind: str, key: str):

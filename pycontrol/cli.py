@@ -30,26 +30,6 @@ def _cache(args: argparse.Namespace):
     return None if getattr(args, "no_cache", False) else Cache(args.cache)
 
 
-_built_fmus: dict[int, Path] = {}
-
-
-def _uncached_fmu(fmi_version: int = 3) -> Path:
-    """The FMU of the shipped Modelica source built into a temporary folder (``--no-cache``
-    without ``--fmu``), once per process; removed at exit."""
-    if fmi_version not in _built_fmus:
-        import atexit
-        import shutil
-        import tempfile
-
-        from pycontrol.plant.fmu.build import build_fmu
-
-        folder = tempfile.mkdtemp(prefix="pycontrol-fmu-")
-        atexit.register(shutil.rmtree, folder, True)
-        _say("--no-cache: building the plant FMU of the shipped Modelica source in a temporary folder")
-        _built_fmus[fmi_version] = Path(build_fmu(Path(folder) / "ServoArm.fmu", fmi_version=fmi_version))
-    return _built_fmus[fmi_version]
-
-
 def _fmu_path(args: argparse.Namespace) -> Path:
     """The plant FMU the options name: ``--fmu``, else the FMU of the shipped Modelica
     source from the cache folder (``--cache``), built there once (with ``--no-cache``:
@@ -60,7 +40,9 @@ def _fmu_path(args: argparse.Namespace) -> Path:
     if getattr(args, "fmu", None):
         return Path(args.fmu)
     if getattr(args, "no_cache", False):
-        return _uncached_fmu()
+        from pycontrol.plant.fmu_cache import temporary_fmu
+
+        return temporary_fmu(log=_say)
     return default_fmu(Cache(args.cache), log=_say)
 
 
@@ -430,7 +412,16 @@ def _export(args) -> int:
     from pycontrol.cache import Cache
     from pycontrol.export.system import export_scenario
 
-    fmu_cache = Cache(args.cache)
+    if args.no_cache:  # the plant archives of both FMI versions, built into a temporary folder
+        import atexit
+        import shutil
+        import tempfile
+
+        folder = tempfile.mkdtemp(prefix="pycontrol-export-")
+        atexit.register(shutil.rmtree, folder, True)
+        fmu_cache = Cache(folder)
+    else:
+        fmu_cache = Cache(args.cache)
     scenarios, problems = _load_all([args.file], _fmu_path(args), _overrides(args))
     if problems:
         print("\n".join(problems), file=sys.stderr)
@@ -734,6 +725,11 @@ or a refused call, with a message and no traceback):
 """
 
 
+#: The commands that start worker processes: ``--cache`` reaches those through
+#: ``$PYCONTROL_CACHE`` too (in this process it is passed: :func:`pycontrol.cache.using`).
+PROCESS_COMMANDS = ("sweep", "table1")
+
+
 def _version() -> str:
     from pycontrol import __version__
 
@@ -929,11 +925,15 @@ def main(argv: list[str] | None = None) -> int:
         print(f"pycontrol {args.command}: error: --quiet and --verbose together", file=sys.stderr)
         return 2
     _verbosity = 0 if args.quiet else 2 if args.verbose else 1
+    from pycontrol.cache import Cache, using
+
     before = os.environ.get("PYCONTROL_CACHE")
-    if getattr(args, "cache", None):  # the compiled kernels follow the cache folder too
-        os.environ["PYCONTROL_CACHE"] = str(Path(args.cache).expanduser())
+    folder = getattr(args, "cache", None)
+    if folder and args.command in PROCESS_COMMANDS:  # their worker processes find it so
+        os.environ["PYCONTROL_CACHE"] = str(Path(folder).expanduser())
     try:
-        return args.run(args)
+        with using(Cache(folder) if folder else None):  # the compiled kernels follow --cache
+            return args.run(args)
     except ContourError as exc:
         print(f"pycontrol {args.command}: error: {exc}", file=sys.stderr)
         return 2

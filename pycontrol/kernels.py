@@ -69,7 +69,9 @@ def compiled(functions, *, stem: str, cache=None, made_from: dict | None = None,
         with ``made_from``, a callable returning them, called only when the library must
         be compiled.
     stem : a name for messages.
-    cache : a :class:`pycontrol.cache.Cache`; default the environment's.
+    cache : a :class:`pycontrol.cache.Cache`; default :func:`pycontrol.cache.current`
+        (the one the CLI's ``--cache`` or the API's ``cache=`` chose, else the
+        environment's).
     made_from : JSON of everything the functions and so their C source are made from
         (CasADi's version among it): the library is keyed by it instead of by the
         generated source, so a cached one loads without building the functions or
@@ -80,9 +82,9 @@ def compiled(functions, *, stem: str, cache=None, made_from: dict | None = None,
     -------
     name -> the loaded function (``casadi.external``).
     """
-    from pycontrol.cache import Cache, digest
+    from pycontrol.cache import current, digest
 
-    cache = cache if cache is not None else Cache()
+    cache = cache if cache is not None else current()
     cc, version = _compiler()
     if made_from is None:
         names, source = [f.name() for f in functions], _source(functions, stem)

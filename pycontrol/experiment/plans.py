@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 from pydantic import ValidationError
 
-from pycontrol.cache import Cache, digest, file_digest, locked
+from pycontrol.cache import Cache, current, digest, file_digest, locked
 from pycontrol.errors import ContourError
 from pycontrol.experiment import builders
 from pycontrol.experiment.scenario import Limits, ScenarioError, Training, TrainingMotion, problems_from
@@ -104,7 +104,7 @@ def cached_design(options: excitation.DesignOptions, model: NominalModel, *, cac
                   log=None) -> excitation.Design:
     """:func:`pycontrol.learning.excitation.design`, looked up in / stored into ``cache``
     (default: :class:`pycontrol.cache.Cache`'s folder) by content."""
-    cache = Cache() if cache is None else cache
+    cache = current() if cache is None else cache
     key, record = design_key(options, model)
     try:
         with locked(cache, "designs", key):

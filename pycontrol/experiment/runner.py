@@ -69,6 +69,16 @@ class ControllerResult:
     def saturated(self) -> bool:
         return self.ok and max(self.metrics.torque_use) >= SATURATION_FRACTION
 
+    def table(self):
+        """The run's signals (:func:`run_table`); ContourError if the controller failed."""
+        if self.run is None:
+            raise ContourError(f"{registry.label(self.name)} failed: {self.error}")
+        return run_table(self.run)
+
+    def as_array(self) -> np.ndarray:
+        """The run's signals as a NumPy structured array (:func:`run_table`)."""
+        return self.table().as_array()
+
     def summary(self) -> dict:
         out = {"label": registry.label(self.name)}
         if not self.ok:
@@ -113,6 +123,29 @@ class ScenarioResult:
         if not result.ok:
             raise ContourError(f"{self.scenario.name}: {registry.label(name)} failed: {result.error}")
         return result.metrics.e_rms_cart_mm
+
+    def as_array(self) -> dict[str, np.ndarray]:
+        """Controller name -> its run's signals as a NumPy structured array (the controllers
+        that ran; :func:`run_table` names the fields)."""
+        return {name: r.as_array() for name, r in self.controllers.items() if r.ok}
+
+    def to_dataframe(self):
+        """Every controller's signals in one :class:`pandas.DataFrame` with a ``controller``
+        column (needs pandas; without it use :meth:`as_array`)."""
+        try:
+            import pandas as pd
+        except ImportError:
+            raise ImportError("to_dataframe() needs pandas (pip install pandas); as_array() gives the same columns "
+                              "as NumPy structured arrays, one per controller") from None
+        frames = [r.table().to_dataframe().assign(controller=name) for name, r in self.controllers.items() if r.ok]
+        return pd.concat(frames, ignore_index=True)
+
+    def write_csv(self, out_dir: str | Path) -> list[Path]:
+        """One CSV per controller that ran, ``DIR/<controller>.csv`` (as :meth:`write`
+        writes them); returns the files."""
+        folder = Path(out_dir)
+        folder.mkdir(parents=True, exist_ok=True)
+        return [_write_csv(r.run, folder / f"{name}.csv") for name, r in self.controllers.items() if r.ok]
 
     def summary(self) -> dict:
         """The contents of ``summary.json`` (deterministic)."""
@@ -171,14 +204,30 @@ class ScenarioResult:
         return written
 
 
-def _write_csv(run: Run, path: Path) -> Path:
-    """Objective and actual signals of one run, one row per hold instant, SI units."""
+def _columns(run: Run) -> dict[str, np.ndarray]:
+    """Objective and actual signals of one run by CSV header (name[unit]), one row per
+    hold instant, SI units."""
     d, r = run.desired, run.result
-    cols = {"t[s]": r.t, "u1[rad]": r.u[:, 0], "u2[rad]": r.u[:, 1],
+    return {"t[s]": r.t, "u1[rad]": r.u[:, 0], "u2[rad]": r.u[:, 1],
             "q1_d[rad]": d.q[:, 0], "q2_d[rad]": d.q[:, 1], "q1[rad]": r.q[:, 0], "q2[rad]": r.q[:, 1],
             "qd1[rad/s]": r.qd[:, 0], "qd2[rad/s]": r.qd[:, 1],
             "tau1[N.m]": r.tau[:, 0], "tau2[N.m]": r.tau[:, 1],
             "x_d[m]": d.p[:, 0], "y_d[m]": d.p[:, 1], "x[m]": r.x, "y[m]": r.y}
+
+
+def run_table(run: Run):
+    """One run's signals as a :class:`pycontrol.plant.table.ResultTable` (fields ``time``,
+    ``u1``, ``u2``, ``q1_d``, ``q2_d``, ``q1``, ``q2``, ``qd1``, ``qd2``, ``tau1``,
+    ``tau2``, ``x_d``, ``y_d``, ``x``, ``y``: the CSV's columns without their units)."""
+    from pycontrol.plant.table import ResultTable
+
+    cols = {("time" if k == "t[s]" else k.split("[")[0]): v for k, v in _columns(run).items()}
+    return ResultTable.from_columns(cols)
+
+
+def _write_csv(run: Run, path: Path) -> Path:
+    """Objective and actual signals of one run, one row per hold instant, SI units."""
+    cols = _columns(run)
     np.savetxt(path, np.column_stack(list(cols.values())), delimiter=",", header=",".join(cols),
                comments="", fmt="%.17g")
     return path

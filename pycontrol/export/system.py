@@ -167,7 +167,7 @@ def export_scenario(scenario, *, out_dir: str | Path, base_dir: str | Path = "."
         version (the network is trained on it; the other version's archive is the
         shipped source's); default both built from the shipped source.
     """
-    from pycontrol.cache import Cache
+    from pycontrol.cache import current
     from pycontrol.experiment import registry
     from pycontrol.experiment.runner import Session
     from pycontrol.plant import Fmu, default_fmu
@@ -183,7 +183,7 @@ def export_scenario(scenario, *, out_dir: str | Path, base_dir: str | Path = "."
     if kind.learned and controller not in scenario.controllers.networks and scenario.training is None:
         raise ExportError(f"{scenario.name}: {kind.label} needs a network, and the scenario has no [training] table "
                           f"to train one (nor controllers.networks.{controller} naming a saved network)")
-    fmu_cache = fmu_cache if fmu_cache is not None else Cache()
+    fmu_cache = fmu_cache if fmu_cache is not None else current()
     plants = {version: default_fmu(fmu_cache, fmi_version=version, log=log) for version in (3, 2)}
     if plant_fmu is not None:
         from fmpy import read_model_description

@@ -40,7 +40,7 @@ import casadi as ca
 import numpy as np
 
 from pycontrol.errors import ContourError, did_you_mean
-from pycontrol.cache import Cache, locked
+from pycontrol.cache import current, locked
 from pycontrol.plant import modelica as modelica_module
 from pycontrol.plant.modelica import ExplicitModel, ModelError, Variable, _eliminate, load_model
 from pycontrol.resources import modelica_dir
@@ -198,7 +198,7 @@ def derive(model_dir: str | None = None) -> DerivedDynamics:
     neither pymoca nor the derivation. Raises :class:`pycontrol.plant.modelica.ModelError`
     when the model does not have the structure the controllers need (two joints,
     ``der(q) = qd``, the variables of :data:`VARIABLES`, an inverse linear in the commands)."""
-    cache = Cache()
+    cache = current()  # the caller's (pycontrol.cache.using), else the environment's
     key = source_digest(model_dir)
     try:
         with locked(cache, "dynamics", key):

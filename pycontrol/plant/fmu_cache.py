@@ -21,10 +21,10 @@ def default_fmu(cache=None, *, fmi_version: int = 3, log=None) -> Path:
     """
     import tempfile
 
-    from pycontrol.cache import Cache, digest
+    from pycontrol.cache import current, digest
     from pycontrol.plant.fmu.build import MODEL_IDENTIFIER, build_fmu, source_digest
 
-    cache = cache if cache is not None else Cache()
+    cache = cache if cache is not None else current()
     key = digest({"sources": source_digest(), "fmi_version": fmi_version})
     with cache.lock("fmus", key):  # processes needing it at once build it once
         found = cache.get("fmus", key, suffix=".fmu", log=log)
@@ -37,3 +37,25 @@ def default_fmu(cache=None, *, fmi_version: int = 3, log=None) -> Path:
             return cache.put("fmus", key, built.read_bytes(), suffix=".fmu",
                              record={"model": "ContourArm.ServoArm", "fmi_version": fmi_version,
                                      "built_by": "pycontrol.plant.default_fmu"})
+
+
+_temporary: dict[int, Path] = {}
+
+
+def temporary_fmu(fmi_version: int = 3, *, log=None) -> Path:
+    """The FMU of the shipped Modelica source built into a temporary folder, once per
+    process, removed at exit: the plant when there is no cache (``--no-cache``,
+    ``cache=None``)."""
+    if fmi_version not in _temporary:
+        import atexit
+        import shutil
+        import tempfile
+
+        from pycontrol.plant.fmu.build import build_fmu
+
+        folder = tempfile.mkdtemp(prefix="pycontrol-fmu-")
+        atexit.register(shutil.rmtree, folder, True)
+        if log:
+            log("no cache: building the plant FMU of the shipped Modelica source in a temporary folder")
+        _temporary[fmi_version] = Path(build_fmu(Path(folder) / "ServoArm.fmu", fmi_version=fmi_version))
+    return _temporary[fmi_version]
