@@ -70,10 +70,12 @@ class _DefaultCache:
 DEFAULT_CACHE = _DefaultCache()
 
 #: What a ``cache=`` argument takes (see the module docstring).
-CacheLike = Union["Cache", str, os.PathLike, _DefaultCache, None]
+CacheLike = Union["Cache", str, "os.PathLike[str]", _DefaultCache, None]
+#: A file or folder argument.
+PathArg = Union[str, "os.PathLike[str]"]
 #: A scenario argument: a file path, a shipped scenario's name, a :class:`LoadedScenario`,
 #: or a :class:`~pycontrol.experiment.scenario.Scenario` (with ``base_dir``).
-ScenarioLike = Union[str, os.PathLike, "LoadedScenario", "Scenario"]
+ScenarioLike = Union[str, "os.PathLike[str]", "LoadedScenario", "Scenario"]
 Log = Callable[[str], None]
 
 
@@ -123,7 +125,7 @@ def _cache(cache: CacheLike) -> "Cache | None":
     if cache is None or isinstance(cache, Cache):
         return cache
     if isinstance(cache, (str, os.PathLike)):
-        return Cache(cache)
+        return Cache(Path(cache))
     raise TypeError(f"cache: expected pycontrol.Cache, a folder, pycontrol.DEFAULT_CACHE or None, "
                     f"got {type(cache).__name__}")
 
@@ -152,6 +154,11 @@ def _in_cache(function: Callable[_P, _R]) -> Callable[_P, _R]:
     return wrapper
 
 
+def _trainable(kind: Any) -> bool:
+    """Whether a registry kind's controller has a network that is trained."""
+    return bool(kind.learned and kind.network is not None and kind.network.trained)
+
+
 def _fmu(fmu: str | os.PathLike | None, cache: "Cache | None") -> Path:
     """The plant FMU: ``fmu``, else the shipped source's, from ``cache`` (None: built into a
     temporary folder, once per process)."""
@@ -166,7 +173,7 @@ def _fmu(fmu: str | os.PathLike | None, cache: "Cache | None") -> Path:
     return default_fmu(cache)
 
 
-def load_scenario(scenario: ScenarioLike, *, set: Mapping[str, Any] | None = None,
+def load_scenario(scenario: "PathArg | LoadedScenario", *, set: Mapping[str, Any] | None = None,
                   fmu: str | os.PathLike | None = None) -> LoadedScenario:
     """Read and validate a scenario file (``pycontrol validate``) and keep its folder.
 
@@ -193,7 +200,8 @@ def load_scenario(scenario: ScenarioLike, *, set: Mapping[str, Any] | None = Non
     return LoadedScenario(scenario=loaded, base_dir=file.parent.resolve(), source=file, overrides=dict(set or {}))
 
 
-def _loaded(scenario: ScenarioLike, set: Mapping[str, Any] | None, fmu, base_dir) -> LoadedScenario:
+def _loaded(scenario: ScenarioLike, set: Mapping[str, Any] | None, fmu: PathArg | None,
+            base_dir: PathArg | None) -> LoadedScenario:
     from pycontrol.experiment.scenario import Scenario
 
     if isinstance(scenario, Scenario):
@@ -303,8 +311,7 @@ def train(scenario: ScenarioLike, out: str | os.PathLike | None = None, *, set: 
     with _using(resolved):
         fmu_path = _fmu(fmu, resolved)
         loaded = validate(scenario, set=set, fmu=fmu_path, cache=resolved, base_dir=base_dir)
-        names = [n for n in loaded.controllers.compare if kind(n).learned and kind(n).network.trained
-                 and n not in loaded.controllers.networks]
+        names = [n for n in loaded.controllers.compare if _trainable(kind(n)) and n not in loaded.controllers.networks]
         if not names:
             raise ScenarioError([f"{loaded.source}: no controller to train in controllers.compare"])
         networks = {}
@@ -321,7 +328,7 @@ def train(scenario: ScenarioLike, out: str | os.PathLike | None = None, *, set: 
 @_in_cache
 def identify(source: ScenarioLike, out: str | os.PathLike | None = None, *, set: Mapping[str, Any] | None = None,
              fmu: str | os.PathLike | None = None, cache: CacheLike = DEFAULT_CACHE,
-             nominal: ScenarioLike | None = None, tau_max: Sequence[float] | None = None,
+             nominal: PathArg | None = None, tau_max: Sequence[float] | None = None,
              log: Log | None = None) -> "IdentifiedModel":
     """Identify the arm's physical parameters (``pycontrol identify``) from a scenario
     (its training motions on the plant, cached like a training) or a CSV log of a real arm
@@ -333,8 +340,8 @@ def identify(source: ScenarioLike, out: str | os.PathLike | None = None, *, set:
 
     resolved = _cache(cache)
     with _using(resolved):
-        is_log = isinstance(source, (str, os.PathLike)) and Path(os.fspath(source)).suffix.lower() == ".csv"
-        if is_log:
+        log_file = Path(source) if isinstance(source, (str, os.PathLike)) else None
+        if log_file is not None and log_file.suffix.lower() == ".csv":
             from pycontrol.experiment.builders import controller_model
             from pycontrol.learning.identify import identify as identify_log
             from pycontrol.learning.logs import read_log
@@ -342,8 +349,8 @@ def identify(source: ScenarioLike, out: str | os.PathLike | None = None, *, set:
 
             model = NominalModel(sign_smoothing=default_parameters()["v_fric"]) if nominal is None else \
                 controller_model(load_scenario(nominal).scenario, default_parameters())
-            patterns = read_log(Path(os.fspath(source)), tau_max=None if tau_max is None else tuple(tau_max))
-            result = identify_log(model, patterns, metadata={"log": os.fspath(source)})
+            patterns = read_log(log_file, tau_max=None if tau_max is None else tuple(tau_max))
+            result = identify_log(model, patterns, metadata={"log": str(log_file)})
         else:
             from pycontrol.experiment.runner import Session
             from pycontrol.plant import Fmu
@@ -356,7 +363,7 @@ def identify(source: ScenarioLike, out: str | os.PathLike | None = None, *, set:
                 session = Session(loaded.scenario, base_dir=loaded.base_dir, fmu=plant, cache=resolved, log=log)
                 result = session.network("identified")[0]
     if out is not None:
-        result.save(out)
+        result.save(Path(out))
     return result
 
 
@@ -391,7 +398,7 @@ def export(scenario: ScenarioLike, out: str | os.PathLike, *, controller: str = 
             folder = tempfile.mkdtemp(prefix="pycontrol-export-")
             atexit.register(shutil.rmtree, folder, True)
             fmu_cache = Cache(folder)
-        return export_scenario(loaded.scenario, out_dir=out, base_dir=loaded.base_dir, controller=controller,
+        return export_scenario(loaded.scenario, out_dir=Path(out), base_dir=loaded.base_dir, controller=controller,
                                fmu_cache=fmu_cache, network_cache=resolved, log=log,
                                plant_fmu=Path(fmu) if fmu is not None else None)
 
@@ -415,12 +422,14 @@ def simulate(fmu: str | os.PathLike | None = None, *, input: "str | os.PathLike 
     start_values : variable name -> start value.
     Others as :func:`fmpy.simulate_fmu` (None: the FMU's default experiment).
     """
+    import numpy as np
+
     from pycontrol.plant.fmpy_run import simulate_fmu
 
     resolved = _cache(cache)
     with _using(resolved):
         fmu_path = _fmu(fmu, resolved)
-    return simulate_fmu(fmu_path, input=input, start_values=start_values, start_time=start_time,
+    return simulate_fmu(fmu_path, input=input if input is None or isinstance(input, np.ndarray) else Path(input), start_values=start_values, start_time=start_time,
                         stop_time=stop_time, step_size=step_size, output_interval=output_interval,
                         relative_tolerance=relative_tolerance, solver=solver, output=output, fmi_type=fmi_type)
 
@@ -447,7 +456,7 @@ def sweep(file: str | os.PathLike, out: str | os.PathLike, *, set: Mapping[str, 
         with _using(resolved):
             fmu_path = _fmu(fmu, resolved)
             spec = load_sweep(os.fspath(file), fmu=fmu_path, overrides=set)
-            return run_sweep(spec, out=out, fmu_path=fmu_path, scheduler=scheduler, workers=jobs, resume=resume,
+            return run_sweep(spec, out=Path(out), fmu_path=fmu_path, scheduler=scheduler, workers=jobs, resume=resume,
                              cache=resolved, log=log)
     finally:
         if before is None:

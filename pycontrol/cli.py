@@ -296,8 +296,9 @@ def _train(args) -> int:
     except ContourError as exc:
         print(exc, file=sys.stderr)
         return 2
-    names = [n for n in scenario.controllers.compare if kind(n).learned and kind(n).network.trained
-             and n not in scenario.controllers.networks]
+    from pycontrol import _trainable
+
+    names = [n for n in scenario.controllers.compare if _trainable(kind(n)) and n not in scenario.controllers.networks]
     if not names:
         print(f"{args.file}: no controller to train in controllers.compare", file=sys.stderr)
         return 2
@@ -489,8 +490,9 @@ def _plan(args) -> int:
         return values
 
     tau_max = numbers("--tau-max", args.tau_max, 2)
-    options = excitation.DesignOptions(region=numbers("--region", args.region, 3), motions=args.motions,
-                                       seed=args.seed, reach_beyond=args.reach_beyond, tau_max=tau_max,
+    options = excitation.DesignOptions(region=numbers("--region", args.region, 3),  # type: ignore[arg-type]
+                                       motions=args.motions, seed=args.seed, reach_beyond=args.reach_beyond,
+                                       tau_max=tau_max,  # type: ignore[arg-type]
                                        speed_max=args.speed, duration=args.duration, starts=args.starts,
                                        noise=args.noise)
     if args.nominal is None:
@@ -503,7 +505,7 @@ def _plan(args) -> int:
     result = cached_design(options, model, cache=cache, log=_say) if cache is not None else \
         excitation.design(model, options, log=_say)
     shipped_file = shipped_region_plan()
-    limits = Limits(tau_max=list(tau_max), v_s=args.speed)
+    limits = Limits(tau_max=list(tau_max), v_s=args.speed)  # type: ignore[call-arg]
     shipped = plan_figures(read_plan(shipped_file), base_dir=shipped_file.parent, model=model, limits=limits,
                            rate=options.rate, noise=options.noise)
     out = Path(args.out)
@@ -569,7 +571,7 @@ def _simulate(args) -> int:
         raise ContourError(f"{fmu}: {type(exc).__name__}: {exc}") from None
     if args.output:
         result.write_csv(args.output)
-        _say(f"wrote {len(result.array)} rows of {', '.join(result.array.dtype.names)} to {args.output}")
+        _say(f"wrote {len(result.array)} rows of {', '.join(result.names)} to {args.output}")
     else:
         from io import StringIO
 
@@ -890,7 +892,7 @@ def markdown() -> str:
     """The tables of docs/cli.md: every command with its options, and the shared options
     with their defaults (a test keeps the page in sync with the parser)."""
     parser = _parser()
-    commands = parser._subparsers._group_actions[0].choices  # type: ignore[union-attr]
+    commands: dict[str, argparse.ArgumentParser] = parser._subparsers._group_actions[0].choices  # type: ignore
     helps = {a.dest: a.help for a in parser._subparsers._group_actions[0]._choices_actions}  # type: ignore[union-attr]
 
     def flags(p) -> list[str]:
@@ -899,7 +901,7 @@ def markdown() -> str:
     lines = ["| command | what it does | `--out` default | options (shared ones in the second table) |",
              "|---|---|---|---|"]
     for name, p in commands.items():
-        positional = " ".join(a.metavar or a.dest for a in p._actions if not a.option_strings)
+        positional = " ".join(str(a.metavar or a.dest) for a in p._actions if not a.option_strings)
         options = ", ".join(f"`{f}`" for f in flags(p))
         out = next((a.help for a in p._actions if "--out" in a.option_strings), None)
         out_default = f"`{out.rsplit('(default: ', 1)[1].rstrip(')')}`" if out else ""

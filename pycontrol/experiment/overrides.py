@@ -68,7 +68,7 @@ def read(path: str | Path, overrides: Mapping[str, Any] | None = None) -> tuple[
     return file, apply(document, overrides, source=str(file))
 
 
-def load(path: str | Path, *, fmu=None, overrides: Mapping[str, Any] | None = None) -> Scenario:
+def load(path: str | Path, *, fmu: Any = None, overrides: Mapping[str, Any] | None = None) -> Scenario:
     """:func:`pycontrol.experiment.scenario.load` with ``overrides`` applied before
     validation."""
     file, document = read(path, overrides)
@@ -78,7 +78,7 @@ def load(path: str | Path, *, fmu=None, overrides: Mapping[str, Any] | None = No
     return scenario
 
 
-def load_sweep(path: str | Path, *, fmu=None, overrides: Mapping[str, Any] | None = None):
+def load_sweep(path: str | Path, *, fmu: Any = None, overrides: Mapping[str, Any] | None = None) -> Any:
     """:func:`pycontrol.experiment.sweep_spec.load_sweep` with ``overrides`` applied to its
     scenario keys (the points' common base) before its points are generated."""
     from pycontrol.experiment.sweep_spec import parse_sweep

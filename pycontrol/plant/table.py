@@ -57,7 +57,7 @@ class ResultTable:
         else:
             file.write(text)
 
-    def to_dataframe(self):
+    def to_dataframe(self) -> Any:
         """The table as a :class:`pandas.DataFrame` (needs pandas, which pycontrol does not
         require: without it use :meth:`as_array`)."""
         try:
