@@ -647,7 +647,8 @@ SHARED_OPTIONS: dict[str, dict[str, Any]] = {
                     help="cache folder of the plant FMU, compiled kernels and trained networks (default: "
                          "$PYCONTROL_CACHE, else ~/.cache/pycontrol)"),
     "--no-cache": dict(action="store_true",
-                       help="neither read nor write the cache (the default FMU is built into a temporary folder)"),
+                       help="neither read nor write cached results: networks are trained anew, the default FMU is "
+                            "built into a temporary folder (compiled kernels, code, are still cached)"),
     "--jobs": dict(type=_positive_int, default=None, metavar="N",
                    help="worker processes (default: the cores this process may use)"),
     "--set": dict(action="append", default=None, metavar="KEY=VALUE",

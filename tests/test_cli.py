@@ -244,7 +244,7 @@ def test_docs_cli_md_lists_every_command_and_the_shared_options():
     from pycontrol.cli import EXIT_CODES, markdown
 
     text = (ROOT / "docs" / "cli.md").read_text()
-    assert markdown() in text, "docs/cli.md's tables differ from pycontrol.cli.markdown(): regenerate them"
+    assert markdown() in text, "docs/cli.md's tables differ from the parser: python scripts/cli_docs.py"
     assert EXIT_CODES in text
     commands = _commands()
     for name, parser in commands.items():
@@ -258,3 +258,31 @@ def test_docs_cli_md_lists_every_command_and_the_shared_options():
 
 def test_quiet_and_verbose_together_are_bad_input(capsys):
     assert main(["scenarios", "-q", "-v"]) == 2
+
+
+def test_no_cache_on_validate_and_check_plant_leaves_the_cache_alone(tmp_path, capsys):
+    (tmp_path / "circle.toml").write_text(CIRCLE.format(period=1.0))
+    cache = tmp_path / "cache"
+    assert main(["validate", str(tmp_path / "circle.toml"), "--no-cache", "--cache", str(cache)]) == 0
+    assert "circle.toml: ok" in capsys.readouterr().out
+    assert main(["check-plant", "--no-cache", "--cache", str(cache), "--duration", "0.2", "-q"]) == 0
+    assert not (cache / "fmus").exists() and not (cache / "networks").exists()  # code (kernels) may be there
+
+
+def test_quiet_and_verbose(fmu_path, tmp_path, capsys):
+    (tmp_path / "circle.toml").write_text(CIRCLE.format(period=1.0))
+    args = ["run", str(tmp_path / "circle.toml"), "--fmu", str(fmu_path), "--out", str(tmp_path / "o")]
+    assert main([*args, "-v"]) == 0
+    verbose = capsys.readouterr()
+    assert "running" in verbose.err and "circle: E_rms" in verbose.out
+    assert main([*args, "-q"]) == 0
+    quiet = capsys.readouterr()
+    assert quiet.err == "" and quiet.out == verbose.out
+
+
+def test_export_takes_the_plant_fmu(fmu_path, tmp_path, capsys):
+    (tmp_path / "circle.toml").write_text(CIRCLE.format(period=1.0))
+    out = tmp_path / "export"
+    assert main(["export", str(tmp_path / "circle.toml"), "--controller", "nominal", "--fmu", str(fmu_path),
+                 "--out", str(out), "-q"]) == 0
+    assert (out / "ServoArm.fmu").read_bytes() == fmu_path.read_bytes() and (out / "system.ssp").is_file()
