@@ -541,7 +541,9 @@ def _info(args) -> int:
 
         print(describe.cache_text(Cache(args.cache or None)))
         return 0
-    print(describe.text(args.path, overrides=_overrides(args)))
+    kind = describe.kind_of(args.path)
+    fmu = _fmu_path(args) if kind == "scenario" else None  # what a scenario's [plant] is checked against
+    print(describe.text(args.path, overrides=_overrides(args), fmu=fmu))
     return 0
 
 
@@ -764,9 +766,11 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("path", nargs="?", metavar="PATH",
                    help="an FMU, a scenario file or shipped name, an artifact file (.json), or a cache folder")
     _add(p, "--set")
+    _add(p, "--fmu")
     _add(p, "--cache", nargs="?", const="",
          help="describe the cache: DIR, or without a value the default one ($PYCONTROL_CACHE, else "
               "~/.cache/pycontrol)")
+    _add(p, "--no-cache")
 
     p = _command(sub, "simulate", _simulate, help="simulate an FMU with fmpy: input CSV, start values, output CSV")
     p.add_argument("fmu_file", nargs="?", metavar="FMU", help="the FMU (default: the plant of the shipped source)")

@@ -108,7 +108,7 @@ def scenario_info(path: str | Path, *, overrides: Mapping[str, Any] | None = Non
 
         spec = load_sweep(path, fmu=fmu, overrides=overrides)
         return {"kind": "sweep", "path": str(file), "name": spec.name, "axes": list(spec.axes),
-                "points": len(spec.points), "sweep": spec.sweep.model_dump(mode="json"),
+                "points": len(spec.points), "sweep": document["sweep"],
                 "settings": spec.points[0].scenario.model_dump(mode="json") if spec.points else {}}
     scenario = load(path, fmu=fmu, overrides=overrides)
     return {"kind": "scenario", "path": str(file), "name": scenario.name,
@@ -153,7 +153,7 @@ def cache_info(cache) -> dict:
             "entries": sum(k["entries"] for k in kinds.values()), "kinds": kinds}
 
 
-def describe(path: str | Path, *, overrides: Mapping[str, Any] | None = None) -> dict:
+def describe(path: str | Path, *, overrides: Mapping[str, Any] | None = None, fmu: Any = None) -> dict:
     """The description of ``path`` (see the module docstring)."""
     kind = kind_of(path)
     if kind == "fmu":
@@ -164,7 +164,7 @@ def describe(path: str | Path, *, overrides: Mapping[str, Any] | None = None) ->
         return cache_info(Cache(path))
     if kind == "artifact":
         return artifact_info(path)
-    return scenario_info(path, overrides=overrides)
+    return scenario_info(path, overrides=overrides, fmu=fmu)
 
 
 def cache_text(cache) -> str:
@@ -176,9 +176,9 @@ def cache_text(cache) -> str:
     return "\n".join(lines)
 
 
-def text(path: str | Path, *, overrides: Mapping[str, Any] | None = None) -> str:
-    """Readable :func:`describe`."""
-    info = describe(path, overrides=overrides)
+def text(path: str | Path, *, overrides: Mapping[str, Any] | None = None, fmu: Any = None) -> str:
+    """Readable :func:`describe` (``fmu``: the plant a scenario is checked against)."""
+    info = describe(path, overrides=overrides, fmu=fmu)
     if info["kind"] == "cache":
         from pycontrol.cache import Cache
 
