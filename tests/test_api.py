@@ -136,3 +136,15 @@ def test_mypy_on_the_public_api():
     out, err, status = api.run(["--config-file", str(ROOT / "pyproject.toml"), "--no-incremental",
                                 "--cache-dir", os.devnull, *files])
     assert status == 0, out + err
+
+
+def test_validate_and_export_through_the_api(fmu_path, tmp_path):
+    from pycontrol.experiment.scenario import ScenarioError
+
+    file = _csv_scenario(tmp_path)
+    with pytest.raises(ScenarioError, match="bogus"):
+        pycontrol.validate(file, set={"bogus.key": 1}, fmu=fmu_path)
+    loaded = pycontrol.validate(file, fmu=fmu_path)
+    export = pycontrol.export(loaded, tmp_path / "export", controller="nominal", fmu=fmu_path, cache=None)
+    assert export.controller == "nominal" and export.files["system"].is_file()
+    assert export.files["plant"].read_bytes() == fmu_path.read_bytes()

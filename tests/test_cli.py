@@ -238,6 +238,10 @@ def test_deprecated_aliases_warn(capsys):
     args = _parser().parse_args(["table1", "--json", "x.json"])
     assert args.json == "x.json"
     assert "deprecated" in _commands()["sweep"].format_help()
+    assert main(["sweep", "no_such_sweep", "--workers", "1"]) == 2
+    assert "--workers is deprecated, use --jobs" in capsys.readouterr().err
+    assert main(["table1", "--json", "x.json", "--cases", "case9"]) == 2
+    assert "--json is deprecated, use --out" in capsys.readouterr().err
 
 
 def test_docs_cli_md_lists_every_command_and_the_shared_options():
