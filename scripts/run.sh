@@ -5,5 +5,5 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh
-echo "run: pycontrol table1 --json results/table1/table1.json $*"
-exec .venv/bin/pycontrol table1 --json results/table1/table1.json "$@"
+echo "run: pycontrol table1 --out results/table1/table1.json $*"
+exec .venv/bin/pycontrol table1 --out results/table1/table1.json "$@"
