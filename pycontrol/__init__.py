@@ -28,6 +28,8 @@ from __future__ import annotations
 
 import functools
 import os
+import sys
+import types
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -463,3 +465,18 @@ def sweep(file: str | os.PathLike, out: str | os.PathLike, *, set: Mapping[str, 
             os.environ.pop("PYCONTROL_CACHE", None)
         else:
             os.environ["PYCONTROL_CACHE"] = before
+
+
+class _Package(types.ModuleType):
+    """The type of this module: the API function :func:`export` stays ``pycontrol.export``
+    when the subpackage of that name is imported (the import system sets the attribute to
+    the subpackage; it stays importable, ``import pycontrol.export.system``, through
+    ``sys.modules``)."""
+
+    def __setattr__(self, name: str, value: Any) -> None:
+        if name == "export" and isinstance(value, types.ModuleType):
+            return
+        super().__setattr__(name, value)
+
+
+sys.modules[__name__].__class__ = _Package

@@ -148,3 +148,11 @@ def test_validate_and_export_through_the_api(fmu_path, tmp_path):
     export = pycontrol.export(loaded, tmp_path / "export", controller="nominal", fmu=fmu_path, cache=None)
     assert export.controller == "nominal" and export.files["system"].is_file()
     assert export.files["plant"].read_bytes() == fmu_path.read_bytes()
+
+
+def test_export_stays_the_function_when_the_subpackage_is_imported():
+    import pycontrol.export.system  # noqa: F401  (the import system sets pycontrol.export)
+    from pycontrol.export import system
+
+    assert callable(pycontrol.export) and pycontrol.export.__name__ == "export"
+    assert system.__name__ == "pycontrol.export.system" and sys.modules["pycontrol.export"].__name__ == "pycontrol.export"
