@@ -505,7 +505,7 @@ def _plan(args) -> int:
     result = cached_design(options, model, cache=cache, log=_say) if cache is not None else \
         excitation.design(model, options, log=_say)
     shipped_file = shipped_region_plan()
-    limits = Limits(tau_max=list(tau_max), v_s=args.speed)  # type: ignore[call-arg]
+    limits = Limits(tau_max=list(tau_max), v_s=args.speed)
     shipped = plan_figures(read_plan(shipped_file), base_dir=shipped_file.parent, model=model, limits=limits,
                            rate=options.rate, noise=options.noise)
     out = Path(args.out)

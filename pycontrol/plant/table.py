@@ -25,7 +25,7 @@ class ResultTable:
     def from_columns(cls, columns: dict[str, Any]) -> "ResultTable":
         """A table of equally long 1-D columns (name -> values), in that order."""
         values = [np.asarray(v, dtype=float) for v in columns.values()]
-        array = np.empty(values[0].shape[0] if values else 0, dtype=[(name, float) for name in columns])
+        array: np.ndarray = np.empty(values[0].shape[0] if values else 0, dtype=[(name, float) for name in columns])
         for name, value in zip(columns, values):
             array[name] = value
         return cls(array)
