@@ -110,6 +110,8 @@ class LoadedScenario:
     overrides: Mapping[str, Any]
 
     def __getattr__(self, name: str) -> Any:
+        if name.startswith("__") or name == "scenario":  # copy, pickle: not the scenario's
+            raise AttributeError(name)
         return getattr(self.scenario, name)
 
 
