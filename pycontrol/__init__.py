@@ -380,10 +380,14 @@ def export(scenario: ScenarioLike, out: str | os.PathLike, *, controller: str = 
 
     Parameters
     ----------
-    controller : any registry name (default ``"gnn``", the project's default).
+    scenario : as :func:`run`.
+    out : the folder to write.
+    controller : any registry name (default ``"gnn"``, the project's default).
+    set : dotted scenario keys to override (as ``--set``).
     fmu : a plant FMU to train on and export in place of the shipped source's build of its
         FMI version.
-    Others as :func:`run`.
+    cache : see the module docstring.
+    log : callable taking progress lines, or None.
     """
     import atexit
     import shutil
@@ -424,7 +428,9 @@ def simulate(fmu: str | os.PathLike | None = None, *, input: "str | os.PathLike 
     fmu : the FMU (default: the plant of the shipped Modelica source, from ``cache``).
     input : an input CSV (a ``time`` column, then inputs by name) or a structured array.
     start_values : variable name -> start value.
-    Others as :func:`fmpy.simulate_fmu` (None: the FMU's default experiment).
+    start_time, stop_time, step_size, output_interval, relative_tolerance, solver, output, fmi_type :
+        as :func:`fmpy.simulate_fmu` (None: the FMU's default experiment).
+    cache : see the module docstring.
     """
     import numpy as np
 
