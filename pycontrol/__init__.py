@@ -304,7 +304,20 @@ def train(scenario: ScenarioLike, out: str | os.PathLike | None = None, *, set: 
     (``pycontrol train``); returns controller name -> network, and with ``out`` saves each
     as ``out/<controller>.json`` (a scenario can name it in ``controllers.networks``).
 
-    Parameters are those of :func:`run`.
+    Parameters
+    ----------
+    scenario : as :func:`run`.
+    out : the folder to save the networks into, or None.
+    set : dotted scenario keys to override (as ``--set``).
+    fmu : plant FMU path (default: the FMU of the shipped Modelica source).
+    cache : see the module docstring.
+    log : callable taking progress lines, or None.
+    base_dir : see :func:`validate`.
+
+    Raises
+    ------
+    pycontrol.experiment.scenario.ScenarioError
+        The scenario is invalid, or has no controller to train.
     """
     from pycontrol.experiment.registry import kind
     from pycontrol.experiment.runner import Session
@@ -339,6 +352,18 @@ def identify(source: ScenarioLike, out: str | os.PathLike | None = None, *, set:
     (docs/logs.md; ``nominal``: the scenario whose nominal model is the start, ``tau_max``:
     the torque limits that mark saturated samples). With ``out`` the result is saved
     there (JSON).
+
+    Parameters
+    ----------
+    source : a scenario (as :func:`run`; it needs a ``[training]`` table) or a CSV log.
+    out : the JSON file to write, or None.
+    set : dotted scenario keys to override (a scenario source).
+    fmu : plant FMU path (a scenario source; default: the shipped source's).
+    cache : see the module docstring.
+    nominal : with a log: the scenario whose nominal model is the start (default: the
+        Modelica defaults).
+    tau_max : with a log: the torque limits [N.m] that mark saturated samples.
+    log : callable taking progress lines, or None.
     """
     from pycontrol.errors import ContourError
 
@@ -454,6 +479,18 @@ def sweep(file: str | os.PathLike, out: str | os.PathLike, *, set: Mapping[str, 
     cluster's worker processes (default: the CPU count), ``scheduler`` an existing one's
     address. The worker processes find the cache folder through ``$PYCONTROL_CACHE``,
     set for the call and restored after.
+
+    Parameters
+    ----------
+    file : a sweep file (a scenario file with a ``[sweep]`` table) or a shipped name.
+    out : the output folder.
+    set : dotted scenario keys to override in every point.
+    fmu : plant FMU path (default: the shipped source's).
+    cache : see the module docstring.
+    jobs : worker processes of the local cluster (default: the CPU count).
+    scheduler : an existing Dask scheduler's address (default: a local cluster).
+    resume : keep the points ``out`` holds that were made from the same inputs.
+    log : callable taking progress lines, or None.
     """
     from pycontrol.experiment.overrides import load_sweep
     from pycontrol.experiment.sweep import run_sweep
