@@ -476,8 +476,7 @@ def sweep(file: str | os.PathLike, out: str | os.PathLike, *, set: Mapping[str, 
     """Run every point of a sweep file on Dask (``pycontrol sweep``;
     :func:`pycontrol.experiment.sweep.run_sweep`): ``out/sweep.csv``, plots, per-point
     outputs. ``set`` overrides the scenario keys every point shares; ``jobs`` is the local
-    cluster's worker processes (default: the CPU count), ``scheduler`` an existing one's
-    address. The worker processes find the cache folder through ``$PYCONTROL_CACHE``,
+    cluster's worker processes, ``scheduler`` an existing one's address. The worker processes find the cache folder through ``$PYCONTROL_CACHE``,
     set for the call and restored after.
 
     Parameters
@@ -487,7 +486,7 @@ def sweep(file: str | os.PathLike, out: str | os.PathLike, *, set: Mapping[str, 
     set : dotted scenario keys to override in every point.
     fmu : plant FMU path (default: the shipped source's).
     cache : see the module docstring.
-    jobs : worker processes of the local cluster (default: the CPU count).
+    jobs : worker processes of the local cluster (default: the cores this process may use).
     scheduler : an existing Dask scheduler's address (default: a local cluster).
     resume : keep the points ``out`` holds that were made from the same inputs.
     log : callable taking progress lines, or None.
@@ -503,7 +502,10 @@ def sweep(file: str | os.PathLike, out: str | os.PathLike, *, set: Mapping[str, 
         with _using(resolved):
             fmu_path = _fmu(fmu, resolved)
             spec = load_sweep(os.fspath(file), fmu=fmu_path, overrides=set)
-            return run_sweep(spec, out=Path(out), fmu_path=fmu_path, scheduler=scheduler, workers=jobs, resume=resume,
+            from pycontrol.experiment.table1 import default_jobs  # the one default of jobs / --jobs
+
+            workers = jobs if jobs or scheduler else default_jobs()
+            return run_sweep(spec, out=Path(out), fmu_path=fmu_path, scheduler=scheduler, workers=workers, resume=resume,
                              cache=resolved, log=log)
     finally:
         if before is None:

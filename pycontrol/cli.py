@@ -389,7 +389,10 @@ def _sweep(args) -> int:
     if args.out is None:
         args.out = str(Path("results") / _folder_name(spec.name))
     try:
-        result = run_sweep(spec, out=args.out, fmu_path=fmu_path, scheduler=args.scheduler, workers=args.jobs,
+        from pycontrol.experiment.table1 import default_jobs  # the one default of --jobs
+
+        jobs = args.jobs if args.jobs or args.scheduler else default_jobs()
+        result = run_sweep(spec, out=args.out, fmu_path=fmu_path, scheduler=args.scheduler, workers=jobs,
                            resume=args.resume, cache=_cache(args),
                            log=None if sys.stderr.isatty() or _verbosity == 0 else _say)
     except KeyboardInterrupt:
