@@ -11,6 +11,8 @@ nav:
   - Home: index.md
   - User guide:
       - Getting started: getting-started.md
+      - The command line: cli.md
+      - The Python API: api.md
       - Scenarios: scenarios.md
       - Learning and when to trust it: learning.md
       - Table 1 and the paper's network: table1.md
@@ -18,6 +20,7 @@ nav:
       - Error measures: measures.md
       - Objective trajectories: trajectories.md
       - FMUs and SSP: fmus.md
+      - FMUs on other platforms: platforms.md
       - Sweeps: sweeps.md
       - The cache and reproducibility: cache.md
       - The arm's parameters: arm-parameters.md

@@ -30,7 +30,9 @@ def _examples():
 
 
 def test_every_kind_is_known_to_the_loader():
-    assert set(KINDS.values()) == {GaussianNetwork, GatedResidualNetwork, HeldCommandTable}
+    from pycontrol.learning.identify import IdentifiedModel
+
+    assert set(KINDS.values()) == {GaussianNetwork, GatedResidualNetwork, HeldCommandTable, IdentifiedModel}
 
 
 @pytest.mark.parametrize("name", ["gnn", "residual", "table"])

@@ -22,6 +22,7 @@ SCRIPTS = sorted(p.stem for p in (ROOT / "bench").glob("*.py") if not p.name.sta
 
 #: The keys each bench's JSON must hold, and those of them that must be finite numbers.
 KEYS = {
+    "controller_fmu": ({"controllers", "step_us", "share_of_1ms"}, {"step_us", "share_of_1ms"}),
     "experiments": ({"scenario", "unit_s", "cold_s", "warm_s", "cold_units", "warm_units"},
                     {"unit_s", "cold_s", "warm_s", "cold_units", "warm_units"}),
     "learning": ({"scenarios", "worst_vs_nominal", "median_gain_in_coverage", "off_coverage_gain_min", "identify_s_10k",

@@ -161,7 +161,7 @@ def test_pycontrol_identify_writes_an_artifact_from_a_log(fmu, tmp_path):
     nominal = tmp_path / "nominal.toml"
     nominal.write_text('path = { kind = "circle", centre = [0.28, 0.14], radius = 0.02 }\n'
                        'timing = { law = "fixed_period", period = 6.0 }\n'
-                       '[controllers]\ncompare = ["nominal"]\n'
+                       'limits = { tau_max = [3.0, 3.0] }\n[controllers]\ncompare = ["nominal"]\n'
                        '[nominal]\nbase = "paper"\nparameters = { D1 = 8.0, D2 = 8.0, mu1 = 0.32, mu2 = 0.32 }\n')
     out = tmp_path / "identified.json"
     assert main(["identify", str(log), "--nominal", str(nominal), "--tau-max", "3,3", "--out", str(out)]) == 0
