@@ -21,7 +21,7 @@ def test_derived_inverse_equals_the_hand_written_oracle(exact_sign):
     """Oracle: eq. 12 written out by hand with the Stribeck friction (arm_oracle.inverse).
     Both are exact formulas of the same equations: they agree to rounding (1e-12 relative)."""
     p = arm_oracle.params(**STRIBECK)
-    model = NominalModel({k: v for k, v in p.items() if k != "v_fric"},
+    model = NominalModel({k: v for k, v in p.items() if k not in ("v_fric", "tau_max1", "tau_max2")},
                          sign_smoothing=0.0 if exact_sign else p["v_fric"])
     rng = np.random.default_rng(7)
     q, qd, qdd = rng.uniform(-2, 2, (60, 2)), rng.uniform(-1, 1, (60, 2)), rng.uniform(-5, 5, (60, 2))

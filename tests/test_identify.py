@@ -41,7 +41,8 @@ def designed_patterns(fmu, tmp_path_factory):
     folder = tmp_path_factory.mktemp("designed")
     (folder / "model.toml").write_text(
         'path = { kind = "circle", centre = [0.29, 0.14], radius = 0.02 }\n'
-        'timing = { law = "fixed_period", period = 6.0 }\n[controllers]\ncompare = ["nominal"]\n'
+        'timing = { law = "fixed_period", period = 6.0 }\nlimits = { tau_max = [3.0, 3.0] }\n'
+        '[controllers]\ncompare = ["nominal"]\n'
         '[nominal]\nbase = "paper"\nparameters = { D1 = 8.0, D2 = 8.0, mu1 = 0.32, mu2 = 0.32 }\n')
     assert main(["plan", "--region", "0.29,0.14,0.08", "--tau-max", "3,3", "--starts", "1", "--nominal",
                  str(folder / "model.toml"), "--out", str(folder / "plan.toml"), "--cache", str(folder)]) == 0
