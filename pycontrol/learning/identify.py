@@ -58,6 +58,9 @@ FORMAT = "pycontrol.identified/1"
 #: Directions the Gauss-Newton steps may move along, relative to the largest singular value
 #: (the steps are minimum-norm: the others stay where they started).
 ITERATION_RCOND = 1e-6
+#: RMS of the weighted command residual [1] below which the fit stops: rounding (the
+#: command's part beyond the angle is O(1) after weighting, the angle itself O(1) rad).
+ROUNDING = 1e-13
 #: How far a parameter may move, in e-folds of its start value.
 LOG_RANGE = 20.0
 
@@ -291,6 +294,8 @@ def _gauss_newton(model, patterns, coords: _Coordinates, theta, weights, *, trun
             damping *= 10
         if not improved or float(np.abs(step).max()) < 1e-12 or cost - float(r @ r) < 1e-14 * cost:
             break
+        if float(r @ r) <= ROUNDING ** 2 * len(r):  # the weighted residual is down to rounding
+            break
     return theta, r, jac
 
 
@@ -303,6 +308,17 @@ def _away_from_reversals(patterns, min_speed: float):
 
 def identify(model: NominalModel, patterns, *, fixed=FIXED, min_speed: float | None = None,
              metadata: dict | None = None) -> IdentifiedModel:
+    """Estimate ``model``'s parameters from teaching patterns of the actual plant (see
+    :func:`_identify` for the parameters). BLAS runs on one thread: the products here are
+    of 20 columns, and a second thread on a shared core only waits."""
+    from threadpoolctl import threadpool_limits
+
+    with threadpool_limits(limits=1, user_api="blas"):
+        return _identify(model, patterns, fixed=fixed, min_speed=min_speed, metadata=metadata)
+
+
+def _identify(model: NominalModel, patterns, *, fixed=FIXED, min_speed: float | None = None,
+              metadata: dict | None = None) -> IdentifiedModel:
     """Estimate ``model``'s parameters from teaching patterns of the actual plant.
 
     Parameters
