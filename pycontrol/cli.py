@@ -482,7 +482,8 @@ def _plan(args) -> int:
     (TOML, the format of scenarios/data/region_plan.toml: a scenario names it with
     training.plan) and prints its identifiability next to the shipped region plan's."""
     from pycontrol.cache import atomic_write
-    from pycontrol.experiment.plans import cached_design, plan_figures, read_plan, shipped_region_plan
+    from pycontrol.experiment.designs import cached_design
+    from pycontrol.experiment.plans import plan_figures, read_plan, shipped_region_plan
     from pycontrol.experiment.scenario import Limits
     from pycontrol.learning import excitation
     from pycontrol.model.dynamics import NominalModel, default_parameters

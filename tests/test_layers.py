@@ -36,3 +36,14 @@ def test_an_import_against_the_layers_breaks_the_contract(tmp_path):
     assert proc.returncode != 0
     assert "pycontrol.motion is not allowed to import pycontrol.control" in proc.stdout
     assert "pycontrol.motion.paths -> pycontrol.control.hold" in proc.stdout
+
+
+def test_no_module_imports_itself_back():
+    """No import cycle anywhere in the package, lazy (function-level) imports included:
+    grimp's graph, the one import-linter builds its contracts on."""
+    import grimp
+
+    graph = grimp.build_graph("pycontrol")
+    cycles = sorted({tuple(sorted((m, n))) for m in graph.modules for n in graph.find_modules_directly_imported_by(m)
+                     if graph.chain_exists(importer=n, imported=m)})
+    assert cycles == [], cycles

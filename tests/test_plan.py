@@ -160,11 +160,12 @@ def test_scenario_design_table_is_validated(fmu_path, tmp_path):
 
 def test_builders_resolve_a_design_once_cached_by_content(fmu_path, tmp_path, monkeypatch, model):
     from pycontrol.cache import Cache
+    from pycontrol.experiment import designs
 
     cache = Cache(tmp_path / "cache")
-    reduced = plans.design_options
-    monkeypatch.setattr(plans, "design_options", lambda table, limits: reduced(table, limits, starts=1, samples=32))
-    real = plans.cached_design
+    reduced = designs.design_options
+    monkeypatch.setattr(designs, "design_options", lambda table, limits: reduced(table, limits, starts=1, samples=32))
+    real = designs.cached_design
     calls = []
 
     def counted(options, model, *, cache=None, log=None):
@@ -172,7 +173,7 @@ def test_builders_resolve_a_design_once_cached_by_content(fmu_path, tmp_path, mo
         return real(options, model, cache=cache_for_test, log=log)
 
     cache_for_test = cache
-    monkeypatch.setattr(plans, "cached_design", counted)
+    monkeypatch.setattr(designs, "cached_design", counted)
     runs = []
     design = excitation.design
     monkeypatch.setattr(excitation, "design", lambda *a, **k: runs.append(1) or design(*a, **k))

@@ -10,111 +10,13 @@ from __future__ import annotations
 from dataclasses import replace
 from pathlib import Path as FilePath
 
-import numpy as np
-
 from pycontrol.cache import file_digest
-from pycontrol.errors import ContourError
+from pycontrol.experiment.designs import designed_motions
+from pycontrol.experiment.tables import build_path, nominal_model, sharp_polyline
 from pycontrol.model.dynamics import NominalModel
 from pycontrol.model.kinematics import ArmKinematics
-from pycontrol.motion import paths, polylines, trajectory
+from pycontrol.motion import trajectory
 from pycontrol.motion.phase_plane import Limits
-
-
-def read_points_csv(file: FilePath) -> np.ndarray:
-    """Points (N, 2) [m] from a CSV of two columns x, y, with or without a header line;
-    ``#`` starts a comment.
-
-    Raises ValueError with the line that is wrong.
-    """
-    rows, seen_text = [], False
-    with open(file, encoding="utf-8") as handle:
-        for number, line in enumerate(handle, start=1):
-            text = line.split("#", 1)[0].strip()
-            if not text:
-                continue
-            cells = [c.strip() for c in text.split(",")]
-            try:
-                values = [float(c) for c in cells]
-            except ValueError:
-                if not seen_text:
-                    seen_text = True
-                    continue  # the header: the first line that is not a comment
-                raise ValueError(f"{file}, line {number}: {text!r} is not two numbers x, y [m]") from None
-            seen_text = True
-            if len(values) != 2 or not np.all(np.isfinite(values)):
-                raise ValueError(f"{file}, line {number}: {text!r} is not two finite numbers x, y [m]")
-            rows.append(values)
-    if len(rows) < 2:
-        raise ValueError(f"{file}: needs at least 2 points, has {len(rows)}")
-    return np.array(rows)
-
-
-def build_path(spec, *, base_dir: FilePath = FilePath("."), a_c_max: float | None = None) -> paths.Path:
-    """The geometric path of a scenario path table (see :mod:`pycontrol.experiment.scenario`).
-
-    ``a_c_max`` [m/s^2] (from ``[limits]``) is used by corner rule 1 (``v_t_min``)."""
-    if spec.kind == "circle":
-        return paths.Circle(spec.centre, spec.radius, direction=spec.direction, start_angle=spec.start_angle)
-    if spec.kind == "training_curve":
-        return paths.TrainingCurve(spec.centre, spec.radius, harmonic=spec.harmonic)
-    points = spec.points if spec.kind == "polyline" else read_points_csv(base_dir / spec.file)
-    corner = spec.corner
-    if corner.eps_max is not None:
-        return polylines.RoundedPolyline(points, eps_max=corner.eps_max)
-    return polylines.RoundedPolyline(points, a_c_max=a_c_max, v_t_min=corner.v_t_min)
-
-
-def nominal_model(scenario) -> NominalModel:
-    """The controller's model: the plant's (or the paper's) values, then the overrides.
-    The plant's Coulomb regularization is the model's ``sign_smoothing``, not a parameter."""
-    if scenario.nominal.base == "plant":
-        known = NominalModel().parameters  # the model's: not the regularization, nor the initial state
-        base = {k: v for k, v in scenario.plant.items() if k in known}
-    else:
-        base = {}
-    return NominalModel({**base, **scenario.nominal.parameters})
-
-
-def path_problems(spec, key: str, *, source: str, base_dir: FilePath, a_c_max: float | None,
-                  kinematics) -> list[str]:
-    """Build the path of ``spec`` and check it is reachable; every problem as a scenario
-    line: the corner points out of reach and the path's own refusal (a corner arc that
-    does not fit) both. Points that would be reachable in millimetres are said to be
-    millimetres, in one line."""
-    out, points = [], None
-    if spec.kind in ("polyline", "csv"):
-        try:
-            points = np.asarray(spec.points if spec.kind == "polyline" else read_points_csv(base_dir / spec.file),
-                                dtype=float)
-        except (ValueError, OSError) as exc:
-            return [f"{source}: {key}: {exc}"]
-        try:
-            kinematics.check_reachable(points, what="point")
-        except ContourError as exc:
-            if _reachable(kinematics, points * 1e-3):
-                where = f"{key}.file = {spec.file!r}" if spec.kind == "csv" else f"{key}.points"
-                return [f"{source}: {where}: the points look like millimetres (largest |x|, |y| = "
-                        f"{np.abs(points).max():.4g}; the arm reaches {kinematics.l1 + kinematics.l2:.4g} m): "
-                        "give them in metres"]
-            out.append(f"{source}: {key}: {exc}")
-    try:
-        path = build_path(spec, base_dir=base_dir, a_c_max=a_c_max)
-    except (ContourError, ValueError, OSError) as exc:
-        return out + [f"{source}: {key}: {exc}"]
-    if not out:  # the arcs and lines between reachable corners
-        try:
-            kinematics.check_reachable(path.extreme_points(), what="path point")
-        except ContourError as exc:
-            out.append(f"{source}: {key}: {exc}")
-    return out
-
-
-def _reachable(kinematics, points) -> bool:
-    try:
-        kinematics.check_reachable(points)
-    except ContourError:
-        return False
-    return True
 
 
 def plant_parameters(scenario) -> dict[str, float]:
@@ -160,15 +62,6 @@ def objective_trajectory(scenario, *, base_dir: FilePath, model: NominalModel):
                              limits=scenario.limits, hold=scenario.simulation.hold, base_dir=base_dir, model=model)
 
 
-def sharp_polyline(spec, *, base_dir: FilePath) -> polylines.Polyline | None:
-    """The sharp contour of a polyline or CSV path table (None for curves)."""
-    if spec.kind == "polyline":
-        return polylines.Polyline(spec.points)
-    if spec.kind == "csv":
-        return polylines.Polyline(read_points_csv(base_dir / spec.file))
-    return None
-
-
 def training_motions(scenario, *, base_dir: FilePath, model: NominalModel) -> list[tuple[object, dict]]:
     """The training motions of ``[training]`` (its ``path``, the circles of its ``design``, then each of ``motions``), each
     as ``(trajectory, record)``; the record identifies the motion for cache keys."""
@@ -180,8 +73,6 @@ def training_motions(scenario, *, base_dir: FilePath, model: NominalModel) -> li
                     motion_record(tr.path, base_dir=base_dir, law={"law": "fixed_period", "period": tr.period})))
     motions = list(tr.motions)
     if tr.design is not None:  # circles designed for identification (cached by content)
-        from pycontrol.experiment.plans import designed_motions
-
         motions = designed_motions(scenario, model=model) + motions
     for motion in motions:
         limits = scenario.limits

@@ -404,7 +404,7 @@ def _model_checks(scenario: Scenario, source: str, base_dir: Path, parameters: d
     """Checks that need more than the schema: parameter names and ranges (``parameters``:
     name -> :class:`pycontrol.plant.ParameterInfo` of the FMU in use), cross-key rules,
     reachable paths, files."""
-    from pycontrol.experiment.builders import nominal_model, path_problems
+    from pycontrol.experiment.tables import nominal_model, path_problems
     from pycontrol.model.dynamics import ParameterError, check_parameters
     from pycontrol.model.kinematics import ArmKinematics
 
