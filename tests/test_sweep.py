@@ -336,7 +336,8 @@ def test_resume_after_an_interruption_computes_only_the_missing_points(tmp_path,
     assert "interrupted" in stderr.decode() and "Traceback" not in stderr.decode()
     done = _records(out)
     assert 1 <= len(done) < 4, sorted(done)
-    assert not (out / "sweep.csv").exists()
+    # sweep.csv grows as points finish: the rows of the points done, none of the others
+    assert {r["point"] for r in read_sweep_csv(out / "sweep.csv")} == set(done)
     proc = run_cli(*args[3:])
     assert proc.returncode == 2 and "--resume" in proc.stderr  # a folder with points is not overwritten
     proc = run_cli(*args[3:], "--resume")
@@ -413,3 +414,63 @@ def test_local_cluster_workers_keep_glibcs_dynamic_mmap_threshold(monkeypatch):
     with dask_client(workers=1) as client:
         seen = list(client.run(environment).values())
     assert seen == [{"MALLOC_TRIM_THRESHOLD_": None, "OMP_NUM_THREADS": "1"}]
+
+
+def test_a_sweep_killed_after_k_points_resumes_computing_only_the_missing_ones(tmp_path, fmu_path, cli_processes):
+    """The client SIGKILLed (its local cluster with it) once sweep.csv holds k points: the
+    CSV on disk has exactly the rows of the points recorded; ``--resume`` computes as many
+    points as are missing (the oracle: the count), and the final sweep.csv is byte for byte
+    an uninterrupted run's."""
+    ranges = {"plant.D1": {"low": 0.008, "high": 8.0, "scale": "log"}, "plant.m2": {"low": 0.5, "high": 2.0},
+              "timing.period": {"low": 0.5, "high": 1.0}}
+    document = {**BASE, "sweep": {"point_files": "summary",
+                                  "sample": {"method": "latin_hypercube", "count": 12, "seed": 5, "ranges": ranges}}}
+    path = write_sweep(tmp_path / "cube.toml", document)
+    whole, out, k = tmp_path / "whole", tmp_path / "out", 3
+    proc = run_cli("sweep", path, "--out", whole, "--workers", "1", "--fmu", fmu_path)
+    assert proc.returncode == 0 and "12 computed, 0 resumed" in proc.stdout, proc.stderr[-3000:]
+    assert sorted(p.name for p in (whole / "points" / "p000").iterdir()) == ["point.json", "summary.json"]
+
+    def points_in_csv():
+        try:
+            return {r["point"] for r in read_sweep_csv(out / "sweep.csv") if r["status"]}
+        except (OSError, KeyError):
+            return set()
+
+    first = cli_processes([sys.executable, "-m", "pycontrol", "sweep", path, "--out", out, "--workers", "1",
+                           "--fmu", fmu_path], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    _wait_for(lambda: len(points_in_csv()) >= k, timeout=300, what=f"{k} points in sweep.csv", poll=0.01)
+    os.killpg(first.pid, signal.SIGKILL)
+    first.wait(timeout=30)
+    recorded = set(_records(out))
+    missing = 12 - len(recorded)
+    assert k <= len(recorded) and missing > 0, sorted(recorded)
+    assert points_in_csv() <= recorded and len(points_in_csv()) >= k
+    proc = run_cli("sweep", path, "--out", out, "--workers", "1", "--fmu", fmu_path, "--resume")
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert f"12 points ({missing} computed, {12 - missing} resumed)" in proc.stdout, proc.stdout
+    assert (out / "sweep.csv").read_bytes() == (whole / "sweep.csv").read_bytes()
+
+
+def test_progress_bar_shows_rate_and_time_left():
+    import io
+
+    from pycontrol.experiment.sweep import _progress, _rate
+
+    stream = io.StringIO()
+    with _progress(10, 2, True, file=stream) as bar:
+        time.sleep(0.6)
+        bar.update(4)
+        bar.refresh()
+    text = stream.getvalue()
+    assert "6/10 [" in text and "point/s]" in text and "<00:0" in text, text
+    assert _rate(4, 6, 10, 2.0) == " (6/10, 2 points/s, 2 s left)"
+
+
+def test_cheap_points_go_several_to_a_task_sized_by_their_cost():
+    from pycontrol.experiment.sweep import TASK_SECONDS, batch_size
+
+    assert batch_size(TASK_SECONDS / 10, remaining=1000, workers=2) == 10
+    assert batch_size(0.0, remaining=1000, workers=2) == 250  # never fewer than two tasks per worker
+    assert batch_size(TASK_SECONDS / 10, remaining=12, workers=2) == 3
+    assert batch_size(5 * TASK_SECONDS, remaining=1000, workers=2) == 1

@@ -2,16 +2,17 @@
 
 The task graph, for the points still to compute::
 
-    fmu-<sha>  (the plant FMU's bytes)
-      |--> train-<controller>-<key>   one per distinct TrainingRequest.key(): points that
-      |        |                      share a training share the task, so it trains once
-      |--> point-<name>-<sha> <--+    one per point: run_scenario(..., trained={key: network})
+    FmuPlugin   (a WorkerPlugin: the plant FMU's bytes, set up once on every worker)
+    train-<controller>-<key>      one per distinct TrainingRequest.key(): points that
+      |                           share a training share the task, so it trains once
+      +--> point-<name>-<sha>     one per point that uses networks: run_scenario(..., trained=...)
+    point-<first>-<last>-<sha>    cheap points (no training), several to a task
 
-* The FMU reaches the workers as the result of a task holding its bytes (no shared
-  folder): each worker writes them to a temporary file once and opens one
-  :class:`pycontrol.plant.Fmu` per thread, reused by every task it runs (fmpy objects do
-  not pickle). The bytes live in the task's own definition, so a worker that dies with
-  them costs only a rerun of that task.
+* The FMU reaches the workers through :class:`FmuPlugin` (no shared folder): each worker,
+  present or joining later, writes its bytes to a temporary file once and opens one
+  :class:`pycontrol.plant.Fmu` per thread, instantiated once and reused by every point it
+  runs (fmpy objects do not pickle). The plugin lives on the scheduler, so a worker that
+  dies and is replaced gets it again.
 * A training task returns the network as JSON (:func:`pycontrol.experiment.stages.entry_of`);
   networks already in the client's cache (``--cache``) are not trained again, and new ones
   are stored there as they arrive. Workers keep no cache of their own.
@@ -27,6 +28,12 @@ The task graph, for the points still to compute::
   the same, as every stage is deterministic. A point that fails (its trajectory, its plant,
   a training, even a worker killed by it too often) is recorded with the message, and the
   other points go on.
+* Cheap points (no training) are grouped several to a task, sized by the cost of the
+  first points measured on the workers (:func:`batch_size`), and submitted as earlier
+  tasks finish (a bounded number in flight). The FMU reaches each worker once, through a
+  :class:`FmuPlugin` (a ``WorkerPlugin``), and each worker thread instantiates it once.
+* ``sweep.csv`` grows as points finish (rows appended and flushed after each record) and
+  is rewritten in point order at the end.
 
 Everything read back from ``DIR`` is JSON; nothing received is unpickled by this module
 (Dask's own messages between client and workers are its business: run workers you trust).
@@ -49,6 +56,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
 
+from distributed.diagnostics.plugin import WorkerPlugin
+
 from pycontrol.cache import Cache, atomic_write, digest
 from pycontrol.errors import ContourError
 from pycontrol.experiment.sweep_spec import SweepPoint, SweepSpec
@@ -65,18 +74,51 @@ class SweepError(ContourError):
 # --- on the workers ---------------------------------------------------------------------
 
 _worker_fmus: dict = {}
+_worker_files: dict = {}
 _worker_lock = threading.Lock()
 
 
 def _given(value):
-    """A task whose result is its argument (the FMU's bytes, a cached network): held in the
-    task's definition, it is recomputed wherever it is lost."""
+    """A task whose result is its argument (a cached network): held in the task's
+    definition, it is recomputed wherever it is lost."""
     return value
 
 
-def worker_fmu(data: bytes, sha256: str):
-    """The open :class:`pycontrol.plant.Fmu` of these bytes in this worker process and
-    thread: written to a temporary file and opened on first use, then reused."""
+class FmuPlugin(WorkerPlugin):
+    """The per-worker set-up of a sweep (a :class:`distributed.WorkerPlugin`): the plant
+    FMU's bytes reach every worker once, present and joining ones alike, are checked
+    against their SHA-256 and written to a temporary file; :func:`worker_fmu` then opens
+    one :class:`pycontrol.plant.Fmu` per thread, instantiated once and reused (reset) by
+    every point that thread runs, and ``teardown`` closes them and removes the file."""
+
+    def __init__(self, data: bytes, sha256: str):
+        self.data, self.sha256 = data, sha256
+
+    @property
+    def name(self) -> str:
+        return f"pycontrol-fmu-{self.sha256[:16]}"
+
+    def setup(self, worker=None):
+        if hashlib.sha256(self.data).hexdigest() != self.sha256:
+            raise SweepError(f"the FMU bytes this worker received do not match SHA-256 {self.sha256[:16]}")
+        with _worker_lock:
+            if self.sha256 not in _worker_files:
+                folder = tempfile.mkdtemp(prefix="pycontrol-worker-fmu-")
+                (Path(folder) / "plant.fmu").write_bytes(self.data)
+                _worker_files[self.sha256] = folder
+
+    def teardown(self, worker=None):
+        with _worker_lock:
+            folder = _worker_files.pop(self.sha256, None)
+            for slot in [s for s in _worker_fmus if s[0] == self.sha256]:
+                _worker_fmus.pop(slot).close()
+        if folder:
+            shutil.rmtree(folder, ignore_errors=True)
+
+
+def worker_fmu(sha256: str):
+    """The open :class:`pycontrol.plant.Fmu` of the FMU :class:`FmuPlugin` set up in this
+    worker process, for this thread: opened on first use, then reused."""
     import atexit
 
     from pycontrol.plant import Fmu
@@ -85,19 +127,12 @@ def worker_fmu(data: bytes, sha256: str):
     with _worker_lock:
         fmu = _worker_fmus.get(slot)
         if fmu is None:
-            if hashlib.sha256(data).hexdigest() != sha256:
-                raise SweepError(f"the FMU bytes this worker received do not match SHA-256 {sha256[:16]}")
-            folder = tempfile.mkdtemp(prefix="pycontrol-worker-fmu-")
-            path = Path(folder) / "plant.fmu"
-            path.write_bytes(data)
-            fmu = _worker_fmus[slot] = Fmu(path)
-            atexit.register(_close_fmu, fmu, folder)
+            folder = _worker_files.get(sha256)
+            if folder is None:
+                raise SweepError(f"no FMU {sha256[:16]} set up on this worker (its plugin did not run)")
+            fmu = _worker_fmus[slot] = Fmu(Path(folder) / "plant.fmu")
+            atexit.register(fmu.close)
     return fmu
-
-
-def _close_fmu(fmu, folder: str) -> None:
-    fmu.close()
-    shutil.rmtree(folder, ignore_errors=True)
 
 
 @contextlib.contextmanager
@@ -112,14 +147,13 @@ def _point_folder(files: dict[str, bytes]):
         yield Path(folder)
 
 
-def _train_task(scenario, controller: str, key: str, files: dict[str, bytes], fmu_data: bytes,
-                fmu_sha256: str) -> dict:
+def _train_task(scenario, controller: str, key: str, files: dict[str, bytes], fmu_sha256: str) -> dict:
     """Train one network on a worker; returns ``{"key", "network", "summary"}`` or, when the
     training fails, ``{"key", "error"}``."""
     from pycontrol.experiment.runner import Session
     from pycontrol.experiment.stages import entry_of, train
 
-    fmu = worker_fmu(fmu_data, fmu_sha256)
+    fmu = worker_fmu(fmu_sha256)
     with _point_folder(files) as folder:
         try:
             request = Session(scenario, base_dir=folder / "base", fmu=fmu).training_requests()[controller]
@@ -131,33 +165,61 @@ def _train_task(scenario, controller: str, key: str, files: dict[str, bytes], fm
             return {"key": key, "error": f"training failed on a worker: {type(exc).__name__}: {exc}"}
 
 
-def _point_task(scenario, files: dict[str, bytes], fmu_data: bytes, fmu_sha256: str, folder: str | None,
-                *networks: dict) -> dict:
-    """Run one point on a worker; returns its summary and its output files as bytes (or,
-    with ``folder``, writes them into that folder, emptied first, and returns the summary
-    alone), or ``{"error"}`` when the toolkit refuses the point (:class:`ContourError`;
-    anything else is a bug and raises, for Dask to report)."""
+def _run_point(fmu, scenario, files: dict[str, bytes], folder: str | None, point_files: str, trained: dict) -> dict:
+    """One point: its summary and ``seconds`` (the runner's own work: run and files), and
+    its output files as bytes (or, with ``folder``, written into that folder, emptied
+    first), or ``{"error"}`` when the toolkit refuses the point (:class:`ContourError`)."""
     from pycontrol.experiment.runner import run_scenario
-    from pycontrol.experiment.stages import from_entry
 
-    fmu = worker_fmu(fmu_data, fmu_sha256)
-    trained = {}
-    for entry in networks:
-        trained[entry["key"]] = ContourError(entry["error"]) if "error" in entry else \
-            from_entry(entry, entry["key"], where=f"network {entry['key'][:16]}")
+    began = time.perf_counter()
     with _point_folder(files) as work:
         try:
             result = run_scenario(scenario, base_dir=work / "base", fmu=fmu, trained=trained)
         except ContourError as exc:
-            return {"error": str(exc)}
+            return {"error": str(exc), "seconds": time.perf_counter() - began}
+        target = Path(folder) if folder is not None else work / "out"
         if folder is not None:
-            shutil.rmtree(folder, ignore_errors=True)
-            result.write(folder)
-            return {"summary": result.summary()}
-        out = work / "out"
-        written = result.write(out)
-        return {"summary": result.summary(),
-                "files": {p.relative_to(out).as_posix(): p.read_bytes() for p in written}}
+            shutil.rmtree(target, ignore_errors=True)
+        summary = result.summary()
+        if point_files == "summary":
+            target.mkdir(parents=True, exist_ok=True)
+            (target / "summary.json").write_text(json.dumps(summary, indent=1, sort_keys=True) + "\n")
+            written = [target / "summary.json"]
+        else:
+            written = result.write(target)
+        out = {"summary": summary}
+        if folder is None:
+            out["files"] = {p.relative_to(target).as_posix(): p.read_bytes() for p in written}
+        out["seconds"] = time.perf_counter() - began
+        return out
+
+
+def _point_task(scenario, files: dict[str, bytes], fmu_sha256: str, folder: str | None, point_files: str,
+                *networks: dict) -> dict:
+    """Run one point that uses trained networks (the results of training tasks)."""
+    from pycontrol.experiment.stages import from_entry
+
+    trained = {}
+    for entry in networks:
+        trained[entry["key"]] = ContourError(entry["error"]) if "error" in entry else \
+            from_entry(entry, entry["key"], where=f"network {entry['key'][:16]}")
+    return _run_point(worker_fmu(fmu_sha256), scenario, files, folder, point_files, trained)
+
+
+def _batch_task(items: list, fmu_sha256: str, point_files: str) -> list[dict]:
+    """Run several points that need no training, one after the other, in one task (cheap
+    points: one scheduler round trip for all of them); ``items`` are (scenario, files,
+    folder). Each point's result as :func:`_run_point`; anything but a
+    :class:`ContourError` is recorded with its type (the other points go on)."""
+    fmu = worker_fmu(fmu_sha256)
+    out = []
+    for scenario, files, folder in items:
+        began = time.perf_counter()
+        try:
+            out.append(_run_point(fmu, scenario, files, folder, point_files, {}))
+        except Exception as exc:  # noqa: BLE001 (a failed point is recorded; the others go on)
+            out.append({"error": _message(exc), "seconds": time.perf_counter() - began})
+    return out
 
 
 # --- on the client ----------------------------------------------------------------------
@@ -174,10 +236,7 @@ def dask_client(*, scheduler: str | None = None, workers: int | None = None, sec
     if scheduler is not None:
         if workers is not None:
             raise SweepError("--workers is for the local cluster; an existing cluster (--scheduler) has its own")
-        try:
-            client = Client(scheduler, security=security, timeout="30s")
-        except (OSError, TimeoutError) as exc:
-            raise SweepError(f"cannot reach the Dask scheduler at {scheduler}: {exc}") from None
+        client = _connect(scheduler, security)
         with client:
             yield client
         return
@@ -195,6 +254,58 @@ def dask_client(*, scheduler: str | None = None, workers: int | None = None, sec
                          dashboard_address=None, security=security, silence_logs=40) as cluster, \
             Client(cluster, security=security) as client:
         yield client
+
+
+def _connect(scheduler: str, security=None):
+    """A :class:`distributed.Client` of the scheduler at ``scheduler``, with ``security``
+    or else the TLS settings of the Dask configuration (``distributed.comm.tls.*``: the
+    environment's ``DASK_DISTRIBUTED__COMM__TLS__...`` or a YAML file in ``DASK_CONFIG``),
+    waiting at most ``distributed.comm.timeouts.connect``; raises :class:`SweepError`
+    saying why it cannot connect: no client certificate for ``tls://``, or a plain
+    ``tcp://`` connection to a port that speaks TLS."""
+    import dask
+    from distributed import Client
+    from distributed.security import Security
+
+    security = security if security is not None else Security()
+    scheme, _, rest = scheduler.rpartition("://")
+    scheme = scheme or "tcp"
+    settings = ("distributed.comm.tls.ca-file, distributed.comm.tls.client.cert and .client.key in the Dask "
+                "configuration (DASK_DISTRIBUTED__COMM__TLS__CA_FILE, DASK_DISTRIBUTED__COMM__TLS__CLIENT__CERT, "
+                "DASK_DISTRIBUTED__COMM__TLS__CLIENT__KEY; docs/clusters.md)")
+    if scheme == "tls" and not (security.tls_ca_file and security.tls_client_cert):
+        missing = " and ".join(n for n, v in (("no CA file", security.tls_ca_file),
+                                              ("no client certificate", security.tls_client_cert)) if not v)
+        raise SweepError(f"--scheduler {scheduler}: {missing} configured; a TLS scheduler admits only clients "
+                         f"with a certificate of its CA: set {settings}")
+    timeout = dask.config.get("distributed.comm.timeouts.connect")
+    try:
+        return Client(scheduler, security=security, timeout=timeout)
+    except (OSError, TimeoutError, RuntimeError) as exc:
+        reason = f"cannot connect to the Dask scheduler at {scheduler}: {exc}"
+        if scheme == "tcp" and _speaks_tls(rest):
+            reason += (f"; that port speaks TLS: the scheduler refuses plain tcp:// connections; use "
+                       f"tls://{rest} with {settings}")
+        raise SweepError(reason) from None
+
+
+def _speaks_tls(address: str, timeout: float = 5.0) -> bool:
+    """Whether ``HOST:PORT`` answers a TLS handshake (a server certificate or a TLS alert;
+    a Dask ``tcp://`` listener answers neither)."""
+    import socket
+    import ssl
+
+    host, _, port = address.rpartition(":")
+    context = ssl.SSLContext(ssl.PROTOCOL_TLS_CLIENT)
+    context.check_hostname, context.verify_mode = False, ssl.CERT_NONE
+    try:
+        with socket.create_connection((host.strip("[]"), int(port)), timeout=timeout) as raw, \
+                context.wrap_socket(raw) as tls:
+            return tls.getpeercert(binary_form=True) is not None
+    except ssl.SSLError as exc:
+        return "ALERT" in str(exc).upper()
+    except (OSError, ValueError):
+        return False
 
 
 def _files_of(scenario, base_dir: Path) -> dict[str, bytes]:
@@ -253,11 +364,15 @@ def _record_path(out: Path, point: SweepPoint) -> Path:
     return _point_dir(out, point) / "point.json"
 
 
-def inputs_key(point: SweepPoint, files: dict[str, bytes], fmu_sha256: str) -> str:
+def inputs_key(point: SweepPoint, files: dict[str, bytes], fmu_sha256: str, point_files: str = "all") -> str:
     """SHA-256 of what a point's results depend on: its validated scenario (a training plan
-    file's keys merged in), the bytes of the files it names, the FMU's."""
-    return digest({"scenario": point.scenario.model_dump(mode="json"), "fmu_sha256": fmu_sha256,
-                   "files": {name: hashlib.sha256(data).hexdigest() for name, data in sorted(files.items())}})
+    file's keys merged in), the bytes of the files it names, the FMU's (and which files a
+    point writes, ``[sweep] point_files``, when not all)."""
+    inputs = {"scenario": point.scenario.model_dump(mode="json"), "fmu_sha256": fmu_sha256,
+              "files": {name: hashlib.sha256(data).hexdigest() for name, data in sorted(files.items())}}
+    if point_files != "all":
+        inputs["point_files"] = point_files
+    return digest(inputs)
 
 
 def _read_record(out: Path, point: SweepPoint, key: str) -> dict | None:
@@ -290,13 +405,16 @@ def _write_point(out: Path, point: SweepPoint, key: str, *, summary: dict | None
     return record
 
 
-def sweep_rows(spec: SweepSpec, records: dict[str, dict]) -> list[dict]:
+def sweep_rows(spec: SweepSpec, records: dict[str, dict], *, only_done: bool = False) -> list[dict]:
     """One row per point and controller: ``point``, the parameters, ``controller``, the
     :data:`METRICS` (None when missing), ``saturated`` (a torque reached the plant's limit:
     the errors are then the saturation's, not the controller's; None when it failed) and
-    ``status`` (``ok`` when it ran, or the error)."""
+    ``status`` (``ok`` when it ran, or the error). ``only_done``: the points of ``records``
+    alone (else every point of the sweep must have its record)."""
     rows = []
     for point in spec.points:
+        if only_done and point.name not in records:
+            continue
         record = records[point.name]
         for controller in record["controllers"]:
             row = {"point": point.name, **{k: point.values[k] for k in spec.parameters}, "controller": controller}
@@ -311,11 +429,12 @@ def sweep_rows(spec: SweepSpec, records: dict[str, dict]) -> list[dict]:
     return rows
 
 
-def _csv_bytes(spec: SweepSpec, rows: list[dict]) -> bytes:
+def _csv_bytes(spec: SweepSpec, rows: list[dict], *, header: bool = True) -> bytes:
     buffer = io.StringIO()
     writer = csv.DictWriter(buffer, fieldnames=["point", *spec.parameters, "controller", *METRICS, "saturated", "status"],
                             lineterminator="\n")
-    writer.writeheader()
+    if header:
+        writer.writeheader()
     for row in rows:
         writer.writerow({k: (json.dumps(v) if isinstance(v, list) else "" if v is None else repr(v)
                              if isinstance(v, float) else v) for k, v in row.items()})
@@ -328,36 +447,12 @@ def read_sweep_csv(path: str | Path) -> list[dict]:
         return list(csv.DictReader(handle))
 
 
-def _submit(client, pending: list[SweepPoint], requests: dict, files: dict, fmu_data: bytes, fmu_sha256: str, *,
-            cache: Cache | None, log, out: Path | None) -> tuple[dict, dict, dict]:
-    """Submit the FMU, training and point tasks (``out``: the workers write each point's
-    files into ``out/points/<point>/``; None: they send them). Returns the point futures
-    (key -> (future, point)), the training futures (request key -> future) and the new
-    trainings (future key -> request)."""
-    fmu_future = client.submit(_given, fmu_data, key=f"fmu-{fmu_sha256}", pure=False)
-    trainings, new_trainings, futures = {}, {}, {}
-    for point in pending:  # a point right after its trainings: points finish (and are kept) as they go
-        for controller, request in requests[point.name].items():
-            key = request.key()
-            if key in trainings:
-                continue
-            entry = None
-            if cache is not None:
-                with cache.lock("networks", key):  # not while another process writes it
-                    entry = cache.get_json("networks", key, log=log)
-            if entry is not None:
-                trainings[key] = client.submit(_given, {"key": key, **entry}, key=f"cached-{key}", pure=False)
-            else:
-                trainings[key] = client.submit(_train_task, point.scenario, controller, key, files[point.name],
-                                               fmu_future, fmu_sha256, key=f"train-{controller}-{key}",
-                                               pure=False)
-                new_trainings[trainings[key].key] = request
-        needed = [trainings[r.key()] for r in requests[point.name].values()]
-        folder = None if out is None else str(_point_dir(out, point))
-        future = client.submit(_point_task, point.scenario, files[point.name], fmu_future, fmu_sha256, folder,
-                               *needed, key=f"point-{point.name}-{point.key}", pure=False)
-        futures[future.key] = (future, point)
-    return futures, trainings, new_trainings
+#: A task of cheap points holds about this many seconds of the runner's work (measured
+#: from the first points): one scheduler round trip and one result per task, not per point.
+TASK_SECONDS = 1.0
+#: Tasks of cheap points in flight per worker (the others wait on the client: the scheduler
+#: holds a bounded number of tasks, whatever the sweep's size).
+IN_FLIGHT_PER_WORKER = 3
 
 
 def _message(exc: BaseException) -> str:
@@ -365,11 +460,45 @@ def _message(exc: BaseException) -> str:
     return text if isinstance(exc, ContourError) else f"{type(exc).__name__}: {text}"
 
 
-def _progress(total: int, initial: int, show: bool | None):
+#: The progress bar: points done, rate and time left.
+BAR_FORMAT = "{desc}: {percentage:3.0f}%|{bar}| {n_fmt}/{total_fmt} [{elapsed}<{remaining}, {rate_fmt}{postfix}]"
+
+
+def _progress(total: int, initial: int, show: bool | None, file=None):
     from tqdm import tqdm
 
     disable = not sys.stderr.isatty() if show is None else not show
-    return tqdm(total=total, initial=initial, desc="sweep", unit="point", disable=disable, leave=False)
+    return tqdm(total=total, initial=initial, desc="sweep", unit="point", disable=disable, leave=False,
+                bar_format=BAR_FORMAT, file=file, mininterval=0.5)
+
+
+def batch_size(seconds_per_point: float, remaining: int, workers: int) -> int:
+    """Points per task: about :data:`TASK_SECONDS` of work, but never so many that the
+    remaining points make fewer than two tasks per worker (the last ones balance)."""
+    by_cost = max(1, int(TASK_SECONDS / max(seconds_per_point, 1e-3)))
+    return max(1, min(by_cost, remaining // (2 * max(workers, 1))))
+
+
+class _CsvLog:
+    """``sweep.csv`` as points finish: the header and the rows of the points already done
+    (resumed), then each point's rows appended and flushed as its record is written (an
+    interrupted sweep leaves the rows of its finished points on disk); rewritten in point
+    order at the end (:func:`write_results`)."""
+
+    def __init__(self, spec: SweepSpec, out: Path, records: dict):
+        self.spec = spec
+        done = {name: records[name] for name in (p.name for p in spec.points) if name in records}
+        out.mkdir(parents=True, exist_ok=True)
+        atomic_write(out / "sweep.csv", _csv_bytes(spec, sweep_rows(spec, done, only_done=True)))
+        self.handle = open(out / "sweep.csv", "ab")
+
+    def add(self, point: SweepPoint, record: dict) -> None:
+        rows = sweep_rows(self.spec, {point.name: record}, only_done=True)
+        self.handle.write(_csv_bytes(self.spec, rows, header=False))
+        self.handle.flush()
+
+    def close(self) -> None:
+        self.handle.close()
 
 
 def run_sweep(spec: SweepSpec, *, out: str | Path, fmu_path: str | Path, client=None, scheduler: str | None = None,
@@ -389,6 +518,11 @@ def run_sweep(spec: SweepSpec, *, out: str | Path, fmu_path: str | Path, client=
     cache : the client's network cache (looked up before training, filled after), or None.
     progress : show a progress bar (default: when stderr is a terminal).
     log : callable taking progress lines.
+
+    Points that need a training are a task each, after the training task they share;
+    the others (cheap points) go in tasks of :func:`batch_size` points, sized by the cost
+    of the first points measured on the workers, submitted as earlier ones finish
+    (:data:`IN_FLIGHT_PER_WORKER`).
     """
     from pycontrol.cache import file_digest
     from pycontrol.experiment.runner import Session
@@ -401,8 +535,9 @@ def run_sweep(spec: SweepSpec, *, out: str | Path, fmu_path: str | Path, client=
         raise SweepError(f"{out} already holds a sweep's points: --resume continues it; or choose another --out")
     fmu_data = Path(fmu_path).read_bytes()
     fmu_sha256 = file_digest(fmu_path)
+    point_files = spec.sweep.point_files
     files = {p.name: _files_of(p.scenario, spec.base_dir) for p in spec.points}
-    keys = {p.name: inputs_key(p, files[p.name], fmu_sha256) for p in spec.points}
+    keys = {p.name: inputs_key(p, files[p.name], fmu_sha256, point_files) for p in spec.points}
     records = {}
     if resume:
         for point in spec.points:
@@ -417,18 +552,70 @@ def run_sweep(spec: SweepSpec, *, out: str | Path, fmu_path: str | Path, client=
         for point in pending:
             requests[point.name] = Session(point.scenario, base_dir=spec.base_dir, fmu=fmu).training_requests()
     computed = []
+    csv_log = _CsvLog(spec, out, records)
     with contextlib.ExitStack() as stack:
+        stack.callback(csv_log.close)
         if client is None:
             client = stack.enter_context(dask_client(scheduler=scheduler, workers=workers, security=security))
-        from distributed import LocalCluster
+        from distributed import LocalCluster, as_completed
 
         local = isinstance(getattr(client, "cluster", None), LocalCluster)  # its workers share this disk
-        futures, trainings, new_trainings = _submit(client, pending, requests, files, fmu_data, fmu_sha256,
-                                                    cache=cache, log=log, out=out.resolve() if local else None)
-        from distributed import as_completed
+        target = out.resolve() if local else None
+        if pending:
+            client.register_plugin(FmuPlugin(fmu_data, fmu_sha256))
+        n_workers = max(1, len(client.scheduler_info(n_workers=-1)["workers"]))
 
+        def folder_of(point):
+            return None if target is None else str(_point_dir(target, point))
+
+        trained_points = [p for p in pending if requests[p.name]]
+        cheap = [p for p in pending if not requests[p.name]]
+        tasks: dict = {}  # future key -> (future, [points])
+        trainings, new_trainings = {}, {}
+        for point in trained_points:  # a point right after its trainings: points finish (and are kept) as they go
+            for controller, request in requests[point.name].items():
+                key = request.key()
+                if key in trainings:
+                    continue
+                entry = None
+                if cache is not None:
+                    with cache.lock("networks", key):  # not while another process writes it
+                        entry = cache.get_json("networks", key, log=log)
+                if entry is not None:
+                    trainings[key] = client.submit(_given, {"key": key, **entry}, key=f"cached-{key}", pure=False)
+                else:
+                    trainings[key] = client.submit(_train_task, point.scenario, controller, key, files[point.name],
+                                                   fmu_sha256, key=f"train-{controller}-{key}", pure=False)
+                    new_trainings[trainings[key].key] = request
+            needed = [trainings[r.key()] for r in requests[point.name].values()]
+            future = client.submit(_point_task, point.scenario, files[point.name], fmu_sha256, folder_of(point),
+                                   point_files, *needed, key=f"point-{point.name}-{point.key}", pure=False)
+            tasks[future.key] = (future, [point])
+        queue = list(cheap)
+        costs: list[float] = []  # seconds of the runner's work per point, as measured on the workers
+
+        def submit_cheap(count: int):
+            batch, queue[:] = queue[:count], queue[count:]
+            items = [(p.scenario, files[p.name], folder_of(p)) for p in batch]
+            tag = batch[0].name if len(batch) == 1 else f"{batch[0].name}-{batch[-1].name}"
+            future = client.submit(_batch_task, items, fmu_sha256, point_files,
+                                   key=f"point-{tag}-{digest([p.key for p in batch])[:16]}", pure=False)
+            tasks[future.key] = (future, batch)
+            return future
+
+        stream = as_completed(list(trainings.values()) + [f for f, _ in tasks.values()])
+        for _ in range(min(n_workers, len(queue))):  # the first points one per task: their cost sizes the rest
+            stream.add(submit_cheap(1))
+
+        def top_up():
+            in_flight = sum(1 for _, batch in tasks.values() if not requests[batch[0].name])
+            while queue and costs and in_flight < IN_FLIGHT_PER_WORKER * n_workers:
+                stream.add(submit_cheap(batch_size(sorted(costs)[len(costs) // 2], len(queue), n_workers)))
+                in_flight += 1
+
+        started = time.perf_counter()
         with _progress(len(spec.points), len(records), progress) as bar:
-            for future in as_completed([f for f, _ in futures.values()] + list(trainings.values())):
+            for future in stream:
                 if future.key in new_trainings:  # a new training: into the client's cache
                     entry = future.result() if future.status == "finished" else None
                     if cache is not None and entry is not None and "error" not in entry:
@@ -436,29 +623,47 @@ def run_sweep(spec: SweepSpec, *, out: str | Path, fmu_path: str | Path, client=
                             cache.put_json("networks", entry["key"], {k: entry[k] for k in ("network", "summary")},
                                            record=new_trainings[future.key].inputs())
                     continue
-                if future.key not in futures:
+                if future.key not in tasks:
                     continue
-                _, point = futures[future.key]
+                _, batch = tasks.pop(future.key)
                 try:
-                    result = future.result()
-                except Exception as exc:  # noqa: BLE001 (a failed point is recorded; the others go on)
-                    result = {"error": _message(exc)}
-                if "error" in result:
-                    records[point.name] = _write_point(out, point, keys[point.name], summary=None, files={},
-                                                       error=result["error"])
-                else:
-                    records[point.name] = _write_point(out, point, keys[point.name], summary=result["summary"],
-                                                       files=result.get("files"), error=None)
-                computed.append(point.name)
-                bar.update(1)
-                bar.set_postfix_str(point.name)
-                if log:
-                    log(f"{point.label()}: " + (records[point.name]["error"] or "done"))
+                    results = future.result()
+                except Exception as exc:  # noqa: BLE001 (a failed task is recorded; the others go on)
+                    results = [{"error": _message(exc)}] * len(batch)
+                if isinstance(results, dict):
+                    results = [results]
+                future.release()
+                for point, result in zip(batch, results):
+                    if "seconds" in result:
+                        costs.append(result["seconds"])
+                    if "error" in result:
+                        record = _write_point(out, point, keys[point.name], summary=None, files={},
+                                              error=result["error"])
+                    else:
+                        record = _write_point(out, point, keys[point.name], summary=result["summary"],
+                                              files=result.get("files"), error=None)
+                    records[point.name] = record
+                    csv_log.add(point, record)
+                    computed.append(point.name)
+                    bar.update(1)
+                    if log:
+                        log(f"{point.label()}: " + (record["error"] or "done")
+                            + _rate(len(computed), len(records), len(spec.points), time.perf_counter() - started))
+                top_up()
     result = SweepResult(spec=spec, out=out, records=records, computed=computed)
     result.seconds["points"] = time.perf_counter() - began
     result.files = write_results(result)
     result.seconds["results"] = time.perf_counter() - began - result.seconds["points"]
     return result
+
+
+def _rate(computed: int, done: int, total: int, elapsed: float) -> str:
+    """`` (done/total, r points/s, t s left)`` for log lines (the bar's figures, where there
+    is no bar): the rate of the points computed by this run."""
+    if elapsed <= 0 or computed <= 0:
+        return f" ({done}/{total})"
+    rate = computed / elapsed
+    return f" ({done}/{total}, {rate:.3g} points/s, {(total - done) / rate:.0f} s left)"
 
 
 def write_results(result: SweepResult) -> list[Path]:

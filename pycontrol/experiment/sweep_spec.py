@@ -135,6 +135,9 @@ class Sweep(_Table):
         default_factory=dict, description="parameter -> the swept parameter whose value it takes at every point "
                                           "(\"plant.D2\" = \"plant.D1\")")
     sample: Sample | None = Field(None, description="seeded random or Latin-hypercube points: one more axis")
+    point_files: Literal["all", "summary"] = Field(
+        "all", description="what each point writes in DIR/points/<point>/: all the scenario's outputs (summary, "
+                           "CSVs, plots), or summary.json alone (large sweeps of cheap points)")
 
 
 _TAGS = {"values": None, "levels": Levels}
