@@ -97,6 +97,18 @@ def test_shipped_friction_sweep_is_fig9_on_a_4x4_log_grid(fmu_path):
     assert spec.points[0].scenario.controllers.compare == ["nominal", "mtd", "gnn_nfc", "gnn_fc", "gnn"]
 
 
+def test_shipped_thousand_sweep_is_a_seeded_latin_hypercube_of_cheap_points(fmu_path):
+    spec = load_sweep("sweep_thousand", fmu=fmu_path)
+    assert len(spec.points) >= 1000 and spec.sweep.sample.method == "latin_hypercube"
+    assert spec.sweep.point_files == "summary"
+    assert set(spec.axes) == {"plant.D1", "plant.mu1", "plant.m1", "plant.m2", "timing.period"}
+    assert {tuple(p.scenario.controllers.compare) for p in spec.points} == {("nominal", "mtd")}
+    periods = sorted(p.values["timing.period"] for p in spec.points)
+    assert 0.5 <= periods[0] and periods[-1] <= 1.5  # short motions
+    # a Latin hypercube: one point in each of the 1000 strata of every parameter (the lap time's here)
+    assert sorted(int((t - 0.5) / 1.0 * len(periods)) for t in periods) == list(range(len(periods)))
+
+
 def test_points_are_the_product_of_the_axes_with_followers_and_indexed_keys(fmu_path):
     document = {**BASE, "sweep": {"grid": {"timing.period": [1.0, 2.0], "path.centre[1]": [0.1, 0.12, 0.14]},
                                   "together": {"nominal.parameters.mu1": "timing.period"}}}
