@@ -129,7 +129,8 @@ def _thousand_on_cluster(spec, fmu_path: Path, out: Path, workers: int, mark: in
                 try:
                     with open(out / "run" / "sweep.csv", "rb") as handle:
                         rows = handle.read().count(b"\n") - 1
-                    samples.append((rows // 2, sum(client.run(_worker_rss).values())))
+                    samples.append((rows // 2, sum(client.run(_worker_rss).values()),
+                                    client.run_on_scheduler(_worker_rss)))
                 except (OSError, Exception):  # noqa: BLE001 (a sample missed is a sample missed)
                     pass
 
@@ -141,8 +142,10 @@ def _thousand_on_cluster(spec, fmu_path: Path, out: Path, workers: int, mark: in
             done.set()
             thread.join()
         end_rss = sum(client.run(_worker_rss).values())
-    at_mark = [rss for points, rss in samples if points >= mark]
-    return result.seconds["points"], (at_mark[0] if at_mark else end_rss), end_rss, len(result.failed)
+        end_scheduler = client.run_on_scheduler(_worker_rss)
+    at_mark = [(rss, scheduler) for points, rss, scheduler in samples if points >= mark] or [(end_rss, end_scheduler)]
+    return (result.seconds["points"], at_mark[0][0], end_rss, len(result.failed), at_mark[0][1], end_scheduler,
+            len(samples))
 
 
 def main() -> None:
@@ -196,13 +199,15 @@ def main() -> None:
         direct_s = _direct(thousand, fmu_path, work / "thousand-direct")
         print(f"{len(thousand.points)} points, direct runner: {direct_s:.1f} s, "
               f"{len(thousand.points) / direct_s:.2f} points/s ({_load()})")
-        cluster_s, rss_mark, rss_end, failed = _thousand_on_cluster(thousand, fmu_path, work / "thousand", 2, mark)
+        cluster_s, rss_mark, rss_end, failed, sched_mark, sched_end, n_samples = _thousand_on_cluster(
+            thousand, fmu_path, work / "thousand", 2, mark)
         points_per_s, direct_pps = len(thousand.points) / cluster_s, len(thousand.points) / direct_s
         rss_growth = rss_end / rss_mark - 1
         print(f"{len(thousand.points)} points, local cluster of 2 workers: {cluster_s:.1f} s, {points_per_s:.2f} "
               f"points/s ({points_per_s / direct_pps:.2f}x the direct runner's {direct_pps:.2f}); {failed} failed; "
               f"workers' RSS {rss_mark / 2**20:.0f} MiB at point {mark}, {rss_end / 2**20:.0f} MiB at the end "
-              f"({_load()})")
+              f"({_load()}); the scheduler's process (a LocalCluster's is this one) {sched_mark / 2**20:.0f} MiB at "
+              f"point {mark}, {sched_end / 2**20:.0f} MiB at the end ({n_samples} samples)")
     finally:
         shutil.rmtree(work, ignore_errors=True)
     print(f"{_load()} after")

@@ -340,8 +340,8 @@ def _sweep(args) -> int:
         result = run_sweep(spec, out=args.out, fmu_path=fmu_path, scheduler=args.scheduler, workers=args.workers,
                            resume=args.resume, cache=_cache(args), log=None if sys.stderr.isatty() else _say)
     except KeyboardInterrupt:
-        print(f"pycontrol sweep: interrupted; the points done are kept in {args.out}/points/ "
-              f"(--resume computes the others)", file=sys.stderr)
+        print(f"pycontrol sweep: interrupted; the points done are kept in {args.out}/points/ and their rows in "
+              f"{args.out}/sweep.csv (--resume computes the others)", file=sys.stderr)
         return 130
     failed = result.failed
     print(f"{spec.name}: {len(spec.points)} points ({len(result.computed)} computed, "
@@ -590,7 +590,7 @@ def _parser() -> argparse.ArgumentParser:
     _out_option(p)
     p.add_argument("--scheduler", default=None, metavar="ADDRESS",
                    help="an existing Dask scheduler (tcp://HOST:PORT; tls:// with the TLS settings of the Dask "
-                        "configuration); default: a local cluster")
+                        "configuration, DASK_DISTRIBUTED__COMM__TLS__...: docs/clusters.md); default: a local cluster")
     p.add_argument("--workers", type=int, default=None, metavar="N",
                    help="worker processes of the local cluster (default: the CPU count)")
     p.add_argument("--resume", action="store_true",

@@ -486,3 +486,27 @@ def test_cheap_points_go_several_to_a_task_sized_by_their_cost():
     assert batch_size(0.0, remaining=1000, workers=2) == 250  # never fewer than two tasks per worker
     assert batch_size(TASK_SECONDS / 10, remaining=12, workers=2) == 3
     assert batch_size(5 * TASK_SECONDS, remaining=1000, workers=2) == 1
+
+
+def test_the_fmu_is_set_up_once_per_worker_and_cheap_points_share_tasks(tmp_path, fmu_path):
+    """A worker plugin writes the FMU once per worker; each worker instantiates it once for
+    all the points of two sweeps; 12 cheap points on one worker make fewer than 12 tasks
+    (the scheduler's transition log is the oracle), and the results are the same."""
+    from distributed import get_task_stream
+
+    from pycontrol.experiment.sweep import dask_client, run_sweep, worker_state
+
+    ranges = {"plant.D1": {"low": 0.008, "high": 8.0, "scale": "log"}, "timing.period": {"low": 0.5, "high": 1.0}}
+    document = {**BASE, "sweep": {"point_files": "summary",
+                                  "sample": {"method": "latin_hypercube", "count": 12, "seed": 2, "ranges": ranges}}}
+    spec = parse_sweep(document, fmu=fmu_path)
+    with dask_client(workers=1) as client:
+        with get_task_stream(client) as stream:
+            first = run_sweep(spec, out=tmp_path / "a", fmu_path=fmu_path, client=client, progress=False)
+        second = run_sweep(spec, out=tmp_path / "b", fmu_path=fmu_path, client=client, progress=False)
+        states = list(client.run(worker_state).values())
+    assert len(states) == 1 and states[0]["opened"] == 1 and len(states[0]["fmus"]) == 1, states
+    tasks = {t["key"] for t in stream.data if str(t["key"]).startswith("point-")}
+    assert 2 <= len(tasks) < 12, sorted(tasks)  # the first point alone (its cost sizes the rest), then groups
+    assert len(first.computed) == len(second.computed) == 12 and not first.failed
+    assert (tmp_path / "a" / "sweep.csv").read_bytes() == (tmp_path / "b" / "sweep.csv").read_bytes()

@@ -168,12 +168,23 @@ class Network:
                     os.kill(int(pid), signal.SIGKILL)
                 except (ProcessLookupError, ValueError):
                     pass
+        for i in range(len(HOSTS)):  # a veth pair goes with either end; the namespace's goes late
+            _ip("link", "del", f"{TAG}h{i}", check=False)
+        for ns in self.namespaces:
             _ip("netns", "del", ns, check=False)
         if self.bridge:
             _ip("link", "del", self.bridge, check=False)
-        left = [ns for ns in self.namespaces if ns in _ip("netns", "list", check=False).stdout.split()]
-        links = [line.split(":")[1].strip().split("@")[0] for line in _ip("-o", "link", check=False).stdout.splitlines()]
-        return left + [name for name in links if name.startswith(TAG)]
+
+        def left():
+            names = [ns for ns in self.namespaces if ns in _ip("netns", "list", check=False).stdout.split()]
+            links = [line.split(":")[1].strip().split("@")[0]
+                     for line in _ip("-o", "link", check=False).stdout.splitlines()]
+            return names + [name for name in links if name.startswith(TAG)]
+
+        deadline = time.monotonic() + 10  # the kernel removes a namespace's devices asynchronously
+        while left() and time.monotonic() < deadline:
+            time.sleep(0.1)
+        return left()
 
 
 @pytest.fixture(scope="module")
@@ -252,15 +263,16 @@ def _host_port(address: str) -> tuple[str, int]:
 
 
 def _tls_refusal(address: str, context: ssl.SSLContext) -> str:
-    """What the scheduler answers a TLS client of ``context``: the error its handshake or
-    first read ends in ("" when it is let in)."""
+    """What the scheduler answers a TLS client of ``context``: the error its handshake
+    ends in ("" when it is let in). TLS 1.2 (Dask's minimum): there the server asks for
+    the client's certificate and checks it within the handshake, so a refusal is an alert
+    the handshake itself ends with (in TLS 1.3 the client's side of the handshake is over
+    first, and the alert races the first read: an alert or a bare EOF)."""
+    context.maximum_version = ssl.TLSVersion.TLSv1_2
     with socket.create_connection(_host_port(address), timeout=10) as raw:
         try:
-            with context.wrap_socket(raw) as tls:
-                tls.sendall(b"\0" * 8)
-                tls.settimeout(10)
-                data = tls.recv(1)
-                return "" if data else "connection closed"
+            with context.wrap_socket(raw):
+                return ""
         except (ssl.SSLError, ConnectionError) as exc:
             return str(exc)
 
@@ -277,11 +289,17 @@ def test_the_tls_cluster_refuses_clients_without_a_certificate_and_plain_tcp(tls
     # and the scheduler itself: a TLS client without a certificate, or with another CA's, is refused
     anonymous = ssl.create_default_context(cafile=str(certs / "ca.pem"))
     anonymous.check_hostname = False
-    assert "certificate required" in _tls_refusal(address, anonymous).lower()
+    refusal = _tls_refusal(address, anonymous).lower()
+    assert "handshake failure" in refusal or "certificate required" in refusal, refusal
     stranger = ssl.create_default_context(cafile=str(certs / "ca.pem"))
     stranger.check_hostname = False
     stranger.load_cert_chain(certs / "stranger.pem", certs / "stranger.key")
-    assert "unknown ca" in _tls_refusal(address, stranger).lower()
+    refusal = _tls_refusal(address, stranger).lower()
+    assert "unknown ca" in refusal, refusal
+    member = ssl.create_default_context(cafile=str(certs / "ca.pem"))
+    member.check_hostname = False
+    member.load_cert_chain(certs / "client.pem", certs / "client.key")
+    assert _tls_refusal(address, member) == ""  # the probe itself: a certificate of the CA is let in
     # a plain tcp:// connection to the TLS port: refused, and the message says it is a TLS port
     plain = "tcp://" + address.removeprefix("tls://")
     proc = sweep_cli(path, tmp_path / "plain", "--scheduler", plain, "--no-cache", "--fmu", fmu_path,

@@ -76,6 +76,13 @@ class SweepError(ContourError):
 _worker_fmus: dict = {}
 _worker_files: dict = {}
 _worker_lock = threading.Lock()
+_worker_opened: list = []  # (sha256, thread) of each FMU instantiated in this process
+
+
+def worker_state() -> dict:
+    """What this worker process has set up (for tests): ``fmus`` (SHA-256 of the FMUs its
+    plugins wrote) and ``opened`` (how many times it instantiated one)."""
+    return {"fmus": sorted(_worker_files), "opened": len(_worker_opened)}
 
 
 def _given(value):
@@ -90,6 +97,10 @@ class FmuPlugin(WorkerPlugin):
     against their SHA-256 and written to a temporary file; :func:`worker_fmu` then opens
     one :class:`pycontrol.plant.Fmu` per thread, instantiated once and reused (reset) by
     every point that thread runs, and ``teardown`` closes them and removes the file."""
+
+    #: a worker that has this FMU's plugin already (an earlier sweep on the same cluster)
+    #: keeps it, and its instantiated FMUs
+    idempotent = True
 
     def __init__(self, data: bytes, sha256: str):
         self.data, self.sha256 = data, sha256
@@ -131,6 +142,7 @@ def worker_fmu(sha256: str):
             if folder is None:
                 raise SweepError(f"no FMU {sha256[:16]} set up on this worker (its plugin did not run)")
             fmu = _worker_fmus[slot] = Fmu(Path(folder) / "plant.fmu")
+            _worker_opened.append(slot)
             atexit.register(fmu.close)
     return fmu
 
@@ -401,8 +413,18 @@ def _write_point(out: Path, point: SweepPoint, key: str, *, summary: dict | None
     record = {"format": POINT_FORMAT, "point": point.name, "values": point.values, "inputs_sha256": key,
               "error": error, "summary": summary,
               "controllers": list(point.scenario.controllers.compare)}
-    atomic_write(folder / "point.json", (json.dumps(record, indent=1, sort_keys=True) + "\n").encode())
+    _replace(folder / "point.json", (json.dumps(record, indent=1, sort_keys=True) + "\n").encode())
     return record
+
+
+def _replace(path: Path, data: bytes) -> None:
+    """Write ``path`` whole or not at all, as seen by any process (a temporary file and a
+    rename), without :func:`~pycontrol.cache.atomic_write`'s fsync (a few ms per point: a
+    record that a power cut leaves torn is not valid JSON, and the point is computed again)."""
+    tmp = path.with_name(f".{path.name}.part")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp.write_bytes(data)
+    os.replace(tmp, path)
 
 
 def sweep_rows(spec: SweepSpec, records: dict[str, dict], *, only_done: bool = False) -> list[dict]:
