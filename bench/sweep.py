@@ -16,13 +16,19 @@ hypercube of friction, masses and lap time; each point writes ``summary.json`` a
    runs, alternating, ``direct`` (``run_scenario`` and the summary's file for each point in
    this process, one BLAS thread, as in the workers), ``1 worker`` and ``2 workers``
    (:func:`pycontrol.experiment.sweep.run_sweep` on a :class:`distributed.LocalCluster`
-   started and warmed up before the round: its time from the start, validated sweep in
-   hand, to the last point's record, ``SweepResult.seconds["points"]``). Per round:
-   ``overhead = t_1 / t_direct - 1`` (what a Dask point costs beyond the runner's own work,
-   relative to it) and ``t_1 / t_2``; printed: their medians over the rounds, and
-   ``overhead_spread``, the overhead's max - min over the rounds. Beside them, from Dask's
-   task stream of the 1-worker run (``get_task_stream``): the time inside tasks against the
-   wall time, and the workers' CPU time against their wall time.
+   started and warmed up before the round: ``t_1``, ``t_2``, its time from the start, validated sweep in
+   hand, to the last point's record, ``SweepResult.seconds["points"]``). The overhead is
+   what a Dask point costs beyond the runner's own work, relative to it, measured within
+   the 1-worker run itself: ``overhead = t_1 / t_runner - 1``, ``t_runner`` the runner's
+   own work (running the points and writing their files) as timed inside the tasks on the
+   worker (``SweepResult.seconds["runner"]``); everything else (scheduling, transfers,
+   the task's set-up, the client's records and ``sweep.csv``) is overhead. Within one run,
+   so a burst of load from other users of the machine slows both alike. Beside it, per
+   round, the same against the direct runner of that round (``t_1 / t_direct - 1``: also
+   what a worker process does slower than this one, but across runs minutes apart), Dask's
+   task stream (``get_task_stream``: the time inside tasks against the wall time) and the
+   worker's CPU time against the wall time. Printed: the medians over the rounds of the
+   overhead and of ``t_1 / t_2``, and ``overhead_spread``, the overhead's max - min.
 2. **A thousand points**: all of ``sweep_thousand`` on a 2-worker local cluster (its
    throughput ``points_per_s``, from the first point submitted to the last recorded) and,
    for the same points, the direct runner's. While the cluster runs, the workers' RSS is
@@ -166,7 +172,7 @@ def main() -> None:
           f"{args.repeats} rounds; {_load()} before")
     work = Path(tempfile.mkdtemp(prefix="bench-sweep-"))
     times = {"direct": [], 1: [], 2: []}
-    inside, cpu = [], []
+    inside, cpu, runner = [], [], []
     try:
         _direct(_subset(full, full.points[64:66]), fmu_path, work / "warm-direct")  # imports, CasADi functions
         for repeat in range(args.repeats):
@@ -183,16 +189,20 @@ def main() -> None:
                 times[workers].append(seconds)
                 extra = ""
                 if workers == 1:
+                    runner.append(result.seconds["runner"])
                     inside.append(in_tasks / seconds)
                     cpu.append(cpu_s / seconds)
-                    extra = f"; inside tasks {in_tasks:.2f} s ({in_tasks / seconds:.1%} of the wall), worker CPU {cpu_s:.2f} s"
+                    extra = f"; runner's own work {result.seconds['runner']:.2f} s, inside tasks {in_tasks:.2f} s ({in_tasks / seconds:.1%} of the wall), worker CPU {cpu_s:.2f} s"
                 print(f"round {repeat + 1}: sweep, {workers} worker{'s' if workers > 1 else ' '} {seconds:7.2f} s "
                       f"(then sweep.csv and plots {result.seconds['results']:.2f} s{extra}; {_load()})")
-        overheads = [t1 / td - 1 for t1, td in zip(times[1], times["direct"])]
+        overheads = [t1 / tr - 1 for t1, tr in zip(times[1], runner)]
+        versus_direct = [t1 / td - 1 for t1, td in zip(times[1], times["direct"])]
         speedups = [t1 / t2 for t1, t2 in zip(times[1], times[2])]
         overhead, spread = statistics.median(overheads), max(overheads) - min(overheads)
         speedup = statistics.median(speedups)
-        print(f"overhead per round: {', '.join(f'{o:.3f}' for o in overheads)}; speedup_2v1 per round: "
+        print(f"overhead per round: {', '.join(f'{o:.3f}' for o in overheads)} (against the direct runner: "
+              f"{', '.join(f'{o:.3f}' for o in versus_direct)}, median {statistics.median(versus_direct):.3f}); "
+              f"speedup_2v1 per round: "
               f"{', '.join(f'{s:.2f}' for s in speedups)}; 1 worker: inside tasks {statistics.median(inside):.1%} of "
               f"the wall, worker CPU/wall {statistics.median(cpu):.2f} (medians)")
 
@@ -220,6 +230,7 @@ def main() -> None:
             "direct_s": statistics.median(times["direct"]), "one_worker_s": statistics.median(times[1]),
             "two_workers_s": statistics.median(times[2]), "speedup_2v1": speedup, "overhead": overhead,
             "overhead_spread": spread, "overheads": overheads, "speedups": speedups,
+            "overhead_vs_direct": statistics.median(versus_direct), "overheads_vs_direct": versus_direct,
             "thousand_points": len(thousand.points), "points_per_s": points_per_s,
             "direct_points_per_s": direct_pps, "rss_growth": rss_growth, "load_average": list(os.getloadavg())},
             indent=1))

@@ -347,7 +347,10 @@ class SweepResult:
     computed : the points computed by this run (the others were resumed).
     files : ``sweep.csv`` and the plots written.
     seconds : wall times [s]: ``points`` (from the start to the last point recorded),
-        ``results`` (``sweep.csv`` and the plots).
+        ``results`` (``sweep.csv`` and the plots), ``runner`` (the runner's own work in
+        the points computed, as measured inside the tasks on the workers: running the
+        point and writing its files; the wall time beyond it is what Dask and the
+        client add).
     """
 
     spec: SweepSpec
@@ -674,6 +677,7 @@ def run_sweep(spec: SweepSpec, *, out: str | Path, fmu_path: str | Path, client=
                 top_up()
     result = SweepResult(spec=spec, out=out, records=records, computed=computed)
     result.seconds["points"] = time.perf_counter() - began
+    result.seconds["runner"] = sum(costs)
     result.files = write_results(result)
     result.seconds["results"] = time.perf_counter() - began - result.seconds["points"]
     return result
