@@ -61,7 +61,9 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "bench"))  # _record
 
+import _record  # noqa: E402
 from pycontrol.cache import Cache  # noqa: E402
 from pycontrol.experiment.runner import run_scenario  # noqa: E402
 from pycontrol.experiment.sweep import dask_client, run_sweep  # noqa: E402
@@ -159,7 +161,8 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=5, help="alternating rounds of the overhead run (default: 5)")
     parser.add_argument("--quick", action="store_true", help="a smoke run: 4 points for the overhead, one round, "
                         "20 for the thousand (figures not comparable)")
-    parser.add_argument("--json", default=None, help="also write the results to this JSON file")
+    parser.add_argument("--json", default=None, help="write the results to this JSON file (default, for a full run: "
+                        "docs/bench/sweep.json, bench/_record.py)")
     args = parser.parse_args()
     fmu_path = default_fmu(Cache())
     full = load_sweep("sweep_thousand", fmu=fmu_path)
@@ -223,18 +226,17 @@ def main() -> None:
     print(f"{_load()} after")
     print(f"sweep: speedup_2v1={speedup:.3g} overhead={overhead:.3g} overhead_spread={spread:.3g} "
           f"points_per_s={points_per_s:.3g} rss_growth={rss_growth:.3g}")
-    if args.json:
-        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.json).write_text(json.dumps({
-            "bench": "sweep", "quick": args.quick, "points": len(small.points), "repeats": args.repeats,
-            "direct_s": statistics.median(times["direct"]), "one_worker_s": statistics.median(times[1]),
-            "two_workers_s": statistics.median(times[2]), "speedup_2v1": speedup, "overhead": overhead,
-            "overhead_spread": spread, "overheads": overheads, "speedups": speedups,
-            "overhead_vs_direct": statistics.median(versus_direct), "overheads_vs_direct": versus_direct,
-            "thousand_points": len(thousand.points), "points_per_s": points_per_s,
-            "direct_points_per_s": direct_pps, "rss_growth": rss_growth, "load_average": list(os.getloadavg())},
-            indent=1))
-
+    written = _record.write("sweep", {
+        "points": len(small.points), "repeats": args.repeats,
+        "direct_s": statistics.median(times["direct"]), "one_worker_s": statistics.median(times[1]),
+        "two_workers_s": statistics.median(times[2]), "speedup_2v1": speedup, "overhead": overhead,
+        "overhead_spread": spread, "overheads": overheads, "speedups": speedups,
+        "overhead_vs_direct": statistics.median(versus_direct), "overheads_vs_direct": versus_direct,
+        "thousand_points": len(thousand.points), "points_per_s": points_per_s,
+        "direct_points_per_s": direct_pps, "rss_growth": rss_growth, "load_average": list(os.getloadavg())},
+        path=args.json, quick=args.quick)
+    if written:
+        print(f"wrote {written}", file=sys.stderr)
 
 if __name__ == "__main__":
     main()

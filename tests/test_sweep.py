@@ -335,7 +335,7 @@ def test_resume_after_an_interruption_computes_only_the_missing_points(tmp_path,
                                   "together": {"plant.D2": "plant.D1"}}}
     path = write_sweep(tmp_path / "friction.toml", document)
     out = tmp_path / "out"
-    args = [sys.executable, "-m", "pycontrol", "sweep", path, "--out", out, "--workers", "1", "--fmu", fmu_path]
+    args = [sys.executable, "-m", "pycontrol", "sweep", path, "--out", out, "--jobs", "1", "--fmu", fmu_path]
     # Ctrl-C as at a terminal: Python's own SIGINT handler, even when this test runs where
     # SIGINT is ignored and the child inherits that (a shell's background job: there Python
     # leaves it ignored, as a background command should)
@@ -375,7 +375,7 @@ def test_a_failing_point_is_recorded_and_the_others_go_on(tmp_path, fmu_path):
                 "sweep": {"grid": {"plant.mu1": [0.0008, 5.0]}, "together": {"plant.mu2": "plant.mu1"}}}
     path = write_sweep(tmp_path / "stuck.toml", document)
     out = tmp_path / "out"
-    proc = run_cli("sweep", path, "--out", out, "--workers", "1", "--fmu", fmu_path)
+    proc = run_cli("sweep", path, "--out", out, "--jobs", "1", "--fmu", fmu_path)
     assert proc.returncode == 1 and "Traceback" not in proc.stderr, proc.stderr[-3000:]
     assert "1 with failures (p001)" in proc.stdout
     rows = by_point_and_controller(read_sweep_csv(out / "sweep.csv"))
@@ -397,7 +397,7 @@ def test_the_files_a_scenario_names_reach_the_workers(tmp_path, fmu_path):
     path = write_sweep(tmp_path / "triangle.toml", document)
     work = tmp_path / "elsewhere"  # the CLI runs from another folder
     work.mkdir()
-    proc = run_cli("sweep", path, "--out", tmp_path / "out", "--workers", "1", "--fmu", fmu_path, cwd=work)
+    proc = run_cli("sweep", path, "--out", tmp_path / "out", "--jobs", "1", "--fmu", fmu_path, cwd=work)
     assert proc.returncode == 0, proc.stderr[-3000:]
     rows = read_sweep_csv(tmp_path / "out" / "sweep.csv")
     assert [r["status"] for r in rows] == ["ok", "ok"]
@@ -407,7 +407,7 @@ def test_the_files_a_scenario_names_reach_the_workers(tmp_path, fmu_path):
     document["path"]["file"] = "../outside.csv"
     (tmp_path.parent / "outside.csv").write_text((tmp_path / "data" / "triangle.csv").read_text())
     proc = run_cli("sweep", write_sweep(tmp_path / "outside.toml", document), "--out", tmp_path / "out2",
-                   "--workers", "1", "--fmu", fmu_path)
+                   "--jobs", "1", "--fmu", fmu_path)
     assert proc.returncode == 2 and "below the sweep file's folder" in proc.stderr and "Traceback" not in proc.stderr
 
 
@@ -439,7 +439,7 @@ def test_a_sweep_killed_after_k_points_resumes_computing_only_the_missing_ones(t
                                   "sample": {"method": "latin_hypercube", "count": 12, "seed": 5, "ranges": ranges}}}
     path = write_sweep(tmp_path / "cube.toml", document)
     whole, out, k = tmp_path / "whole", tmp_path / "out", 3
-    proc = run_cli("sweep", path, "--out", whole, "--workers", "1", "--fmu", fmu_path)
+    proc = run_cli("sweep", path, "--out", whole, "--jobs", "1", "--fmu", fmu_path)
     assert proc.returncode == 0 and "12 computed, 0 resumed" in proc.stdout, proc.stderr[-3000:]
     assert sorted(p.name for p in (whole / "points" / "p000").iterdir()) == ["point.json", "summary.json"]
 
@@ -449,7 +449,7 @@ def test_a_sweep_killed_after_k_points_resumes_computing_only_the_missing_ones(t
         except (OSError, KeyError):
             return set()
 
-    first = cli_processes([sys.executable, "-m", "pycontrol", "sweep", path, "--out", out, "--workers", "1",
+    first = cli_processes([sys.executable, "-m", "pycontrol", "sweep", path, "--out", out, "--jobs", "1",
                            "--fmu", fmu_path], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     _wait_for(lambda: len(points_in_csv()) >= k, timeout=300, what=f"{k} points in sweep.csv", poll=0.01)
     os.killpg(first.pid, signal.SIGKILL)
@@ -458,7 +458,7 @@ def test_a_sweep_killed_after_k_points_resumes_computing_only_the_missing_ones(t
     missing = 12 - len(recorded)
     assert k <= len(recorded) and missing > 0, sorted(recorded)
     assert points_in_csv() <= recorded and len(points_in_csv()) >= k
-    proc = run_cli("sweep", path, "--out", out, "--workers", "1", "--fmu", fmu_path, "--resume")
+    proc = run_cli("sweep", path, "--out", out, "--jobs", "1", "--fmu", fmu_path, "--resume")
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert f"12 points ({missing} computed, {12 - missing} resumed)" in proc.stdout, proc.stdout
     assert (out / "sweep.csv").read_bytes() == (whole / "sweep.csv").read_bytes()

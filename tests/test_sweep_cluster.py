@@ -322,7 +322,7 @@ def test_a_sweep_over_tls_equals_the_local_run_even_when_a_worker_is_killed(tls_
 
     address, certs, workers = tls_cluster["address"], tls_cluster["certs"], tls_cluster["workers"]
     path = write_sweep(tmp_path / "speeds.toml", DOCUMENT)
-    proc = sweep_cli(path, tmp_path / "local", "--workers", "1", "--no-cache", "--fmu", fmu_path, env=_environment())
+    proc = sweep_cli(path, tmp_path / "local", "--jobs", "1", "--no-cache", "--fmu", fmu_path, env=_environment())
     assert proc.returncode == 0, proc.stderr[-3000:]
     local = (tmp_path / "local" / "sweep.csv").read_bytes()
     assert local.count(b"\n") == 1 + 6 * 2 and b",ok\n" in local

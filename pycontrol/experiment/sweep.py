@@ -259,11 +259,14 @@ def dask_client(*, scheduler: str | None = None, workers: int | None = None, sec
     # a cost to the plant's per-step Python loop (nothing here reads its profiles); and not
     # the nanny's MALLOC_TRIM_THRESHOLD_=65536: setting it turns off glibc's dynamic mmap
     # threshold, so every NumPy array above 128 KiB is mapped and page-faulted afresh
-    # (the runner's array code slows down markedly)
+    # (the runner's array code slows down markedly). Its processes log CRITICAL alone: what
+    # fails in a task or kills a worker reaches the sweep through its futures (and is
+    # recorded), while closing a cluster can race a worker's heartbeat against the closed
+    # scheduler, which Dask logs as an error with a traceback
     with dask.config.set({"distributed.worker.profile.enabled": False,
                           "distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None}), \
             LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
-                         dashboard_address=None, security=security, silence_logs=40) as cluster, \
+                         dashboard_address=None, security=security, silence_logs=50) as cluster, \
             Client(cluster, security=security) as client:
         yield client
 
@@ -531,6 +534,11 @@ def run_sweep(spec: SweepSpec, *, out: str | Path, fmu_path: str | Path, client=
               progress: bool | None = None, log: Callable[[str], None] | None = None) -> SweepResult:
     """Run every point of ``spec`` on Dask and write ``DIR/sweep.csv``, ``DIR/points/``, the plots.
 
+    Points that need a training are a task each, after the training task they share;
+    the others (cheap points) go in tasks of :func:`batch_size` points, sized by the cost
+    of the first points measured on the workers, submitted as earlier ones finish
+    (:data:`IN_FLIGHT_PER_WORKER`).
+
     Parameters
     ----------
     spec : the validated sweep (:func:`pycontrol.experiment.sweep_spec.load_sweep`).
@@ -543,11 +551,6 @@ def run_sweep(spec: SweepSpec, *, out: str | Path, fmu_path: str | Path, client=
     cache : the client's network cache (looked up before training, filled after), or None.
     progress : show a progress bar (default: when stderr is a terminal).
     log : callable taking progress lines.
-
-    Points that need a training are a task each, after the training task they share;
-    the others (cheap points) go in tasks of :func:`batch_size` points, sized by the cost
-    of the first points measured on the workers, submitted as earlier ones finish
-    (:data:`IN_FLIGHT_PER_WORKER`).
     """
     from pycontrol.cache import file_digest
     from pycontrol.experiment.runner import Session
