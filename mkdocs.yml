@@ -22,6 +22,7 @@ nav:
       - FMUs and SSP: fmus.md
       - FMUs on other platforms: platforms.md
       - Sweeps: sweeps.md
+      - Sweeps on a cluster: clusters.md
       - The cache and reproducibility: cache.md
       - The arm's parameters: arm-parameters.md
       - Tools: tools.md

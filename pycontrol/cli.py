@@ -398,8 +398,8 @@ def _sweep(args) -> int:
                            resume=args.resume, cache=_cache(args),
                            log=None if sys.stderr.isatty() or _verbosity == 0 else _say)
     except KeyboardInterrupt:
-        print(f"pycontrol sweep: interrupted; the points done are kept in {args.out}/points/ "
-              f"(--resume computes the others)", file=sys.stderr)
+        print(f"pycontrol sweep: interrupted; the points done are kept in {args.out}/points/ and their rows in "
+              f"{args.out}/sweep.csv (--resume computes the others)", file=sys.stderr)
         return 130
     failed = result.failed
     print(f"{spec.name}: {len(spec.points)} points ({len(result.computed)} computed, "
@@ -843,7 +843,7 @@ def _parser() -> argparse.ArgumentParser:
     _out_option(p, "results/SWEEP")
     p.add_argument("--scheduler", default=None, metavar="ADDRESS",
                    help="an existing Dask scheduler (tcp://HOST:PORT; tls:// with the TLS settings of the Dask "
-                        "configuration); default: a local cluster")
+                        "configuration, DASK_DISTRIBUTED__COMM__TLS__...: docs/clusters.md); default: a local cluster")
     _add(p, "--jobs")
     p.add_argument("--workers", type=_positive_int, default=None, metavar="N", help="deprecated: use --jobs")
     p.add_argument("--resume", action="store_true",

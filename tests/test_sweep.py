@@ -97,6 +97,18 @@ def test_shipped_friction_sweep_is_fig9_on_a_4x4_log_grid(fmu_path):
     assert spec.points[0].scenario.controllers.compare == ["nominal", "mtd", "gnn_nfc", "gnn_fc", "gnn"]
 
 
+def test_shipped_thousand_sweep_is_a_seeded_latin_hypercube_of_cheap_points(fmu_path):
+    spec = load_sweep("sweep_thousand", fmu=fmu_path)
+    assert len(spec.points) >= 1000 and spec.sweep.sample.method == "latin_hypercube"
+    assert spec.sweep.point_files == "summary"
+    assert set(spec.axes) == {"plant.D1", "plant.mu1", "plant.m1", "plant.m2", "timing.period"}
+    assert {tuple(p.scenario.controllers.compare) for p in spec.points} == {("nominal", "mtd")}
+    periods = sorted(p.values["timing.period"] for p in spec.points)
+    assert 0.5 <= periods[0] and periods[-1] <= 1.5  # short motions
+    # a Latin hypercube: one point in each of the 1000 strata of every parameter (the lap time's here)
+    assert sorted(int((t - 0.5) / 1.0 * len(periods)) for t in periods) == list(range(len(periods)))
+
+
 def test_points_are_the_product_of_the_axes_with_followers_and_indexed_keys(fmu_path):
     document = {**BASE, "sweep": {"grid": {"timing.period": [1.0, 2.0], "path.centre[1]": [0.1, 0.12, 0.14]},
                                   "together": {"nominal.parameters.mu1": "timing.period"}}}
@@ -323,7 +335,7 @@ def test_resume_after_an_interruption_computes_only_the_missing_points(tmp_path,
                                   "together": {"plant.D2": "plant.D1"}}}
     path = write_sweep(tmp_path / "friction.toml", document)
     out = tmp_path / "out"
-    args = [sys.executable, "-m", "pycontrol", "sweep", path, "--out", out, "--workers", "1", "--fmu", fmu_path]
+    args = [sys.executable, "-m", "pycontrol", "sweep", path, "--out", out, "--jobs", "1", "--fmu", fmu_path]
     # Ctrl-C as at a terminal: Python's own SIGINT handler, even when this test runs where
     # SIGINT is ignored and the child inherits that (a shell's background job: there Python
     # leaves it ignored, as a background command should)
@@ -336,7 +348,8 @@ def test_resume_after_an_interruption_computes_only_the_missing_points(tmp_path,
     assert "interrupted" in stderr.decode() and "Traceback" not in stderr.decode()
     done = _records(out)
     assert 1 <= len(done) < 4, sorted(done)
-    assert not (out / "sweep.csv").exists()
+    # sweep.csv grows as points finish: the rows of the points done, none of the others
+    assert {r["point"] for r in read_sweep_csv(out / "sweep.csv")} == set(done)
     proc = run_cli(*args[3:])
     assert proc.returncode == 2 and "--resume" in proc.stderr  # a folder with points is not overwritten
     proc = run_cli(*args[3:], "--resume")
@@ -362,7 +375,7 @@ def test_a_failing_point_is_recorded_and_the_others_go_on(tmp_path, fmu_path):
                 "sweep": {"grid": {"plant.mu1": [0.0008, 5.0]}, "together": {"plant.mu2": "plant.mu1"}}}
     path = write_sweep(tmp_path / "stuck.toml", document)
     out = tmp_path / "out"
-    proc = run_cli("sweep", path, "--out", out, "--workers", "1", "--fmu", fmu_path)
+    proc = run_cli("sweep", path, "--out", out, "--jobs", "1", "--fmu", fmu_path)
     assert proc.returncode == 1 and "Traceback" not in proc.stderr, proc.stderr[-3000:]
     assert "1 with failures (p001)" in proc.stdout
     rows = by_point_and_controller(read_sweep_csv(out / "sweep.csv"))
@@ -384,7 +397,7 @@ def test_the_files_a_scenario_names_reach_the_workers(tmp_path, fmu_path):
     path = write_sweep(tmp_path / "triangle.toml", document)
     work = tmp_path / "elsewhere"  # the CLI runs from another folder
     work.mkdir()
-    proc = run_cli("sweep", path, "--out", tmp_path / "out", "--workers", "1", "--fmu", fmu_path, cwd=work)
+    proc = run_cli("sweep", path, "--out", tmp_path / "out", "--jobs", "1", "--fmu", fmu_path, cwd=work)
     assert proc.returncode == 0, proc.stderr[-3000:]
     rows = read_sweep_csv(tmp_path / "out" / "sweep.csv")
     assert [r["status"] for r in rows] == ["ok", "ok"]
@@ -394,7 +407,7 @@ def test_the_files_a_scenario_names_reach_the_workers(tmp_path, fmu_path):
     document["path"]["file"] = "../outside.csv"
     (tmp_path.parent / "outside.csv").write_text((tmp_path / "data" / "triangle.csv").read_text())
     proc = run_cli("sweep", write_sweep(tmp_path / "outside.toml", document), "--out", tmp_path / "out2",
-                   "--workers", "1", "--fmu", fmu_path)
+                   "--jobs", "1", "--fmu", fmu_path)
     assert proc.returncode == 2 and "below the sweep file's folder" in proc.stderr and "Traceback" not in proc.stderr
 
 
@@ -413,3 +426,87 @@ def test_local_cluster_workers_keep_glibcs_dynamic_mmap_threshold(monkeypatch):
     with dask_client(workers=1) as client:
         seen = list(client.run(environment).values())
     assert seen == [{"MALLOC_TRIM_THRESHOLD_": None, "OMP_NUM_THREADS": "1"}]
+
+
+def test_a_sweep_killed_after_k_points_resumes_computing_only_the_missing_ones(tmp_path, fmu_path, cli_processes):
+    """The client SIGKILLed (its local cluster with it) once sweep.csv holds k points: the
+    CSV on disk has exactly the rows of the points recorded; ``--resume`` computes as many
+    points as are missing (the oracle: the count), and the final sweep.csv is byte for byte
+    an uninterrupted run's."""
+    ranges = {"plant.D1": {"low": 0.008, "high": 8.0, "scale": "log"}, "plant.m2": {"low": 0.5, "high": 2.0},
+              "timing.period": {"low": 0.5, "high": 1.0}}
+    document = {**BASE, "sweep": {"point_files": "summary",
+                                  "sample": {"method": "latin_hypercube", "count": 12, "seed": 5, "ranges": ranges}}}
+    path = write_sweep(tmp_path / "cube.toml", document)
+    whole, out, k = tmp_path / "whole", tmp_path / "out", 3
+    proc = run_cli("sweep", path, "--out", whole, "--jobs", "1", "--fmu", fmu_path)
+    assert proc.returncode == 0 and "12 computed, 0 resumed" in proc.stdout, proc.stderr[-3000:]
+    assert sorted(p.name for p in (whole / "points" / "p000").iterdir()) == ["point.json", "summary.json"]
+
+    def points_in_csv():
+        try:
+            return {r["point"] for r in read_sweep_csv(out / "sweep.csv") if r["status"]}
+        except (OSError, KeyError):
+            return set()
+
+    first = cli_processes([sys.executable, "-m", "pycontrol", "sweep", path, "--out", out, "--jobs", "1",
+                           "--fmu", fmu_path], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    _wait_for(lambda: len(points_in_csv()) >= k, timeout=300, what=f"{k} points in sweep.csv", poll=0.01)
+    os.killpg(first.pid, signal.SIGKILL)
+    first.wait(timeout=30)
+    recorded = set(_records(out))
+    missing = 12 - len(recorded)
+    assert k <= len(recorded) and missing > 0, sorted(recorded)
+    assert points_in_csv() <= recorded and len(points_in_csv()) >= k
+    proc = run_cli("sweep", path, "--out", out, "--jobs", "1", "--fmu", fmu_path, "--resume")
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert f"12 points ({missing} computed, {12 - missing} resumed)" in proc.stdout, proc.stdout
+    assert (out / "sweep.csv").read_bytes() == (whole / "sweep.csv").read_bytes()
+
+
+def test_progress_bar_shows_rate_and_time_left():
+    import io
+
+    from pycontrol.experiment.sweep import _progress, _rate
+
+    stream = io.StringIO()
+    with _progress(10, 2, True, file=stream) as bar:
+        time.sleep(0.6)
+        bar.update(4)
+        bar.refresh()
+    text = stream.getvalue()
+    assert "6/10 [" in text and "point/s]" in text and "<00:0" in text, text
+    assert _rate(4, 6, 10, 2.0) == " (6/10, 2 points/s, 2 s left)"
+
+
+def test_cheap_points_go_several_to_a_task_sized_by_their_cost():
+    from pycontrol.experiment.sweep import TASK_SECONDS, batch_size
+
+    assert batch_size(TASK_SECONDS / 10, remaining=1000, workers=2) == 10
+    assert batch_size(0.0, remaining=1000, workers=2) == 250  # never fewer than two tasks per worker
+    assert batch_size(TASK_SECONDS / 10, remaining=12, workers=2) == 3
+    assert batch_size(5 * TASK_SECONDS, remaining=1000, workers=2) == 1
+
+
+def test_the_fmu_is_set_up_once_per_worker_and_cheap_points_share_tasks(tmp_path, fmu_path):
+    """A worker plugin writes the FMU once per worker; each worker instantiates it once for
+    all the points of two sweeps; 12 cheap points on one worker make fewer than 12 tasks
+    (the scheduler's transition log is the oracle), and the results are the same."""
+    from distributed import get_task_stream
+
+    from pycontrol.experiment.sweep import dask_client, run_sweep, worker_state
+
+    ranges = {"plant.D1": {"low": 0.008, "high": 8.0, "scale": "log"}, "timing.period": {"low": 0.5, "high": 1.0}}
+    document = {**BASE, "sweep": {"point_files": "summary",
+                                  "sample": {"method": "latin_hypercube", "count": 12, "seed": 2, "ranges": ranges}}}
+    spec = parse_sweep(document, fmu=fmu_path)
+    with dask_client(workers=1) as client:
+        with get_task_stream(client) as stream:
+            first = run_sweep(spec, out=tmp_path / "a", fmu_path=fmu_path, client=client, progress=False)
+        second = run_sweep(spec, out=tmp_path / "b", fmu_path=fmu_path, client=client, progress=False)
+        states = list(client.run(worker_state).values())
+    assert len(states) == 1 and states[0]["opened"] == 1 and len(states[0]["fmus"]) == 1, states
+    tasks = {t["key"] for t in stream.data if str(t["key"]).startswith("point-")}
+    assert 2 <= len(tasks) < 12, sorted(tasks)  # the first point alone (its cost sizes the rest), then groups
+    assert len(first.computed) == len(second.computed) == 12 and not first.failed
+    assert (tmp_path / "a" / "sweep.csv").read_bytes() == (tmp_path / "b" / "sweep.csv").read_bytes()
