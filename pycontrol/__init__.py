@@ -48,7 +48,7 @@ if TYPE_CHECKING:
     from pycontrol.learning.identify import IdentifiedModel
     from pycontrol.plant.table import ResultTable
 
-__version__ = "0.2.0"
+__version__ = "0.3.0"
 __all__ = ["Cache", "DEFAULT_CACHE", "LoadedScenario", "__version__", "export", "identify", "load_scenario", "run",
            "simulate", "sweep", "train", "validate"]
 
