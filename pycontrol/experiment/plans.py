@@ -23,7 +23,7 @@ from pycontrol.cache import Cache, current, digest, file_digest, locked
 from pycontrol.errors import ContourError
 from pycontrol.experiment import builders
 from pycontrol.experiment.scenario import Limits, ScenarioError, Training, TrainingMotion, problems_from
-from pycontrol.learning import excitation
+from pycontrol.learning import excitation, excitation_plan
 from pycontrol.model.dynamics import NominalModel
 
 
@@ -96,7 +96,7 @@ def design_key(options: excitation.DesignOptions, model: NominalModel) -> tuple[
     record = {"format": excitation.FORMAT, "options": options.record(),
               "model": {"parameters": dict(sorted(model.parameters.items())), "sign_smoothing": model.sign_smoothing,
                         "modelica": model.modelica},
-              "code": file_digest(excitation.__file__)}
+              "code": [file_digest(excitation.__file__), file_digest(excitation_plan.__file__)]}
     return digest(record), record
 
 
