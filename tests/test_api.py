@@ -131,7 +131,7 @@ def test_mypy_on_the_public_api():
     hints hold: the functions' annotations checked, the library's untyped modules followed
     silently."""
     api = pytest.importorskip("mypy.api")
-    files = [str(ROOT / "pycontrol" / name) for name in ("__init__.py", "cli.py", "plant/table.py",
+    files = [str(ROOT / "pycontrol" / name) for name in ("__init__.py", "cli", "plant/table.py",
                                                          "plant/fmpy_run.py", "experiment/overrides.py")]
     out, err, status = api.run(["--config-file", str(ROOT / "pyproject.toml"), "--no-incremental",
                                 "--cache-dir", os.devnull, *files])
