@@ -8,7 +8,7 @@ from __future__ import annotations
 from pycontrol.cache import Cache, current, digest, file_digest, locked
 from pycontrol.errors import ContourError
 from pycontrol.experiment.scenario import Limits, ScenarioError, TrainingMotion
-from pycontrol.learning import excitation
+from pycontrol.learning import excitation, excitation_plan
 from pycontrol.model.dynamics import NominalModel
 
 
@@ -24,7 +24,7 @@ def design_key(options: excitation.DesignOptions, model: NominalModel) -> tuple[
     record = {"format": excitation.FORMAT, "options": options.record(),
               "model": {"parameters": dict(sorted(model.parameters.items())), "sign_smoothing": model.sign_smoothing,
                         "modelica": model.modelica},
-              "code": file_digest(excitation.__file__)}
+              "code": [file_digest(excitation.__file__), file_digest(excitation_plan.__file__)]}
     return digest(record), record
 
 
