@@ -494,7 +494,8 @@ def test_the_fmu_is_set_up_once_per_worker_and_cheap_points_share_tasks(tmp_path
     (the scheduler's transition log is the oracle), and the results are the same."""
     from distributed import get_task_stream
 
-    from pycontrol.experiment.sweep import dask_client, run_sweep, worker_state
+    from pycontrol.experiment.sweep import dask_client, run_sweep
+    from pycontrol.experiment.sweep_tasks import worker_state
 
     ranges = {"plant.D1": {"low": 0.008, "high": 8.0, "scale": "log"}, "timing.period": {"low": 0.5, "high": 1.0}}
     document = {**BASE, "sweep": {"point_files": "summary",
