@@ -403,8 +403,9 @@ def design(model: NominalModel, options: DesignOptions, *, log=None) -> Design:
     best, results = None, []
     problem = _problem(model, options, directions)
     for start in range(options.starts):
-        remaining = options.time_limit - (time.monotonic() - clock)
-        if start > 0 and remaining <= 0:
+        elapsed = time.monotonic() - clock
+        # a start begins only if one more, as long as the average so far, fits the budget
+        if start > 0 and elapsed * (start + 1) / start > options.time_limit:
             break
         senses = tuple(1.0 if rng.random() < 0.5 else -1.0 for _ in range(options.motions))
         x0 = _start(options, kin, rng)

@@ -41,7 +41,8 @@ class DesignOptions:
     samples : phases per circle in the optimization.
     rate : sampling rate [Hz] of the teaching patterns the information stands for.
     noise : assumed RMS of the weighted command residual (for the determined counts).
-    time_limit : wall-clock budget [s] of the optimization (no start begins after it).
+    time_limit : wall-clock budget [s] of the design: a further start begins only when one
+        more, as long as the average start so far, still fits in it (the first always runs).
     """
 
     region: tuple[float, float, float]
