@@ -378,14 +378,31 @@ def test_cvode_driver_frees_its_objects(fmu):
     """1500 Model Exchange runs (CVODE memory, vectors, matrix, linear solver, context made and
     freed in each): the resident set grows by less than 2 MB after warm-up. Not freeing them
     leaks ~14 kB a run here, 19 MB over the 1500 runs (measured with the frees removed; with
-    them, 0.2 MB)."""
-    t = np.array([0.0, 1e-3, 2e-3])
-    u = np.full((3, 2), 0.01)
+    them, 0.2 MB). Measured in a fresh process: a test worker's heap, after hundreds of other
+    tests, grows and shrinks by about that much on its own."""
+    import sys
+
+    script = """
+import os, sys
+import numpy as np
+from pycontrol.plant import Fmu, simulate
+
+def rss():
+    with open("/proc/self/statm") as f:
+        return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
+
+t = np.array([0.0, 1e-3, 2e-3])
+u = np.full((3, 2), 0.01)
+with Fmu(sys.argv[1]) as fmu:
     for _ in range(100):
-        simulate(u, t=t, fmu=fmu)
-    before = _rss_bytes()
+        simulate(u, t=t, fmu=fmu, interface="ModelExchange")
+    before = rss()
     for _ in range(1500):
-        simulate(u, t=t, fmu=fmu)
-    growth = _rss_bytes() - before
+        simulate(u, t=t, fmu=fmu, interface="ModelExchange")
+    print(rss() - before)
+"""
+    proc = subprocess.run([sys.executable, "-c", script, str(fmu.path)], capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    growth = int(proc.stdout.strip().splitlines()[-1])
     print(f"RSS growth over 1500 ME runs: {growth / 2 ** 20:.2f} MB")
     assert growth < 2 * 2 ** 20

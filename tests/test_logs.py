@@ -271,13 +271,13 @@ def test_every_problem_of_a_file_in_one_error(tmp_path):
     assert any("'t[s]'" in p and "line 101 (data row 100)" in p for p in e.problems)
 
 
-def test_default_columns_are_what_run_writes():
-    import inspect
+def test_default_columns_are_what_run_writes(run, tmp_path):
+    """The log's default column names are the header `pycontrol run` writes (its CSV of a
+    run, read back), accelerations excepted (run does not write them)."""
+    from pycontrol.experiment.runner import _write_csv
 
-    from pycontrol.experiment import runner
-
-    source = inspect.getsource(runner._write_csv)
+    header = _write_csv(run, tmp_path / "run.csv").read_text().splitlines()[0].split(",")
     for role, name in DEFAULT_COLUMNS.items():
         if role.startswith("qdd"):
-            continue  # run does not write accelerations
-        assert f'"{name}"' in source, name
+            continue
+        assert name in header, (name, header)
