@@ -36,6 +36,11 @@ def scenario_dir() -> Path:
     return _data("scenarios")
 
 
+def template_dir() -> Path:
+    """Folder of the Jinja2 templates of the report pages (``run.html``, ``sweep.html``)."""
+    return _data("templates")
+
+
 def shipped_scenarios() -> dict[str, Path]:
     """Shipped scenario name (file stem) -> file, sorted by name."""
     return {p.stem: p for p in sorted(scenario_dir().glob("*.toml"))}

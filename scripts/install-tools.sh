@@ -2,6 +2,8 @@
 # The test suite's tools outside Python, each installed when missing, each checked by the
 # exact file or command the tests and builds use:
 #   valgrind (Debian)            the FMU leak test (tests/test_fmu_robustness.py)
+#   chromium (Debian)            the report pages opened in a real browser, headless, driven
+#                                by playwright (tests/test_report_page.py): /usr/bin/chromium
 #   fmi-sim 0.7.0 (crates.io)    the independent FMI importer (tests/test_fmu_importers.py),
 #                                built into .tools/bin; its build (bindgen, through clang-sys
 #                                1.8) loads libclang, from Debian's libclang-dev
@@ -148,6 +150,11 @@ else
   apt_install valgrind "the FMU leak test"
 fi
 command -v cc >/dev/null 2>&1 || apt_install gcc "building the FMUs"
+if [ -x /usr/bin/chromium ]; then
+  say "chromium: /usr/bin/chromium"
+else
+  apt_install chromium "the report page test"
+fi
 ensure_cross
 
 # fmi-sim 0.7.0 prints its version on stderr, as an error (exit code 1): read the text only,

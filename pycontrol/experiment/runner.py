@@ -161,8 +161,8 @@ class ScenarioResult:
 
     def write(self, out_dir: str | Path) -> list[Path]:
         """``summary.json``, ``timings.json``, one CSV per controller, PNG plots, the
-        networks; returns the files written."""
-        from pycontrol.experiment import report
+        networks and ``index.html``, the page that shows them; returns the files written."""
+        from pycontrol.experiment import report_page
 
         folder = Path(out_dir)
         folder.mkdir(parents=True, exist_ok=True)
@@ -176,8 +176,17 @@ class ScenarioResult:
             written.append(_write_csv(r.run, folder / f"{name}.csv"))
         for name, net in self.networks.items():
             written.append(net.save(folder / "networks" / f"{name}.json"))
-        if not ok:
-            return written
+        if ok:
+            written.extend(self._write_pictures(folder, ok))
+        written.append(report_page.write_run_page(self.summary(), folder))
+        return written
+
+    def _write_pictures(self, folder: Path, ok: dict) -> list[Path]:
+        """contour.png, error.png, torque.png and (with a gated network) coverage.png of
+        the controllers that ran, ``ok``: name -> result."""
+        from pycontrol.experiment import report
+
+        written = []
         shown_as = {n: registry.label(n) + (" (saturated)" if r.saturated else "") for n, r in ok.items()}
         runs = {shown_as[n]: r.run for n, r in ok.items()}
         first = next(iter(runs.values()))

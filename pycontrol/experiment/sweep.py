@@ -522,7 +522,9 @@ def _rate(computed: int, done: int, total: int, elapsed: float) -> str:
 
 
 def write_results(result: SweepResult) -> list[Path]:
-    """``sweep.csv`` (atomically) and the plots of error against the swept parameters."""
+    """``sweep.csv`` (atomically), the plots of error against the swept parameters and
+    ``index.html``, the page that shows both."""
+    from pycontrol.experiment.report_page import write_sweep_page
     from pycontrol.experiment.sweep_plots import sweep_figures
 
     rows = result.rows()
@@ -531,4 +533,5 @@ def write_results(result: SweepResult) -> list[Path]:
         buffer = io.BytesIO()
         figure.savefig(buffer, format="png", dpi=120)
         written.append(atomic_write(result.out / f"{name}.png", buffer.getvalue()))
+    written.append(write_sweep_page(result.spec, rows, result.out, failed=result.failed))
     return written
