@@ -33,6 +33,7 @@ KEYS = {
                "thousand_points", "points_per_s", "direct_points_per_s", "rss_growth"},
               {"direct_s", "one_worker_s", "two_workers_s", "speedup_2v1", "overhead", "overhead_spread", "points_per_s",
                "direct_points_per_s", "rss_growth"}),
+    "table1": ({"table1", "fig9", "mismatch", "e_fc_max_mm", "ratio_min"}, {"e_fc_max_mm", "ratio_min"}),
     "training": ({"patterns", "t_backprop_s", "t_batch_to_backprop_loss_s", "batch_speedup", "loss_backprop",
                   "loss_batch"}, {"t_backprop_s", "batch_speedup", "loss_backprop", "loss_batch"}),
     "trajectory": ({"T_s", "solve_s", "T_opt_over_toppra", "T_opt_over_paper", "max_tau_ratio"},

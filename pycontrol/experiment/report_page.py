@@ -52,7 +52,8 @@ def _flat(record, prefix: str = "") -> list[tuple[str, str]]:
 
 
 def _stamp() -> str:
-    return f"pycontrol {importlib.metadata.version('pycontrol')}, {datetime.datetime.now().astimezone():%Y-%m-%d %H:%M %Z}"
+    when = datetime.datetime.now().astimezone()
+    return f"pycontrol {importlib.metadata.version('pycontrol')}, {when:%Y-%m-%d %H:%M %Z}"
 
 
 def run_page(summary: dict, folder: Path) -> str:
