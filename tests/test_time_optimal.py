@@ -201,3 +201,16 @@ def test_paper_law_switch_points_bracket_the_assigned_speed():
         np.testing.assert_allclose(np.sqrt(traj.law.b[inside]), limits.speed, rtol=1e-9)
         before = (traj.law.s > line.s_start) & (traj.law.s < line.p1)
         assert np.all(np.sqrt(traj.law.b[before]) < limits.speed)
+
+
+def test_a_tight_corner_whose_first_margins_exceed_a_torque_limit_is_still_timed():
+    """Found by tests/test_scenario_fuzz.py: with a command period, the hold-ripple margin
+    measured at the first, fast, iterate on corners rounded to 0.1 mm exceeded
+    tau_max1 = 0.5 N.m itself; applied whole it left no timing (HiGHS: Infeasible). The
+    slower iterates need less, and the limits hold on a fine time grid."""
+    path = RoundedPolyline([[0.03125, 0.25], [-0.015625, 0.2770632938682637], [-0.015625, 0.2229367061317363]],
+                           eps_max=1e-4)
+    limits = Limits(tau_max=(0.5, 1.0), speed=0.25, command_period=1e-3)
+    traj = optimal(path, limits)
+    usage = limit_usage(traj, limits, dt=2e-5)
+    assert math.isfinite(traj.duration) and usage.max_torque_ratio <= 1 + 1e-6 and usage.speed_ratio <= 1 + 1e-9

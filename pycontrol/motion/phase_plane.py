@@ -44,6 +44,11 @@ MIN_LINEARIZATION_SPEED = 1e-6
 #: fraction (plus MARGIN_FLOOR tau_max), so that one more iterate rarely needs more
 MARGIN_SLACK = 0.25
 MARGIN_FLOOR = 1e-6
+#: a margin applied never takes more than this share of a torque limit, so the next
+#: iterate (slower, and so with smaller margins) stays feasible: margins measured at a
+#: fast iterate on a tight corner can exceed the limit itself (the hold ripple grows with
+#: the torque's rate), and applied whole they would leave no timing at all
+MARGIN_CAP = 0.9
 #: sides of the polygon inscribed in the acceleration disk |a_ee| <= a_max on curved parts
 ACCELERATION_POLYGON = 64
 
@@ -407,7 +412,8 @@ def next_margin(problem: PathProblem, b: np.ndarray, used: tuple | None) -> tupl
     wanted = tuple(m * (1 + MARGIN_SLACK) + floor for m in measured)
     if used is not None:
         wanted = tuple(np.maximum(w, u) for w, u in zip(wanted, used))
-    return wanted, False
+    cap = MARGIN_CAP * np.asarray(problem.limits.tau_max, dtype=float)
+    return tuple(np.minimum(w, cap) for w in wanted), False
 
 
 # --- the paper's law (section III.2) in the phase plane -----------------------------------------------
