@@ -31,7 +31,7 @@ def _true(model=NOMINAL):
 
 
 @pytest.fixture(scope="module")
-def designed_patterns(fmu, tmp_path_factory):
+def designed_patterns(fmu, cache, tmp_path_factory):
     """Plant A's teaching patterns along a plan from `pycontrol plan` (the region around
     (0.29, 0.14) m, designed with plant A's nominal model and torque limits; one start)."""
     from pycontrol.cli import main
@@ -45,7 +45,7 @@ def designed_patterns(fmu, tmp_path_factory):
         '[controllers]\ncompare = ["nominal"]\n'
         '[nominal]\nbase = "paper"\nparameters = { D1 = 8.0, D2 = 8.0, mu1 = 0.32, mu2 = 0.32 }\n')
     assert main(["plan", "--region", "0.29,0.14,0.08", "--tau-max", "3,3", "--starts", "1", "--nominal",
-                 str(folder / "model.toml"), "--out", str(folder / "plan.toml"), "--cache", str(folder)]) == 0
+                 str(folder / "model.toml"), "--out", str(folder / "plan.toml"), "--cache", str(cache.root)]) == 0
     motions = plan_trajectories(read_plan(folder / "plan.toml"), base_dir=folder, model=NOMINAL,
                                 limits=Limits(tau_max=[3.0, 3.0]))
     patterns = None
@@ -209,13 +209,14 @@ PLANTS = {  # the mismatch set's plants (scenarios/mismatch*.toml), their models
 
 @pytest.mark.slow
 @pytest.mark.parametrize("plant", sorted(PLANTS))
-def test_a_designed_plan_for_one_region_carries_over_the_workspace(plant, tmp_path, fmu_path):
+def test_a_designed_plan_for_one_region_carries_over_the_workspace(plant, tmp_path, fmu_path, cache):
     """`pycontrol plan` for the region around (0.29, 0.14) m (one start: a quick design),
     then gnn trained on that plan: at least 30x better than the nominal inverse (its own
     run the oracle) on two circles elsewhere in the reachable workspace, as fast as the
-    plant's torque limits allow (none saturates: checked)."""
+    plant's torque limits allow (none saturates: checked). The run's cache holds the designs
+    by content: plants with the same nominal model and limits (B, C; A and
+    ``designed_patterns``) share one."""
     import pycontrol
-    from pycontrol.cache import Cache
     from pycontrol.cli import main
 
     params, nominal, tau, fast_period = PLANTS[plant]
@@ -227,8 +228,7 @@ def test_a_designed_plan_for_one_region_carries_over_the_workspace(plant, tmp_pa
                                          + '[controllers]\ncompare = ["nominal"]\n')
     assert main(["plan", "--region", "0.29,0.14,0.08", "--tau-max", f"{tau[0]},{tau[1]}", "--starts", "1",
                  "--nominal", str(tmp_path / "model.toml"), "--out", str(tmp_path / "plan.toml"),
-                 "--cache", str(tmp_path / "cache")]) == 0
-    cache = Cache(tmp_path / "cache")
+                 "--cache", str(cache.root)]) == 0
     for i, (centre, radius, period) in enumerate((((0.20, 0.27), 0.03, 6.0), ((0.36, -0.02), 0.02, fast_period))):
         scenario = tmp_path / f"far{i}.toml"
         scenario.write_text(f'path = {{ kind = "circle", centre = [{centre[0]}, {centre[1]}], radius = {radius} }}\n'
