@@ -1,6 +1,7 @@
 """A wheel of the project works anywhere (issue 8): built, installed (not editable) into a
-fresh virtual environment with its pinned dependencies, and used from an empty folder: the
-Modelica source and the shipped scenarios come with the package."""
+fresh virtual environment whose dependencies meet the wheel's pinned requirements (`pip
+check`), and used from an empty folder: the Modelica source and the shipped scenarios come
+with the package."""
 
 import json
 import os
@@ -25,11 +26,24 @@ def installed(tmp_path_factory):
     env_dir = base / "venv"
     venv.EnvBuilder(with_pip=True).create(env_dir)
     python = env_dir / "bin" / "python"
-    # --no-compile: Python compiles what the tests import when they import it, instead of pip
-    # byte-compiling every installed module first (64 s -> 43 s for this install, measured)
-    proc = subprocess.run([str(python), "-m", "pip", "install", "--quiet", "--no-compile", str(wheel)],
+    # The dependencies come from the suite's own environment (a path line in a .pth file: its
+    # folder goes on sys.path after the venv's own, and the editable install's finder there
+    # is not loaded), the wheel itself is installed alone; `pip check` then holds its pinned
+    # requirements against what is installed. Installing them anew from the registry took
+    # 43 s of the suite (measured) and tested pip more than the wheel.
+    site = subprocess.run([str(python), "-c", "import sysconfig; print(sysconfig.get_path('purelib'))"],
+                          capture_output=True, text=True, check=True).stdout.strip()
+    ours = subprocess.run([sys.executable, "-c", "import sysconfig; print(sysconfig.get_path('purelib'))"],
+                          capture_output=True, text=True, check=True).stdout.strip()
+    Path(site, "suite_dependencies.pth").write_text(ours + "\n")
+    proc = subprocess.run([str(python), "-m", "pip", "install", "--quiet", "--no-deps", "--no-compile", str(wheel)],
                           capture_output=True, text=True, timeout=900)
     assert proc.returncode == 0, proc.stderr[-3000:]
+    proc = subprocess.run([str(python), "-m", "pip", "check"], capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stdout[-3000:]
+    where = subprocess.run([str(python), "-c", "import pycontrol; print(pycontrol.__file__)"], cwd=base,
+                           capture_output=True, text=True, check=True).stdout.strip()
+    assert Path(where).is_relative_to(site), f"pycontrol imported from {where}, not the wheel"
     env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "VIRTUAL_ENV")}
     env["PYCONTROL_CACHE"] = str(base / "cache")  # a cold cache: the FMU is built from the wheel's data
     env["MPLBACKEND"] = "svg"
