@@ -5,7 +5,7 @@ Run from the repository root::
 
     .venv/bin/python bench/sweep.py [--repeats 5] [--quick] [--json PATH]
 
-(``--quick``: a smoke run, 4 + 20 points, one repeat, for CI; its figures mean nothing.)
+(``--quick``: a smoke run, 4 + 20 points, one repeat, no warm-up, for CI; its figures mean nothing.)
 
 The points are the shipped ``sweep_thousand`` sweep's (``scenarios/sweep_thousand.toml``):
 nominal inverse and MTD, no training, on the 2 cm circle in 0.5-1.5 s, over a Latin
@@ -124,13 +124,14 @@ def _sweep_on(client, spec, fmu_path: Path, out: Path, *, stream: bool = False):
     return result, inside, cpu
 
 
-def _thousand_on_cluster(spec, fmu_path: Path, out: Path, workers: int, mark: int):
+def _thousand_on_cluster(spec, fmu_path: Path, out: Path, workers: int, mark: int, *, warm_up: bool = True):
     """The whole sweep on a local cluster; returns (seconds, RSS at point ``mark``, RSS at the end)."""
     samples: list[tuple[int, int]] = []
     done = threading.Event()
     with dask_client(workers=workers) as client:
-        warm = _subset(spec, spec.points[:2 * workers])
-        run_sweep(warm, out=out / "warm", fmu_path=fmu_path, client=client, progress=False)
+        if warm_up:
+            run_sweep(_subset(spec, spec.points[:2 * workers]), out=out / "warm", fmu_path=fmu_path, client=client,
+                      progress=False)
 
         def sample():
             while not done.wait(0.25):
@@ -177,15 +178,18 @@ def main() -> None:
     times = {"direct": [], 1: [], 2: []}
     inside, cpu, runner = [], [], []
     try:
-        _direct(_subset(full, full.points[64:66]), fmu_path, work / "warm-direct")  # imports, CasADi functions
+        if not args.quick:
+            _direct(_subset(full, full.points[64:66]), fmu_path, work / "warm-direct")  # imports, CasADi functions
         for repeat in range(args.repeats):
             seconds = _direct(small, fmu_path, work / f"direct-{repeat}")
             times["direct"].append(seconds)
             print(f"round {repeat + 1}: direct runner  {seconds:7.2f} s ({_load()})")
             for workers in (1, 2):
                 with dask_client(workers=workers) as client:
-                    run_sweep(_subset(full, full.points[64:64 + 2 * workers]), out=work / f"warm-{workers}-{repeat}",
-                              fmu_path=fmu_path, client=client, progress=False)
+                    if not args.quick:  # a smoke run times nothing: no warm-up
+                        run_sweep(_subset(full, full.points[64:64 + 2 * workers]),
+                                  out=work / f"warm-{workers}-{repeat}", fmu_path=fmu_path, client=client,
+                                  progress=False)
                     result, in_tasks, cpu_s = _sweep_on(client, small, fmu_path, work / f"sweep-{workers}-{repeat}",
                                                         stream=workers == 1)
                 seconds = result.seconds["points"]
@@ -213,7 +217,7 @@ def main() -> None:
         print(f"{len(thousand.points)} points, direct runner: {direct_s:.1f} s, "
               f"{len(thousand.points) / direct_s:.2f} points/s ({_load()})")
         cluster_s, rss_mark, rss_end, failed, sched_mark, sched_end, n_samples = _thousand_on_cluster(
-            thousand, fmu_path, work / "thousand", 2, mark)
+            thousand, fmu_path, work / "thousand", 2, mark, warm_up=not args.quick)
         points_per_s, direct_pps = len(thousand.points) / cluster_s, len(thousand.points) / direct_s
         rss_growth = rss_end / rss_mark - 1
         print(f"{len(thousand.points)} points, local cluster of 2 workers: {cluster_s:.1f} s, {points_per_s:.2f} "
