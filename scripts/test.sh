@@ -10,4 +10,6 @@ export PATH="$PWD/.tools/bin:$PATH"
 export FMI_SIM="$PWD/.tools/bin/fmi-sim"
 export PYCONTROL_REQUIRE_TOOLS=1  # tests fail, rather than skip, when a tool is missing
 echo "test: pytest on 2 workers"
-exec .venv/bin/python -m pytest -n 2 "$@"
+# loadgroup: tests marked xdist_group(name) run on one worker (those training the same
+# networks, tests/tools.py: shared_training); the others go wherever a worker is free
+exec .venv/bin/python -m pytest -n 2 --dist loadgroup "$@"

@@ -208,7 +208,9 @@ PLANTS = {  # the mismatch set's plants (scenarios/mismatch*.toml), their models
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("plant", sorted(PLANTS))
+#: B and C have the same nominal model and limits: one design (xdist_group: one worker designs it)
+@pytest.mark.parametrize("plant", [pytest.param(p, marks=pytest.mark.xdist_group("design B, C") if p in "BC" else [])
+                                   for p in sorted(PLANTS)])
 def test_a_designed_plan_for_one_region_carries_over_the_workspace(plant, tmp_path, fmu_path, cache):
     """`pycontrol plan` for the region around (0.29, 0.14) m (one start: a quick design),
     then gnn trained on that plan: at least 30x better than the nominal inverse (its own

@@ -22,6 +22,7 @@ from pycontrol.experiment import builders
 from pycontrol.experiment.runner import run_scenario
 from pycontrol.experiment.scenario import load
 from pycontrol.resources import shipped_scenarios
+from tools import shared_training
 
 MISMATCH = sorted(n for n in shipped_scenarios() if n.startswith("mismatch"))
 #: Test motions inside the region plan by design (their descriptions: "inside the trained region").
@@ -52,7 +53,7 @@ def exact_floor_mm(scenario, name, fmu) -> float:
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("name", MISMATCH)
+@pytest.mark.parametrize("name", [pytest.param(n, id=n, marks=shared_training(n)) for n in MISMATCH])
 def test_gnn_is_never_worse_than_the_nominal_inverse_and_far_better_inside_its_coverage(name, fmu, cache):
     scenario = load(name, fmu=fmu)
     floor = exact_floor_mm(scenario, name, fmu)

@@ -11,6 +11,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from tools import shared_training
+
 ROOT = Path(__file__).resolve().parent.parent
 #: the shipped scenario files (sweep files, with a [sweep] table, are tested in test_sweep.py)
 SCENARIOS = sorted(p for p in (ROOT / "scenarios").glob("*.toml") if "sweep" not in tomllib.loads(p.read_text()))
@@ -55,7 +57,7 @@ def _csv(path: Path) -> dict[str, np.ndarray]:
     return {name.split("[")[0]: data[:, i] for i, name in enumerate(head)}
 
 
-@pytest.mark.parametrize("scenario", SCENARIOS, ids=[s.stem for s in SCENARIOS])
+@pytest.mark.parametrize("scenario", [pytest.param(s, id=s.stem, marks=shared_training(s.stem)) for s in SCENARIOS])
 def test_scenario_runs_and_its_summary_is_what_its_csv_and_plots_hold(out_dir, scenario):
     """Oracles: the paper's E_rms formula (section IV.3, docs/paper-notes.md#e-rms) and the
     torque use recomputed here with NumPy from each controller's saved CSV must equal the

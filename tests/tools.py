@@ -3,6 +3,7 @@ sets ``PYCONTROL_REQUIRE_TOOLS=1``) a missing tool fails the test that needs it;
 hand without them, such a test is skipped."""
 
 import os
+import re
 
 import pytest
 
@@ -12,3 +13,12 @@ def missing(message: str):
     if os.environ.get("PYCONTROL_REQUIRE_TOOLS") == "1" or os.environ.get("CI"):
         pytest.fail(f"{message} (scripts/test.sh installs it: scripts/install-tools.sh)")
     pytest.skip(message)
+
+
+def shared_training(name: str) -> list:
+    """Marks that keep the tests of scenario ``name`` on one xdist worker with the others that
+    train the same networks (``--dist loadgroup``, scripts/test.sh): the mismatch scenarios
+    of one plant share their region plan's trainings, and on two workers at once one would
+    wait on the other's cache lock, its core idle."""
+    match = re.fullmatch(r"mismatch_([abc])_\w+", name)
+    return [pytest.mark.xdist_group(f"plant {match.group(1)}")] if match else []
