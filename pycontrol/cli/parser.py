@@ -136,7 +136,7 @@ def _parser() -> argparse.ArgumentParser:
     _scenario_argument(p, many=True)
     _fmu_options(p)
 
-    p = _command(sub, "run", _run, help="run scenarios: metrics, CSV and plots per scenario")
+    p = _command(sub, "run", _run, help="run scenarios: metrics, CSV, plots and an index.html page per scenario")
     _scenario_argument(p, many=True)
     _out_option(p, "results", what="output folder: DIR/<scenario>/ per scenario")
     _fmu_options(p)
@@ -156,7 +156,8 @@ def _parser() -> argparse.ArgumentParser:
                    help="with a log: the torque limits [N.m] that mark saturated samples (needs torque columns)")
     _fmu_options(p)
 
-    p = _command(sub, "sweep", _sweep, help="run a sweep file's points on Dask: sweep.csv, plots, per-point outputs")
+    p = _command(sub, "sweep", _sweep,
+                 help="run a sweep file's points on Dask: sweep.csv, plots, index.html, per-point outputs")
     p.add_argument("file", metavar="SWEEP", help="sweep TOML file or shipped name (e.g. sweep_friction)")
     _add(p, "--set")
     _out_option(p, "results/SWEEP")
