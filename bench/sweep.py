@@ -108,7 +108,7 @@ def _worker_rss() -> int:
 
 def _sweep_on(client, spec, fmu_path: Path, out: Path, *, stream: bool = False):
     """run_sweep on a started client; with ``stream`` also the task stream's time inside
-    tasks and the workers' CPU time over the run."""
+    tasks. Returns (result, time inside tasks or None, the workers' CPU time over the run)."""
     from distributed import get_task_stream
 
     cpu_before = client.run(_worker_cpu)
@@ -201,7 +201,8 @@ def main() -> None:
                     cpu.append(cpu_s / seconds)
                     extra = f"; runner's own work {result.seconds['runner']:.2f} s, inside tasks {in_tasks:.2f} s ({in_tasks / seconds:.1%} of the wall), worker CPU {cpu_s:.2f} s"
                 print(f"round {repeat + 1}: sweep, {workers} worker{'s' if workers > 1 else ' '} {seconds:7.2f} s "
-                      f"(then sweep.csv and plots {result.seconds['results']:.2f} s{extra}; {_load()})")
+                      f"(then sweep.csv and plots {result.seconds['results']:.2f} s{extra}; this process's CPU "
+                      f"{result.seconds['client_cpu']:.2f} s; {_load()})")
         overheads = [t1 / tr - 1 for t1, tr in zip(times[1], runner)]
         versus_direct = [t1 / td - 1 for t1, td in zip(times[1], times["direct"])]
         speedups = [t1 / t2 for t1, t2 in zip(times[1], times[2])]

@@ -67,6 +67,17 @@ METRICS = ("e_rms_cart_mm", "contour_err_max_mm", "tau_ratio_max")
 
 # --- on the client ----------------------------------------------------------------------
 
+#: Dask's periodic work on a local cluster, made rarer: the event loops' tick check (20 ms:
+#: it only detects a blocked loop), the system monitor (500 ms: the dashboard's figures),
+#: the nannies' memory check of their workers (100 ms) and work stealing (the sweep sizes
+#: and tops up its tasks itself). Each runs in this process too (the scheduler's, the
+#: nannies' and the client's loop), whose CPU time the workers' cores lose; with these
+#: settings it is about half of what Dask's defaults cost (``bench/sweep.py`` prints it).
+QUIET_LOCAL_CLUSTER = {"distributed.admin.tick.interval": "1s", "distributed.admin.system-monitor.interval": "2s",
+                       "distributed.worker.memory.monitor-interval": "500ms",
+                       "distributed.scheduler.work-stealing": False}
+
+
 @contextlib.contextmanager
 def dask_client(*, scheduler: str | None = None, workers: int | None = None, security=None):
     """A :class:`distributed.Client`: of the cluster at ``scheduler`` (``tcp://HOST:PORT``,
@@ -93,9 +104,12 @@ def dask_client(*, scheduler: str | None = None, workers: int | None = None, sec
     # (the runner's array code slows down markedly). Its processes log CRITICAL alone: what
     # fails in a task or kills a worker reaches the sweep through its futures (and is
     # recorded), while closing a cluster can race a worker's heartbeat against the closed
-    # scheduler, which Dask logs as an error with a traceback
+    # scheduler, which Dask logs as an error with a traceback. The scheduler, the nannies and
+    # the client share this process, which competes for the cores with the workers: its
+    # periodic work is made rarer (QUIET_LOCAL_CLUSTER)
     with dask.config.set({"distributed.worker.profile.enabled": False,
-                          "distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None}), \
+                          "distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None,
+                          **QUIET_LOCAL_CLUSTER}), \
             LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
                          dashboard_address=None, security=security, silence_logs=50) as cluster, \
             Client(cluster, security=security) as client:
@@ -184,7 +198,8 @@ class SweepResult:
         ``results`` (``sweep.csv`` and the plots), ``runner`` (the runner's own work in
         the points computed, as measured inside the tasks on the workers: running the
         point and writing its files; the wall time beyond it is what Dask and the
-        client add).
+        client add); and ``client_cpu``, this process's CPU time [s] over ``points`` (the
+        client's, and a local cluster's scheduler and nannies').
     """
 
     spec: SweepSpec
@@ -382,7 +397,7 @@ def run_sweep(spec: SweepSpec, *, out: str | Path, fmu_path: str | Path, client=
     from pycontrol.experiment.runner import Session
     from pycontrol.plant import Fmu
 
-    began = time.perf_counter()
+    began, cpu_began = time.perf_counter(), time.process_time()
     out = Path(out)
     points_dir = out / "points"
     if not resume and points_dir.is_dir() and any(points_dir.iterdir()):
@@ -506,6 +521,7 @@ def run_sweep(spec: SweepSpec, *, out: str | Path, fmu_path: str | Path, client=
                 top_up()
     result = SweepResult(spec=spec, out=out, records=records, computed=computed)
     result.seconds["points"] = time.perf_counter() - began
+    result.seconds["client_cpu"] = time.process_time() - cpu_began
     result.seconds["runner"] = sum(costs)
     result.files = write_results(result)
     result.seconds["results"] = time.perf_counter() - began - result.seconds["points"]
