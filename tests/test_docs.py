@@ -89,3 +89,14 @@ def test_every_python_snippet_runs(workspace, index):
     proc = subprocess.run([sys.executable, "-c", code], cwd=workspace, env=env, capture_output=True,
                           text=True, timeout=900)
     assert proc.returncode == 0, f"{page} snippet:\n{code}\n{proc.stderr[-3000:]}"
+
+
+def test_every_module_of_the_package_has_its_reference_section():
+    """Each module (but the command line's, whose page is docs/cli.md, and the packages'
+    own ``__init__``) is rendered by a ``::: module`` line of a docs/reference page."""
+    package = ROOT / "pycontrol"
+    modules = {".".join(p.relative_to(ROOT).with_suffix("").parts) for p in package.rglob("*.py")
+               if not p.name.startswith("_") and "cli" not in p.relative_to(package).parts}
+    listed = {name for page in (ROOT / "docs" / "reference").glob("*.md")
+              for name in re.findall(r"^::: (\S+)$", page.read_text(encoding="utf-8"), flags=re.M)}
+    assert modules <= listed, f"no reference section for {sorted(modules - listed)}"
