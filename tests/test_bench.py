@@ -17,6 +17,8 @@ from pathlib import Path
 
 import pytest
 
+from tools import shared_training
+
 ROOT = Path(__file__).resolve().parent.parent
 SCRIPTS = sorted(p.stem for p in (ROOT / "bench").glob("*.py") if not p.name.startswith("_"))
 
@@ -52,8 +54,13 @@ def test_every_bench_script_is_covered():
     assert SCRIPTS == sorted(KEYS), f"bench scripts {SCRIPTS}, quick-mode checks for {sorted(KEYS)}"
 
 
+#: the benches whose quick runs train what tests train too (tests/tools.py: shared_training)
+TRAINS_AS = {"learning": "mismatch", "table1": "table1_case3"}
+
+
 @pytest.mark.slow
-@pytest.mark.parametrize("name", SCRIPTS)
+@pytest.mark.parametrize("name", [pytest.param(n, marks=shared_training(TRAINS_AS[n]) if n in TRAINS_AS else [])
+                                  for n in SCRIPTS])
 def test_bench_script_runs_in_quick_mode_and_writes_its_json(name, tmp_path):
     out = tmp_path / f"{name}.json"
     args = [sys.executable, str(ROOT / "bench" / f"{name}.py"), "--quick", "--json", str(out)]

@@ -10,6 +10,9 @@ import pytest
 
 from pycontrol.cli import main
 from pycontrol.experiment.table1 import PAPER_TABLE1, Table1Error, run_all
+from tools import shared_training
+
+pytestmark = shared_training("table1_case3")  # case 3's trainings: one worker trains them
 
 
 @pytest.fixture(scope="module")

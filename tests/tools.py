@@ -15,10 +15,18 @@ def missing(message: str):
     pytest.skip(message)
 
 
+#: Shipped scenarios whose trainings other tests train too (the same cache keys), by group:
+#: ``mismatch`` with ``bench/learning.py --quick``, Table 1's case 3 and Fig. 9's viscous
+#: variant with tests/test_table1.py and ``bench/table1.py --quick``.
+SHARED = {"mismatch": "mismatch.toml", "table1_case3": "table1 case 3", "fig9_viscous": "table1 case 3"}
+
+
 def shared_training(name: str) -> list:
     """Marks that keep the tests of scenario ``name`` on one xdist worker with the others that
-    train the same networks (``--dist loadgroup``, scripts/test.sh): the mismatch scenarios
-    of one plant share their region plan's trainings, and on two workers at once one would
-    wait on the other's cache lock, its core idle."""
+    train the same networks (``--dist loadgroup``, scripts/test.sh): on two workers at once
+    one would wait on the other's cache lock, its core idle. The mismatch scenarios of one
+    plant share their region plan's trainings; :data:`SHARED` names the others."""
     match = re.fullmatch(r"mismatch_([abc])_\w+", name)
-    return [pytest.mark.xdist_group(f"plant {match.group(1)}")] if match else []
+    if match:
+        return [pytest.mark.xdist_group(f"plant {match.group(1)}")]
+    return [pytest.mark.xdist_group(SHARED[name])] if name in SHARED else []
