@@ -30,11 +30,13 @@ def out_dir(tmp_path_factory):
 
 
 def _summary(out_dir, scenario: Path) -> dict:
+    """``pycontrol run SCENARIO`` (the command's own code, in this process: a subprocess per
+    scenario would add its ~2 s of imports 24 times) and the summary it wrote."""
+    from pycontrol.cli import main
+
     folder = out_dir / scenario.stem
     if not (folder / "summary.json").exists():
-        proc = run_cli("run", scenario, "--out", out_dir)
-        assert proc.returncode == 0, proc.stderr[-3000:]
-        assert "Traceback" not in proc.stderr
+        assert main(["run", str(scenario), "--out", str(out_dir), "--quiet"]) == 0
     return json.loads((folder / "summary.json").read_text())
 
 
