@@ -74,6 +74,7 @@ def test_the_jacobian_is_the_commands_derivative():
         np.testing.assert_allclose(jac[:, k], fd.ravel(), rtol=1e-6, atol=rounding, err_msg=name)
 
 
+@pytest.mark.xdist_group("design A")
 def test_a_stribeck_plant_is_identified_from_fmu_data_of_a_designed_plan(designed_patterns, fmu):
     """Every coefficient the data determine is within 1 % of the one the plant's true
     parameters give; the identified model's command error on a motion it never saw is at
@@ -208,8 +209,10 @@ PLANTS = {  # the mismatch set's plants (scenarios/mismatch*.toml), their models
 
 
 @pytest.mark.slow
-#: B and C have the same nominal model and limits: one design (xdist_group: one worker designs it)
-@pytest.mark.parametrize("plant", [pytest.param(p, marks=pytest.mark.xdist_group("design B, C") if p in "BC" else [])
+#: B and C have the same nominal model and limits, and A those of ``designed_patterns``: one
+#: design each (xdist_group: one worker designs it, the other test finds it in the cache)
+@pytest.mark.parametrize("plant", [pytest.param(p, marks=pytest.mark.xdist_group("design B, C" if p in "BC" else
+                                                                                 "design A"))
                                    for p in sorted(PLANTS)])
 def test_a_designed_plan_for_one_region_carries_over_the_workspace(plant, tmp_path, fmu_path, cache):
     """`pycontrol plan` for the region around (0.29, 0.14) m (one start: a quick design),
