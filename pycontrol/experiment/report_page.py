@@ -42,13 +42,18 @@ def _number(value) -> str:
     return "" if value is None else f"{value:.4g}" if isinstance(value, float) else str(value)
 
 
+def _shown(value) -> str:
+    """A table cell: a number as :func:`_number` shows it, a list as JSON (as ``sweep.csv``)."""
+    return json.dumps(value) if isinstance(value, list) else _number(value)
+
+
 def _flat(record, prefix: str = "") -> list[tuple[str, str]]:
     """A nested training record as (dotted key, value) rows, lists indexed."""
     if isinstance(record, dict):
         return [row for key, value in record.items() for row in _flat(value, f"{prefix}{key}.")]
     if isinstance(record, list) and any(isinstance(v, (dict, list)) for v in record):
         return [row for i, value in enumerate(record) for row in _flat(value, f"{prefix}{i}.")]
-    return [(prefix.rstrip("."), _number(record) if not isinstance(record, list) else json.dumps(record))]
+    return [(prefix.rstrip("."), _shown(record))]
 
 
 def _stamp() -> str:
@@ -73,12 +78,10 @@ def run_page(summary: dict, folder: Path) -> str:
         training=training, stamp=_stamp())
 
 
-def sweep_page(spec, rows: list[dict], pictures: list[str], *, failed: list[str]) -> str:
+def sweep_page(spec, columns: list[str], rows: list[dict], pictures: list[str], *, failed: list[str]) -> str:
     """The HTML of a sweep's page: its plots (file names beside the page) and its table
-    (the rows of ``sweep.csv``)."""
-    columns = list(rows[0]) if rows else ["point", *spec.parameters, "controller"]
-    table = [[(row[c], _number(row[c]) if not isinstance(row[c], list) else json.dumps(row[c])) for c in columns]
-             for row in rows]
+    (the ``columns`` and ``rows`` of ``sweep.csv``)."""
+    table = [[(row.get(c), _shown(row.get(c))) for c in columns] for row in rows]
     return _environment().get_template("sweep.html").render(
         spec=spec, columns=columns, table=table, pictures=pictures, failed=failed, stamp=_stamp())
 
@@ -90,10 +93,10 @@ def write_run_page(summary: dict, folder: str | Path) -> Path:
     return path
 
 
-def write_sweep_page(spec, rows: list[dict], folder: str | Path, *, failed: list[str]) -> Path:
+def write_sweep_page(spec, columns: list[str], rows: list[dict], folder: str | Path, *, failed: list[str]) -> Path:
     """Write ``folder/index.html`` for a sweep, showing every PNG beside it; returns its path."""
     folder = Path(folder)
     pictures = sorted(p.name for p in folder.glob("*.png"))
     path = folder / "index.html"
-    path.write_text(sweep_page(spec, rows, pictures, failed=failed), encoding="utf-8")
+    path.write_text(sweep_page(spec, columns, rows, pictures, failed=failed), encoding="utf-8")
     return path

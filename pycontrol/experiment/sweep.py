@@ -303,10 +303,14 @@ def sweep_rows(spec: SweepSpec, records: dict[str, dict], *, only_done: bool = F
     return rows
 
 
+def csv_columns(spec: SweepSpec) -> list[str]:
+    """The columns of ``sweep.csv``, in order."""
+    return ["point", *spec.parameters, "controller", *METRICS, "saturated", "status"]
+
+
 def _csv_bytes(spec: SweepSpec, rows: list[dict], *, header: bool = True) -> bytes:
     buffer = io.StringIO()
-    writer = csv.DictWriter(buffer, fieldnames=["point", *spec.parameters, "controller", *METRICS, "saturated", "status"],
-                            lineterminator="\n")
+    writer = csv.DictWriter(buffer, fieldnames=csv_columns(spec), lineterminator="\n")
     if header:
         writer.writeheader()
     for row in rows:
@@ -549,5 +553,5 @@ def write_results(result: SweepResult) -> list[Path]:
         buffer = io.BytesIO()
         figure.savefig(buffer, format="png", dpi=120)
         written.append(atomic_write(result.out / f"{name}.png", buffer.getvalue()))
-    written.append(write_sweep_page(result.spec, rows, result.out, failed=result.failed))
+    written.append(write_sweep_page(result.spec, csv_columns(result.spec), rows, result.out, failed=result.failed))
     return written
