@@ -38,10 +38,11 @@ SCENARIO = "table1_case1"
 HOLD = 1e-3  # [s]
 
 
-def export(name: str, folder: Path) -> Path:
-    """``pycontrol export`` of ``name`` into ``folder``; the FMI 3.0 controller FMU."""
+def export(name: str, folder: Path, platform: str) -> Path:
+    """``pycontrol export`` of ``name`` into ``folder``, binaries for ``platform`` alone (the
+    one timed here); the FMI 3.0 controller FMU."""
     proc = subprocess.run([sys.executable, "-m", "pycontrol", "export", SCENARIO, "--controller", name,
-                           "--out", str(folder)], capture_output=True, text=True,
+                           "--platforms", platform, "--out", str(folder)], capture_output=True, text=True,
                           env={**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parent.parent)})
     if proc.returncode != 0:
         raise SystemExit(f"pycontrol export --controller {name} failed:\n{proc.stderr[-3000:]}")
@@ -61,7 +62,7 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         for name in names:
-            fmu = driver.unpack(export(name, tmp / name), tmp / f"{name}-unpacked")
+            fmu = driver.unpack(export(name, tmp / name, host), tmp / f"{name}-unpacked")
             import fmpy
 
             stop = float(fmpy.read_model_description(str(fmu.folder)).defaultExperiment.stopTime)
