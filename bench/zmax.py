@@ -6,7 +6,8 @@ Run from the repository root::
 
     .venv/bin/python bench/zmax.py [--ratios 3,5,10,20,30,100] [--cases case1,case2] [--quick] [--json PATH]
 
-(``--quick``: ratio 10 on case 1 only, for CI.)
+(``--quick``: the scenario's own ratio, 20, on case 1 only, for CI: its trained network is
+the one ``pycontrol run table1_case1`` trains, so the suite trains it once.)
 
 The Table 1 scenario files run through :func:`pycontrol.experiment.runner.run_scenario` with only
 ``training.z_max_ratio`` changed; the "limiting" column is where, in multiples of the
@@ -49,11 +50,11 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--ratios", default="3,5,10,20,30,100")
     parser.add_argument("--cases", default="case1,case2")
-    parser.add_argument("--quick", action="store_true", help="a smoke run: ratio 10 on case 1 only")
+    parser.add_argument("--quick", action="store_true", help="a smoke run: ratio 20 on case 1 only")
     parser.add_argument("--json", default=None, help="also write the results to this JSON file")
     args = parser.parse_args()
     if args.quick:
-        args.ratios, args.cases = "10", "case1"
+        args.ratios, args.cases = "20", "case1"
     ratios = [float(r) for r in args.ratios.split(",")]
     keys = args.cases.split(",")
     rows = {}

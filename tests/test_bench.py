@@ -55,7 +55,7 @@ def test_every_bench_script_is_covered():
 
 
 #: the benches whose quick runs train what tests train too (tests/tools.py: shared_training)
-TRAINS_AS = {"learning": "mismatch", "table1": "table1_case3"}
+TRAINS_AS = {"learning": "mismatch", "table1": "table1_case3", "zmax": "table1_case1"}
 
 
 @pytest.mark.slow

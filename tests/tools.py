@@ -17,8 +17,10 @@ def missing(message: str):
 
 #: Shipped scenarios whose trainings other tests train too (the same cache keys), by group:
 #: ``mismatch`` with ``bench/learning.py --quick``, Table 1's case 3 and Fig. 9's viscous
-#: variant with tests/test_table1.py and ``bench/table1.py --quick``.
-SHARED = {"mismatch": "mismatch.toml", "table1_case3": "table1 case 3", "fig9_viscous": "table1 case 3"}
+#: variant with tests/test_table1.py and ``bench/table1.py --quick``, case 1 with
+#: ``bench/zmax.py --quick``.
+SHARED = {"mismatch": "mismatch.toml", "table1_case3": "table1 case 3", "fig9_viscous": "table1 case 3",
+          "table1_case1": "table1 case 1"}
 
 
 def shared_training(name: str) -> list:
