@@ -65,7 +65,7 @@ def main() -> None:
     parser.add_argument("--cache", default=None, help="cache folder")
     parser.add_argument("--reteach", default="mismatch_c_pentagon", help="scenario re-taught on its own motion")
     parser.add_argument("--quick", action="store_true", help="a smoke run: mismatch.toml only (the paper's single "
-                        "training curve), no GNN-FC, 1 ILC trial, no re-teaching, a one-start design")
+                        "training curve), no GNN-FC, 1 ILC trial, no re-teaching, a small one-start design")
     parser.add_argument("--figure", default=str(ROOT / "docs" / "identified_parameters.png"),
                         help="where to draw mismatch.toml's identification (default: %(default)s)")
     parser.add_argument("--json", default=None, help="also write the results to this JSON file")
@@ -168,8 +168,8 @@ def design_seconds(*, quick: bool) -> float:
     from pycontrol.learning import excitation
     from pycontrol.model.dynamics import NominalModel, default_parameters
 
-    options = excitation.DesignOptions(region=(0.29, 0.14, 0.08), **({"motions": 3, "starts": 1, "samples": 48}
-                                                                     if quick else {}))
+    options = excitation.DesignOptions(region=(0.29, 0.14, 0.08), **(
+        {"motions": 2, "starts": 1, "samples": 16, "duration": 10.0} if quick else {}))
     began = time.perf_counter()
     excitation.design(NominalModel(sign_smoothing=default_parameters()["v_fric"]), options)
     return time.perf_counter() - began
