@@ -19,6 +19,7 @@ import math
 import numpy as np
 from matplotlib.colors import LogNorm
 from matplotlib.figure import Figure
+from matplotlib.ticker import NullLocator
 
 from pycontrol.experiment.registry import label
 
@@ -148,9 +149,12 @@ def _scatter_figure(spec, rows: list[dict], metric: str, title: str) -> Figure:
         if categories is not None:
             ax.set_xticks(range(len(categories)), categories)
         ax.set_yscale("log")
+        for log_axis in (ax.xaxis, ax.yaxis):
+            if log_axis.get_scale() == "log":  # a grid line per decade: matplotlib's minor ticks
+                log_axis.set_minor_locator(NullLocator())  # cost more to draw than the panel
         ax.set_xlabel(_axis_label(spec, axis), fontsize=8)
         ax.set_ylabel(title, fontsize=8)
-        ax.grid(alpha=0.3, which="both")
+        ax.grid(alpha=0.3)
     axes[0].legend(fontsize=7)
     fig.suptitle(f"{spec.name}: {title} at every point", fontsize=10)
     fig.tight_layout()
