@@ -41,6 +41,13 @@ def cache():
 
 
 @pytest.fixture(scope="session")
+def shipped_runs(tmp_path_factory) -> Path:
+    """The folder the shipped scenarios' runs go to, shared by the tests of a worker
+    (``tools.shipped_run``)."""
+    return tmp_path_factory.mktemp("shipped-runs")
+
+
+@pytest.fixture(scope="session")
 def fmu_path(tmp_path_factory) -> Path:
     from pycontrol.plant.fmu.build import build_fmu
 

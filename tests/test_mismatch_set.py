@@ -22,7 +22,7 @@ from pycontrol.experiment import builders
 from pycontrol.experiment.runner import run_scenario
 from pycontrol.experiment.scenario import load
 from pycontrol.resources import shipped_scenarios
-from tools import shared_training
+from tools import shared_training, shipped_run
 
 MISMATCH = sorted(n for n in shipped_scenarios() if n.startswith("mismatch"))
 #: Test motions inside the region plan by design (their descriptions: "inside the trained region").
@@ -54,18 +54,18 @@ def exact_floor_mm(scenario, name, fmu) -> float:
 
 @pytest.mark.slow
 @pytest.mark.parametrize("name", [pytest.param(n, id=n, marks=shared_training(n)) for n in MISMATCH])
-def test_gnn_is_never_worse_than_the_nominal_inverse_and_far_better_inside_its_coverage(name, fmu, cache):
+def test_gnn_is_never_worse_than_the_nominal_inverse_and_far_better_inside_its_coverage(name, fmu, shipped_runs):
+    """The scenario as shipped, run by `pycontrol run` (the runner test checks the same
+    outputs: one run on the worker both are grouped on), its nominal inverse and gnn."""
     scenario = load(name, fmu=fmu)
     floor = exact_floor_mm(scenario, name, fmu)
-    scenario = scenario.model_copy(update={"controllers": scenario.controllers.model_copy(
-        update={"compare": ["nominal", "gnn"]})})
-    result = run_scenario(scenario, base_dir=shipped_scenarios()[name].parent, fmu=fmu, cache=cache)
-    nominal, gnn = result.e_rms_cart_mm("nominal"), result.e_rms_cart_mm("gnn")
-    inside = result.controllers["gnn"].coverage.inside
+    ran = shipped_run(shipped_runs, shipped_scenarios()[name])["controllers"]
+    nominal, gnn = ran["nominal"]["e_rms_cart_mm"], ran["gnn"]["e_rms_cart_mm"]
+    inside = ran["gnn"]["coverage"]["inside"]
     print(f"{name}: nominal {nominal:.3g} mm, gnn {gnn:.3g} mm ({nominal / gnn:.3g} x), {100 * inside:.0f} % inside, "
           f"exact-model floor {floor:.2g} mm")
     assert floor <= 1e-4 and floor <= 0.01 * nominal  # the floor is small beside what is compared
-    assert not result.controllers["nominal"].saturated
+    assert not ran["nominal"]["saturated"]
     assert gnn <= FACTOR * nominal + floor
     assert (inside >= IN_COVERAGE) == (name in INSIDE_BY_DESIGN), (name, inside)
     if name in INSIDE_BY_DESIGN:

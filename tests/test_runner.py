@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tools import shared_training
+from tools import shared_training, shipped_run
 
 ROOT = Path(__file__).resolve().parent.parent
 #: the shipped scenario files (sweep files, with a [sweep] table, are tested in test_sweep.py)
@@ -24,20 +24,12 @@ def run_cli(*args, cwd=ROOT):
                           text=True, cwd=cwd)
 
 
-@pytest.fixture(scope="module")
-def out_dir(tmp_path_factory):
-    return tmp_path_factory.mktemp("runs")
+@pytest.fixture()
+def out_dir(shipped_runs):
+    return shipped_runs
 
 
-def _summary(out_dir, scenario: Path) -> dict:
-    """``pycontrol run SCENARIO`` (the command's own code, in this process: a subprocess per
-    scenario would add its ~2 s of imports 24 times) and the summary it wrote."""
-    from pycontrol.cli import main
-
-    folder = out_dir / scenario.stem
-    if not (folder / "summary.json").exists():
-        assert main(["run", str(scenario), "--out", str(out_dir), "--quiet"]) == 0
-    return json.loads((folder / "summary.json").read_text())
+_summary = shipped_run
 
 
 #: PNG size of each plot: ``pycontrol.experiment.report``'s figure sizes [in] at its 120 dpi;

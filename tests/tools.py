@@ -32,3 +32,17 @@ def shared_training(name: str) -> list:
     if match:
         return [pytest.mark.xdist_group(f"plant {match.group(1)}")]
     return [pytest.mark.xdist_group(SHARED[name])] if name in SHARED else []
+
+
+def shipped_run(folder, scenario) -> dict:
+    """``pycontrol run SCENARIO --out FOLDER`` (the command's own code, in this process: a
+    subprocess would add its ~2 s of imports per scenario), once per folder; the summary it
+    wrote. The runner test checks these outputs and the mismatch set judges ``gnn`` on them."""
+    import json
+
+    from pycontrol.cli import main
+
+    summary = folder / scenario.stem / "summary.json"
+    if not summary.exists():
+        assert main(["run", str(scenario), "--out", str(folder), "--quiet"]) == 0
+    return json.loads(summary.read_text())
