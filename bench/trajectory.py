@@ -56,7 +56,7 @@ def best_of(repeats: int, make):
 def compare(name: str, path, repeats: int) -> dict:
     import toppra_oracle
 
-    opt, t_opt = best_of(repeats, lambda: optimal(path, LIMITS, model=MODEL))
+    opt, t_opt = best_of(repeats, lambda: optimal(path, LIMITS, model=MODEL, reuse=False))
     pap, t_pap = best_of(repeats, lambda: paper(path, LIMITS, model=MODEL))
     grid = opt.law.s
     rows = {}
@@ -194,7 +194,7 @@ def main(argv=None) -> int:
         FINE_DT = 1e-4
 
     corner_path = RoundedPolyline(CORNERS, eps_max=2e-3)
-    optimal(corner_path, LIMITS, model=MODEL)  # build CasADi functions once (not timed)
+    optimal(corner_path, LIMITS, model=MODEL, reuse=False)  # build CasADi functions once (not timed)
     corner = compare("corner path, eps_max 2 mm", corner_path, repeats)
     toppra_at_equal_accuracy(corner_path, repeats, refines=(1, 2) if args.quick else (1, 2, 4, 8))
     full = optimal(corner_path, LIMITS)

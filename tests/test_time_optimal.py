@@ -214,3 +214,24 @@ def test_a_tight_corner_whose_first_margins_exceed_a_torque_limit_is_still_timed
     traj = optimal(path, limits)
     usage = limit_usage(traj, limits, dt=2e-5)
     assert math.isfinite(traj.duration) and usage.max_torque_ratio <= 1 + 1e-6 and usage.speed_ratio <= 1 + 1e-9
+
+
+def test_a_stored_solution_is_the_fresh_solve_and_another_problem_is_solved_anew(tmp_path):
+    from pycontrol.cache import Cache
+
+    cache = Cache(tmp_path)
+    path = RoundedPolyline(CORNERS, eps_max=2e-3)
+    problem = PathProblem.build(path, Limits())
+    fresh = time_optimal.solve(problem, reuse=False)
+    first, again = (time_optimal.solve(problem, cache=cache) for _ in range(2))
+    assert (fresh.reused, first.reused, again.reused) == (False, False, True)
+    np.testing.assert_array_equal(again.b, fresh.b)
+    np.testing.assert_array_equal(again.s, fresh.s)
+    assert (again.duration, again.iterations, again.solver) == (fresh.duration, fresh.iterations, fresh.solver)
+    # anything the problem is made of keys it: a limit, a friction level, the solver's options
+    others = [PathProblem.build(path, Limits(tau_max=(2.0, 0.9))),
+              PathProblem.build(path, Limits(), model=NominalModel({"D1": 0.0})),
+              PathProblem.build(RoundedPolyline(CORNERS, eps_max=1e-3), Limits())]
+    assert not any(time_optimal.solve(other, cache=cache).reused for other in others)
+    assert not time_optimal.solve(problem, cache=cache, tolerance=1e-7).reused
+    assert len(cache.entries()) == 5

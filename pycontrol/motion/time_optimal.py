@@ -18,17 +18,31 @@ non-convex torque-rate limit.
 
 The viscous and hold-ripple terms in ``sqrt(b)`` are linearized at the previous
 iterate's speed; a few LPs converge (each LP is conservative where it matters).
+
+A solution is a cache entry (:class:`pycontrol.cache.Cache`, kind ``time_laws``) keyed by
+the problem's own numbers (its grid, the dynamics at every end, the limits and gains, the
+solver's options and :data:`SOLVER_FORM`): a scenario's objective and training motions are
+solved once, not again by every run, validation and sweep point that times the same path
+under the same limits and model. ``reuse=False`` solves afresh (the benchmarks time it so).
 """
 
 from __future__ import annotations
 
+import hashlib
+import io
 import time
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass, fields
 
 import casadi as ca
 import numpy as np
 
-from pycontrol.motion.phase_plane import LimitError, PathProblem, next_margin
+from pycontrol.cache import Cache, canonical_json, current
+from pycontrol.motion import phase_plane
+from pycontrol.motion.phase_plane import EndData, LimitError, PathProblem, next_margin
+
+#: How :func:`solve` iterates: part of a cached solution's key in place of the code (change
+#: it when the iteration, the rows or the margins change).
+SOLVER_FORM = "b = sdot^2 LP/NLP, sqrt(b) linearized at the last iterate, next_margin, torque rate by Ipopt"
 
 
 @dataclass(frozen=True)
@@ -43,6 +57,7 @@ class OptimalSolution:
     solve_time : wall time of :func:`solve` [s] (setup, all LPs/NLPs)
     iterations : LPs (or NLPs) solved for the sqrt(b) linearization
     solver : name of the CasADi plugin used
+    reused : whether the solution was the cache's (``solve_time`` then the original solve's)
     """
 
     b: np.ndarray
@@ -51,6 +66,7 @@ class OptimalSolution:
     solve_time: float
     iterations: int
     solver: str
+    reused: bool = False
 
 
 def traversal_time(s: np.ndarray, b: np.ndarray) -> float:
@@ -73,8 +89,28 @@ def _sparsity(n_intervals: int, rows_per_interval: int) -> tuple[ca.Sparsity, np
     return sp, order, rows[order]
 
 
+def problem_key(problem: PathProblem, **options) -> str:
+    """SHA-256 (hex) of everything :func:`solve` computes from: the grid and every array of
+    the three ends, the gains, the Coulomb levels, the limits, ``options``, the phase-plane
+    margin constants, :data:`SOLVER_FORM` and CasADi's version (HiGHS and Ipopt come with it)."""
+    h = hashlib.sha256()
+    ends = (problem.left, problem.right, problem.middle)
+    arrays = [problem.s, *(getattr(end, f.name) for end in ends for f in fields(EndData)),
+              problem.gains["K"], problem.gains["KvKt"]]
+    for array in arrays:
+        array = np.ascontiguousarray(array, dtype=float)
+        h.update(repr(array.shape).encode())
+        h.update(array.tobytes())
+    scalars = {"limits": asdict(problem.limits), "options": options, "form": SOLVER_FORM, "casadi": ca.__version__,
+               "mu": [problem.model.parameters["mu1"], problem.model.parameters["mu2"]],
+               "margins": [phase_plane.MARGIN_SLACK, phase_plane.MARGIN_FLOOR, phase_plane.MARGIN_CAP,
+                           phase_plane.ACCELERATION_POLYGON, phase_plane.MIN_LINEARIZATION_SPEED]}
+    h.update(canonical_json(scalars))
+    return h.hexdigest()
+
+
 def solve(problem: PathProblem, *, objective: str = "lp", max_iterations: int = 8,
-          tolerance: float = 1e-6) -> OptimalSolution:
+          tolerance: float = 1e-6, cache: Cache | None = None, reuse: bool = True) -> OptimalSolution:
     """Minimum-time profile ``b`` for ``problem``.
 
     Parameters
@@ -85,9 +121,36 @@ def solve(problem: PathProblem, *, objective: str = "lp", max_iterations: int = 
     tolerance : stop when the linearization speeds move less than this [m/s] and the
         margins measured at the iterate are within those it was solved with
         (:func:`pycontrol.motion.phase_plane.next_margin`).
+    cache : where solutions are kept (default :func:`pycontrol.cache.current`).
+    reuse : take the cache's solution of the same problem (see the module docstring);
+        False solves afresh and stores nothing.
     """
     if objective not in ("lp", "time"):
         raise LimitError(f"objective = {objective!r}: expected 'lp' or 'time'")
+    if not reuse:
+        return _solve(problem, objective=objective, max_iterations=max_iterations, tolerance=tolerance)
+    cache = cache if cache is not None else current()
+    key = problem_key(problem, objective=objective, max_iterations=max_iterations, tolerance=tolerance)
+    with cache.lock("time_laws", key):  # processes timing the same motion solve it once
+        stored = cache.get("time_laws", key, suffix=".npz")
+        if stored is not None:
+            with np.load(stored, allow_pickle=False) as data:
+                return OptimalSolution(b=data["b"], s=data["s"], duration=float(data["duration"]),
+                                       solve_time=float(data["solve_time"]), iterations=int(data["iterations"]),
+                                       solver=str(data["solver"]), reused=True)
+        solution = _solve(problem, objective=objective, max_iterations=max_iterations, tolerance=tolerance)
+        buffer = io.BytesIO()
+        np.savez(buffer, b=solution.b, s=solution.s, duration=solution.duration, solve_time=solution.solve_time,
+                 iterations=solution.iterations, solver=np.str_(solution.solver))
+        cache.put("time_laws", key, buffer.getvalue(), suffix=".npz",
+                  record={"objective": objective, "intervals": int(problem.s.size - 1),
+                          "length_m": float(problem.s[-1]), "limits": asdict(problem.limits),
+                          "duration_s": solution.duration})
+    return solution
+
+
+def _solve(problem: PathProblem, *, objective: str, max_iterations: int, tolerance: float) -> OptimalSolution:
+    """:func:`solve` without the cache."""
     start = time.perf_counter()
     n = problem.s.size
     ds = problem.ds

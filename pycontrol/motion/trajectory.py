@@ -380,7 +380,7 @@ def constant_speed(path: Path, *, speed: float, kinematics: ArmKinematics | None
 
 def optimal(path: Path, limits: Limits | None = None, *, model: NominalModel | None = None,
             kinematics: ArmKinematics | None = None, ds: float = 5e-4, angle: float = 0.01,
-            objective: str = "lp") -> Trajectory:
+            objective: str = "lp", reuse: bool = True) -> Trajectory:
     """Minimum-time trajectory along ``path``, rest to rest, within ``limits``.
 
     The convex time-optimal path-following problem in ``b = sdot^2``
@@ -395,6 +395,8 @@ def optimal(path: Path, limits: Limits | None = None, *, model: NominalModel | N
     kinematics : default the model's link lengths.
     ds, angle : grid spacing [m] and maximum tangent turn per interval [rad]
         (:func:`pycontrol.motion.phase_plane.path_grid`); the time converges linearly in ds.
+    reuse : take a solution of the same problem from the cache (:func:`pycontrol.motion.time_optimal.solve`;
+        the law's ``solve_time`` is then the original solve's); False solves afresh.
     """
     from pycontrol.motion.time_optimal import solve
 
@@ -403,9 +405,9 @@ def optimal(path: Path, limits: Limits | None = None, *, model: NominalModel | N
     kinematics = kinematics or ArmKinematics.of(model)
     problem = PathProblem.build(path, limits or Limits(), model=model, kinematics=kinematics,
                                 ds=ds, angle=angle)
-    solution = solve(problem, objective=objective)
+    solution = solve(problem, objective=objective, reuse=reuse)
     law = PhasePlaneLaw(solution.s, solution.b, label=f"optimal ({solution.solver})",
-                        solve_time=time.perf_counter() - start)
+                        solve_time=solution.solve_time if solution.reused else time.perf_counter() - start)
     return Trajectory(path, law, kinematics, name="optimal")
 
 
