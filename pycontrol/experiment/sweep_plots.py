@@ -81,7 +81,7 @@ def _line_figure(spec, rows: list[dict], metric: str, title: str) -> Figure:
     ax.grid(alpha=0.3, which="both")
     ax.legend(fontsize=8)
     ax.set_title(f"{spec.name}: {title}")
-    fig.tight_layout()
+    fig.subplots_adjust(left=0.12, right=0.97, bottom=0.13, top=0.91)  # fixed margins: tight_layout costs 0.3 s a figure
     return fig
 
 
@@ -157,7 +157,8 @@ def _scatter_figure(spec, rows: list[dict], metric: str, title: str) -> Figure:
         ax.grid(alpha=0.3)
     axes[0].legend(fontsize=7)
     fig.suptitle(f"{spec.name}: {title} at every point", fontsize=10)
-    fig.tight_layout()
+    width = 4.6 * len(spec.axes)  # fixed margins in inches (tight_layout costs 0.45 s a figure)
+    fig.subplots_adjust(left=0.75 / width, right=1 - 0.15 / width, bottom=0.13, top=0.88, wspace=0.3)
     return fig
 
 
