@@ -116,6 +116,26 @@ def correction_function(units: int, cells: int, sign_smoothing: float) -> ca.Fun
     the weights ``v`` (20) and ``w`` (5 units, input by input), the regressor scales
     ``r`` (20), the envelope's ``centre`` (5), ``half_range`` (5) and ``support`` (5 cells,
     1 for a supported cell), ``margin`` and ``fade``."""
+    inputs, (u_nom, corrections, gates, bases) = _correction_graph(units, cells, sign_smoothing)
+    return ca.Function(f"gated_residual_{units}x{cells}_s{_tag(sign_smoothing)}", inputs,
+                       [u_nom, ca.vertcat(*corrections), ca.vertcat(*gates), ca.vertcat(*bases)],
+                       ["q", "qd", "qdd", "theta"], ["u_nominal", "c", "gate", "basis"])
+
+
+@lru_cache(maxsize=None)
+def gated_regressor_function(units: int, cells: int, sign_smoothing: float) -> ca.Function:
+    """The gated, scaled regressors alone, ``(q, qd, qdd, theta) -> (2 x 20,)``: the first
+    20 columns of each joint's ``basis`` of :func:`correction_function`, from the same
+    expressions (the same operations, so the same bits), without the units' Gaussians."""
+    inputs, (_, _, _, bases) = _correction_graph(units, cells, sign_smoothing)
+    return ca.Function(f"gated_regressors_{units}x{cells}_s{_tag(sign_smoothing)}", inputs,
+                       [ca.vertcat(*[basis[:N_REGRESSORS] for basis in bases])], ["q", "qd", "qdd", "theta"],
+                       ["regressors"])
+
+
+def _correction_graph(units: int, cells: int, sign_smoothing: float):
+    """The symbols ``[q, qd, qdd, theta]`` and the expressions ``(u_nominal, [c_j], [gate_j],
+    [basis_j])`` of :func:`correction_function`."""
     n = len(FEATURES)
     q, qd, qdd = ca.SX.sym("q", 2), ca.SX.sym("qd", 2), ca.SX.sym("qdd", 2)
     theta = ca.SX.sym("theta", N_PARAMETERS + 2 * joint_theta_size(units, cells))
@@ -148,9 +168,7 @@ def correction_function(units: int, cells: int, sign_smoothing: float) -> ca.Fun
         corrections.append(ca.dot(ca.vertcat(v, w), basis))
         gates.append(gate)
         bases.append(basis)
-    return ca.Function(f"gated_residual_{units}x{cells}_s{_tag(sign_smoothing)}", [q, qd, qdd, theta],
-                       [u_nom, ca.vertcat(*corrections), ca.vertcat(*gates), ca.vertcat(*bases)],
-                       ["q", "qd", "qdd", "theta"], ["u_nominal", "c", "gate", "basis"])
+    return [q, qd, qdd, theta], (u_nom, corrections, gates, bases)
 
 
 @dataclass(frozen=True)
@@ -311,12 +329,16 @@ def fit_residual(model: NominalModel, patterns, *, units: int = DEFAULT_UNITS, m
                                    unit_weights=np.zeros((2, len(FEATURES), units)),
                                    nominal_parameters=model.parameters, sign_smoothing=model.sign_smoothing,
                                    margin=margin, fade=fade, metadata=dict(metadata or {}))
-    raw = network.evaluate(patterns.q, patterns.qd, patterns.qdd)
+    # the regressors' scales: their RMS, gated, over the patterns (the unit scales' network)
+    from pycontrol.kernels import evaluate_rows
+
+    (raw,) = evaluate_rows(gated_regressor_function(units, envelope.cells, model.sign_smoothing),
+                           [patterns.q, patterns.qd, patterns.qdd], network.theta())
     size = basis_size(units)
     scales = np.ones((2, N_REGRESSORS))
     for j in range(2):
         rows = patterns.valid[:, j]
-        rms = np.sqrt(np.mean(raw["basis"][rows, j * size:j * size + N_REGRESSORS] ** 2, axis=0))
+        rms = np.sqrt(np.mean(raw[rows, j * N_REGRESSORS:(j + 1) * N_REGRESSORS] ** 2, axis=0))
         scales[j] = np.where(rms > 0, rms, 1.0)
     network = replace(network, regressor_scales=scales)
     evaluated = network.evaluate(patterns.q, patterns.qd, patterns.qdd)
