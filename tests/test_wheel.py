@@ -24,8 +24,9 @@ def installed(tmp_path_factory):
                    check=True, capture_output=True, text=True, timeout=600)
     wheel = next(dist.glob("pycontrol-*.whl"))
     env_dir = base / "venv"
-    venv.EnvBuilder(with_pip=True).create(env_dir)
+    venv.EnvBuilder(with_pip=False).create(env_dir)  # the suite's pip installs into it (pip --python)
     python = env_dir / "bin" / "python"
+    pip = [sys.executable, "-m", "pip", "--python", str(python)]
     # The dependencies come from the suite's own environment (a path line in a .pth file: its
     # folder goes on sys.path after the venv's own, and the editable install's finder there
     # is not loaded), the wheel itself is installed alone; `pip check` then holds its pinned
@@ -36,10 +37,10 @@ def installed(tmp_path_factory):
     ours = subprocess.run([sys.executable, "-c", "import sysconfig; print(sysconfig.get_path('purelib'))"],
                           capture_output=True, text=True, check=True).stdout.strip()
     Path(site, "suite_dependencies.pth").write_text(ours + "\n")
-    proc = subprocess.run([str(python), "-m", "pip", "install", "--quiet", "--no-deps", "--no-compile", str(wheel)],
+    proc = subprocess.run([*pip, "install", "--quiet", "--no-deps", "--no-compile", str(wheel)],
                           capture_output=True, text=True, timeout=900)
     assert proc.returncode == 0, proc.stderr[-3000:]
-    proc = subprocess.run([str(python), "-m", "pip", "check"], capture_output=True, text=True, timeout=300)
+    proc = subprocess.run([*pip, "check"], capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stdout[-3000:]
     where = subprocess.run([str(python), "-c", "import pycontrol; print(pycontrol.__file__)"], cwd=base,
                            capture_output=True, text=True, check=True).stdout.strip()
