@@ -68,7 +68,10 @@ def run_fmi_sim(fmu_path, interface: str, csv: Path, out: Path, *, interval: flo
         cmd += ["--init-values", f"{name}={value!r}"]
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr[-2000:]
-    return np.genfromtxt(out, delimiter=",", names=True)
+    with open(out) as f:
+        names = f.readline().strip().split(",")
+    values = np.loadtxt(out, delimiter=",", skiprows=1, ndmin=2)  # NumPy's C reader: 3x genfromtxt's speed
+    return np.rec.fromarrays(values.T, names=names)
 
 
 def at(data: np.ndarray, t: np.ndarray, names) -> np.ndarray:
