@@ -14,8 +14,8 @@ Last line: ``experiments: cold_units=<c> warm_units=<w>`` (goals: <= 30 and <= 1
 
     python bench/experiments.py [--scenario table1_case1] [--repeats 3] [--quick] [--json PATH]
 
-(``--quick``: ``fig7_corner``, one repeat, the FMU and kernels taken from the environment's
-cache, for CI: a smoke run, its units are not the goal's.)
+(``--quick``: ``fig7_corner``, one repeat, the FMU, the kernels, the derived dynamics and the
+time laws taken from the environment's cache, for CI: a smoke run, its units are not the goal's.)
 """
 
 from __future__ import annotations
@@ -53,8 +53,8 @@ def main() -> None:
     parser.add_argument("--scenario", default="table1_case1")
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--quick", action="store_true",
-                        help="a smoke run: fig7_corner (no training), one repeat, the plant FMU and kernels copied "
-                             "from the environment's cache, no first-ever run")
+                        help="a smoke run: fig7_corner (no training), one repeat, the plant FMU, kernels, derived "
+                             "dynamics and time laws copied from the environment's cache, no first-ever run")
     parser.add_argument("--json", default=None, help="also write the results to this JSON file")
     args = parser.parse_args()
     if args.quick:
@@ -68,7 +68,7 @@ def main() -> None:
         cache = tmp / "cache"
         if args.quick:  # what is built once per machine, from the environment's cache (built there if missing)
             default_fmu(Cache())
-            for kind in ("fmus", "kernels"):
+            for kind in ("fmus", "kernels", "dynamics", "time_laws"):
                 if (Cache().root / kind).is_dir():
                     shutil.copytree(Cache().root / kind, cache / kind)
         env = {**os.environ, "PYCONTROL_CACHE": str(cache), "MPLBACKEND": "agg"}

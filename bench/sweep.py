@@ -5,7 +5,7 @@ Run from the repository root::
 
     .venv/bin/python bench/sweep.py [--repeats 5] [--quick] [--json PATH]
 
-(``--quick``: a smoke run, 4 + 20 points, one repeat, no warm-up, for CI; its figures mean nothing.)
+(``--quick``: a smoke run, 2 + 8 points, one repeat, no warm-up, for CI; its figures mean nothing.)
 
 The points are the shipped ``sweep_thousand`` sweep's (``scenarios/sweep_thousand.toml``):
 nominal inverse and MTD, no training, on the 2 cm circle in 0.5-1.5 s, over a Latin
@@ -160,8 +160,8 @@ def _thousand_on_cluster(spec, fmu_path: Path, out: Path, workers: int, mark: in
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--repeats", type=int, default=5, help="alternating rounds of the overhead run (default: 5)")
-    parser.add_argument("--quick", action="store_true", help="a smoke run: 4 points for the overhead, one round, "
-                        "20 for the thousand (figures not comparable)")
+    parser.add_argument("--quick", action="store_true", help="a smoke run: 2 points for the overhead, one round, "
+                        "8 for the thousand (figures not comparable)")
     parser.add_argument("--json", default=None, help="write the results to this JSON file (default, for a full run: "
                         "docs/bench/sweep.json, bench/_record.py)")
     args = parser.parse_args()
@@ -169,7 +169,7 @@ def main() -> None:
     full = load_sweep("sweep_thousand", fmu=fmu_path)
     if args.quick:
         args.repeats = 1
-        small, thousand, mark = _subset(full, full.points[:4]), _subset(full, full.points[:20]), 10
+        small, thousand, mark = _subset(full, full.points[:2]), _subset(full, full.points[:8]), 4
     else:
         small, thousand, mark = _subset(full, full.points[:64]), full, 100
     print(f"sweep_thousand: {len(full.points)} points over {', '.join(full.axes)}; overhead on {len(small.points)}, "
