@@ -235,3 +235,15 @@ def test_a_stored_solution_is_the_fresh_solve_and_another_problem_is_solved_anew
     assert not any(time_optimal.solve(other, cache=cache).reused for other in others)
     assert not time_optimal.solve(problem, cache=cache, tolerance=1e-7).reused
     assert len(cache.entries()) == 5
+
+
+def test_a_cache_folder_that_cannot_be_made_still_gives_the_solution(tmp_path):
+    """A cache root under a file (no folder can be made there, even as root, as in a
+    read-only home): solved in memory, the same profile as a fresh solve, no error."""
+    from pycontrol.cache import Cache
+
+    (tmp_path / "a-file").write_text("")
+    problem = PathProblem.build(Circle((0.23, 0.20), 0.02), Limits())
+    got = time_optimal.solve(problem, cache=Cache(tmp_path / "a-file" / "cache"))
+    np.testing.assert_array_equal(got.b, time_optimal.solve(problem, reuse=False).b)
+    assert not got.reused

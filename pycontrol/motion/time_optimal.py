@@ -131,6 +131,16 @@ def solve(problem: PathProblem, *, objective: str = "lp", max_iterations: int = 
         return _solve(problem, objective=objective, max_iterations=max_iterations, tolerance=tolerance)
     cache = cache if cache is not None else current()
     key = problem_key(problem, objective=objective, max_iterations=max_iterations, tolerance=tolerance)
+    try:
+        return _solve_cached(problem, cache, key, objective=objective, max_iterations=max_iterations,
+                             tolerance=tolerance)
+    except OSError:  # no cache folder can be made here (a read-only home): solve in memory
+        return _solve(problem, objective=objective, max_iterations=max_iterations, tolerance=tolerance)
+
+
+def _solve_cached(problem: PathProblem, cache: Cache, key: str, **options) -> OptimalSolution:
+    """:func:`solve` through entry ``time_laws/key`` of ``cache``."""
+    objective = options["objective"]
     with cache.lock("time_laws", key):  # processes timing the same motion solve it once
         stored = cache.get("time_laws", key, suffix=".npz")
         if stored is not None:
@@ -138,14 +148,17 @@ def solve(problem: PathProblem, *, objective: str = "lp", max_iterations: int = 
                 return OptimalSolution(b=data["b"], s=data["s"], duration=float(data["duration"]),
                                        solve_time=float(data["solve_time"]), iterations=int(data["iterations"]),
                                        solver=str(data["solver"]), reused=True)
-        solution = _solve(problem, objective=objective, max_iterations=max_iterations, tolerance=tolerance)
+        solution = _solve(problem, **options)
         buffer = io.BytesIO()
         np.savez(buffer, b=solution.b, s=solution.s, duration=solution.duration, solve_time=solution.solve_time,
                  iterations=solution.iterations, solver=np.str_(solution.solver))
-        cache.put("time_laws", key, buffer.getvalue(), suffix=".npz",
-                  record={"objective": objective, "intervals": int(problem.s.size - 1),
-                          "length_m": float(problem.s[-1]), "limits": asdict(problem.limits),
-                          "duration_s": solution.duration})
+        try:
+            cache.put("time_laws", key, buffer.getvalue(), suffix=".npz",
+                      record={"objective": objective, "intervals": int(problem.s.size - 1),
+                              "length_m": float(problem.s[-1]), "limits": asdict(problem.limits),
+                              "duration_s": solution.duration})
+        except OSError:  # a full or read-only cache folder: the solution stands, unstored
+            pass
     return solution
 
 
