@@ -82,6 +82,7 @@ def test_the_docs_have_python_snippets():
     assert len(SNIPPETS) >= 6
 
 
+@pytest.mark.xdist_group("docs workspace")  # one worker makes the workspace (an export) once
 @pytest.mark.parametrize("index", range(len(SNIPPETS)), ids=[f"{p}#{i}" for i, (p, _) in enumerate(SNIPPETS)])
 def test_every_python_snippet_runs(workspace, index):
     page, code = SNIPPETS[index]

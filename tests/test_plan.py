@@ -22,6 +22,9 @@ from pycontrol.learning import excitation, identify
 from pycontrol.model.dynamics import NominalModel, default_parameters
 from pycontrol.model.kinematics import ArmKinematics
 
+#: the module's tests share one design (the ``designed`` fixture): one worker makes it
+pytestmark = pytest.mark.xdist_group("plan design")
+
 REGION = (0.29, 0.14, 0.08)
 TAU_MAX = (2.0, 1.0)
 

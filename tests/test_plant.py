@@ -3,6 +3,7 @@ NumPy implementation of eqs. 3-7, all under the same held commands (issue 2); ea
 on the FMI 3.0 and the FMI 2.0 archive (``any_fmu``), and the two versions against each
 other (issue 12)."""
 
+import functools
 import zipfile
 from xml.etree import ElementTree
 
@@ -78,12 +79,22 @@ def test_fmi2_matches_fmi3(fmu, fmu2, commands, set_name):
         assert diff <= 1e-12, interface
 
 
+@functools.lru_cache(maxsize=None)
+def references(set_name: str):
+    """(CasADi reference run, NumPy oracle's q) of parameter set ``set_name`` under the
+    2 s of sine commands: the same for both FMI versions, so computed once (4.4 s)."""
+    t, u = sine_commands(2.0)
+    params = PARAMETER_SETS[set_name]
+    return reference_simulate(u, t=t, params=params), arm_oracle.simulate(arm_oracle.params(**params), t, u)
+
+
+#: one worker runs both FMI versions of a set, so the references are computed once
+@pytest.mark.xdist_group("plant references")
 @pytest.mark.parametrize("set_name", list(PARAMETER_SETS))
 def test_fmu_matches_reference_and_numpy_oracle(any_fmu, any_fmu_path, commands, set_name):
     t, u = commands
     params = PARAMETER_SETS[set_name]
-    ref = reference_simulate(u, t=t, params=params)
-    oracle = arm_oracle.simulate(arm_oracle.params(**params), t, u)
+    ref, oracle = references(set_name)
     # the two independent references agree far below the bound
     assert np.abs(ref.q - oracle).max() < Q_TOLERANCE / 10
     me = simulate(u, t=t, params=params, interface="ModelExchange", fmu=any_fmu)
