@@ -127,20 +127,18 @@ def solve(problem: PathProblem, *, objective: str = "lp", max_iterations: int = 
     """
     if objective not in ("lp", "time"):
         raise LimitError(f"objective = {objective!r}: expected 'lp' or 'time'")
+    options = {"objective": objective, "max_iterations": max_iterations, "tolerance": tolerance}
     if not reuse:
-        return _solve(problem, objective=objective, max_iterations=max_iterations, tolerance=tolerance)
-    cache = cache if cache is not None else current()
-    key = problem_key(problem, objective=objective, max_iterations=max_iterations, tolerance=tolerance)
+        return _solve(problem, **options)
     try:
-        return _solve_cached(problem, cache, key, objective=objective, max_iterations=max_iterations,
-                             tolerance=tolerance)
+        return _solve_cached(problem, cache if cache is not None else current(), **options)
     except OSError:  # no cache folder can be made here (a read-only home): solve in memory
-        return _solve(problem, objective=objective, max_iterations=max_iterations, tolerance=tolerance)
+        return _solve(problem, **options)
 
 
-def _solve_cached(problem: PathProblem, cache: Cache, key: str, **options) -> OptimalSolution:
-    """:func:`solve` through entry ``time_laws/key`` of ``cache``."""
-    objective = options["objective"]
+def _solve_cached(problem: PathProblem, cache: Cache, **options) -> OptimalSolution:
+    """:func:`solve` through its entry in ``cache`` (kind ``time_laws``, :func:`problem_key`)."""
+    key = problem_key(problem, **options)
     with cache.lock("time_laws", key):  # processes timing the same motion solve it once
         stored = cache.get("time_laws", key, suffix=".npz")
         if stored is not None:
@@ -154,7 +152,7 @@ def _solve_cached(problem: PathProblem, cache: Cache, key: str, **options) -> Op
                  iterations=solution.iterations, solver=np.str_(solution.solver))
         try:
             cache.put("time_laws", key, buffer.getvalue(), suffix=".npz",
-                      record={"objective": objective, "intervals": int(problem.s.size - 1),
+                      record={"objective": options["objective"], "intervals": int(problem.s.size - 1),
                               "length_m": float(problem.s[-1]), "limits": asdict(problem.limits),
                               "duration_s": solution.duration})
         except OSError:  # a full or read-only cache folder: the solution stands, unstored
