@@ -18,6 +18,8 @@
 #   bash scripts/install-tools.sh --libclang    only the libclang step (tested by
 #                                               tests/test_install_tools.py)
 #   bash scripts/install-tools.sh --cross       only the cross tools (tested there too)
+#   bash scripts/install-tools.sh --debian      only the Debian packages, without fmi-sim (what
+#                                               bench/fresh_clone.py times on a bare Debian 12)
 # Overrides, for those tests: LIBCLANG_SEARCH_ROOT and CROSS_ROOT (a folder standing for /),
 # APT_GET (the apt-get command), AS_ROOT (1 or 0 instead of asking id -u).
 set -euo pipefail
@@ -92,9 +94,8 @@ ensure_libclang() {
 }
 
 # The cross tools, each checked by the exact file the build or the tests use, with the
-# Debian package that installs it. All missing packages go in one apt-get call: on a
-# Debian 12 machine without them, 131 packages, ~1.4 GB installed (wine64 the most), 41 s
-# for the install after apt-get update (measured once, December 2026).
+# Debian package that installs it. All missing packages go in one apt-get call (what the
+# install costs on a bare Debian 12: bench/fresh_clone.py).
 CROSS_TOOLS=(
   "/usr/bin/x86_64-w64-mingw32-gcc gcc-mingw-w64-x86-64"        # the Windows DLLs
   "/usr/bin/x86_64-w64-mingw32-objdump binutils-mingw-w64-x86-64"  # their imports, checked
@@ -135,6 +136,10 @@ ensure_cross() {
   say "cross tools: MinGW-w64, aarch64 gcc, wine64, qemu-aarch64, cmake"
 }
 
+case "${1:-}" in
+  ""|--libclang|--cross|--debian) ;;
+  *) echo "install-tools: unknown option '$1' (options: --libclang, --cross, --debian, or none)" >&2; exit 2 ;;
+esac
 if [ "${1:-}" = "--libclang" ]; then
   ensure_libclang
   exit 0
@@ -144,18 +149,27 @@ if [ "${1:-}" = "--cross" ]; then
   exit 0
 fi
 
-if command -v valgrind >/dev/null 2>&1; then
-  say "valgrind: $(command -v valgrind)"
-else
-  apt_install valgrind "the FMU leak test"
+ensure_debian() {  # every Debian package the tests and builds use
+  if command -v valgrind >/dev/null 2>&1; then
+    say "valgrind: $(command -v valgrind)"
+  else
+    apt_install valgrind "the FMU leak test"
+  fi
+  command -v cc >/dev/null 2>&1 || apt_install gcc "building the FMUs"
+  if [ -x /usr/bin/chromium ]; then
+    say "chromium: /usr/bin/chromium"
+  else
+    apt_install chromium "the report page test"
+  fi
+  ensure_cross
+}
+
+if [ "${1:-}" = "--debian" ]; then
+  ensure_debian
+  ensure_libclang
+  exit 0
 fi
-command -v cc >/dev/null 2>&1 || apt_install gcc "building the FMUs"
-if [ -x /usr/bin/chromium ]; then
-  say "chromium: /usr/bin/chromium"
-else
-  apt_install chromium "the report page test"
-fi
-ensure_cross
+ensure_debian
 
 # fmi-sim 0.7.0 prints its version on stderr, as an error (exit code 1): read the text only,
 # or pipefail fails the check whatever it printed

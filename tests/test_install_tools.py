@@ -74,3 +74,13 @@ def test_versioned_libclang_is_found_without_installing(root, tmp_path, name):
     assert proc.returncode == 0, proc.stderr
     assert str(root / name) in proc.stdout
     assert not log.exists()
+
+
+def test_an_unknown_option_is_refused_naming_it_before_anything_is_installed(tmp_path):
+    """A misspelt mode (``--debain``) must not fall through to the whole install."""
+    apt, log = fake_apt(tmp_path)
+    proc = subprocess.run(["bash", str(SCRIPT), "--debain"], capture_output=True, text=True, timeout=60,
+                          env={**os.environ, "APT_GET": str(apt), "AS_ROOT": "1"})
+    assert proc.returncode == 2
+    assert "'--debain'" in proc.stderr and "--debian" in proc.stderr
+    assert not log.exists() and proc.stdout == ""
