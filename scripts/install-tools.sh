@@ -11,7 +11,7 @@
 #                                pycontrol export) and running them (tests/test_platforms.py):
 #                                MinGW-w64 and its objdump, the aarch64 cross gcc and C library,
 #                                wine64, qemu-user; cmake (fmpy's build from the FMU's sources)
-# As root, missing Debian packages are installed with apt-get; otherwise the script stops
+# As root, the missing Debian packages are installed in one apt-get call; otherwise the script stops
 # at once and names the package to install. Safe to run again.
 #
 #   bash scripts/install-tools.sh               everything above
@@ -30,15 +30,23 @@ AS_ROOT=${AS_ROOT:-$([ "$(id -u)" = 0 ] && echo 1 || echo 0)}
 
 say() { echo "install-tools: $*"; }
 
-apt_install() {  # apt_install PACKAGE WHAT-NEEDS-IT
+# The Debian packages found missing, each once, installed together by install_missing.
+MISSING=()
+need() {  # need PACKAGE
+  case " ${MISSING[*]:-} " in *" $1 "*) ;; *) MISSING+=("$1") ;; esac
+}
+install_missing() {  # install_missing WHAT-NEEDS-THEM: one apt-get call for every package needed
+  [ ${#MISSING[@]} -gt 0 ] || return 0
   if [ "$AS_ROOT" = 1 ]; then
-    say "installing Debian package $1 (for $2)"
+    say "installing Debian packages ${MISSING[*]} (for $1)"
     "$APT_GET" update -qq >/dev/null
-    DEBIAN_FRONTEND=noninteractive "$APT_GET" install -y -qq "$1" >/dev/null
+    DEBIAN_FRONTEND=noninteractive "$APT_GET" install -y -qq "${MISSING[@]}" >/dev/null
   else
-    echo "install-tools: $2 needs the Debian package $1: run 'sudo apt-get install $1', then this script again" >&2
+    echo "install-tools: $1 needs the Debian packages ${MISSING[*]}:" \
+         "run 'sudo apt-get install ${MISSING[*]}', then this script again" >&2
     exit 1
   fi
+  MISSING=()
 }
 
 # The libclang shared libraries clang-sys 1.8.1 (build/dynamic.rs, build/common.rs) loads
@@ -78,13 +86,9 @@ find_libclang() {
   return 1
 }
 
-ensure_libclang() {
+check_libclang() { find_libclang >/dev/null || need libclang-dev; }
+report_libclang() {
   local found
-  if found=$(find_libclang); then
-    say "libclang for the fmi-sim build: $found"
-    return 0
-  fi
-  apt_install libclang-dev "the fmi-sim build (bindgen loads libclang)"
   if ! found=$(find_libclang); then
     echo "install-tools: libclang is still not where clang-sys looks after installing libclang-dev" \
          "(set LIBCLANG_PATH to the folder holding libclang.so)" >&2
@@ -107,25 +111,15 @@ CROSS_TOOLS=(
   "/usr/bin/cmake cmake"                                        # fmpy's build from the sources
 )
 
-ensure_cross() {
-  local root=${CROSS_ROOT:-} entry file package missing=()
+check_cross() {
+  local root=${CROSS_ROOT:-} entry file package
   for entry in "${CROSS_TOOLS[@]}"; do
     read -r file package <<<"$entry"
-    if [ ! -e "$root$file" ]; then
-      case " ${missing[*]:-} " in *" $package "*) ;; *) missing+=("$package") ;; esac
-    fi
+    [ -e "$root$file" ] || need "$package"
   done
-  if [ ${#missing[@]} -gt 0 ]; then
-    if [ "$AS_ROOT" = 1 ]; then
-      say "installing Debian packages ${missing[*]} (for the FMUs' Windows and ARM binaries)"
-      "$APT_GET" update -qq >/dev/null
-      DEBIAN_FRONTEND=noninteractive "$APT_GET" install -y -qq "${missing[@]}" >/dev/null
-    else
-      echo "install-tools: the FMUs' Windows and ARM binaries need the Debian packages ${missing[*]}:" \
-           "run 'sudo apt-get install ${missing[*]}', then this script again" >&2
-      exit 1
-    fi
-  fi
+}
+report_cross() {
+  local root=${CROSS_ROOT:-} entry file package
   for entry in "${CROSS_TOOLS[@]}"; do
     read -r file package <<<"$entry"
     if [ ! -e "$root$file" ]; then
@@ -136,52 +130,63 @@ ensure_cross() {
   say "cross tools: MinGW-w64, aarch64 gcc, wine64, qemu-aarch64, cmake"
 }
 
+# The other Debian packages, each checked by the command or file its user runs.
+check_others() {
+  command -v valgrind >/dev/null 2>&1 || need valgrind  # the FMU leak test
+  command -v cc >/dev/null 2>&1 || need gcc             # building the FMUs
+  [ -x /usr/bin/chromium ] || need chromium             # the report page test
+}
+report_others() {
+  local tool
+  for tool in valgrind cc; do
+    command -v "$tool" >/dev/null 2>&1 || { echo "install-tools: $tool is still missing after installing it" >&2; exit 1; }
+  done
+  [ -x /usr/bin/chromium ] || { echo "install-tools: /usr/bin/chromium is still missing after installing chromium" >&2; exit 1; }
+  say "valgrind: $(command -v valgrind), chromium: /usr/bin/chromium"
+}
+
+fmi_sim_version() { .tools/bin/fmi-sim --version 2>&1 || true; }
+# fmi-sim 0.7.0 prints its version on stderr, as an error (exit code 1): read the text only,
+# or pipefail fails the check whatever it printed
+fmi_sim_built() { [ -x .tools/bin/fmi-sim ] && fmi_sim_version | grep -q "fmi-sim $FMI_SIM_VERSION"; }
+
 case "${1:-}" in
   ""|--libclang|--cross|--debian) ;;
   *) echo "install-tools: unknown option '$1' (options: --libclang, --cross, --debian, or none)" >&2; exit 2 ;;
 esac
-if [ "${1:-}" = "--libclang" ]; then
-  ensure_libclang
-  exit 0
-fi
-if [ "${1:-}" = "--cross" ]; then
-  ensure_cross
-  exit 0
-fi
+case "${1:-}" in
+  --libclang)
+    check_libclang
+    install_missing "the fmi-sim build (bindgen loads libclang)"
+    report_libclang
+    exit 0 ;;
+  --cross)
+    check_cross
+    install_missing "the FMUs' Windows and ARM binaries"
+    report_cross
+    exit 0 ;;
+esac
 
-ensure_debian() {  # every Debian package the tests and builds use
-  if command -v valgrind >/dev/null 2>&1; then
-    say "valgrind: $(command -v valgrind)"
-  else
-    apt_install valgrind "the FMU leak test"
-  fi
-  command -v cc >/dev/null 2>&1 || apt_install gcc "building the FMUs"
-  if [ -x /usr/bin/chromium ]; then
-    say "chromium: /usr/bin/chromium"
-  else
-    apt_install chromium "the report page test"
-  fi
-  ensure_cross
-}
-
-if [ "${1:-}" = "--debian" ]; then
-  ensure_debian
-  ensure_libclang
-  exit 0
+# Everything Debian gives, in one apt-get call: libclang too when fmi-sim is still to build
+# (always with --debian, which stands for a machine that has built nothing yet).
+check_others
+check_cross
+if [ "${1:-}" = "--debian" ] || ! fmi_sim_built; then
+  check_libclang
+  with_libclang=1
 fi
-ensure_debian
+install_missing "the tests and the FMU builds"
+report_others
+report_cross
+[ -z "${with_libclang:-}" ] || report_libclang
+[ "${1:-}" != "--debian" ] || exit 0
 
-# fmi-sim 0.7.0 prints its version on stderr, as an error (exit code 1): read the text only,
-# or pipefail fails the check whatever it printed
-fmi_sim_version() { .tools/bin/fmi-sim --version 2>&1 || true; }
-if [ -x .tools/bin/fmi-sim ] && fmi_sim_version | grep -q "fmi-sim $FMI_SIM_VERSION"; then
+if fmi_sim_built; then
   say "fmi-sim $FMI_SIM_VERSION: .tools/bin/fmi-sim"
   exit 0
 fi
 command -v cargo >/dev/null 2>&1 || { echo "install-tools: building fmi-sim needs cargo (Rust, https://rustup.rs)" >&2; exit 1; }
-ensure_libclang
 say "building fmi-sim $FMI_SIM_VERSION from crates.io into .tools/ (a few minutes, once)"
 cargo install --quiet --locked fmi-sim --version "$FMI_SIM_VERSION" --root .tools
-fmi_sim_version | grep -q "fmi-sim $FMI_SIM_VERSION" \
-  || { echo "install-tools: .tools/bin/fmi-sim does not report version $FMI_SIM_VERSION" >&2; exit 1; }
+fmi_sim_built || { echo "install-tools: .tools/bin/fmi-sim does not report version $FMI_SIM_VERSION" >&2; exit 1; }
 say "fmi-sim $FMI_SIM_VERSION: .tools/bin/fmi-sim"

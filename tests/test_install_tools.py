@@ -84,3 +84,24 @@ def test_an_unknown_option_is_refused_naming_it_before_anything_is_installed(tmp
     assert proc.returncode == 2
     assert "'--debain'" in proc.stderr and "--debian" in proc.stderr
     assert not log.exists() and proc.stdout == ""
+
+
+def test_every_missing_debian_package_goes_in_one_apt_get_call(tmp_path):
+    """``--debian`` on empty fake roots (no cross tool, no libclang): a user is told every
+    package in one command; as root they are installed in one apt-get call (one ``update``
+    and one ``install``, not one of each per tool). valgrind and chromium are this machine's
+    (``scripts/test.sh`` installed them), so they are not among them."""
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    env = {**os.environ, "CROSS_ROOT": str(empty), "LIBCLANG_SEARCH_ROOT": str(empty)}
+    env.pop("LIBCLANG_PATH", None)
+    packages = ["gcc-mingw-w64-x86-64", "binutils-mingw-w64-x86-64", "gcc-aarch64-linux-gnu",
+                "libc6-dev-arm64-cross", "wine64", "qemu-user", "cmake", "libclang-dev"]
+    proc = subprocess.run(["bash", str(SCRIPT), "--debian"], capture_output=True, text=True, timeout=60,
+                          env={**env, "AS_ROOT": "0"})
+    assert proc.returncode == 1 and f"sudo apt-get install {' '.join(packages)}'" in proc.stderr, proc.stderr
+    apt, log = fake_apt(tmp_path)
+    proc = subprocess.run(["bash", str(SCRIPT), "--debian"], capture_output=True, text=True, timeout=60,
+                          env={**env, "AS_ROOT": "1", "APT_GET": str(apt)})
+    assert proc.returncode == 1 and "still missing" in proc.stderr  # the fake installed nothing
+    assert [c.split() for c in log.read_text().splitlines()] == [["update", "-qq"], ["install", "-y", "-qq", *packages]]
