@@ -56,9 +56,11 @@ def commit() -> str:
         return "unknown"
 
 
-def write(bench: str, data: dict, *, path: str | None, quick: bool, unit_s: float | None = None) -> Path | None:
-    """Write ``data`` with ``bench``, ``quick``, ``date``, ``commit`` and ``unit_s`` (measured
-    here unless given) to ``path``, or for a full run without one to ``docs/bench/<bench>.json``."""
+def write(bench: str, data: dict, *, path: str | None, quick: bool, unit_s: float | None = None,
+          measured: str | None = None) -> Path | None:
+    """Write ``data`` with ``bench``, ``quick``, ``date``, ``commit`` (``measured`` if given,
+    else this checkout's) and ``unit_s`` (measured here unless given) to ``path``, or for a
+    full run without one to ``docs/bench/<bench>.json``."""
     if path is None and quick:
         return None
     target = Path(path) if path is not None else PAGE_DATA / f"{bench}.json"
@@ -66,7 +68,7 @@ def write(bench: str, data: dict, *, path: str | None, quick: bool, unit_s: floa
         from pycontrol.plant import default_fmu
 
         unit_s = unit_seconds(default_fmu(), repeats=1 if quick else 3)
-    record = {"bench": bench, "quick": quick, "date": datetime.date.today().isoformat(), "commit": commit(),
+    record = {"bench": bench, "quick": quick, "date": datetime.date.today().isoformat(), "commit": measured or commit(),
               "unit_s": unit_s, **data}
     target.parent.mkdir(parents=True, exist_ok=True)
     target.write_text(json.dumps(record, indent=1, sort_keys=True) + "\n")

@@ -27,6 +27,7 @@ KEYS = {
     "controller_fmu": ({"controllers", "step_us", "share_of_1ms"}, {"step_us", "share_of_1ms"}),
     "experiments": ({"scenario", "unit_s", "cold_s", "warm_s", "cold_units", "warm_units"},
                     {"unit_s", "cold_s", "warm_s", "cold_units", "warm_units"}),
+    "fresh_clone": ({"debian_s", "first_install_s"}, {"debian_s", "first_install_s"}),
     "learning": ({"scenarios", "worst_vs_nominal", "median_gain_in_coverage", "off_coverage_gain_min", "identify_s_10k",
                   "design_s", "gnn_cost_vs_nominal"}, {"worst_vs_nominal", "identify_s_10k", "design_s", "gnn_cost_vs_nominal"}),
     "plant": ({"paths", "fmu_speedup_vs_scipy", "fmu_err_rad", "scipy_err_rad"},
