@@ -2,6 +2,8 @@
 distances on dense samples, hand-derived geometry of eq. 8 and the literal eq. 19."""
 
 import math
+import re
+import warnings
 
 import numpy as np
 import pytest
@@ -173,3 +175,21 @@ def test_open_path_refuses_arc_lengths_outside():
         Polyline(CORNERS).evaluate([0.1, 1.0])
     c = Circle((0.3, 0.2), 0.02)  # closed: wraps
     np.testing.assert_allclose(c.evaluate([c.length + 0.01]).p, c.evaluate([0.01]).p, atol=1e-15)
+
+
+@pytest.mark.parametrize("offset", [1e-6, 1e-10])
+def test_a_nearly_straight_corner_too_slight_to_round_is_refused_with_the_error_that_fits(offset):
+    """A point ``offset`` [m] off the straight line: the arc of eq. 8 with eps_max needs far
+    more than the 10 mm segments. The error says how large a corner error fits, against the
+    hand-derived ``L tan(d/4)`` (the tangent length L = r tan(d/2), eps = r (1 - cos(d/2)) /
+    cos(d/2)); before 1 - cos(d/2) was computed without cancellation, a turn of 2e-8 rad gave
+    a division by zero and "need inf mm, the largest that fits is 0 mm"."""
+    points = [(0.0, 0.0), (0.01, offset), (0.02, 0.0)]
+    half = math.atan2(offset, 0.01)  # half the turn, d/2
+    fits_mm = math.hypot(0.01, offset) * math.tan(half / 2) * 1e3
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        with pytest.raises(PathError, match="corner arcs need") as caught:
+            RoundedPolyline(points, eps_max=1e-4)
+    said = float(re.search(r"the largest that fits is ([0-9.e+-]+) mm", str(caught.value)).group(1))
+    assert said == pytest.approx(fits_mm, rel=1e-3)

@@ -120,12 +120,13 @@ class RoundedPolyline(SegmentPath):
                             "(180 deg): no tangent arc can round it")
         half = np.abs(turns) / 2
         c = np.cos(half)
+        one_minus_c = 2 * np.sin(half / 2) ** 2  # 1 - cos(half) without cancellation: > 0 for every rounded turn
         rounded = np.abs(turns) > 1e-9
         if self.eps_max is not None:
-            radius = np.where(rounded, self.eps_max * c / np.where(rounded, 1 - c, 1.0), 0.0)
+            radius = np.where(rounded, self.eps_max * c / np.where(rounded, one_minus_c, 1.0), 0.0)
         else:
             radius = np.where(rounded, self.v_t_min ** 2 / self.a_c_max, 0.0)
-        error = radius * (1 - c) / c
+        error = radius * one_minus_c / c
         tangent = radius * np.tan(half)
         self._check_room(p, tangent)
         segments, corners = [], []
