@@ -1,8 +1,9 @@
 """What a new user waits for: the first install, from a bare Debian 12 and a fresh clone,
 then the test suite.
 
-Run as root from the repository root (a full run takes about half an hour, and needs
-``mmdebstrap``, which it installs with apt-get when missing)::
+Run as root from the repository root (a full run takes as long as the first install and
+the suite together, and ~5 GB of disk for a while; it needs ``mmdebstrap``, which it
+installs with apt-get when missing)::
 
     .venv/bin/python bench/fresh_clone.py [--quick] [--json PATH] [--mirror URL]
 
@@ -90,9 +91,6 @@ def installed(root: Path) -> tuple[int, float]:
 def bare_debian(work: Path, *, mirror: str) -> Path:
     """A Debian 12 in ``work/debian`` with :data:`PREREQUISITES` only, resolving names as
     this machine does (its ``/etc/hosts``)."""
-    if os.geteuid() != 0:
-        raise SystemExit("fresh_clone: a full run makes a Debian chroot and installs into it: run it as root "
-                         "(--quick needs neither)")
     if shutil.which("mmdebstrap") is None:
         print("fresh_clone: installing mmdebstrap", flush=True)
         subprocess.run(["apt-get", "update", "-qq"], check=True)
@@ -172,6 +170,9 @@ def main() -> None:
     parser.add_argument("--json", default=None, help="also write the results to this JSON file")
     parser.add_argument("--mirror", default=MIRROR, help=f"the Debian mirror of the bare Debian (default {MIRROR})")
     args = parser.parse_args()
+    if not args.quick and os.geteuid() != 0:
+        raise SystemExit("fresh_clone: a full run makes a Debian chroot and installs into it: run it as root "
+                         "(--quick needs neither)")
     work = Path(tempfile.mkdtemp(prefix="fresh-clone-"))
     figures, measured = quick(work) if args.quick else full(work, mirror=args.mirror)
     shutil.rmtree(work)  # kept when a step failed: its log is there
