@@ -428,6 +428,33 @@ def test_local_cluster_workers_keep_glibcs_dynamic_mmap_threshold(monkeypatch):
     assert seen == [{"MALLOC_TRIM_THRESHOLD_": None, "OMP_NUM_THREADS": "1"}]
 
 
+def test_a_local_cluster_takes_no_well_known_port():
+    """The local cluster's scheduler serves HTTP (health and metrics; no dashboard) on a free
+    loopback port, not Dask's dashboard port 8787: two sweeps at once, or a user's own Dask
+    dashboard, neither collide nor warn "Port 8787 is already in use". 8787 is held here for
+    the test (if something else holds it already, that is the same case)."""
+    import socket
+    import warnings
+
+    from pycontrol.experiment.sweep import dask_client
+
+    holder = socket.socket()
+    try:
+        holder.bind(("127.0.0.1", 8787))
+        holder.listen()
+    except OSError:
+        pass  # taken already: the collision this test is about
+    try:
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            with dask_client(workers=1) as client:
+                port = client.scheduler_info()["services"]["dashboard"]  # Dask's name for the HTTP server
+    finally:
+        holder.close()
+    assert port != 8787
+    assert not [w for w in caught if "already in use" in str(w.message)], [str(w.message) for w in caught]
+
+
 def test_a_sweep_killed_after_k_points_resumes_computing_only_the_missing_ones(tmp_path, fmu_path, cli_processes):
     """The client SIGKILLed (its local cluster with it) once sweep.csv holds k points: the
     CSV on disk has exactly the rows of the points recorded; ``--resume`` computes as many

@@ -106,12 +106,15 @@ def dask_client(*, scheduler: str | None = None, workers: int | None = None, sec
     # recorded), while closing a cluster can race a worker's heartbeat against the closed
     # scheduler, which Dask logs as an error with a traceback. The scheduler, the nannies and
     # the client share this process, which competes for the cores with the workers: its
-    # periodic work is made rarer (QUIET_LOCAL_CLUSTER)
+    # periodic work is made rarer (QUIET_LOCAL_CLUSTER). No dashboard; the scheduler's HTTP
+    # server, which Dask starts anyway (health, metrics), goes to a free loopback port rather
+    # than the dashboard's 8787, so sweeps side by side, or a user's own dashboard, don't collide
     with dask.config.set({"distributed.worker.profile.enabled": False,
                           "distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None,
                           **QUIET_LOCAL_CLUSTER}), \
             LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
-                         dashboard_address=None, security=security, silence_logs=50) as cluster, \
+                         dashboard_address=None, scheduler_kwargs={"dashboard_address": "127.0.0.1:0"},
+                         security=security, silence_logs=50) as cluster, \
             Client(cluster, security=security) as client:
         yield client
 
