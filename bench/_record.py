@@ -44,12 +44,13 @@ def unit_seconds(fmu, *, repeats: int = 3, env=None) -> float:
     return statistics.median(times)
 
 
-def commit() -> str:
-    """The checkout's commit (``unknown`` outside git), ``+`` when it has changes."""
+def commit(checkout: Path = ROOT) -> str:
+    """The commit of ``checkout`` (this one by default; ``unknown`` outside git), ``+`` when
+    it has changes."""
     try:
-        head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True,
+        head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=checkout, capture_output=True, text=True,
                               check=True).stdout.strip()
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=ROOT,
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=checkout,
                                capture_output=True, text=True).stdout.strip()
         return head + ("+" if dirty else "")
     except (OSError, subprocess.CalledProcessError):
@@ -57,10 +58,10 @@ def commit() -> str:
 
 
 def write(bench: str, data: dict, *, path: str | None, quick: bool, unit_s: float | None = None,
-          measured: str | None = None) -> Path | None:
-    """Write ``data`` with ``bench``, ``quick``, ``date``, ``commit`` (``measured`` if given,
-    else this checkout's) and ``unit_s`` (measured here unless given) to ``path``, or for a
-    full run without one to ``docs/bench/<bench>.json``."""
+          measured: Path = ROOT) -> Path | None:
+    """Write ``data`` with ``bench``, ``quick``, ``date``, ``commit`` (of the checkout the
+    run ``measured``: this one unless given) and ``unit_s`` (measured here unless given) to
+    ``path``, or for a full run without one to ``docs/bench/<bench>.json``."""
     if path is None and quick:
         return None
     target = Path(path) if path is not None else PAGE_DATA / f"{bench}.json"
@@ -68,7 +69,7 @@ def write(bench: str, data: dict, *, path: str | None, quick: bool, unit_s: floa
         from pycontrol.plant import default_fmu
 
         unit_s = unit_seconds(default_fmu(), repeats=1 if quick else 3)
-    record = {"bench": bench, "quick": quick, "date": datetime.date.today().isoformat(), "commit": measured or commit(),
+    record = {"bench": bench, "quick": quick, "date": datetime.date.today().isoformat(), "commit": commit(measured),
               "unit_s": unit_s, **data}
     target.parent.mkdir(parents=True, exist_ok=True)
     target.write_text(json.dumps(record, indent=1, sort_keys=True) + "\n")

@@ -75,12 +75,6 @@ def clone(work: Path) -> Path:
     return target
 
 
-def head(repo: Path) -> str:
-    """The commit checked out in ``repo``, short: what the run measured."""
-    return subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=repo, capture_output=True, text=True,
-                          check=True).stdout.strip()
-
-
 def installed(root: Path) -> tuple[int, float]:
     """The packages installed in the Debian at ``root``: their number and size [MB]."""
     listing = subprocess.run(["chroot", str(root), "dpkg-query", "-W", "-f", "${Installed-Size}\n"],
@@ -122,16 +116,16 @@ def debian_install(root: Path, script: Path, *, log: Path) -> dict:
 
 def remove(root: Path) -> None:
     """Delete the chroot at ``root``, never through a file system still mounted in it."""
-    mounted = [line.split()[1] for line in Path("/proc/mounts").read_text().splitlines()
-               if line.split()[1].startswith(str(root))]
+    points = [Path(line.split()[1]) for line in Path("/proc/mounts").read_text().splitlines()]
+    mounted = [str(point) for point in points if point == root or root in point.parents]
     if mounted:
         raise SystemExit(f"fresh_clone: {mounted} still mounted: not deleting {root}")
     shutil.rmtree(root)
 
 
-def full(work: Path, *, mirror: str) -> tuple[dict, str]:
+def full(work: Path, *, mirror: str) -> tuple[dict, Path]:
     """The four steps of the module's docstring, on a chroot and a clone in ``work``: the
-    figures, and the commit they measured."""
+    figures, and the clone they measured."""
     logs = work / "logs"
     logs.mkdir()
     repo = clone(work)
@@ -153,15 +147,15 @@ def full(work: Path, *, mirror: str) -> tuple[dict, str]:
         raise SystemExit(f"fresh_clone: no pytest summary line in {logs / 'suite.log'}")
     figures["tests_passed"], figures["pytest_s"] = int(summary[-1][0]), float(summary[-1][1])
     figures["first_install_s"] = figures["debian_s"] + figures["setup_s"] + figures["fmi_sim_s"]
-    return figures, head(repo)
+    return figures, repo
 
 
-def quick(work: Path) -> tuple[dict, str]:
-    """The check-only run of the module's docstring: its figures and the commit."""
+def quick(work: Path) -> tuple[dict, Path]:
+    """The check-only run of the module's docstring: its figures and the clone."""
     repo = clone(work)
     seconds = timed("debian", ["bash", "scripts/install-tools.sh", "--debian"], cwd=repo, env=dict(os.environ),
                     log=work / "debian.log")
-    return {"debian_s": seconds, "first_install_s": seconds}, head(repo)
+    return {"debian_s": seconds, "first_install_s": seconds}, repo
 
 
 def main() -> None:
@@ -174,9 +168,9 @@ def main() -> None:
         raise SystemExit("fresh_clone: a full run makes a Debian chroot and installs into it: run it as root "
                          "(--quick needs neither)")
     work = Path(tempfile.mkdtemp(prefix="fresh-clone-"))
-    figures, measured = quick(work) if args.quick else full(work, mirror=args.mirror)
+    figures, repo = quick(work) if args.quick else full(work, mirror=args.mirror)
+    _record.write("fresh_clone", figures, path=args.json, quick=args.quick, measured=repo)
     shutil.rmtree(work)  # kept when a step failed: its log is there
-    _record.write("fresh_clone", figures, path=args.json, quick=args.quick, measured=measured)
     print("fresh_clone: " + " ".join(f"{key}={value:.4g}" if isinstance(value, float) else f"{key}={value}"
                                      for key, value in sorted(figures.items())))
 
