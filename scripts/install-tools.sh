@@ -130,18 +130,27 @@ report_cross() {
   say "cross tools: MinGW-w64, aarch64 gcc, wine64, qemu-aarch64, cmake"
 }
 
-# The other Debian packages, each checked by the command or file its user runs.
+# The other Debian packages, each checked by the command or file its user runs, with the
+# package that installs it.
+OTHER_TOOLS=(
+  "valgrind valgrind"                  # the FMU leak test
+  "cc gcc"                             # building the FMUs
+  "/usr/bin/chromium chromium"         # the report page test
+)
+have() { if [ "${1#/}" != "$1" ]; then [ -x "$1" ]; else command -v "$1" >/dev/null 2>&1; fi; }
 check_others() {
-  command -v valgrind >/dev/null 2>&1 || need valgrind  # the FMU leak test
-  command -v cc >/dev/null 2>&1 || need gcc             # building the FMUs
-  [ -x /usr/bin/chromium ] || need chromium             # the report page test
+  local entry tool package
+  for entry in "${OTHER_TOOLS[@]}"; do
+    read -r tool package <<<"$entry"
+    have "$tool" || need "$package"
+  done
 }
 report_others() {
-  local tool
-  for tool in valgrind cc; do
-    command -v "$tool" >/dev/null 2>&1 || { echo "install-tools: $tool is still missing after installing it" >&2; exit 1; }
+  local entry tool package
+  for entry in "${OTHER_TOOLS[@]}"; do
+    read -r tool package <<<"$entry"
+    have "$tool" || { echo "install-tools: $tool is still missing after installing $package" >&2; exit 1; }
   done
-  [ -x /usr/bin/chromium ] || { echo "install-tools: /usr/bin/chromium is still missing after installing chromium" >&2; exit 1; }
   say "valgrind: $(command -v valgrind), chromium: /usr/bin/chromium"
 }
 
@@ -150,10 +159,6 @@ fmi_sim_version() { .tools/bin/fmi-sim --version 2>&1 || true; }
 # or pipefail fails the check whatever it printed
 fmi_sim_built() { [ -x .tools/bin/fmi-sim ] && fmi_sim_version | grep -q "fmi-sim $FMI_SIM_VERSION"; }
 
-case "${1:-}" in
-  ""|--libclang|--cross|--debian) ;;
-  *) echo "install-tools: unknown option '$1' (options: --libclang, --cross, --debian, or none)" >&2; exit 2 ;;
-esac
 case "${1:-}" in
   --libclang)
     check_libclang
@@ -165,6 +170,8 @@ case "${1:-}" in
     install_missing "the FMUs' Windows and ARM binaries"
     report_cross
     exit 0 ;;
+  ""|--debian) ;;
+  *) echo "install-tools: unknown option '$1' (options: --libclang, --cross, --debian, or none)" >&2; exit 2 ;;
 esac
 
 # Everything Debian gives, in one apt-get call: libclang too when fmi-sim is still to build
