@@ -164,8 +164,8 @@ def _trainable(kind: Any) -> bool:
 
 
 def _fmu(fmu: str | os.PathLike | None, cache: "Cache | None") -> Path:
-    """The plant FMU: ``fmu``, else the shipped source's, from ``cache`` (None: built into a
-    temporary folder, once per process)."""
+    """The FMU of :func:`simulate`: ``fmu``, else the shipped package's, from ``cache``
+    (None: built into a temporary folder, once per process)."""
     if fmu is not None:
         return Path(fmu)
     if cache is None:
@@ -175,6 +175,14 @@ def _fmu(fmu: str | os.PathLike | None, cache: "Cache | None") -> Path:
     from pycontrol.plant import default_fmu
 
     return default_fmu(cache)
+
+
+def _plant_fmu(loaded: "LoadedScenario", fmu: str | os.PathLike | None, cache: "Cache | None") -> Path:
+    """The FMU a scenario runs on: ``fmu``, else its plant package's, from ``cache``
+    (None: built into a temporary folder)."""
+    from pycontrol.experiment.builders import plant_fmu
+
+    return plant_fmu(loaded.scenario, fmu=fmu, cache=cache)
 
 
 def load_scenario(scenario: "PathArg | LoadedScenario", *, set: Mapping[str, Any] | None = None,
@@ -230,7 +238,7 @@ def validate(scenario: ScenarioLike, *, set: Mapping[str, Any] | None = None,
     ----------
     scenario, set : as :func:`load_scenario`; or a
         :class:`~pycontrol.experiment.scenario.Scenario` with ``base_dir``.
-    fmu : the plant FMU (default: the shipped source's, from ``cache``).
+    fmu : the plant FMU (default: the FMU of the scenario's plant package, from ``cache``).
     cache : see the module docstring.
     base_dir : the folder a Scenario object's files are relative to (default: the current
         folder); a file's is its own folder.
@@ -240,15 +248,15 @@ def validate(scenario: ScenarioLike, *, set: Mapping[str, Any] | None = None,
     pycontrol.experiment.scenario.ScenarioError
         Every problem found, before anything runs.
     """
+    from pycontrol.experiment.builders import plant_parameter_info
     from pycontrol.experiment.ranges import range_findings
     from pycontrol.experiment.scenario import ScenarioError
-    from pycontrol.plant import parameter_info
 
     resolved = _cache(cache)
     with _using(resolved):
-        fmu_path = _fmu(fmu, resolved)
-        loaded = _loaded(scenario, set, fmu_path, base_dir)
-        findings = range_findings(loaded.scenario, base_dir=loaded.base_dir, fmu_parameters=parameter_info(fmu_path))
+        loaded = _loaded(scenario, set, fmu, base_dir)
+        findings = range_findings(loaded.scenario, base_dir=loaded.base_dir,
+                                  fmu_parameters=plant_parameter_info(loaded.scenario, fmu=fmu))
     errors = [f.line(str(loaded.name)) for f in findings if f.level == "error"]
     if errors:
         raise ScenarioError(errors)
@@ -272,7 +280,7 @@ def run(scenario: ScenarioLike, out: str | os.PathLike | None = None, *, set: Ma
     out : folder to write the outputs into (``summary.json``, CSV, plots, networks), or
         None to write nothing.
     set : dotted scenario keys to override (as ``--set``).
-    fmu : plant FMU path (default: the FMU of the shipped Modelica source, built once).
+    fmu : plant FMU path (default: the FMU of the scenario's plant package, built once).
     cache : see the module docstring.
     log : callable taking progress lines, or None.
     base_dir : see :func:`validate`.
@@ -288,9 +296,9 @@ def run(scenario: ScenarioLike, out: str | os.PathLike | None = None, *, set: Ma
 
     resolved = _cache(cache)
     with _using(resolved):
-        fmu_path = _fmu(fmu, resolved)
-        loaded = validate(scenario, set=set, fmu=fmu_path, cache=resolved, base_dir=base_dir)
-        result = run_scenario(loaded.scenario, base_dir=loaded.base_dir, fmu=fmu_path, cache=resolved, log=log)
+        loaded = validate(scenario, set=set, fmu=fmu, cache=resolved, base_dir=base_dir)
+        result = run_scenario(loaded.scenario, base_dir=loaded.base_dir, fmu=fmu, plant_cache=resolved, cache=resolved,
+                              log=log)
     if out is not None:
         result.write(Path(out))
     return result
@@ -309,7 +317,7 @@ def train(scenario: ScenarioLike, out: str | os.PathLike | None = None, *, set: 
     scenario : as :func:`run`.
     out : the folder to save the networks into, or None.
     set : dotted scenario keys to override (as ``--set``).
-    fmu : plant FMU path (default: the FMU of the shipped Modelica source).
+    fmu : plant FMU path (default: the FMU of the scenario's plant package).
     cache : see the module docstring.
     log : callable taking progress lines, or None.
     base_dir : see :func:`validate`.
@@ -326,8 +334,8 @@ def train(scenario: ScenarioLike, out: str | os.PathLike | None = None, *, set: 
 
     resolved = _cache(cache)
     with _using(resolved):
-        fmu_path = _fmu(fmu, resolved)
-        loaded = validate(scenario, set=set, fmu=fmu_path, cache=resolved, base_dir=base_dir)
+        loaded = validate(scenario, set=set, fmu=fmu, cache=resolved, base_dir=base_dir)
+        fmu_path = _plant_fmu(loaded, fmu, resolved)
         names = [n for n in loaded.controllers.compare if _trainable(kind(n)) and n not in loaded.controllers.networks]
         if not names:
             raise ScenarioError([f"{loaded.source}: no controller to train in controllers.compare"])
@@ -358,7 +366,7 @@ def identify(source: ScenarioLike, out: str | os.PathLike | None = None, *, set:
     source : a scenario (as :func:`run`; it needs a ``[training]`` table) or a CSV log.
     out : the JSON file to write, or None.
     set : dotted scenario keys to override (a scenario source).
-    fmu : plant FMU path (a scenario source; default: the shipped source's).
+    fmu : plant FMU path (a scenario source; default: its plant package's).
     cache : see the module docstring.
     nominal : with a log: the scenario whose nominal model is the start (default: the
         Modelica defaults).
@@ -384,8 +392,8 @@ def identify(source: ScenarioLike, out: str | os.PathLike | None = None, *, set:
             from pycontrol.experiment.runner import Session
             from pycontrol.plant import Fmu
 
-            fmu_path = _fmu(fmu, resolved)
-            loaded = validate(source, set=set, fmu=fmu_path, cache=resolved)
+            loaded = validate(source, set=set, fmu=fmu, cache=resolved)
+            fmu_path = _plant_fmu(loaded, fmu, resolved)
             if loaded.training is None:
                 raise ContourError(f"{loaded.source}: training: missing: identification drives the training motions")
             with Fmu(fmu_path) as plant:
@@ -409,8 +417,9 @@ def export(scenario: ScenarioLike, out: str | os.PathLike, *, controller: str = 
     out : the folder to write.
     controller : any registry name (default ``"gnn"``, the project's default).
     set : dotted scenario keys to override (as ``--set``).
-    fmu : a plant FMU to train on and export in place of the shipped source's build of its
-        FMI version.
+    fmu : a plant FMU from elsewhere to train on and export (default: both FMI versions
+        built from the scenario's plant package); the other FMI version and the SSP system
+        are then left out unless they can be made from it (the export says so).
     cache : see the module docstring.
     log : callable taking progress lines, or None.
     """
@@ -423,8 +432,7 @@ def export(scenario: ScenarioLike, out: str | os.PathLike, *, controller: str = 
 
     resolved = _cache(cache)
     with _using(resolved):
-        fmu_path = _fmu(fmu, resolved)
-        loaded = validate(scenario, set=set, fmu=fmu_path, cache=resolved)
+        loaded = validate(scenario, set=set, fmu=fmu, cache=resolved)
         if resolved is not None:
             fmu_cache = resolved
         else:  # the plant archives of both FMI versions, built into a temporary folder
@@ -484,7 +492,7 @@ def sweep(file: str | os.PathLike, out: str | os.PathLike, *, set: Mapping[str, 
     file : a sweep file (a scenario file with a ``[sweep]`` table) or a shipped name.
     out : the output folder.
     set : dotted scenario keys to override in every point.
-    fmu : plant FMU path (default: the shipped source's).
+    fmu : plant FMU path (default: the FMU of the sweep file's plant package).
     cache : see the module docstring.
     jobs : worker processes of the local cluster (default: the cores this process may use).
     scheduler : an existing Dask scheduler's address (default: a local cluster).
@@ -500,8 +508,8 @@ def sweep(file: str | os.PathLike, out: str | os.PathLike, *, set: Mapping[str, 
         os.environ["PYCONTROL_CACHE"] = str(resolved.root)
     try:
         with _using(resolved):
-            fmu_path = _fmu(fmu, resolved)
-            spec = load_sweep(os.fspath(file), fmu=fmu_path, overrides=set)
+            spec = load_sweep(os.fspath(file), fmu=fmu, overrides=set)
+            fmu_path = _plant_fmu(spec.points[0], fmu, resolved)  # the points share the sweep file's [plant] package
             from pycontrol.experiment.table1 import default_jobs  # the one default of jobs / --jobs
 
             workers = jobs if jobs or scheduler else default_jobs()

@@ -41,6 +41,19 @@ def _fmu_path(args: argparse.Namespace) -> Path:
     return default_fmu(Cache(args.cache), log=_say)
 
 
+def _fmu_given(args: argparse.Namespace) -> Path | None:
+    """The FMU ``--fmu`` names, or None (each scenario's plant package gives its own)."""
+    return Path(args.fmu) if getattr(args, "fmu", None) else None
+
+
+def _plant_fmu(args: argparse.Namespace, scenario) -> Path:
+    """The plant FMU a scenario runs on: ``--fmu``, else its plant package's, from the
+    cache folder (``--cache``; with ``--no-cache`` built into a temporary folder)."""
+    from pycontrol.experiment.builders import plant_fmu
+
+    return plant_fmu(scenario, fmu=_fmu_given(args), cache=_cache(args), log=_say)
+
+
 def _positive_int(text: str) -> int:
     """argparse type: an integer >= 1."""
     try:
@@ -93,14 +106,14 @@ def _load_one(file, fmu, overrides: dict[str, Any] | None = None) -> tuple:
 
 def _load_all(files, fmu, overrides: dict[str, Any] | None = None) -> tuple[list, list[str]]:
     """Every scenario loaded (``overrides``, dotted key -> value, set first; validated
-    against ``fmu``, its ranges checked before any training:
+    against ``fmu`` (None: each one's plant package), its ranges checked before any training:
     :mod:`pycontrol.experiment.ranges`), and every problem; warnings and notes are
     printed."""
+    from pycontrol.experiment.builders import plant_parameter_info
     from pycontrol.experiment.forecast import ignored_keys, torque_findings
     from pycontrol.experiment.overrides import load
     from pycontrol.experiment.ranges import range_findings
     from pycontrol.experiment.scenario import ScenarioError
-    from pycontrol.plant import parameter_info
     from pycontrol.resources import scenario_file
 
     scenarios, problems = [], []
@@ -112,9 +125,10 @@ def _load_all(files, fmu, overrides: dict[str, Any] | None = None) -> tuple[list
             continue
         base_dir = scenario_file(name).parent
         try:
-            findings = range_findings(scenario, base_dir=base_dir, fmu_parameters=parameter_info(fmu))
+            parameters = plant_parameter_info(scenario, fmu=fmu)
+            findings = range_findings(scenario, base_dir=base_dir, fmu_parameters=parameters)
             forecast = ignored_keys(scenario, source=str(name)) + torque_findings(
-                scenario, base_dir=base_dir, fmu_parameters=parameter_info(fmu), source=str(name))
+                scenario, base_dir=base_dir, fmu_parameters=parameters, source=str(name))
         except ContourError as exc:  # a motion that cannot be built: the scenario's own problem
             problems.append(f"{name}: {exc}")
             continue

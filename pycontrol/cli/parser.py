@@ -76,6 +76,16 @@ def _command(sub, name: str, run, *, help: str) -> argparse.ArgumentParser:
     return p
 
 
+def _modelica_options(p, what: str, *, model: bool = True) -> None:
+    """``--modelica DIR`` (and ``--model NAME``): a Modelica package other than the shipped one."""
+    p.add_argument("--modelica", default=None, metavar="DIR",
+                   help=f"{what}: a Modelica package folder, holding package.mo (default: the shipped ContourArm)")
+    if model:
+        p.add_argument("--model", default=None, metavar="NAME",
+                       help="the top model inside the package (default: ServoArm); it must keep the FMU contract "
+                            "(docs/own-arm.md)")
+
+
 def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="pycontrol",
@@ -85,22 +95,26 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"pycontrol {_version()}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
-    p = _command(sub, "build-fmu", _build_fmu, help="build the plant FMU from the Modelica source")
+    p = _command(sub, "build-fmu", _build_fmu, help="build the plant FMU from a Modelica package")
     _out_option(p, "fmus/ServoArm.fmu", metavar="FILE", what="FMU path to write")
     p.add_argument("--fmi-version", type=int, choices=(2, 3), default=3,
                    help="FMI version of the archive: 3 (default) or 2; one archive holds one version")
+    _modelica_options(p, "the package to build")
     _platforms_option(p)
     _cache_options(p)
 
     p = _command(sub, "check-plant", _check_plant, help="compare the FMU (ME and CS) with the reference simulation")
     _fmu_options(p)
+    _modelica_options(p, "the package whose reference simulation the FMU is compared with (its source)", model=False)
     p.add_argument("--duration", type=float, default=2.0, help="simulated time [s] (default: %(default)s)")
 
     _command(sub, "scenarios", _scenarios, help="list the shipped scenarios")
 
-    p = _command(sub, "info", _info, help="describe an FMU, a scenario, a saved network or model, or the cache")
+    p = _command(sub, "info", _info, help="describe an FMU, a Modelica package, a scenario, a saved network or model, a run, "
+                                      "or the cache")
     p.add_argument("path", nargs="?", metavar="PATH",
-                   help="an FMU, a scenario file or shipped name, an artifact file (.json), or a cache folder")
+                   help="an FMU, a Modelica package folder, a scenario file or shipped name, an artifact file (.json), "
+                        "a run's folder, or a cache folder")
     _add(p, "--set")
     _add(p, "--fmu")
     _add(p, "--cache", nargs="?", const="",

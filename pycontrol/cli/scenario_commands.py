@@ -9,8 +9,8 @@ import sys
 from pathlib import Path
 
 from pycontrol.cli import options
-from pycontrol.cli.options import (_cache, _detail, _fmu_path, _folder_name, _load_all, _load_one, _overrides,
-                                   _progress, _say, _warn)
+from pycontrol.cli.options import (_cache, _detail, _fmu_given, _fmu_path, _folder_name, _load_all, _load_one,
+                                   _overrides, _plant_fmu, _progress, _say, _warn)
 from pycontrol.errors import ContourError
 
 def _validate(args) -> int:
@@ -19,7 +19,7 @@ def _validate(args) -> int:
     from pycontrol.experiment.overrides import load_sweep
     from pycontrol.experiment.scenario import ScenarioError, read_toml
 
-    fmu_path, overrides = _fmu_path(args), _overrides(args)
+    fmu_path, overrides = _fmu_given(args), _overrides(args)
     plain, problems = [], []
     for name in args.files:
         try:
@@ -64,32 +64,30 @@ def _run(args) -> int:
     one CSV per controller and PNG plots. Trained networks are cached by content and reused.
     Exit 1 if a controller failed (its error is in summary.json; the others ran)."""
     from pycontrol.experiment.runner import run_scenario
-    from pycontrol.plant import Fmu
 
-    fmu_path = _fmu_path(args)
-    scenarios, problems = _load_all(args.files, fmu_path, _overrides(args))  # validate them all before running any
+    scenarios, problems = _load_all(args.files, _fmu_given(args), _overrides(args))  # all validated before any runs
     if problems:
         print("\n".join(problems), file=sys.stderr)
         return 2
     out, cache = Path(args.out), _cache(args)
     failed = False
-    with Fmu(fmu_path) as fmu:
-        steps = sum(len(sc.controllers.compare) for _, sc, _ in scenarios)
-        with _progress(steps, "scenarios") as bar:
-            def log(message: str) -> None:
-                _detail(message)
-                bar.set_postfix_str(message[:40])
-                if message.startswith("running"):
-                    bar.update(1)
+    steps = sum(len(sc.controllers.compare) for _, sc, _ in scenarios)
+    with _progress(steps, "scenarios") as bar:
+        def log(message: str) -> None:
+            _detail(message)
+            bar.set_postfix_str(message[:40])
+            if message.startswith("running"):
+                bar.update(1)
 
-            for base_dir, scenario, _ in scenarios:
-                result = run_scenario(scenario, base_dir=base_dir, fmu=fmu, cache=cache, log=log)
-                result.write(out / scenario.name)
-                print(_run_line(result, out / scenario.name))
-                for name, rounds in result.training.items():
-                    for line in _fit_lines(name, rounds, f"{scenario.name}: "):
-                        _warn(line)
-                failed |= not all(r.ok for r in result.controllers.values())
+        for base_dir, scenario, _ in scenarios:
+            result = run_scenario(scenario, base_dir=base_dir, fmu=_fmu_given(args), cache=cache, log=log,
+                                  plant_cache=cache)
+            result.write(out / scenario.name)
+            print(_run_line(result, out / scenario.name))
+            for name, rounds in result.training.items():
+                for line in _fit_lines(name, rounds, f"{scenario.name}: "):
+                    _warn(line)
+            failed |= not all(r.ok for r in result.controllers.values())
     return 1 if failed else 0
 
 
@@ -129,9 +127,9 @@ def _train(args) -> int:
     from pycontrol.experiment.runner import Session
     from pycontrol.plant import Fmu
 
-    fmu_path = _fmu_path(args)
     try:
-        base_dir, scenario = _load_one(args.file, fmu_path, _overrides(args))
+        base_dir, scenario = _load_one(args.file, _fmu_given(args), _overrides(args))
+        fmu_path = _plant_fmu(args, scenario)
     except ContourError as exc:
         print(exc, file=sys.stderr)
         return 2
@@ -175,10 +173,10 @@ def _identify(args) -> int:
             from pycontrol.experiment.runner import Session
             from pycontrol.plant import Fmu
 
-            fmu_path = _fmu_path(args)
-            base_dir, scenario = _load_one(args.source, fmu_path, _overrides(args))
+            base_dir, scenario = _load_one(args.source, _fmu_given(args), _overrides(args))
             if scenario.training is None:
                 raise ContourError(f"{args.source}: training: missing: identification drives the training motions")
+            fmu_path = _plant_fmu(args, scenario)
             with Fmu(fmu_path) as fmu:
                 session = Session(scenario, base_dir=base_dir, fmu=fmu, cache=_cache(args), log=_say)
                 result, _, cached = session.network("identified")
@@ -219,9 +217,9 @@ def _sweep(args) -> int:
     if args.workers is not None:
         _warn("pycontrol sweep: warning: --workers is deprecated, use --jobs")
         args.jobs = args.jobs or args.workers
-    fmu_path = _fmu_path(args)
     try:
-        spec = load_sweep(args.file, fmu=fmu_path, overrides=_overrides(args))
+        spec = load_sweep(args.file, fmu=_fmu_given(args), overrides=_overrides(args))
+        fmu_path = _plant_fmu(args, spec.points[0].scenario)  # the points share the file's [plant] package
     except ScenarioError as exc:
         print("\n".join(exc.problems), file=sys.stderr)
         return 2
@@ -267,7 +265,7 @@ def _export(args) -> int:
         fmu_cache = Cache(folder)
     else:
         fmu_cache = Cache(args.cache)
-    scenarios, problems = _load_all([args.file], _fmu_path(args), _overrides(args))
+    scenarios, problems = _load_all([args.file], _fmu_given(args), _overrides(args))
     if problems:
         print("\n".join(problems), file=sys.stderr)
         return 2

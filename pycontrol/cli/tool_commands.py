@@ -8,43 +8,68 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from pycontrol.cli.options import _fmu_path, _overrides, _say
+from pycontrol.cli.options import _fmu_given, _fmu_path, _overrides, _say
 from pycontrol.errors import ContourError
 
 def _build_fmu(args) -> int:
-    """Modelica (pycontrol/data/modelica/ContourArm) -> pymoca -> explicit ODE -> CasADi C
-    code -> FMI 3.0 or 2.0 FMU (Model Exchange + Co-Simulation)."""
+    """Modelica package (default the shipped pycontrol/data/modelica/ContourArm; --modelica
+    DIR for your own) -> pymoca -> explicit ODE -> CasADi C code -> FMI 3.0 or 2.0 FMU (Model
+    Exchange + Co-Simulation). The top model must keep the FMU contract (inputs u1, u2; the
+    outputs and parameters the toolkit reads, with their units); a package that breaks it,
+    or that pymoca cannot translate, is refused with the file and line."""
     from pycontrol.cache import Cache, atomic_write
     from pycontrol.plant import default_fmu
     from pycontrol.plant.fmu.build import build_fmu, resolve_platforms
+    from pycontrol.plant.package import ModelicaPackage
 
     resolve_platforms(args.platforms)  # a missing cross compiler named before any work
+    package = ModelicaPackage.at(args.modelica, args.model, where="--modelica")
     out = Path(args.out)
     if args.no_cache:
-        print(f"built {build_fmu(out, fmi_version=args.fmi_version, platforms=args.platforms, objects=None)}")
+        print(f"built {build_fmu(out, fmi_version=args.fmi_version, modelica=package, platforms=args.platforms, objects=None)}"
+              f" from {package.label()}")
         return 0
     data = default_fmu(Cache(args.cache), fmi_version=args.fmi_version, platforms=args.platforms,
-                       log=_say).read_bytes()
+                       log=_say, modelica=package).read_bytes()
     if out.is_file() and out.read_bytes() == data:
-        print(f"{out} is up to date (the FMI {args.fmi_version}.0 FMU of the shipped Modelica source)")
+        print(f"{out} is up to date (the FMI {args.fmi_version}.0 FMU of {package.label()})")
     else:
-        print(f"built {atomic_write(out, data)}")
+        print(f"built {atomic_write(out, data)} from {package.label()}")
     return 0
 
 
 def _check_plant(args) -> int:
     """Simulate sine commands through the FMU's Model Exchange and Co-Simulation interfaces
-    and through the CasADi reference, and print the errors."""
+    and through the CasADi reference of a Modelica package (--modelica; default the shipped
+    one), and print the errors and which source was compared. The FMU records the package
+    it was built from (name and digest): an FMU compared with another source fails."""
+    from pycontrol.plant.package import ModelicaPackage
     from pycontrol.plant.validation import check_plant
 
-    report = check_plant(fmu=_fmu_path(args), duration=args.duration)
+    package = ModelicaPackage.at(args.modelica, where="--modelica")
+    fmu = _fmu_path(args) if args.fmu or package.is_shipped else _package_fmu(args, package)
+    report = check_plant(fmu=fmu, duration=args.duration, modelica=package)
     print(report.text())
     return 0 if report.ok else 1
 
 
+def _package_fmu(args, package) -> Path:
+    """The FMU of ``package`` from the cache (``--no-cache``: a temporary folder)."""
+    from pycontrol.cache import Cache
+    from pycontrol.plant import default_fmu
+    from pycontrol.plant.fmu_cache import temporary_fmu
+
+    if args.no_cache:
+        return temporary_fmu(modelica=package, log=_say)
+    return default_fmu(Cache(args.cache), modelica=package, log=_say)
+
+
 def _info(args) -> int:
     """What PATH is and what is in it. An FMU: its variables, parameters with units and
-    bounds, and platforms (its binaries/ folders). A scenario file or shipped name: its
+    bounds, platforms (its binaries/ folders) and the Modelica source it records. A Modelica
+    package folder: its top model (checked against the FMU contract), digest, inputs,
+    outputs and parameters with units and bounds. A run's folder (summary.json): where the
+    plant and the controllers' model come from, the plant's parameters, notes, E_rms. A scenario file or shipped name: its
     resolved settings (every key, defaults included; --set applies). A saved artifact (a
     Gaussian network, gated residual network, ILC command table or identified model, as
     pycontrol.control.artifacts.load_artifact reads them): what it is and what it was
@@ -60,7 +85,7 @@ def _info(args) -> int:
         print(describe.cache_text(Cache(args.cache or None)))
         return 0
     kind = describe.kind_of(args.path)
-    fmu = _fmu_path(args) if kind == "scenario" else None  # what a scenario's [plant] is checked against
+    fmu = _fmu_given(args) if kind == "scenario" else None  # a scenario's [plant]: its package, or --fmu
     print(describe.text(args.path, overrides=_overrides(args), fmu=fmu))
     return 0
 

@@ -12,7 +12,7 @@ from pathlib import Path as FilePath
 
 from pycontrol.cache import file_digest
 from pycontrol.experiment.designs import designed_motions
-from pycontrol.experiment.tables import build_path, nominal_model, sharp_polyline
+from pycontrol.experiment.tables import build_path, nominal_model, plant_package, sharp_polyline
 from pycontrol.model.dynamics import NominalModel
 from pycontrol.model.kinematics import ArmKinematics
 from pycontrol.motion import trajectory
@@ -23,7 +23,34 @@ def plant_parameters(scenario) -> dict[str, float]:
     """FMU parameters of the actual plant: ``[plant]``, with ``limits.tau_max`` as the
     saturation unless ``[plant]`` sets it."""
     tau = scenario.limits.tau_max
-    return {"tau_max1": tau[0], "tau_max2": tau[1], **scenario.plant}
+    return {"tau_max1": tau[0], "tau_max2": tau[1], **scenario.plant.parameters}
+
+
+def plant_fmu(scenario, *, fmu=None, cache="current", log=None) -> Path:
+    """The plant FMU a scenario runs on: ``fmu`` when given (an FMU from elsewhere),
+    else the FMU of ``plant.modelica``'s package built into ``cache`` (keyed by the
+    package's content; None: a temporary folder; ``"current"``: the caller's cache,
+    [current][pycontrol.cache.current])."""
+    from pycontrol.cache import current
+    from pycontrol.plant import default_fmu
+    from pycontrol.plant.fmu_cache import temporary_fmu
+
+    if fmu is not None:
+        return FilePath(getattr(fmu, "path", fmu))
+    package = plant_package(scenario)
+    if cache is None:
+        return temporary_fmu(modelica=package, log=log)
+    return default_fmu(current() if cache == "current" else cache, modelica=package, log=log)
+
+
+def plant_parameter_info(scenario, *, fmu=None) -> dict:
+    """Name -> [ParameterInfo][pycontrol.plant.parameters.ParameterInfo] of the plant's
+    parameters: those of ``fmu`` when given, else those its package declares (its FMU is
+    not built for this)."""
+    from pycontrol.plant import parameter_info
+    from pycontrol.plant.parameters import package_parameter_info
+
+    return parameter_info(fmu) if fmu is not None else package_parameter_info(plant_package(scenario))
 
 
 def controller_model(scenario, defaults: dict[str, float]) -> NominalModel:
@@ -32,7 +59,12 @@ def controller_model(scenario, defaults: dict[str, float]) -> NominalModel:
     ``defaults``, name -> value)."""
     smoothing = scenario.nominal.sign_smoothing
     if smoothing == "plant":
-        smoothing = float(scenario.plant.get("v_fric", defaults["v_fric"]))
+        if "v_fric" not in scenario.plant.parameters and "v_fric" not in defaults:
+            from pycontrol.errors import ContourError
+
+            raise ContourError("nominal.sign_smoothing = 'plant': the plant has no parameter v_fric (its Coulomb "
+                               "regularization velocity); give nominal.sign_smoothing as a velocity [rad/s] or 0")
+        smoothing = float(scenario.plant.parameters.get("v_fric", defaults.get("v_fric")))
     return replace(nominal_model(scenario), sign_smoothing=float(smoothing))
 
 

@@ -1,6 +1,7 @@
-"""What a file is and what is in it (``pycontrol info``): an FMU, a scenario, a saved
-artifact (any kind :func:`pycontrol.control.artifacts.load_artifact` reads), a cache
-folder. Each is a dict (:func:`describe`) and readable text (:func:`text`)."""
+"""What a file is and what is in it (``pycontrol info``): an FMU, a Modelica package, a
+scenario, a saved artifact (any kind :func:`pycontrol.control.artifacts.load_artifact`
+reads), a run's folder, a cache folder. Each is a dict (:func:`describe`) and readable
+text (:func:`text`)."""
 
 from __future__ import annotations
 
@@ -46,10 +47,14 @@ def _abridged(value: Any, items: int = 6) -> Any:
 
 
 def kind_of(path: str | Path) -> str:
-    """``"fmu"``, ``"cache"``, ``"artifact"`` or ``"scenario"`` (a shipped name too)."""
+    """``"fmu"``, ``"modelica"``, ``"run"``, ``"cache"``, ``"artifact"`` or ``"scenario"``
+    (a shipped name too)."""
     p = Path(path)
     if p.is_dir():
-        return "fmu" if (p / "modelDescription.xml").is_file() else "cache"
+        for marker, kind in (("modelDescription.xml", "fmu"), ("package.mo", "modelica"), ("summary.json", "run")):
+            if (p / marker).is_file():
+                return kind
+        return "cache"
     if p.suffix.lower() == ".fmu":
         return "fmu"
     if p.suffix.lower() == ".json":
@@ -88,13 +93,60 @@ def fmu_info(path: str | Path) -> dict:
     interfaces = [name for name, present in (("Model Exchange", md.modelExchange), ("Co-Simulation", md.coSimulation))
                   if present is not None]
     experiment = md.defaultExperiment
-    return {"kind": "FMU", "path": str(path), "fmi_version": md.fmiVersion, "model": md.modelName,
+    source = None
+    if Path(path).is_file():
+        from pycontrol.plant.fmu.description import recorded_source
+
+        with zipfile.ZipFile(path) as archive:
+            source = recorded_source(archive.read("modelDescription.xml"))
+    return {"kind": "FMU", "path": str(path), "source": source, "fmi_version": md.fmiVersion, "model": md.modelName,
             "description": md.description, "generation_tool": md.generationTool, "interfaces": interfaces,
             "platforms": sorted(platforms), "default_experiment": None if experiment is None else {
                 "start_time": experiment.startTime, "stop_time": experiment.stopTime,
                 "tolerance": experiment.tolerance, "step_size": experiment.stepSize},
             "variables": variables,
             "parameters": [v for v in variables if v["causality"] == "parameter"]}
+
+
+def package_info(path: str | Path) -> dict:
+    """A Modelica package: its top model (checked against the FMU contract), digest,
+    inputs, outputs and parameters (unit, default, bounds, description)."""
+    from pycontrol.plant.package import ModelicaPackage
+
+    package = ModelicaPackage.at(path, where="PATH")
+    model = package.explicit_model()
+
+    def entry(v) -> dict:
+        low = "> 0" if v.positive else (f">= {v.min:g}" if v.min > float("-inf") else "")
+        high = f"<= {v.max:g}" if v.max < float("inf") else ""
+        return {"name": v.name, "unit": v.unit, "default": v.start,
+                "bounds": ", ".join(b for b in (low, high) if b) or "any", "description": v.description}
+
+    return {"kind": "Modelica package", "path": str(package.folder), "model": package.class_name,
+            "sha256": package.digest, "description": model.description,
+            "inputs": [entry(v) for v in model.inputs], "outputs": [entry(v) for v in model.outputs],
+            "parameters": [entry(v) for v in model.parameters]}
+
+
+def run_info(path: str | Path) -> dict:
+    """A run's folder (``summary.json``): the scenario, where the plant and the controllers'
+    model come from, the plant's parameters, the notes and each controller's E_rms."""
+    summary = json.loads((Path(path) / "summary.json").read_text(encoding="utf-8"))
+    return {"kind": "run", "path": str(path), "scenario": summary.get("scenario"), "plant": summary.get("plant", {}),
+            "nominal": summary.get("nominal", {}), "notes": summary.get("notes", []),
+            "controllers": {name: c.get("e_rms_cart_mm", c.get("error"))
+                            for name, c in summary.get("controllers", {}).items()}}
+
+
+def source_text(record: Mapping[str, Any]) -> str:
+    """One line for a package record of a run (or an FMU given)."""
+    if "fmu" in record:
+        recorded = record.get("recorded_source")
+        return (f"the FMU {record['fmu']} (sha256 {record['fmu_sha256'][:12]}; "
+                + (f"built from {recorded['model']}, sha256 {recorded['sha256'][:12]})" if recorded
+                   else "it records no source)"))
+    where = "shipped" if record.get("shipped") else record.get("folder", "")
+    return f"{record.get('model')} ({where}, sha256 {str(record.get('sha256'))[:12]})"
 
 
 def scenario_info(path: str | Path, *, overrides: Mapping[str, Any] | None = None, fmu=None) -> dict:
@@ -164,6 +216,10 @@ def describe(path: str | Path, *, overrides: Mapping[str, Any] | None = None, fm
         return cache_info(Cache(path))
     if kind == "artifact":
         return artifact_info(path)
+    if kind == "modelica":
+        return package_info(path)
+    if kind == "run":
+        return run_info(path)
     return scenario_info(path, overrides=overrides, fmu=fmu)
 
 
@@ -186,7 +242,9 @@ def text(path: str | Path, *, overrides: Mapping[str, Any] | None = None, fmu: A
     if info["kind"] == "FMU":
         lines = [f"FMU {info['path']}", f"  FMI version   {info['fmi_version']}", f"  model         {info['model']}",
                  f"  description   {info['description']}", f"  generated by  {info['generation_tool']}",
-                 f"  interfaces    {', '.join(info['interfaces'])}", f"  platforms     {', '.join(info['platforms'])}"]
+                 f"  interfaces    {', '.join(info['interfaces'])}", f"  platforms     {', '.join(info['platforms'])}",
+                 "  built from    " + (f"{info['source']['model']} (sha256 {info['source']['sha256'][:12]})"
+                                       if info["source"] else "(no source recorded)")]
         if info["default_experiment"]:
             lines.append("  default experiment  " + ", ".join(f"{k} {v}" for k, v in info["default_experiment"].items()
                                                            if v is not None))
@@ -198,6 +256,27 @@ def text(path: str | Path, *, overrides: Mapping[str, Any] | None = None, fmu: A
                          f"{v['start'] or '':>10s} {v['unit'] or '':12s} {v['min'] or '':>8s} {v['max'] or '':>8s}  "
                          f"{v['description'] or ''}")
         lines.append(f"  ({len(info['variables'])} variables, {len(info['parameters'])} parameters)")
+        return "\n".join(lines)
+    if info["kind"] == "Modelica package":
+        lines = [f"Modelica package {info['path']}", f"  top model     {info['model']} ({info['description']})",
+                 f"  sha256        {info['sha256']}", "  FMU contract  kept (inputs u1, u2; the outputs and parameters "
+                 "the toolkit reads, with their units)", ""]
+        for group in ("inputs", "outputs", "parameters"):
+            lines.append(f"  {group}:")
+            lines += [f"    {v['name']:10s} {v['unit'] or '1':8s} {v['default']:>10g}  {v['bounds']:12s} {v['description']}"
+                      for v in info[group]]
+        return "\n".join(lines)
+    if info["kind"] == "run":
+        lines = [f"run {info['path']}: scenario {info['scenario']}"]
+        if info["plant"]:
+            lines.append(f"  plant         {source_text(info['plant'])}")
+        if info["nominal"]:
+            lines.append(f"  controllers'  {source_text(info['nominal'])}")
+        lines += [f"  {note}" for note in info["notes"]]
+        lines.append("  E_rms (x, y) [mm]: " + ", ".join(f"{k} {v:.3g}" if isinstance(v, float) else f"{k} {v}"
+                                                         for k, v in info["controllers"].items()))
+        if info["plant"].get("parameters"):
+            lines.append("  plant parameters: " + ", ".join(f"{k} = {v:g}" for k, v in info["plant"]["parameters"].items()))
         return "\n".join(lines)
     if info["kind"] in ("scenario", "sweep"):
         head = f"{info['kind']} {info['name']} ({info['path']})"

@@ -68,11 +68,18 @@ def torque_findings(scenario, *, base_dir: Path, fmu_parameters: dict, source: s
 
 
 def ignored_keys(scenario, *, source: str) -> list[tuple[str, str]]:
-    """Warnings for keys the scenario sets that its time law ignores: ``timing.period``
+    """Notes and warnings for keys the scenario sets that do not take effect: ``[plant]``
+    parameters the controllers' model does not have (a note: the plant has them, the
+    controllers do not see them); ``timing.period``
     with a law other than ``fixed_period``; ``[limits]`` keys other than ``tau_max`` (the
     plant's saturation) and ``saturation`` with the fixed-period law, and those the raw law
     does not read (all but ``v_s``), unless a training motion is timed under ``[limits]``."""
+    from pycontrol.experiment.tables import nominal_package, plant_parameters_unseen, unseen_note
+
     law, out = scenario.timing.law, []
+    unseen = plant_parameters_unseen(scenario)
+    if unseen:
+        out.append(("note", f"{source}: {unseen_note(unseen, nominal_package(scenario))}"))
     if law != "fixed_period" and "period" in scenario.timing.model_fields_set:
         out.append(("warning", f"{source}: warning: timing.period = {scenario.timing.period!r}: ignored by "
                                f"law = {law!r} (only fixed_period has a lap time)"))

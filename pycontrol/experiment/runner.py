@@ -116,6 +116,8 @@ class ScenarioResult:
     networks: dict = field(default_factory=dict, repr=False)
     tau_max: tuple[float, float] = (2.0, 1.0)
     seconds: dict = field(default_factory=dict)
+    #: the plant's and the controllers' sources, as :meth:`Session.sources` gives them
+    sources: dict = field(default_factory=dict)
 
     def e_rms_cart_mm(self, name: str) -> float:
         """Cartesian E_rms [mm] of controller ``name``; ContourError if it failed."""
@@ -157,6 +159,7 @@ class ScenarioResult:
             "controllers": {name: r.summary() for name, r in self.controllers.items()},
             "training": {name: [{k: v for k, v in fit.items() if k != "seconds"} for fit in rounds]
                          for name, rounds in self.training.items()},
+            **self.sources,
         }
 
     def write(self, out_dir: str | Path) -> list[Path]:
@@ -242,6 +245,15 @@ def _write_csv(run: Run, path: Path) -> Path:
     return path
 
 
+def _package_record(package) -> dict:
+    """A package as a run records it: its folder only when it is not the shipped one (a
+    summary stays the same from one checkout to another)."""
+    record = package.record()
+    if package.is_shipped:
+        record.pop("folder")
+    return record
+
+
 class Session:
     """What the controllers of one scenario share: the plant, the model, the objective and
     training motions, the training stage (cache and in-run memo).
@@ -272,6 +284,24 @@ class Session:
         self.tau_max = torque_limits(fmu, self.params)
         self._training_motions = None
         self._memo: dict = {}
+
+    def sources(self, *, fmu_given: bool) -> dict:
+        """What the plant and the controllers' model come from, as ``summary.json`` records
+        it: ``plant`` (the package, or the FMU given, its SHA-256 and the source it records;
+        the parameter values the plant runs with), ``nominal`` (the package and the model's
+        parameters) and ``notes`` (plant parameters the model does not have)."""
+        from pycontrol.experiment.tables import nominal_package, plant_package, plant_parameters_unseen, unseen_note
+
+        fmu = self.fmu
+        origin = ({"fmu": str(fmu.path), "fmu_sha256": fmu.digest, "recorded_source": fmu.source} if fmu_given
+                  else {**_package_record(plant_package(self.scenario)), "fmu_sha256": fmu.digest})
+        plant_values = {**fmu.parameters, **self.params}
+        unseen = plant_parameters_unseen(self.scenario)
+        nominal = nominal_package(self.scenario)
+        notes = [unseen_note(unseen, nominal)] if unseen else []
+        return {"plant": {**origin, "parameters": {k: float(v) for k, v in sorted(plant_values.items())}},
+                "nominal": {**_package_record(nominal), "parameters": dict(sorted(self.model.parameters.items()))},
+                "notes": notes}
 
     @cached_property
     def trajectory(self):
@@ -418,22 +448,26 @@ def check_saved_network(network, kind, model, *, where: str) -> None:
 
 
 def run_scenario(scenario, *, base_dir: str | Path = ".", fmu=None, cache=None, trained=None,
-                 log=None) -> ScenarioResult:
+                 log=None, plant_cache="current") -> ScenarioResult:
     """Run every controller of ``scenario`` on its objective trajectory.
 
     Parameters
     ----------
     scenario : a validated :class:`pycontrol.experiment.scenario.Scenario`.
     base_dir : folder of the scenario file (resolves CSV paths and network files).
-    fmu : an open :class:`pycontrol.plant.Fmu`, a path, or None (the default FMU).
+    fmu : an open :class:`pycontrol.plant.Fmu` or a path (an FMU from elsewhere), or None
+        (the FMU of ``plant.modelica``'s package, from ``plant_cache``).
     cache : a :class:`pycontrol.cache.Cache` for the trained networks, or None (train, keep
         nothing).
     trained : networks trained elsewhere, by request key (see :class:`Session`).
     log : optional callable taking progress messages.
+    plant_cache : where the plant package's FMU is built (a
+        :class:`pycontrol.cache.Cache`; None: a temporary folder; ``"current"``: the
+        caller's, :func:`pycontrol.cache.current`).
     """
     from pycontrol import plant
 
-    owner = fmu if isinstance(fmu, plant.Fmu) else plant.Fmu(fmu)
+    owner = fmu if isinstance(fmu, plant.Fmu) else plant.Fmu(builders.plant_fmu(scenario, fmu=fmu, cache=plant_cache, log=log))
     seconds: dict = {"cached": []}
     try:
         began = time.perf_counter()
@@ -466,4 +500,5 @@ def run_scenario(scenario, *, base_dir: str | Path = ".", fmu=None, cache=None, 
         if owner is not fmu:
             owner.close()
     return ScenarioResult(scenario=scenario, trajectory=trajectory, controllers=results, training=training,
-                          networks=networks, tau_max=tuple(float(v) for v in session.tau_max), seconds=seconds)
+                          networks=networks, tau_max=tuple(float(v) for v in session.tau_max), seconds=seconds,
+                          sources=session.sources(fmu_given=fmu is not None))

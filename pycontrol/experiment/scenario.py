@@ -247,11 +247,35 @@ class Training(_Table):
         return self
 
 
-class Nominal(_Table):
-    """The controller's model of the arm: a base plus overrides of any plant parameter
-    (names, units and bounds as the Modelica declarations and the FMU's: Kp1 ... mu_s2,
-    v_st; the Coulomb regularization is ``sign_smoothing``, not ``v_fric``)."""
+#: The ``modelica`` key of ``[plant]`` and ``[nominal]``.
+_MODELICA_DOC = ("folder of the Modelica package (holding package.mo), relative to the scenario file; "
+                 "its top model is ServoArm (default: the shipped ContourArm)")
 
+
+class Plant(_Table):
+    """The actual arm: the Modelica package its FMU is built from, and overrides of any of
+    that package's parameters (names, units and bounds as its declarations: Kp1 ...
+    mu_s2, v_st, v_fric, q1_0 ..., and whatever the package adds). With ``--fmu``, the
+    parameters are the given FMU's and ``modelica`` must be left out."""
+
+    model_config = ConfigDict(extra="allow", strict=True, allow_inf_nan=False, frozen=True)
+    __pydantic_extra__: dict[str, Annotated[float, Field(allow_inf_nan=False)]]
+
+    modelica: str | None = Field(None, description=_MODELICA_DOC)
+
+    @property
+    def parameters(self) -> dict[str, float]:
+        """Parameter name -> value [SI units], as the file gives them."""
+        return dict(self.__pydantic_extra__ or {})
+
+
+class Nominal(_Table):
+    """The controller's model of the arm: the Modelica package it is derived from, a base,
+    and overrides of any of that package's parameters (names, units and bounds as its
+    declarations: Kp1 ... mu_s2, v_st; the Coulomb regularization is ``sign_smoothing``,
+    not ``v_fric``)."""
+
+    modelica: str | None = Field(None, description=_MODELICA_DOC)
     base: Literal["plant", "paper"] = Field("plant", description="start from the actual plant's values or the paper's")
     parameters: dict[str, float] = Field(default_factory=dict, description="overrides, SI units")
     sign_smoothing: Literal["plant"] | Annotated[float, Field(ge=0, allow_inf_nan=False)] = Field(
@@ -267,19 +291,12 @@ class Scenario(_Table):
     path: PathSpec = Field(description="the objective contour")
     timing: Timing = Field(description="time law")
     limits: Limits = Field(default_factory=Limits, description="torque and speed limits")
-    plant: dict[str, float] = Field(default_factory=dict, description="the actual arm: FMU parameter overrides, SI units")
+    plant: Plant = Field(default_factory=Plant, description="the actual arm: its Modelica package and parameter "
+                                                            "overrides, SI units")
     nominal: Nominal = Field(default_factory=Nominal, description="the controller's model of the arm")
     simulation: Simulation = Field(default_factory=Simulation, description="plant simulation settings")
     controllers: Controllers = Field(default_factory=Controllers, description="controllers to compare")
     training: Training | None = Field(None, description="network training; required for gnn_* controllers")
-
-    @field_validator("plant")
-    @classmethod
-    def _finite(cls, value: dict[str, float]):
-        bad = [k for k, v in value.items() if not math.isfinite(v)]
-        if bad:
-            raise ValueError(f"non-finite value for {bad}")
-        return value
 
 
 #: Discriminated-union tags pydantic puts in error locations, and the table each stands for.
@@ -400,26 +417,67 @@ def _salvage(document: dict, exc: ValidationError, rounds: int = 8) -> tuple[Bas
     return None, dropped
 
 
-def _model_checks(scenario: Scenario, source: str, base_dir: Path, parameters: dict) -> list[str]:
-    """Checks that need more than the schema: parameter names and ranges (``parameters``:
-    name -> :class:`pycontrol.plant.ParameterInfo` of the FMU in use), cross-key rules,
-    reachable paths, files."""
-    from pycontrol.experiment.tables import nominal_model, path_problems
-    from pycontrol.model.dynamics import ParameterError, check_parameters
-    from pycontrol.model.kinematics import ArmKinematics
+def _resolved_packages(document: dict, base_dir: Path) -> dict:
+    """``document`` with ``plant.modelica`` and ``nominal.modelica`` (when strings) made
+    absolute against the scenario's folder: a parsed scenario's packages do not depend on
+    the working folder."""
+    out = dict(document)
+    for table in ("plant", "nominal"):
+        value = out.get(table)
+        if isinstance(value, dict) and isinstance(value.get("modelica"), str):
+            out[table] = {**value, "modelica": str((base_dir / value["modelica"]).resolve())}
+    return out
 
-    out = []
-    for name, value in scenario.plant.items():  # (``scenario`` may be partial: path, timing None)
+
+def _parameter_checks(scenario: Scenario, source: str, fmu) -> list[str]:
+    """``[plant]`` against the parameters of its FMU (``fmu``, when given) or of its
+    package, and ``nominal.parameters`` against the controllers' package: names, bounds,
+    and each package's contract."""
+    from pycontrol.experiment.tables import nominal_package, plant_package
+    from pycontrol.model.dynamics import ParameterError, check_parameters
+    from pycontrol.plant import parameter_info
+    from pycontrol.plant.parameters import package_parameter_info
+
+    out, parameters, known = [], None, "FMU"
+    if fmu is not None:
+        if scenario.plant.modelica is not None:
+            out.append(f"{source}: plant.modelica = {scenario.plant.modelica!r}: the plant is the FMU given ({fmu}); "
+                       "give plant.modelica or an FMU, not both")
+        else:
+            parameters = parameter_info(fmu)
+    else:
+        try:
+            package = plant_package(scenario)
+            parameters, known = package_parameter_info(package), f"parameter of {package.label()}"
+        except ContourError as exc:
+            out += [f"{source}: plant.modelica: {line}" if not line.startswith("plant.modelica") else f"{source}: {line}"
+                    for line in str(exc).splitlines()]
+    for name, value in scenario.plant.parameters.items() if parameters is not None else ():
         info = parameters.get(name)
         if info is None:
-            out.append(f"{source}: plant.{name}: unknown FMU parameter" + did_you_mean(name, parameters)
+            out.append(f"{source}: plant.{name}: unknown {known}" + did_you_mean(name, parameters)
                        + f"; known: {', '.join(parameters)}")
         elif (problem := info.problem(value)) is not None:
             out.append(f"{source}: plant.{name} = {value!r}: {problem}")
     try:
-        check_parameters(scenario.nominal.parameters, where=f"{source}: nominal.parameters")
+        folder = nominal_package(scenario)
+        check_parameters(scenario.nominal.parameters, where=f"{source}: nominal.parameters",
+                         modelica=None if folder.is_shipped else str(folder.folder))
     except ParameterError as exc:
         out += str(exc).splitlines()
+    except ContourError as exc:
+        out += [f"{source}: nominal.modelica: {line}" if not line.startswith("nominal.modelica") else f"{source}: {line}"
+                for line in str(exc).splitlines()]
+    return out
+
+
+def _model_checks(scenario: Scenario, source: str, base_dir: Path, fmu) -> list[str]:
+    """Checks that need more than the schema: parameter names and ranges (against the FMU
+    ``fmu`` when given, else the plant's package), cross-key rules, reachable paths, files."""
+    from pycontrol.experiment.tables import nominal_model, path_problems
+    from pycontrol.model.kinematics import ArmKinematics
+
+    out = _parameter_checks(scenario, source, fmu)  # (``scenario`` may be partial: path, timing None)
     if scenario.timing is not None and scenario.path is not None and scenario.timing.law == "fixed_period":
         if scenario.timing.period is None:
             out.append(f"{source}: timing.period: missing: timing.law = 'fixed_period' needs a lap time [s]")
@@ -428,7 +486,7 @@ def _model_checks(scenario: Scenario, source: str, base_dir: Path, parameters: d
                        f"use paper, optimal or raw for path.kind = {scenario.path.kind!r}")
     kinematics = None
     try:
-        kinematics = ArmKinematics.of(nominal_model(scenario))
+        kinematics = None if out else ArmKinematics.of(nominal_model(scenario))  # (a bad parameter: said once)
     except ContourError as exc:
         out.append(f"{source}: nominal: {exc}")
     specs = [("path", scenario.path, None if scenario.timing is None else scenario.timing.law)]
@@ -494,27 +552,25 @@ def parse(document: dict, *, source: str = "<scenario>", base_dir: str | Path = 
     source : the file name used in messages.
     base_dir : resolves relative file names (CSV paths, network files).
     fmu : the plant FMU the scenario will run on (an open :class:`pycontrol.plant.Fmu`, a
-        path, or None for the default FMU): ``[plant]`` is checked against the parameters
-        its modelDescription declares (names, ``min``, ``max``, ``(> 0)``).
+        path), or None for the FMU of ``plant.modelica``'s package: ``[plant]`` is checked
+        against the parameters it declares (names, ``min``, ``max``, ``(> 0)``).
     """
-    from pycontrol.plant import parameter_info
-
     if not isinstance(document, dict):
         raise ScenarioError([f"{source}: expected a table of keys, got {type(document).__name__}"])
     if "sweep" in document:
         raise ScenarioError([f"{source}: sweep: a sweep file (it has a [sweep] table): run it with `pycontrol sweep`"])
-    document = _with_plan(document, source, Path(base_dir))
+    document = _resolved_packages(_with_plan(document, source, Path(base_dir)), Path(base_dir))
     try:
         scenario = Scenario.model_validate(document)
     except ValidationError as exc:  # the schema's problems, and the model checks of what is valid
         problems = problems_from(exc, source)
         partial, dropped = _salvage(document, exc)
         if partial is not None:
-            checked = _model_checks(partial, source, Path(base_dir), parameter_info(fmu))
+            checked = _model_checks(partial, source, Path(base_dir), fmu)
             heads = tuple(f"{source}: {key}{end}" for key in dropped for end in " :.[=")
             problems += [p for p in checked if not p.startswith(heads) and p not in problems]
         raise ScenarioError(problems) from None
-    problems = _model_checks(scenario, source, Path(base_dir), parameter_info(fmu))
+    problems = _model_checks(scenario, source, Path(base_dir), fmu)
     if problems:
         raise ScenarioError(problems)
     return scenario

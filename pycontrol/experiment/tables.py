@@ -14,6 +14,7 @@ import numpy as np
 from pycontrol.errors import ContourError
 from pycontrol.model.dynamics import NominalModel
 from pycontrol.motion import paths, polylines
+from pycontrol.plant.package import ModelicaPackage
 
 
 def read_points_csv(file: FilePath) -> np.ndarray:
@@ -60,15 +61,54 @@ def build_path(spec, *, base_dir: FilePath = FilePath("."), a_c_max: float | Non
     return polylines.RoundedPolyline(points, a_c_max=a_c_max, v_t_min=corner.v_t_min)
 
 
+def plant_package(scenario) -> ModelicaPackage:
+    """The Modelica package of the scenario's plant (``plant.modelica``, resolved against
+    the scenario's folder when it was parsed; the shipped one by default)."""
+    return ModelicaPackage.at(scenario.plant.modelica, where="plant.modelica")
+
+
+def nominal_package(scenario) -> ModelicaPackage:
+    """The Modelica package the controllers' model is derived from (``nominal.modelica``;
+    the shipped one by default)."""
+    return ModelicaPackage.at(scenario.nominal.modelica, where="nominal.modelica")
+
+
+def _model_folder(package: ModelicaPackage) -> str | None:
+    """A package as [NominalModel][pycontrol.model.dynamics.NominalModel]'s ``modelica``."""
+    return None if package.is_shipped else str(package.folder)
+
+
+def plant_parameters_unseen(scenario) -> list[str]:
+    """The ``[plant]`` parameters the controllers' model does not have (with
+    ``nominal.base = "plant"`` these are the plant's own and the controllers do not see
+    them), in the file's order; the torque limits and the initial state are the runner's."""
+    if scenario.nominal.base != "plant":
+        return []
+    declared = {v.name for v in NominalModel(modelica=_model_folder(nominal_package(scenario))).dynamics.parameters}
+    return [k for k in scenario.plant.parameters if k not in declared]
+
+
+def unseen_note(names: list[str], package: ModelicaPackage) -> str:
+    """The note for plant parameters ``names`` that the controllers' model (of ``package``)
+    does not have."""
+    listed = ", ".join(f"plant.{n}" for n in names)
+    return (f"note: {listed}: the controllers' model ({package.label()}) has no such parameter, so the controllers do "
+            "not see it; derive them from the plant's package with [nominal] modelica = ... to include it")
+
+
 def nominal_model(scenario) -> NominalModel:
-    """The controller's model: the plant's (or the paper's) values, then the overrides.
-    The plant's Coulomb regularization is the model's ``sign_smoothing``, not a parameter."""
+    """The controller's model: derived from ``nominal.modelica``'s package, the plant's
+    (or the paper's) values, then the overrides. The plant's Coulomb regularization is the
+    model's ``sign_smoothing``, not a parameter; plant parameters the model does not have
+    are left out ([plant_parameters_unseen][pycontrol.experiment.tables.plant_parameters_unseen]
+    names them)."""
+    folder = _model_folder(nominal_package(scenario))
     if scenario.nominal.base == "plant":
-        known = NominalModel().parameters  # the model's: not the regularization, nor the initial state
-        base = {k: v for k, v in scenario.plant.items() if k in known}
+        known = NominalModel(modelica=folder).parameters  # the model's: not the regularization, nor the initial state
+        base = {k: v for k, v in scenario.plant.parameters.items() if k in known}
     else:
         base = {}
-    return NominalModel({**base, **scenario.nominal.parameters})
+    return NominalModel({**base, **scenario.nominal.parameters}, modelica=folder)
 
 
 def path_problems(spec, key: str, *, source: str, base_dir: FilePath, a_c_max: float | None,

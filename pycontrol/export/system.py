@@ -2,8 +2,10 @@
 
 :func:`export_scenario` writes into one folder:
 
-* ``ServoArm.fmu`` (FMI 3.0) and ``ServoArm-fmi2.fmu`` (FMI 2.0): the plant, built from the
-  shipped Modelica source (the cached default FMUs, :func:`pycontrol.plant.default_fmu`);
+* ``ServoArm.fmu`` (FMI 3.0) and ``ServoArm-fmi2.fmu`` (FMI 2.0): the plant, both built from
+  the scenario's plant package (``plant.modelica``; cached, :func:`pycontrol.plant.default_fmu`);
+  a plant FMU given as a file is exported as its own FMI version alone, and without an FMI
+  2.0 plant there is no ``system.ssp``: every FMU of an export comes from one source;
 * ``Controller.fmu`` (FMI 3.0) and ``Controller-fmi2.fmu`` (FMI 2.0): the scenario's objective
   trajectory and one controller (:mod:`pycontrol.export.controller_fmu`), its network from
   the cache, a saved network file the scenario names, or trained;
@@ -166,9 +168,10 @@ def export_scenario(scenario, *, out_dir: str | Path, base_dir: str | Path = "."
     platforms : the platforms the four FMUs carry binaries for
         (:func:`pycontrol.plant.fmu.build.resolve_platforms`; default all this machine can build).
     log : callable taking progress lines, or None.
-    plant_fmu : a plant FMU to export in place of the shipped source's build of its FMI
-        version (the network is trained on it; the other version's archive is the
-        shipped source's); default both built from the shipped source.
+    plant_fmu : a plant FMU from elsewhere (a file): the network is trained on it and it is
+        exported as its own FMI version alone (the other version, and with an FMI 3.0
+        file ``system.ssp``, are left out, said in the log, ``export.json`` and
+        ``README.txt``); default both versions built from the scenario's plant package.
     """
     from pycontrol.cache import current
     from pycontrol.experiment import registry
@@ -190,18 +193,18 @@ def export_scenario(scenario, *, out_dir: str | Path, base_dir: str | Path = "."
 
     platforms = resolve_platforms(platforms)  # a missing cross compiler named before any training
     fmu_cache = fmu_cache if fmu_cache is not None else current()
-    plants = {version: default_fmu(fmu_cache, fmi_version=version, platforms=platforms, log=log) for version in (3, 2)}
-    if plant_fmu is not None:
-        from fmpy import read_model_description
-
-        plants[int(read_model_description(str(plant_fmu)).fmiVersion.split(".")[0])] = Path(plant_fmu)
+    plants, left_out = _plants(scenario, plant_fmu, fmu_cache=fmu_cache, platforms=platforms, log=log)
     session_plant = Path(plant_fmu) if plant_fmu is not None else plants[3]
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    files = {role: out / name for role, name in FILES.items()}
+    files = {role: out / name for role, name in FILES.items() if role not in left_out}
+    for role in left_out:  # an earlier export's file of another source must not stay beside these
+        (out / FILES[role]).unlink(missing_ok=True)
     with Fmu(session_plant) as fmu:
         session = Session(scenario, base_dir=Path(base_dir), fmu=fmu, cache=network_cache, log=log)
         network = session.network(controller)[0] if kind.learned else None
+        source = session.sources(fmu_given=plant_fmu is not None)["plant"]
+        source.pop("parameters")
     built = kind.build(session.model, network)
     sim = scenario.simulation
     if log:
@@ -214,30 +217,65 @@ def export_scenario(scenario, *, out_dir: str | Path, base_dir: str | Path = "."
             log(f"building {files[role].name} (FMI {version}.0)")
         build_controller_fmu(files[role], built, quadrature, fmi_version=version, about=about, platforms=platforms,
                              objects=fmu_cache)
-    shutil.copyfile(plants[3], files["plant"])
-    shutil.copyfile(plants[2], files["plant_fmi2"])
+    for role, version in (("plant", 3), ("plant_fmi2", 2)):
+        if role in files:
+            shutil.copyfile(plants[version], files[role])
     params = {**session.params, **session.trajectory.initial_state}
     params = {k: float(v) for k, v in params.items()}
+    unknown = sorted(set(params) - set(fmu.parameters))
+    if unknown:
+        raise ExportError(f"{scenario.name}: the plant FMU has no parameter {', '.join(unknown)}: the system's "
+                          "parameter bindings would name what the FMU does not have")
     stop_time, step = float(held.t[-1]), float(sim.hold)
-    write_system_ssp(files["system"], plant_fmu=files["plant_fmi2"], controller_fmu=files["controller_fmi2"],
-                     params=params, stop_time=stop_time, step=step, name=scenario.name,
-                     description=f"{kind.label} (Controller-fmi2.fmu) drives the plant (ServoArm-fmi2.fmu) along the "
-                                 f"objective trajectory of {about}")
+    if "system" in files:
+        write_system_ssp(files["system"], plant_fmu=files["plant_fmi2"], controller_fmu=files["controller_fmi2"],
+                         params=params, stop_time=stop_time, step=step, name=scenario.name,
+                         description=f"{kind.label} (Controller-fmi2.fmu) drives the plant (ServoArm-fmi2.fmu) along "
+                                     f"the objective trajectory of {about}")
     manifest = {"scenario": scenario.name, "controller": controller, "label": kind.label,
                 "hold_rule": sim.hold_rule, "hold_s": step, "stop_time_s": stop_time, "holds": int(held.t.size),
-                "plant_parameters": params,
+                "plant_parameters": params, "plant_source": source, "left_out": left_out,
                 "files": {role: {"name": p.name, "sha256": file_digest(p)} for role, p in files.items()
                           if role not in ("manifest", "readme")}}
     atomic_write(files["manifest"], (json.dumps(manifest, indent=1, sort_keys=True) + "\n").encode())
     atomic_write(files["readme"], readme_text(scenario=scenario.name, label=kind.label, stop_time=stop_time,
-                                              step=step, holds=int(held.t.size)).encode())
+                                              step=step, holds=int(held.t.size), left_out=left_out).encode())
     for path in files.values():
         path.chmod(0o644)  # for other users' tools too (atomic_write's temporary files are private)
     return Export(files=files, controller=controller, t=held.t, u=held.u, params=params, step=step,
                   stop_time=stop_time)
 
 
-def readme_text(*, scenario: str, label: str, stop_time: float, step: float, holds: int) -> str:
+def _plants(scenario, plant_fmu, *, fmu_cache, platforms, log) -> tuple[dict[int, Path], dict[str, str]]:
+    """The plant archives to export, by FMI version, and the roles left out with why.
+
+    Both versions are built from the scenario's plant package; a ``plant_fmu`` given as a
+    file is exported as its own version alone: the other cannot be built from a file, and
+    without an FMI 2.0 plant there is no ``system.ssp`` (mixing sources is what this avoids).
+    """
+    from pycontrol.experiment.tables import plant_package
+    from pycontrol.plant import default_fmu
+
+    if plant_fmu is None:
+        package = plant_package(scenario)
+        return {version: default_fmu(fmu_cache, fmi_version=version, platforms=platforms, log=log, modelica=package)
+                for version in (3, 2)}, {}
+    from fmpy import read_model_description
+
+    version = int(read_model_description(str(plant_fmu)).fmiVersion.split(".")[0])
+    why = f"the plant is the FMU given ({plant_fmu}, FMI {version}.0), and the FMI {5 - version}.0 plant cannot be " \
+          "built from a file"
+    left_out = {"plant_fmi2" if version == 3 else "plant": why}
+    if version == 3:
+        left_out["system"] = why + "; system.ssp needs an FMI 2.0 plant"
+    if log:
+        for role, reason in left_out.items():
+            log(f"export: {FILES[role]} left out: {reason}")
+    return {version: Path(plant_fmu)}, left_out
+
+
+def readme_text(*, scenario: str, label: str, stop_time: float, step: float, holds: int,
+                left_out: dict[str, str] | None = None) -> str:
     """The export folder's ``README.txt``: what is in it, the stop time and the step, and
     how to run ``system.ssp`` in fmpy's SSP runner (which runs 1 s unless told the stop time)
     and in libcosim (its log level set first: at the default level it prints dozens of
@@ -280,4 +318,4 @@ system.ssp; set the log level before anything else, or it prints its info and de
     print(observer.last_real_values(plant, [vr["q1"], vr["q2"]]))
 
 More: the README of pycontrol, "Using the FMUs elsewhere".
-"""
+""" + "".join(f"\nLeft out: {FILES[role]}: {why}.\n" for role, why in (left_out or {}).items())

@@ -44,6 +44,11 @@ class Fmu:
         except Exception as exc:  # fmpy raises bare Exceptions on bad archives
             raise PlantError(f"{self.path}: not a readable FMU: {exc}") from exc
         self._dir = extract(str(self.path))
+        from pycontrol.plant.fmu.description import recorded_source
+
+        #: the Modelica source its modelDescription records (package, model, sha256), or
+        #: None for an FMU built elsewhere
+        self.source = recorded_source((Path(self._dir) / "modelDescription.xml").read_bytes())
         self.vr = {v.name: v.valueReference for v in self.description.modelVariables}
         self.parameters = {v.name: float(v.start) for v in self.description.modelVariables
                            if v.causality == "parameter"}

@@ -16,6 +16,7 @@ from __future__ import annotations
 import fnmatch
 import math
 import os
+import re
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
@@ -110,7 +111,8 @@ def _parse_tree(model_dir: Path):
                 try:
                     parsed = parser.parse(handle.read())
                 except Exception as exc:  # pymoca raises bare Exceptions on syntax errors
-                    raise ModelError(f"{path}: cannot parse: {exc}") from exc
+                    line = re.search(r"line (\d+)", str(exc))
+                    raise ModelError(f"{path}{f', line {line.group(1)}' if line else ''}: cannot parse: {exc}") from exc
             if tree is None:
                 tree = parsed
             else:
@@ -263,25 +265,62 @@ def _substitute_parameters(model) -> tuple[list, ca.MX, ca.MX]:
     return free, b, v
 
 
-@lru_cache(maxsize=4)
-def load_model(model_dir: str | os.PathLike | None = None, model: str = TOP_MODEL) -> ExplicitModel:
+def default_model(model_dir: str | os.PathLike | None) -> str:
+    """The top model of ``model_dir``: ``<package>.ServoArm`` for a package folder (one
+    holding ``package.mo``), :data:`TOP_MODEL` for a folder of packages or None."""
+    if model_dir is not None and (Path(model_dir) / "package.mo").is_file():
+        return f"{Path(model_dir).name}.ServoArm"
+    return TOP_MODEL
+
+
+def _flatten_error(exc: Exception, model: str, model_dir: Path) -> ModelError:
+    """pymoca's flattening error as a :class:`ModelError` naming the file (and the line)
+    where the name it cannot resolve is used."""
+    found = re.search(r"Unable to resolve (\S+) in scope (\S+)", str(exc))
+    where = ""
+    if found:
+        name, scope = found.group(1), found.group(2).split(".")
+        root = model_dir if (model_dir / "package.mo").is_file() and model_dir.name == scope[0] else model_dir / scope[0]
+        file = root.joinpath(*scope[1:]).with_suffix(".mo")
+        if file.is_file():
+            pattern = re.compile(rf"(?<![\w.]){re.escape(name)}\b")
+            lines = file.read_text(encoding="utf-8").splitlines()
+            number = next((k for k, line in enumerate(lines, 1) if pattern.search(line.split("//", 1)[0])), None)
+            where = f"{file}{'' if number is None else f', line {number}'}: "
+        hint = f" ({name} is used but not declared: a parameter or variable the model needs is missing)"
+    else:
+        hint = ""
+    return ModelError(f"{where}pymoca could not flatten {model}: {exc}{hint}")
+
+
+@lru_cache(maxsize=8)
+def load_model(model_dir: str | os.PathLike | None = None, model: str | None = None) -> ExplicitModel:
     """Flatten ``model`` with pymoca and return its explicit form.
 
     Parameters
     ----------
-    model_dir : folder holding the Modelica package tree; default the shipped one
-        (:func:`pycontrol.resources.modelica_dir`).
-    model : dotted name of the model class.
+    model_dir : str or PathLike or None
+        A package folder (holding ``package.mo``) or a folder of packages; default the
+        shipped one (``pycontrol.resources.modelica_dir``).
+    model : str or None
+        Dotted name of the model class; None: [default_model][pycontrol.plant.modelica.default_model].
+
+    Raises
+    ------
+    ModelError
+        A file does not parse (file and line), a name does not resolve (the file and line
+        where it is used), or the model is not an explicit ODE this way.
     """
     from pymoca.backends.casadi.api import generate_model
 
+    model = default_model(model_dir) if model is None else model
     model_dir = modelica_dir() if model_dir is None else Path(model_dir)
     tree = _parse_tree(model_dir)
     cls = _class(tree, model)
     try:
         flat = generate_model(tree, model, {"check_balanced": False})
     except Exception as exc:  # pymoca raises bare Exceptions
-        raise ModelError(f"pymoca could not flatten {model}: {exc}") from exc
+        raise _flatten_error(exc, model, model_dir) from exc
 
     def described(name: str, var, positive_ok: bool = True) -> Variable:
         sym = cls.symbols.get(name)

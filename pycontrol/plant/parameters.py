@@ -81,3 +81,25 @@ def parameter_info(fmu=None) -> dict[str, ParameterInfo]:
     except OSError as exc:
         raise PlantError(f"{path}: no such FMU file ({exc.strerror})") from None
     return dict(_parameter_info(str(path), (stat.st_mtime_ns, stat.st_size)))
+
+
+def package_parameter_info(package) -> dict[str, ParameterInfo]:
+    """Name -> [ParameterInfo][pycontrol.plant.parameters.ParameterInfo] of every
+    parameter a Modelica package's top model declares: what its FMU will declare, without
+    building it (the shipped package's are read from its FMU, built once per cache).
+
+    Parameters
+    ----------
+    package : ModelicaPackage
+        The package; its top model is checked against the FMU contract.
+
+    Raises
+    ------
+    ModelError
+        The package does not translate or breaks the contract (file and line).
+    """
+    if package.is_shipped:
+        return parameter_info(None)
+    return {v.name: ParameterInfo(name=v.name, start=v.start, min=v.min, max=v.max, unit=v.unit,
+                                  description=v.description)
+            for v in package.explicit_model().parameters}

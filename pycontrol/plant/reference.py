@@ -11,13 +11,18 @@ from pycontrol.errors import PlantError
 from pycontrol.plant.result import PlantResult, check_grid, from_rows
 
 
-@lru_cache(maxsize=8)
-def _reference_integrator(n: int, dt_key: tuple, rtol: float, atol: float):
-    import casadi as ca
-
+def _model(modelica):
+    """The explicit model of ``modelica`` (a package, or None: the shipped one)."""
     from pycontrol.plant.modelica import load_model
 
-    model = load_model()
+    return load_model() if modelica is None else modelica.explicit_model()
+
+
+@lru_cache(maxsize=8)
+def _reference_integrator(n: int, dt_key: tuple, rtol: float, atol: float, modelica=None):
+    import casadi as ca
+
+    model = _model(modelica)
     x = ca.SX.sym("x", len(model.states))
     u = ca.SX.sym("u", len(model.inputs))
     p = ca.SX.sym("p", len(model.parameters))
@@ -28,21 +33,24 @@ def _reference_integrator(n: int, dt_key: tuple, rtol: float, atol: float):
 
 
 def reference_simulate(u, *, t, params: dict[str, float] | None = None,
-                       rtol: float = 1e-12, atol: float = 1e-14) -> PlantResult:
+                       rtol: float = 1e-12, atol: float = 1e-14, modelica=None) -> PlantResult:
     """Simulate the Modelica model in its CasADi form (no FMU): CasADi IDAS with the
     commands as piecewise-constant controls on the grid ``t``. Same contract as
-    :func:`~pycontrol.plant.fmu_driver.simulate`. IDAS's initial-condition solve fails for ``v_fric`` <= 1e-6 rad/s
-    with big friction (a :class:`PlantError` says so); both FMU solvers cope there."""
-    from pycontrol.plant.modelica import ModelError, load_model
+    [simulate][pycontrol.plant.fmu_driver.simulate]; ``modelica`` is the
+    [ModelicaPackage][pycontrol.plant.package.ModelicaPackage] simulated (None: the
+    shipped one). IDAS's initial-condition solve fails for ``v_fric`` <= 1e-6 rad/s with
+    big friction (a [PlantError][pycontrol.errors.PlantError] says so); both FMU solvers
+    cope there."""
+    from pycontrol.plant.modelica import ModelError
 
     u, t = check_grid(u, t)
-    model = load_model()
+    model = _model(modelica)
     try:
         p = np.array(model.parameter_vector(params))
     except ModelError as exc:
         raise PlantError(str(exc)) from None
     x0 = np.asarray(model.init(p)).ravel()
-    integ = _reference_integrator(t.size, tuple(t), rtol, atol)
+    integ = _reference_integrator(t.size, tuple(t), rtol, atol, modelica)
     try:
         sol = integ(x0=x0, u=u[:-1].T, p=p)
     except RuntimeError as exc:  # IDAS gave up (seen for v_fric <= 1e-6 rad/s at rest)

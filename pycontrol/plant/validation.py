@@ -39,16 +39,21 @@ class PlantCheck:
     errors: dict[tuple[str, str], float] = field(default_factory=dict)
     cs_vs_me: dict[str, float] = field(default_factory=dict)
     tolerance: float = Q_TOLERANCE
+    #: the line saying which source the FMU was compared with (and whether it is its own)
+    source: str = ""
+    #: False when the FMU records another source than the one compared with
+    own_source: bool = True
 
     @property
     def ok(self) -> bool:
-        return all(e <= self.tolerance for e in (*self.errors.values(), *self.cs_vs_me.values()))
+        return self.own_source and all(e <= self.tolerance for e in (*self.errors.values(), *self.cs_vs_me.values()))
 
     def text(self) -> str:
         sims = sorted({s for _, s in self.errors})
         sets = list(dict.fromkeys(p for p, _ in self.errors))
         width = max(len(p) for p in sets)
-        lines = [f"max |q - q_reference| [rad] and max |q_CS - q_ME| [rad], bound {self.tolerance:g}",
+        lines = ([self.source] if self.source else []) + [
+                 f"max |q - q_reference| [rad] and max |q_CS - q_ME| [rad], bound {self.tolerance:g}",
                  " " * width + "  " + "  ".join(f"{s:>16}" for s in sims) + f"  {'CS - ME':>16}"]
         for p in sets:
             lines.append(f"{p:<{width}}  " + "  ".join(f"{self.errors[p, s]:16.3e}" for s in sims)
@@ -57,15 +62,42 @@ class PlantCheck:
         return "\n".join(lines)
 
 
-def check_plant(*, fmu=None, duration: float = 2.0) -> PlantCheck:
-    """Run every parameter set through ME, CS and the reference; see :class:`PlantCheck`."""
-    from pycontrol.plant import Fmu, reference_simulate, simulate
+def source_line(recorded: dict | None, package) -> tuple[str, bool]:
+    """What the check compares with, and whether it is the FMU's own source (the
+    package's digest against the one the FMU records; an FMU that records none is compared
+    as it is)."""
+    against = f"reference: the Modelica package {package.label()} ({package.class_name}, sha256 {package.digest[:12]})"
+    if recorded is None:
+        return f"{against}; the FMU records no source (built elsewhere)", True
+    if recorded.get("sha256") == package.digest:
+        return f"{against}, the FMU's own source", True
+    return (f"{against}; the FMU was built from another source ({recorded.get('model')}, sha256 "
+            f"{str(recorded.get('sha256'))[:12]}): give its package with --modelica"), False
 
+
+def check_plant(*, fmu=None, duration: float = 2.0, modelica=None) -> PlantCheck:
+    """Run every parameter set through ME, CS and the reference of a Modelica package; see
+    [PlantCheck][pycontrol.plant.validation.PlantCheck].
+
+    Parameters
+    ----------
+    fmu : Fmu or str or Path or None
+        The FMU (None: the shipped package's).
+    duration : float
+        Length of the sine commands [s].
+    modelica : ModelicaPackage or str or Path or None
+        The package the reference simulates (or its folder); None: the shipped one.
+    """
+    from pycontrol.plant import Fmu, reference_simulate, simulate
+    from pycontrol.plant.package import ModelicaPackage
+
+    package = modelica if isinstance(modelica, ModelicaPackage) else ModelicaPackage.at(modelica, where="--modelica")
     t, u = sine_commands(duration)
     report = PlantCheck()
     with Fmu(fmu) as f:
+        report.source, report.own_source = source_line(f.source, package)
         for name, params in PARAMETER_SETS.items():
-            ref = reference_simulate(u, t=t, params=params)
+            ref = reference_simulate(u, t=t, params=params, modelica=None if package.is_shipped else package)
             q = {}
             for interface in ("ModelExchange", "CoSimulation"):
                 q[interface] = simulate(u, t=t, params=params, interface=interface, fmu=f).q

@@ -35,7 +35,7 @@ import sys
 import tempfile
 import zipfile
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import casadi as ca
@@ -44,8 +44,8 @@ from pycontrol.cache import atomic_write
 from pycontrol.errors import ModelError
 from pycontrol.plant.fmu.description import (Description, Unknown, Variable, build_description, model_description,
                                              number)
-from pycontrol.plant.modelica import TOP_MODEL, ExplicitModel, load_model
-from pycontrol.resources import modelica_dir
+from pycontrol.plant.modelica import ExplicitModel
+from pycontrol.plant.package import ModelicaPackage
 
 MODEL_IDENTIFIER = "ServoArm"
 #: The FMI front end of each version, and the model core they share.
@@ -306,46 +306,78 @@ def code_files() -> list[Path]:
     this build code, the description builder and the Modelica translation."""
     here = Path(__file__).parent
     return list(FRONT_ENDS.values()) + CORE + COMMON + [here / "build.py", here / "description.py",
-                                                      here.parent / "modelica.py"]
+                                                      here.parent / "modelica.py", here.parent / "package.py"]
 
 
-def source_digest(model_dir: str | Path | None = None, model_name: str = TOP_MODEL, platforms=None) -> str:
-    """SHA-256 (hex) of everything an FMU of ``model_name`` is built from: the Modelica
-    files (names and bytes), the C wrapper, this build code and the Modelica translation,
+def source_digest(modelica=None, platforms=None) -> str:
+    """SHA-256 (hex) of everything a plant FMU is built from: the Modelica package's
+    content (:attr:`pycontrol.plant.package.ModelicaPackage.digest`: its top model, its
+    files' names and bytes), the C wrapper, this build code and the Modelica translation,
     the versions of pymoca and CasADi, and the platforms it carries binaries for
     (``platforms`` as :func:`resolve_platforms` takes them; None: all this machine can
     build). Two builds with the same digest give the same FMU bytes (the archive has fixed
-    member dates, the DLL no link time stamp), so it keys the default FMU's cache entry."""
+    member dates, the DLL no link time stamp), so it keys the FMU's cache entry.
+
+    Parameters
+    ----------
+    modelica : ModelicaPackage or str or Path or None
+        The package (or its folder); None: the shipped one.
+    platforms : str or list of str or None
+        See [resolve_platforms][pycontrol.plant.fmu.build.resolve_platforms].
+    """
     import pymoca
 
-    root = modelica_dir() if model_dir is None else Path(model_dir)
-    h = hashlib.sha256(f"{model_name}|pymoca {pymoca.__version__}|casadi {ca.__version__}|".encode())
+    package = modelica if isinstance(modelica, ModelicaPackage) else ModelicaPackage.at(modelica)
+    h = hashlib.sha256(f"{package.digest}|pymoca {pymoca.__version__}|casadi {ca.__version__}|".encode())
     h.update(("platforms " + ",".join(resolve_platforms(platforms)) + "|").encode())
-    files = sorted(p for p in root.rglob("*") if p.is_file() and (p.suffix == ".mo" or p.name == "package.order"))
-    for path in files + code_files():
-        h.update(str(path.relative_to(root) if path.is_relative_to(root) else path.name).encode() + b"\0")
-        h.update(path.read_bytes() + b"\0")
+    for path in code_files():
+        h.update(path.name.encode() + b"\0" + path.read_bytes() + b"\0")
     return h.hexdigest()
 
 
-def build_fmu(out: str | Path = DEFAULT_OUT, *, fmi_version: int = 3, model_dir: str | Path | None = None,
-              model_name: str = TOP_MODEL, cc: str = "cc", platforms=None, objects=True) -> Path:
-    """Build ``out`` (an FMI 3.0 or 2.0 FMU with ME and CS) from the Modelica package.
+def build_fmu(out: str | Path = DEFAULT_OUT, *, fmi_version: int = 3, modelica=None, model: str | None = None,
+              cc: str = "cc", platforms=None, objects=True) -> Path:
+    """Build ``out`` (an FMI 3.0 or 2.0 FMU with ME and CS) from a Modelica package.
 
-    ``platforms``: the binaries it carries (:func:`resolve_platforms`; default all this
-    machine can build); ``objects``: the compiled-object cache (:func:`package_fmu`).
-    Returns the FMU path. Raises :class:`ModelError` when a step fails, with the
-    compiler's own output, when a platform's cross compiler is missing, or when
-    ``fmi_version`` is neither 2 nor 3.
+    Parameters
+    ----------
+    out : str or Path
+        The FMU file to write.
+    fmi_version : int
+        3 (default) or 2.
+    modelica : ModelicaPackage or str or Path or None
+        The package, or its folder (holding ``package.mo``); None: the shipped one.
+    model : str or None
+        The top model inside the package (None: ``ServoArm``).
+    cc : str
+        The host's C compiler.
+    platforms : str or list of str or None
+        The binaries it carries ([resolve_platforms][pycontrol.plant.fmu.build.resolve_platforms];
+        default all this machine can build).
+    objects : Cache or bool or None
+        The compiled-object cache ([package_fmu][pycontrol.plant.fmu.build.package_fmu]).
+
+    Returns
+    -------
+    Path
+        The FMU; its modelDescription records the package's name, top model and digest.
+
+    Raises
+    ------
+    ModelError
+        The package breaks the FMU contract ([check_contract][pycontrol.plant.package.check_contract])
+        or does not translate (file and line), a compile fails (the compiler's output), a
+        platform's cross compiler is missing, or ``fmi_version`` is neither 2 nor 3.
     """
     import pymoca
 
     if fmi_version not in FRONT_ENDS:
         raise ModelError(f"fmi_version must be 2 or 3, not {fmi_version!r}")
+    package = modelica if isinstance(modelica, ModelicaPackage) else ModelicaPackage.at(modelica, model)
     platforms = resolve_platforms(platforms, cc)
     front_end = FRONT_ENDS[fmi_version]
     out = Path(out)
-    model = load_model(None if model_dir is None else str(model_dir), model_name)
+    model = package.explicit_model()
     funcs = _generated_functions(model)
     tool = f"pycontrol build-fmu (pymoca {pymoca.__version__}, CasADi {ca.__version__})"
     with tempfile.TemporaryDirectory() as tmp:
@@ -364,7 +396,8 @@ def build_fmu(out: str | Path = DEFAULT_OUT, *, fmi_version: int = 3, model_dir:
         (src / "model_info.h").write_text(_model_info(model, funcs, token))
         if fmi_version == 3:
             (src / "buildDescription.xml").write_text(build_description(sources, MODEL_IDENTIFIER))
-        description = plant_description(model, token, tool)
+        description = replace(plant_description(model, token, tool),
+                              source={"package": package.name, "model": package.class_name, "sha256": package.digest})
         (tmp / "modelDescription.xml").write_text(model_description(description, fmi_version, sources))
         data = package_fmu(tmp, sources, fmi_version=fmi_version, cc=cc, platforms=platforms, objects=objects)
     return atomic_write(out, data)

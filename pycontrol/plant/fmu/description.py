@@ -130,6 +130,10 @@ class Description:
     outputs: tuple[Unknown, ...]
     derivatives: tuple[Unknown, ...] = ()
     initial_unknowns: tuple[Unknown, ...] = ()
+    #: the Modelica source it was built from (``package``, ``model``, ``sha256``), written
+    #: as the tool annotation :data:`ANNOTATION_TOOL` (FMI 3.0 ``Annotations``, FMI 2.0
+    #: ``VendorAnnotations``); None writes none
+    source: dict | None = None
 
     @property
     def units(self) -> list[str]:
@@ -186,6 +190,33 @@ def _log_categories(root: ET.Element, d: Description) -> None:
     _element(categories, "Category", name="logStatusWarning", description="Warnings")
 
 
+#: The tool name of the annotation that records an FMU's Modelica source.
+ANNOTATION_TOOL = "org.pycontrol.source"
+
+
+def _source(root: ET.Element, d: Description, fmi_version: int) -> None:
+    """The annotation naming ``d.source`` (nothing when it is None)."""
+    if d.source is None:
+        return
+    if fmi_version == 3:
+        holder = _element(_element(root, "Annotations"), "Annotation", type=ANNOTATION_TOOL)
+    else:
+        holder = _element(_element(root, "VendorAnnotations"), "Tool", name=ANNOTATION_TOOL)
+    _element(holder, "ModelicaSource", **d.source)
+
+
+def recorded_source(xml_text: str | bytes) -> dict | None:
+    """The Modelica source a modelDescription records (``package``, ``model``,
+    ``sha256``), or None when it records none (an FMU built elsewhere)."""
+    root = ET.fromstring(xml_text)
+    for path in (f"Annotations/Annotation[@type='{ANNOTATION_TOOL}']/ModelicaSource",
+                 f"VendorAnnotations/Tool[@name='{ANNOTATION_TOOL}']/ModelicaSource"):
+        found = root.find(path)
+        if found is not None:
+            return dict(found.attrib)
+    return None
+
+
 def _dependencies(refs: list[int] | None) -> dict:
     if refs is None:
         return {}
@@ -233,6 +264,7 @@ def _fmi3(d: Description) -> str:
         for u in unknowns:
             refs = None if u.dependencies is None else [vr[n] for n in u.dependencies]
             _element(structure, tag, valueReference=vr[u.name], **_dependencies(refs))
+    _source(root, d, 3)  # FMI 3.0: Annotations come last
     return _text(root)
 
 
@@ -260,6 +292,7 @@ def _fmi2(d: Description, sources: list[str]) -> str:
     _units(root, d, 2)
     _log_categories(root, d)
     _element(root, "DefaultExperiment", **d.experiment)
+    _source(root, d, 2)
     variables = _element(root, "ModelVariables")
     for v in written:
         variables.append(ET.Comment(f" index {index[v.name]} "))
