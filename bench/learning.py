@@ -133,7 +133,7 @@ def figure(result, scenario, path: str) -> None:
         print("gnn kept the nominal parameters on mismatch.toml: no identification to draw")
         return
     identified = IdentifiedModel.from_dict(record)
-    report.save(report.identification_figure(identified, scenario.plant, title=(
+    report.save(report.identification_figure(identified, scenario.plant.parameters, title=(
         "mismatch.toml (the paper's training curve): the identified base parameters, and the coefficients they "
         "determine")), path)
     print(f"drew the identification into {path}")

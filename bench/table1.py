@@ -34,7 +34,7 @@ def _case(case) -> dict:
               "e_rms_cart_mm": {n: c["e_rms_cart_mm"] for n, c in summary["controllers"].items() if "error" not in c}}
     if case.paper is not None:
         record.update(paper_e_fc_mm=case.paper["e_fc_mm"], paper_ratio=case.paper["ratio"], ratio=case.ratio,
-                      v_max=case.v_max, plant={k: case.result.scenario.plant.get(k, 0.0) for k in ("D1", "mu1")})
+                      v_max=case.v_max, plant={k: case.result.scenario.plant.parameters.get(k, 0.0) for k in ("D1", "mu1")})
     return record
 
 

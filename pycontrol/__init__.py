@@ -9,7 +9,7 @@ stage, the runner, reports, Table 1), ``cli``.
 
 The Python API mirrors the command line (docs/api.md): :func:`load_scenario`,
 :func:`validate`, :func:`run`, :func:`train`, :func:`identify`, :func:`export`,
-:func:`simulate`, :func:`sweep`, and :class:`Cache`. Each is a thin wrapper over the
+:func:`simulate`, :func:`sweep`, :func:`build_fmu`, and :class:`Cache`. Each is a thin wrapper over the
 library, imported when called, so ``import pycontrol`` stays fast.
 
 The cache
@@ -49,8 +49,8 @@ if TYPE_CHECKING:
     from pycontrol.plant.table import ResultTable
 
 __version__ = "0.3.0"
-__all__ = ["Cache", "DEFAULT_CACHE", "LoadedScenario", "__version__", "export", "identify", "load_scenario", "run",
-           "simulate", "sweep", "train", "validate"]
+__all__ = ["Cache", "DEFAULT_CACHE", "LoadedScenario", "__version__", "build_fmu", "export", "identify",
+           "load_scenario", "run", "simulate", "sweep", "train", "validate"]
 
 
 class _DefaultCache:
@@ -442,6 +442,51 @@ def export(scenario: ScenarioLike, out: str | os.PathLike, *, controller: str = 
         return export_scenario(loaded.scenario, out_dir=Path(out), base_dir=loaded.base_dir, controller=controller,
                                fmu_cache=fmu_cache, network_cache=resolved, log=log,
                                plant_fmu=Path(fmu) if fmu is not None else None)
+
+
+@_in_cache
+def build_fmu(out: PathArg | None = None, *, modelica: PathArg | None = None, model: str | None = None,
+              fmi_version: int = 3, platforms: str | Sequence[str] | None = None,
+              cache: CacheLike = DEFAULT_CACHE) -> Path:
+    """Build the plant FMU of a Modelica package (``pycontrol build-fmu``), through the
+    cache: an unchanged package is built once per cache folder.
+
+    Parameters
+    ----------
+    out : str or PathLike or None
+        Where to copy the FMU; None: return the cache's file (with ``cache=None``, a file
+        in a temporary folder removed at exit).
+    modelica : str or PathLike or None
+        The package folder (holding ``package.mo``), e.g. ``"my_arm/ContourArm"``; None:
+        the shipped ``ContourArm``.
+    model : str or None
+        The top model inside the package (default ``ServoArm``).
+    fmi_version : int
+        3 (default) or 2.
+    platforms : str or sequence of str or None
+        The binaries it carries (default all this machine can build).
+    cache : CacheLike
+        See the module docstring.
+
+    Raises
+    ------
+    pycontrol.errors.ModelError
+        The package breaks the FMU contract or does not translate (the file and line).
+    """
+    from pycontrol.cache import atomic_write
+    from pycontrol.plant import default_fmu
+    from pycontrol.plant.fmu.build import build_fmu as build
+    from pycontrol.plant.fmu_cache import temporary_fmu
+    from pycontrol.plant.package import ModelicaPackage
+
+    package = ModelicaPackage.at(modelica, model, where="modelica")
+    resolved = _cache(cache)
+    if resolved is None:
+        if out is not None:
+            return build(Path(out), fmi_version=fmi_version, modelica=package, platforms=platforms, objects=None)
+        return temporary_fmu(fmi_version, modelica=package)
+    built = default_fmu(resolved, fmi_version=fmi_version, platforms=platforms, modelica=package)
+    return built if out is None else atomic_write(Path(out), built.read_bytes())
 
 
 @_in_cache

@@ -1,8 +1,7 @@
 """The controllers' model is derived from the Modelica source (pycontrol.model.dynamics):
-against the hand-written eq. 12 (tests/arm_oracle.py), on a modified copy of the package
-whose FMU and controllers must change together, and on a Stribeck plant."""
+against the hand-written eq. 12 (tests/arm_oracle.py) and on a Stribeck plant (a modified
+copy of the package, whose FMU and controllers must change together: tests/test_own_arm.py)."""
 
-import shutil
 import tomllib
 
 import numpy as np
@@ -10,7 +9,7 @@ import pytest
 
 import arm_oracle
 from pycontrol.model.dynamics import PARAMETER_NAMES, NominalModel, ParameterError, derive
-from pycontrol.resources import modelica_dir, scenario_file
+from pycontrol.resources import scenario_file
 
 STRIBECK = {"m2": 2.628, "Kt1": 0.0936, "mu1": 0.48, "mu2": 0.3, "mu_s1": 0.24, "mu_s2": 0.1, "v_st": 0.02,
             "D1": 12.0, "JM2": 3.1e-7, "lg2": 0.11}
@@ -45,71 +44,6 @@ def test_parameters_come_from_the_modelica_declarations():
     message = str(err.value)
     assert "m2 = -1.0: must be > 0" in message and "did you mean 'mu1'" in message
     assert "v_fric: the model's Coulomb regularization is its sign_smoothing" in message
-
-
-def _payload_copy(folder):
-    """The shipped package with a tool payload (point mass m_tool at the tip of link 2): new
-    equations, not new parameter values, so no hand-written model follows it."""
-    shutil.copytree(modelica_dir(), folder / "modelica")
-    root = folder / "modelica" / "ContourArm"
-    mech = root / "Components" / "TwoLinkMechanics.mo"
-    text = mech.read_text()
-    edits = [
-        ('  parameter Types.Length cog1(min=0)',
-         '  parameter Types.Mass mass_tool(min=0) = 0 "Tool payload at the tip of link 2";\n'
-         '  parameter Types.Length cog1(min=0)'),
-        ('mass1*length1^2/3 + mass2*length2^2/3 "Own', 'mass1*length1^2/3 + mass2*length2^2/3'
-         ' + mass_tool*(length1^2 + length2^2) "Own'),
-        ('ratio2^2*J_motor2 + mass2*cog2^2 + mass2*length2^2/3 "Own',
-         'ratio2^2*J_motor2 + mass2*cog2^2 + mass2*length2^2/3 + mass_tool*length2^2 "Own'),
-        ('a = mass2*length1*cog2 "', 'a = mass2*length1*cog2 + mass_tool*length1*length2 "'),
-        ('b = mass2*cog2^2 + mass2*length2^2/3 "', 'b = mass2*cog2^2 + mass2*length2^2/3 + mass_tool*length2^2 "'),
-    ]
-    for old, new in edits:
-        assert text.count(old) == 1, old
-        text = text.replace(old, new)
-    mech.write_text(text)
-    top = root / "ServoArm.mo"
-    text = top.read_text()
-    for old, new in [('  parameter Types.Length lg1(min=0)',
-                      '  parameter Types.Mass m_tool(min=0) = 0.4 "Tool payload at the tip of link 2";\n'
-                      '  parameter Types.Length lg1(min=0)'),
-                     ('cog1=lg1, cog2=lg2,', 'cog1=lg1, cog2=lg2, mass_tool=m_tool,')]:
-        assert text.count(old) == 1, old
-        text = text.replace(old, new)
-    top.write_text(text)
-    return folder / "modelica"
-
-
-def test_a_modified_package_changes_the_fmu_and_the_controllers_together(tmp_path):
-    """Table 1 case 1's circle on the FMU of a package with a 0.4 kg payload: the nominal
-    inverse derived from that package tracks it to the exact model's floor (<= 1e-5 mm, the
-    hold error of the averaged command, test_controllers' floor), the shipped model does not."""
-    from pycontrol.control.controllers import NominalInverse
-    from pycontrol.control.drive import drive
-    from pycontrol.control.metrics import run_metrics
-    from pycontrol.experiment import builders
-    from pycontrol.experiment.scenario import load
-    from pycontrol.plant import Fmu
-    from pycontrol.plant.fmu.build import build_fmu
-
-    package = _payload_copy(tmp_path)
-    fmu_path = build_fmu(tmp_path / "Payload.fmu", model_dir=package)
-    scenario = load(scenario_file("table1_case1"))
-    params = builders.plant_parameters(scenario)
-    derived = NominalModel(scenario.plant, sign_smoothing=1e-3, modelica=str(package))
-    assert "m_tool" in derived.names and derived.parameters["m_tool"] == 0.4
-    shipped = NominalModel(scenario.plant, sign_smoothing=1e-3)
-    trajectory = builders.objective_trajectory(scenario, base_dir=scenario_file("table1_case1").parent,
-                                               model=shipped)
-    with Fmu(fmu_path) as fmu:
-        errors = {name: run_metrics(drive(NominalInverse(model), trajectory, params=params, fmu=fmu,
-                                          dt=scenario.simulation.hold),
-                                    tau_max=(params["tau_max1"], params["tau_max2"])).e_rms_cart_mm
-                  for name, model in (("derived", derived), ("shipped", shipped))}
-    print(f"payload plant, case 1 circle: E_rms {errors}")
-    assert errors["derived"] <= 1e-5
-    assert errors["shipped"] > 100 * errors["derived"]
 
 
 def test_the_nominal_inverse_with_the_exact_parameters_tracks_a_stribeck_plant():

@@ -44,7 +44,7 @@ def test_the_set_and_where_the_10x_check_applies():
 def exact_floor_mm(scenario, name, fmu) -> float:
     """E_rms [mm] of the nominal inverse on a plant that is the controller's model."""
     model = builders.controller_model(scenario, fmu.parameters)
-    plant = {**model.parameters, **{k: v for k, v in scenario.plant.items() if k in ("tau_max1", "tau_max2")}}
+    plant = {**model.parameters, **{k: v for k, v in scenario.plant.parameters.items() if k in ("tau_max1", "tau_max2")}}
     exact = scenario.model_copy(update={"plant": plant, "training": None, "controllers": scenario.controllers.model_copy(
         update={"compare": ["nominal"]})})
     run = run_scenario(exact, base_dir=shipped_scenarios()[name].parent, fmu=fmu)

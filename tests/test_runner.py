@@ -113,10 +113,10 @@ def test_nominal_inverse_with_the_plants_own_parameters_tracks_within_the_floor(
     from pycontrol.experiment.runner import run_scenario
     from pycontrol.experiment.scenario import Nominal, load
 
-    sc = load(scenario, fmu=fmu)
-    sc = sc.model_copy(update={"nominal": Nominal(base="plant"), "training": None,
+    sc = load(scenario)  # its plant: its own package's FMU (the shipped one unless plant.modelica names another)
+    sc = sc.model_copy(update={"nominal": Nominal(base="plant", modelica=sc.plant.modelica), "training": None,
                                "controllers": sc.controllers.model_copy(update={"compare": ["nominal"]})})
-    run = run_scenario(sc, base_dir=scenario.parent, fmu=fmu).controllers["nominal"]
+    run = run_scenario(sc, base_dir=scenario.parent, fmu=None if sc.plant.modelica else fmu).controllers["nominal"]
     m = run.metrics
     print(f"{scenario.stem}: exact inverse contour error max {m.contour_err_max_mm:.3g} mm, "
           f"E_rms {m.e_rms_cart_mm:.3g} mm")

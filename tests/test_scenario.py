@@ -91,7 +91,7 @@ def test_plant_parameters_are_checked_against_the_fmu_in_use(fmu_path, tmp_path)
     doc = {"path": {"kind": "circle", "centre": [0.3, 0.2], "radius": 0.02},
            "timing": {"law": "fixed_period", "period": 10.0}, "plant": {"m2": 3.5, "D1": 0.1},
            "controllers": {"compare": ["nominal"]}}
-    assert parse(doc, source="doc.toml", fmu=fmu_path).plant == {"m2": 3.5, "D1": 0.1}
+    assert parse(doc, source="doc.toml", fmu=fmu_path).plant.parameters == {"m2": 3.5, "D1": 0.1}
     with pytest.raises(ScenarioError) as info:
         parse(doc, source="doc.toml", fmu=other)
     problems = "\n".join(info.value.problems)

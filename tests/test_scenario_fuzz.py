@@ -62,7 +62,7 @@ def test_random_documents_give_a_scenario_or_a_clean_error(doc, data):
         return
     assert isinstance(scenario, Scenario)
     assert scenario.path.kind in ("circle", "training_curve", "polyline", "csv")
-    assert all(math.isfinite(v) for v in scenario.plant.values())
+    assert all(math.isfinite(v) for v in scenario.plant.parameters.values())
 
 
 # Runnable documents. Each is drawn either valid by construction (the oracle: the arm's

@@ -91,7 +91,7 @@ def test_shipped_friction_sweep_is_fig9_on_a_4x4_log_grid(fmu_path):
     mu_levels = sorted({p.values["plant.mu1"] for p in spec.points})
     assert d_levels == [0.008, 0.08, 0.8, 8.0] and mu_levels == [0.0008, 0.008, 0.08, 0.8]
     for point in spec.points:
-        plant = point.scenario.plant
+        plant = point.scenario.plant.parameters
         assert plant["D1"] == plant["D2"] == point.values["plant.D1"]
         assert plant["mu1"] == plant["mu2"] == point.values["plant.mu1"]
     assert spec.points[0].scenario.controllers.compare == ["nominal", "mtd", "gnn_nfc", "gnn_fc", "gnn"]

@@ -73,9 +73,16 @@ def run_page(summary: dict, folder: Path) -> str:
     pictures = [(file, caption) for file, caption in RUN_PICTURES.items() if (folder / file).is_file()]
     training = {name: [_flat(record) for record in rounds] for name, rounds in summary["training"].items()}
     settings = [(key, _number(summary[key])) for key in ("path", "law", "duration_s", "hold_s", "tau_max")]
+    from pycontrol.experiment.describe import source_text
+
+    sources = [(label, source_text(summary[key])) for key, label in (("plant", "plant"),
+                                                                     ("nominal", "controllers' model"))
+               if summary.get(key)]
+    parameters = sorted((summary.get("plant") or {}).get("parameters", {}).items())
     return _environment().get_template("run.html").render(
-        summary=summary, settings=settings, columns=RUN_COLUMNS, rows=rows, pictures=pictures,
-        training=training, stamp=_stamp())
+        summary=summary, settings=settings + sources, columns=RUN_COLUMNS, rows=rows, pictures=pictures,
+        training=training, notes=summary.get("notes", []), parameters=[(k, _number(v)) for k, v in parameters],
+        stamp=_stamp())
 
 
 def sweep_page(spec, columns: list[str], rows: list[dict], pictures: list[str], *, failed: list[str]) -> str:

@@ -138,7 +138,7 @@ class Table1Report:
         lines += [head, "-" * len(head)]
         for r in self.table1:
             p, g = r.paper, r.goal()
-            plant = r.result.scenario.plant
+            plant = r.result.scenario.plant.parameters
             lines.append(f"{r.key:8s}{r.v_max:7.3f}{plant.get('D1', 0.0):8.3f}{plant.get('mu1', 0.0):8.4f} | "
                          f"{p['e_fc_mm']:10.4f}{p['e_nfc_mm']:8.4f}{p['ratio']:7.3f} | "
                          f"{r.e_fc_mm:10.2e}{r.e_nfc_mm:10.2e}{r.ratio:9.3g} | "
