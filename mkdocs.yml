@@ -24,6 +24,7 @@ nav:
       - Sweeps: sweeps.md
       - Sweeps on a cluster: clusters.md
       - The cache and reproducibility: cache.md
+      - Your own arm: own-arm.md
       - The arm's parameters: arm-parameters.md
       - Tools: tools.md
   - API reference:

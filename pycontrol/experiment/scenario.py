@@ -615,22 +615,23 @@ def schema_markdown() -> str:
         ("[path], kind = \"training_curve\"", TrainingCurvePath),
         ("[path], kind = \"polyline\"", PolylinePath), ("[path], kind = \"csv\"", CsvPath),
         ("path.corner", CornerRule), ("[timing]", Timing), ("[limits]", Limits),
-        ("[plant]", None), ("[nominal]", Nominal), ("[simulation]", Simulation),
+        ("[plant]", Plant), ("[nominal]", Nominal), ("[simulation]", Simulation),
         ("[controllers]", Controllers), ("[training]", Training), ("training.design", TrainingDesign)])
 
 
-def tables_markdown(tables: list[tuple[str, type[BaseModel] | None]]) -> str:
-    """Markdown tables of the keys of ``(title, model)`` pairs (None: the ``[plant]`` text)."""
+def tables_markdown(tables: list[tuple[str, type[BaseModel]]]) -> str:
+    """Markdown tables of the keys of ``(title, model)`` pairs (``[plant]`` with its text on
+    the parameters it takes by name)."""
     out = []
     for title, model in tables:
         out.append(f"**{title}**")
         out.append("")
-        if model is None:
-            out.append("Any FMU parameter of the plant by name (the FMU contract in the README's plant "
-                       "section), SI units; names and values are checked against the modelDescription of the "
-                       "FMU in use (`--fmu`): declared min and max, and > 0 where the description says so.")
+        if model is Plant:
+            out.append("Besides `modelica`: any parameter of the plant's package by name (docs/arm-parameters.md "
+                       "for the shipped one; `pycontrol info DIR` lists a package's), SI units; names and values "
+                       "are checked against the package's declarations, or against the modelDescription of the "
+                       "FMU given with `--fmu`: declared min and max, and > 0 where the description says so.")
             out.append("")
-            continue
         out += ["| key | default | meaning |", "|---|---|---|"]
         for name, field in model.model_fields.items():
             if field.is_required():
