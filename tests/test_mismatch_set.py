@@ -45,7 +45,7 @@ def exact_floor_mm(scenario, name, fmu) -> float:
     """E_rms [mm] of the nominal inverse on a plant that is the controller's model."""
     model = builders.controller_model(scenario, fmu.parameters)
     plant = {**model.parameters, **{k: v for k, v in scenario.plant.parameters.items() if k in ("tau_max1", "tau_max2")}}
-    exact = scenario.model_copy(update={"plant": plant, "training": None, "controllers": scenario.controllers.model_copy(
+    exact = scenario.model_copy(update={"plant": type(scenario.plant).model_validate(plant), "training": None, "controllers": scenario.controllers.model_copy(
         update={"compare": ["nominal"]})})
     run = run_scenario(exact, base_dir=shipped_scenarios()[name].parent, fmu=fmu)
     assert not run.controllers["nominal"].saturated, name

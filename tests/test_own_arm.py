@@ -169,6 +169,21 @@ def test_export_takes_every_fmu_from_the_plant_package(runs, tmp_path):
     assert error.max() <= 2e-4 and error[1000:].max() <= 1e-9
 
 
+def test_an_fmu_of_another_source_is_exported_alone_and_says_what_it_leaves_out(built, tmp_path, capsys):
+    """The tool arm's FMU given with --fmu to a scenario whose plant is the shipped package:
+    its FMI 2.0 plant cannot be built from the file, so it and system.ssp are left out,
+    said on the console and in export.json; nothing of the shipped source is mixed in."""
+    out = tmp_path / "export"
+    assert main(["export", "table1_case1", "--controller", "nominal", "--fmu", str(built[3]), "--out", str(out),
+                 "-q"]) == 0
+    said = capsys.readouterr()
+    assert (out / "ServoArm.fmu").read_bytes() == built[3].read_bytes()
+    assert not (out / "ServoArm-fmi2.fmu").exists() and not (out / "system.ssp").exists()
+    record = json.loads((out / "export.json").read_text())
+    assert {"plant_fmi2", "system"} <= set(record["left_out"]), record
+    assert "left out system.ssp" in said.out and "no system.ssp" in said.out
+
+
 def _csv_columns(path, names) -> np.ndarray:
     """The columns ``names`` of a run's CSV (headers ``name[unit]``), (N, len(names))."""
     head = path.read_text().split("\n", 1)[0].split(",")

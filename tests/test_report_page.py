@@ -114,7 +114,7 @@ def test_a_runs_page_shows_its_metrics_pictures_coverage_and_training(tmp_path, 
     assert float(inside[names.index("gnn")]) == summary["controllers"]["gnn"]["coverage"]["inside"]
     assert page.locator("tr.saturated").count() == sum(c["saturated"] for c in summary["controllers"].values())
     # the training records: one block per round, each figure of the record in it
-    assert page.locator("details").count() == sum(len(r) for r in summary["training"].values()) > 0
+    assert page.locator("details.training").count() == sum(len(r) for r in summary["training"].values()) > 0
     patterns = summary["training"]["gnn"][0]["fit"]["joints"][0]["patterns"]
     assert page.get_by_text(f"fit.joints.0.patterns").count() == 1 and str(patterns) in page.content()
     # a click sorts by value, ascending, then descending

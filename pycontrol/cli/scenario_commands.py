@@ -251,7 +251,7 @@ def _export(args) -> int:
     plant parameters and initial state as parameter bindings) and DIR/export.json. The
     network comes from the cache, a saved file the scenario names, or is trained."""
     from pycontrol.cache import Cache
-    from pycontrol.export.system import export_scenario
+    from pycontrol.export.system import FILES, export_scenario
     from pycontrol.plant.fmu.build import resolve_platforms
 
     platforms = resolve_platforms(args.platforms)  # a missing cross compiler named before any training
@@ -276,9 +276,12 @@ def _export(args) -> int:
                              plant_fmu=Path(args.fmu) if args.fmu else None)
     for path in export.files.values():
         print(f"wrote {path}")
+    for role, why in export.left_out.items():
+        print(f"left out {FILES[role]}: {why}")
+    what = (f"run system.ssp in an FMI 2.0 master, e.g. fmpy's SSP runner or libcosim ({export.files['readme']} "
+            "says how)") if "system" in export.files else f"no system.ssp ({export.files['readme']} says why)"
     print(f"{scenario.name}: {export.controller} over {export.t.size} holds of {export.step:g} s "
-          f"(0 .. {export.stop_time:g} s); run system.ssp in an FMI 2.0 master, e.g. fmpy's SSP runner or libcosim "
-          f"({export.files['readme']} says how)")
+          f"(0 .. {export.stop_time:g} s); {what}")
     return 0
 
 

@@ -429,16 +429,16 @@ def _resolved_packages(document: dict, base_dir: Path) -> dict:
     return out
 
 
-def _parameter_checks(scenario: Scenario, source: str, fmu) -> list[str]:
+def _parameter_checks(scenario: Scenario, source: str, fmu) -> tuple[list[str], list[str]]:
     """``[plant]`` against the parameters of its FMU (``fmu``, when given) or of its
     package, and ``nominal.parameters`` against the controllers' package: names, bounds,
-    and each package's contract."""
+    and each package's contract. Returns the plant's problems and the nominal model's."""
     from pycontrol.experiment.tables import nominal_package, plant_package
     from pycontrol.model.dynamics import ParameterError, check_parameters
     from pycontrol.plant import parameter_info
     from pycontrol.plant.parameters import package_parameter_info
 
-    out, parameters, known = [], None, "FMU"
+    out, parameters, known = [], None, "FMU parameter"
     if fmu is not None:
         if scenario.plant.modelica is not None:
             out.append(f"{source}: plant.modelica = {scenario.plant.modelica!r}: the plant is the FMU given ({fmu}); "
@@ -448,7 +448,9 @@ def _parameter_checks(scenario: Scenario, source: str, fmu) -> list[str]:
     else:
         try:
             package = plant_package(scenario)
-            parameters, known = package_parameter_info(package), f"parameter of {package.label()}"
+            parameters = package_parameter_info(package)
+            if not package.is_shipped:  # (the shipped package's are its default FMU's)
+                known = f"parameter of {package.label()}"
         except ContourError as exc:
             out += [f"{source}: plant.modelica: {line}" if not line.startswith("plant.modelica") else f"{source}: {line}"
                     for line in str(exc).splitlines()]
@@ -459,16 +461,17 @@ def _parameter_checks(scenario: Scenario, source: str, fmu) -> list[str]:
                        + f"; known: {', '.join(parameters)}")
         elif (problem := info.problem(value)) is not None:
             out.append(f"{source}: plant.{name} = {value!r}: {problem}")
+    nominal: list[str] = []
     try:
         folder = nominal_package(scenario)
         check_parameters(scenario.nominal.parameters, where=f"{source}: nominal.parameters",
                          modelica=None if folder.is_shipped else str(folder.folder))
     except ParameterError as exc:
-        out += str(exc).splitlines()
+        nominal += str(exc).splitlines()
     except ContourError as exc:
-        out += [f"{source}: nominal.modelica: {line}" if not line.startswith("nominal.modelica") else f"{source}: {line}"
-                for line in str(exc).splitlines()]
-    return out
+        nominal += [f"{source}: nominal.modelica: {line}" if not line.startswith("nominal.modelica")
+                    else f"{source}: {line}" for line in str(exc).splitlines()]
+    return out, nominal
 
 
 def _model_checks(scenario: Scenario, source: str, base_dir: Path, fmu) -> list[str]:
@@ -477,7 +480,8 @@ def _model_checks(scenario: Scenario, source: str, base_dir: Path, fmu) -> list[
     from pycontrol.experiment.tables import nominal_model, path_problems
     from pycontrol.model.kinematics import ArmKinematics
 
-    out = _parameter_checks(scenario, source, fmu)  # (``scenario`` may be partial: path, timing None)
+    out, nominal_problems = _parameter_checks(scenario, source, fmu)  # (``scenario`` may be partial)
+    out += nominal_problems
     if scenario.timing is not None and scenario.path is not None and scenario.timing.law == "fixed_period":
         if scenario.timing.period is None:
             out.append(f"{source}: timing.period: missing: timing.law = 'fixed_period' needs a lap time [s]")
@@ -486,7 +490,8 @@ def _model_checks(scenario: Scenario, source: str, base_dir: Path, fmu) -> list[
                        f"use paper, optimal or raw for path.kind = {scenario.path.kind!r}")
     kinematics = None
     try:
-        kinematics = None if out else ArmKinematics.of(nominal_model(scenario))  # (a bad parameter: said once)
+        # (a bad parameter of the nominal model is said once, not again by the kinematics)
+        kinematics = None if nominal_problems else ArmKinematics.of(nominal_model(scenario))
     except ContourError as exc:
         out.append(f"{source}: nominal: {exc}")
     specs = [("path", scenario.path, None if scenario.timing is None else scenario.timing.law)]

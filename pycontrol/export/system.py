@@ -34,7 +34,7 @@ from __future__ import annotations
 import json
 import shutil
 import zipfile
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from xml.sax.saxutils import quoteattr
 
@@ -140,6 +140,7 @@ class Export:
     t, u : the held commands the controller FMU gives: (N,) [s] hold instants, (N, 2) [rad].
     params : the plant's parameter values in the system (scenario plant, initial state).
     step, stop_time : the hold period and the last hold instant [s].
+    left_out : role -> why it was not exported (an FMU given as a file of another source).
     """
 
     files: dict[str, Path]
@@ -149,6 +150,7 @@ class Export:
     params: dict[str, float]
     step: float
     stop_time: float
+    left_out: dict[str, str] = field(default_factory=dict)
 
 
 def export_scenario(scenario, *, out_dir: str | Path, base_dir: str | Path = ".", controller: str = DEFAULT_CONTROLLER,
@@ -243,28 +245,38 @@ def export_scenario(scenario, *, out_dir: str | Path, base_dir: str | Path = "."
     for path in files.values():
         path.chmod(0o644)  # for other users' tools too (atomic_write's temporary files are private)
     return Export(files=files, controller=controller, t=held.t, u=held.u, params=params, step=step,
-                  stop_time=stop_time)
+                  stop_time=stop_time, left_out=dict(left_out))
 
 
 def _plants(scenario, plant_fmu, *, fmu_cache, platforms, log) -> tuple[dict[int, Path], dict[str, str]]:
     """The plant archives to export, by FMI version, and the roles left out with why.
 
-    Both versions are built from the scenario's plant package; a ``plant_fmu`` given as a
-    file is exported as its own version alone: the other cannot be built from a file, and
-    without an FMI 2.0 plant there is no ``system.ssp`` (mixing sources is what this avoids).
+    Both versions are built from the scenario's plant package. A ``plant_fmu`` given as a
+    file is exported as its own version; the other version is built from the scenario's
+    plant package when the file records that package as its source (same SHA-256), and is
+    left out otherwise: it cannot be built from a file, and without an FMI 2.0 plant there
+    is no ``system.ssp`` (mixing sources is what this avoids).
     """
     from pycontrol.experiment.tables import plant_package
-    from pycontrol.plant import default_fmu
+    from pycontrol.plant import Fmu, default_fmu
 
+    package = plant_package(scenario)
     if plant_fmu is None:
-        package = plant_package(scenario)
         return {version: default_fmu(fmu_cache, fmi_version=version, platforms=platforms, log=log, modelica=package)
                 for version in (3, 2)}, {}
     from fmpy import read_model_description
 
     version = int(read_model_description(str(plant_fmu)).fmiVersion.split(".")[0])
-    why = f"the plant is the FMU given ({plant_fmu}, FMI {version}.0), and the FMI {5 - version}.0 plant cannot be " \
-          "built from a file"
+    with Fmu(plant_fmu) as given:
+        recorded = given.source
+    if recorded is not None and recorded.get("sha256") == package.digest:
+        if log:
+            log(f"export: the FMU given records {package.label()} as its source: the FMI {5 - version}.0 plant is "
+                "built from it")
+        other = default_fmu(fmu_cache, fmi_version=5 - version, platforms=platforms, log=log, modelica=package)
+        return {version: Path(plant_fmu), 5 - version: other}, {}
+    why = f"the plant is the FMU given ({plant_fmu}, FMI {version}.0), which does not record " \
+          f"{package.label()} as its source, and the FMI {5 - version}.0 plant cannot be built from a file"
     left_out = {"plant_fmi2" if version == 3 else "plant": why}
     if version == 3:
         left_out["system"] = why + "; system.ssp needs an FMI 2.0 plant"

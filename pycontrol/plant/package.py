@@ -57,7 +57,7 @@ class ModelicaPackage:
         return cls(modelica_dir() / "ContourArm")
 
     @classmethod
-    def at(cls, folder: str | Path | None, model: str | None = None, *, where: str = "modelica") -> "ModelicaPackage":
+    def at(cls, folder: "str | os.PathLike[str] | None", model: str | None = None, *, where: str = "modelica") -> "ModelicaPackage":
         """The package in ``folder`` (None: the shipped one), checked to be one.
 
         Parameters

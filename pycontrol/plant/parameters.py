@@ -86,7 +86,7 @@ def parameter_info(fmu=None) -> dict[str, ParameterInfo]:
 def package_parameter_info(package) -> dict[str, ParameterInfo]:
     """Name -> [ParameterInfo][pycontrol.plant.parameters.ParameterInfo] of every
     parameter a Modelica package's top model declares: what its FMU will declare, without
-    building it (the shipped package's are read from its FMU, built once per cache).
+    building it (read by pymoca, as the FMU's build reads them).
 
     Parameters
     ----------
@@ -98,8 +98,6 @@ def package_parameter_info(package) -> dict[str, ParameterInfo]:
     ModelError
         The package does not translate or breaks the contract (file and line).
     """
-    if package.is_shipped:
-        return parameter_info(None)
     return {v.name: ParameterInfo(name=v.name, start=v.start, min=v.min, max=v.max, unit=v.unit,
                                   description=v.description)
             for v in package.explicit_model().parameters}

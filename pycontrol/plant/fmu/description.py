@@ -33,6 +33,7 @@ import it.
 
 from __future__ import annotations
 
+import json
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field
 
@@ -131,8 +132,9 @@ class Description:
     derivatives: tuple[Unknown, ...] = ()
     initial_unknowns: tuple[Unknown, ...] = ()
     #: the Modelica source it was built from (``package``, ``model``, ``sha256``), written
-    #: as the tool annotation :data:`ANNOTATION_TOOL` (FMI 3.0 ``Annotations``, FMI 2.0
-    #: ``VendorAnnotations``); None writes none
+    #: as the tool annotation :data:`ANNOTATION_TOOL` (FMI 3.0: an ``Annotation`` whose
+    #: text is the JSON of it; FMI 2.0: a ``ModelicaSource`` element in ``VendorAnnotations``);
+    #: None writes none
     source: dict | None = None
 
     @property
@@ -198,23 +200,27 @@ def _source(root: ET.Element, d: Description, fmi_version: int) -> None:
     """The annotation naming ``d.source`` (nothing when it is None)."""
     if d.source is None:
         return
-    if fmi_version == 3:
+    if fmi_version == 3:  # its text: importers read Annotation as text (fmi-sim refuses elements in it)
         holder = _element(_element(root, "Annotations"), "Annotation", type=ANNOTATION_TOOL)
+        holder.text = json.dumps(d.source, sort_keys=True)
     else:
         holder = _element(_element(root, "VendorAnnotations"), "Tool", name=ANNOTATION_TOOL)
-    _element(holder, "ModelicaSource", **d.source)
+        _element(holder, "ModelicaSource", **d.source)
 
 
 def recorded_source(xml_text: str | bytes) -> dict | None:
     """The Modelica source a modelDescription records (``package``, ``model``,
     ``sha256``), or None when it records none (an FMU built elsewhere)."""
     root = ET.fromstring(xml_text)
-    for path in (f"Annotations/Annotation[@type='{ANNOTATION_TOOL}']/ModelicaSource",
-                 f"VendorAnnotations/Tool[@name='{ANNOTATION_TOOL}']/ModelicaSource"):
-        found = root.find(path)
-        if found is not None:
-            return dict(found.attrib)
-    return None
+    found = root.find(f"Annotations/Annotation[@type='{ANNOTATION_TOOL}']")
+    if found is not None:
+        try:
+            record = json.loads(found.text or "")
+        except json.JSONDecodeError:
+            return None
+        return {str(k): str(v) for k, v in record.items()} if isinstance(record, dict) else None
+    found = root.find(f"VendorAnnotations/Tool[@name='{ANNOTATION_TOOL}']/ModelicaSource")
+    return dict(found.attrib) if found is not None else None
 
 
 def _dependencies(refs: list[int] | None) -> dict:
