@@ -351,43 +351,69 @@ def train(scenario: ScenarioLike, out: str | os.PathLike | None = None, *, set: 
 
 
 @_in_cache
-def identify(source: ScenarioLike, out: str | os.PathLike | None = None, *, set: Mapping[str, Any] | None = None,
-             fmu: str | os.PathLike | None = None, cache: CacheLike = DEFAULT_CACHE,
-             nominal: PathArg | None = None, tau_max: Sequence[float] | None = None,
+def identify(source: "ScenarioLike | Sequence[PathArg]", out: str | os.PathLike | None = None, *,
+             set: Mapping[str, Any] | None = None, fmu: str | os.PathLike | None = None,
+             cache: CacheLike = DEFAULT_CACHE, nominal: PathArg | None = None,
+             tau_max: Sequence[float] | None = None, columns: Mapping[str, str] | None = None,
+             units: Mapping[str, str] | None = None, identification: str = "output_error",
              log: Log | None = None) -> "IdentifiedModel":
     """Identify the arm's physical parameters (``pycontrol identify``) from a scenario
-    (its training motions on the plant, cached like a training) or a CSV log of a real arm
-    (docs/logs.md; ``nominal``: the scenario whose nominal model is the start, ``tau_max``:
-    the torque limits that mark saturated samples). With ``out`` the result is saved
-    there (JSON).
+    (its training motions on the plant, cached like a training) or from CSV logs of one
+    arm (docs/logs.md): one parameter set for all the logs, by output error from the
+    equation-error start. With ``out`` the result is saved there (JSON).
 
     Parameters
     ----------
-    source : a scenario (as :func:`run`; it needs a ``[training]`` table) or a CSV log.
-    out : the JSON file to write, or None.
-    set : dotted scenario keys to override (a scenario source).
-    fmu : plant FMU path (a scenario source; default: its plant package's).
-    cache : see the module docstring.
-    nominal : with a log: the scenario whose nominal model is the start (default: the
-        Modelica defaults).
-    tau_max : with a log: the torque limits [N.m] that mark saturated samples.
-    log : callable taking progress lines, or None.
+    source : ScenarioLike or list of paths
+        A scenario (as [run][pycontrol.run]; it needs a ``[training]`` table), a CSV log,
+        or a list of CSV logs.
+    out : str or PathLike, optional
+        The JSON file to write.
+    set : Mapping, optional
+        Dotted scenario keys to override (a scenario source).
+    fmu : str or PathLike, optional
+        Plant FMU path (a scenario source; default: its plant package's).
+    cache : CacheLike
+        See the module docstring.
+    nominal : PathArg, optional
+        With logs: the scenario whose nominal model is the start and whose
+        ``limits.tau_max`` are the torque limits (default: the Modelica defaults).
+    tau_max : Sequence of float, optional
+        With logs: the torque limits [N.m] (overrides ``nominal``'s).
+    columns, units : Mapping, optional
+        With logs: role -> header, quantity -> unit (docs/logs.md).
+    identification : str
+        With logs: ``"output_error"`` (default) or ``"equation_error"``.
+    log : Log, optional
+        Callable taking progress lines.
+
+    Returns
+    -------
+    IdentifiedModel
+        The identification; its ``report()`` says the noise level and the residual.
     """
     from pycontrol.errors import ContourError
 
     resolved = _cache(cache)
     with _using(resolved):
-        log_file = Path(source) if isinstance(source, (str, os.PathLike)) else None
-        if log_file is not None and log_file.suffix.lower() == ".csv":
+        files = [Path(p) for p in source] if isinstance(source, (list, tuple)) else \
+            [Path(source)] if isinstance(source, (str, os.PathLike)) and Path(source).suffix.lower() == ".csv" else []
+        if files:
             from pycontrol.experiment.builders import controller_model
-            from pycontrol.learning.identify import identify as identify_log
-            from pycontrol.learning.logs import read_log
+            from pycontrol.learning.logs import read_logs
+            from pycontrol.learning.output_error import identify_logs
             from pycontrol.model.dynamics import NominalModel, default_parameters
 
-            model = NominalModel(sign_smoothing=default_parameters()["v_fric"]) if nominal is None else \
-                controller_model(load_scenario(nominal).scenario, default_parameters())
-            patterns = read_log(log_file, tau_max=None if tau_max is None else tuple(tau_max))
-            result = identify_log(model, patterns, metadata={"log": str(log_file)})
+            defaults = default_parameters()
+            if nominal is None:
+                model, limits = NominalModel(sign_smoothing=defaults["v_fric"]), (defaults["tau_max1"],
+                                                                                   defaults["tau_max2"])
+            else:
+                loaded_nominal = load_scenario(nominal).scenario
+                model, limits = controller_model(loaded_nominal, defaults), tuple(loaded_nominal.limits.tau_max)
+            samples = read_logs(files, columns=dict(columns or {}), units=dict(units or {}))
+            result = identify_logs(model, samples, tau_max=tuple(tau_max) if tau_max is not None else limits,
+                                   method=identification, metadata={"logs": [str(f) for f in files]}, log=log)
         else:
             from pycontrol.experiment.runner import Session
             from pycontrol.plant import Fmu

@@ -160,14 +160,26 @@ def _parser() -> argparse.ArgumentParser:
     _out_option(p, "results/SCENARIO/networks")
     _fmu_options(p)
 
-    p = _command(sub, "identify", _identify, help="identify the arm's physical parameters from a scenario or a log")
-    p.add_argument("source", metavar="SCENARIO|LOG", help="scenario TOML file, shipped scenario name, or CSV log")
+    p = _command(sub, "identify", _identify,
+                 help="identify the arm's physical parameters from a scenario or from logs")
+    p.add_argument("source", metavar="SCENARIO|LOG", nargs="+",
+                   help="scenario TOML file or shipped scenario name, or one or more CSV logs of one arm")
     _add(p, "--set")
     _out_option(p, "results/SOURCE/identified.json", metavar="FILE", what="identified model to write (JSON)")
     p.add_argument("--nominal", default=None, metavar="SCENARIO",
-                   help="with a log: the scenario whose nominal model is the start (default: the Modelica defaults)")
+                   help="with logs: the scenario whose nominal model is the start, and whose limits.tau_max are the "
+                        "torque limits (default: the Modelica defaults)")
     p.add_argument("--tau-max", default=None, metavar="A,B",
-                   help="with a log: the torque limits [N.m] that mark saturated samples (needs torque columns)")
+                   help="with logs: the torque limits [N.m]: samples at them are left out (the logged torques, else "
+                        "the torque the servo demands under the logged commands)")
+    p.add_argument("--column", action="append", default=[], metavar="ROLE=HEADER",
+                   help="with logs: the header of a role (t u1 u2 q1 q2 qd1 qd2 qdd1 qdd2 tau1 tau2), repeatable")
+    p.add_argument("--units", action="append", default=[], metavar="QUANTITY=UNIT",
+                   help="with logs: the unit of a quantity (t: s|ms, u and q: rad|deg, qd: rad/s|deg/s, "
+                        "qdd: rad/s2|deg/s2, tau: N.m|mN.m), repeatable")
+    p.add_argument("--identification", choices=("output_error", "equation_error"), default="output_error",
+                   help="with logs: output error (the simulated angles fitted to the measured ones, default) or "
+                        "equation error (the command fitted on filtered, differentiated angles)")
     _fmu_options(p)
 
     p = _command(sub, "sweep", _sweep,

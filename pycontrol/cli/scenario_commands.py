@@ -155,52 +155,85 @@ def _identify(args) -> int:
     """Identify the arm's physical parameters and write them as FILE (JSON: values, standard
     errors, the parameters held at their nominal values and why, the digest of the data).
     From a scenario: the teaching patterns of its training motions on the plant (cached
-    like a training). From a CSV log of a real arm (time, commands, joint angles; see
-    docs/logs.md): the patterns the log gives, the model starting from the Modelica
-    defaults or from --nominal SCENARIO's nominal model."""
-    from pycontrol.learning.identify import identify
-
-    source = Path(args.source)
+    like a training). From CSV logs of one arm (time, commands, joint angles; see
+    docs/logs.md): one parameter set for all logs, by output error (the model simulated
+    under the logged commands, fitted to the measured angles) from the equation-error
+    start; the model starts from the Modelica defaults or from --nominal SCENARIO's
+    nominal model. The summary says the noise level and the residual against it."""
+    sources = [Path(s) for s in args.source]
+    name = args.source[0]
     try:
-        if source.suffix.lower() == ".csv":
-            from pycontrol.learning.logs import read_log
-
-            model = _log_model(args)
-            tau = None if args.tau_max is None else tuple(float(v) for v in args.tau_max.split(","))
-            patterns = read_log(source, tau_max=tau)
-            result = identify(model, patterns, metadata={"log": str(source)})
+        logs = [s for s in sources if s.suffix.lower() == ".csv"]
+        if logs and len(logs) != len(sources):
+            raise ContourError("give one scenario or CSV logs, not both")
+        if not logs and len(sources) > 1:
+            raise ContourError(f"one scenario at a time, got {len(sources)}")
+        if logs:
+            result = _identify_logs(args, logs)
         else:
             from pycontrol.experiment.runner import Session
             from pycontrol.plant import Fmu
 
-            base_dir, scenario = _load_one(args.source, _fmu_given(args), _overrides(args))
+            if args.column or args.units:
+                raise ContourError("--column and --units are for logs (a scenario names them in training.log_columns "
+                                   "and training.log_units)")
+            base_dir, scenario = _load_one(name, _fmu_given(args), _overrides(args))
             if scenario.training is None:
-                raise ContourError(f"{args.source}: training: missing: identification drives the training motions")
+                raise ContourError(f"{name}: training: missing: identification drives the training motions")
             fmu_path = _plant_fmu(args, scenario)
             with Fmu(fmu_path) as fmu:
                 session = Session(scenario, base_dir=base_dir, fmu=fmu, cache=_cache(args), log=_say)
                 result, _, cached = session.network("identified")
     except ContourError as exc:
-        print(exc if str(exc).startswith(args.source) else f"{args.source}: {exc}", file=sys.stderr)
+        print(exc if str(exc).startswith(name) else f"{name}: {exc}", file=sys.stderr)
         return 2
     print("\n".join(result.report()))
     decision = result.metadata.get("decision")
     if decision is not None and not decision["chosen"]:
         print("the identified parameters predict the held-out training motion no better than the nominal ones: "
               "the file keeps the nominal values")
-    out = args.out if args.out is not None else Path("results") / Path(args.source).stem / "identified.json"
+    out = args.out if args.out is not None else Path("results") / Path(name).stem / "identified.json"
     print(f"wrote {result.save(out)}")
     return 0
 
 
+def _pairs(values: list[str], option: str) -> dict[str, str]:
+    """``["a=b", ...]`` -> ``{"a": "b"}``; a value without ``=`` is an error naming the option."""
+    out = {}
+    for value in values:
+        key, sep, rest = value.partition("=")
+        if not sep or not key.strip() or not rest.strip():
+            raise ContourError(f"{option} {value!r}: expected NAME=VALUE")
+        out[key.strip()] = rest.strip()
+    return out
+
+
+def _identify_logs(args, paths: list[Path]):
+    """The identification from CSV logs (see :func:`_identify`)."""
+    from pycontrol.learning.logs import read_logs
+    from pycontrol.learning.output_error import identify_logs
+
+    model, tau = _log_model(args)
+    if args.tau_max is not None:
+        tau = tuple(float(v) for v in args.tau_max.split(","))
+    samples = read_logs(paths, columns=_pairs(args.column, "--column"), units=_pairs(args.units, "--units"))
+    _say(f"identify: {len(samples)} log(s), {sum(len(s) for s in samples)} samples; torque limits "
+         f"{tau[0]:g}, {tau[1]:g} N.m; {args.identification.replace('_', ' ')}")
+    return identify_logs(model, samples, tau_max=tau, method=args.identification,
+                         metadata={"logs": [str(p) for p in paths]})
+
+
 def _log_model(args):
+    """(the start model, the torque limits (2,) [N.m]) of an identification from logs."""
     from pycontrol.model.dynamics import NominalModel, default_parameters
 
+    defaults = default_parameters()
     if args.nominal is None:
-        return NominalModel(sign_smoothing=default_parameters()["v_fric"])
+        return NominalModel(sign_smoothing=defaults["v_fric"]), (defaults["tau_max1"], defaults["tau_max2"])
     from pycontrol.experiment.builders import controller_model
 
-    return controller_model(_load_one(args.nominal, None)[1], default_parameters())
+    scenario = _load_one(args.nominal, None)[1]
+    return controller_model(scenario, defaults), tuple(scenario.limits.tau_max)
 
 
 def _sweep(args) -> int:

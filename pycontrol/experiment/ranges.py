@@ -60,10 +60,12 @@ def range_findings(scenario, *, base_dir: Path, fmu_parameters: dict) -> list[Fi
     model = builders.controller_model(scenario, {k: v.start for k, v in fmu_parameters.items()})
     hold = scenario.simulation.hold
     test = builders.objective_trajectory(scenario, base_dir=base_dir, model=model).sample(hold)
-    if scenario.training.log is not None:  # a log's samples are the training motion
-        from pycontrol.learning.logs import read_log
+    if scenario.training.logs:  # the logs' samples are the training motions
+        from pycontrol.learning.logs import patterns_from_samples, read_logs
 
-        training = [read_log(base_dir / scenario.training.log)]
+        tr = scenario.training
+        training = [patterns_from_samples(s) for s in read_logs([base_dir / name for name in tr.logs],
+                                                                 columns=tr.log_columns, units=tr.log_units)]
     else:
         training = [t.sample(hold) for t, _ in builders.training_motions(scenario, base_dir=base_dir, model=model)]
     # the times join consecutive samples into motions, as the trained envelope's patterns are joined

@@ -318,14 +318,16 @@ class Session:
         plan = {"method": tr.method, "rounds": tr.rounds, "z_max_ratio": tr.z_max_ratio, "seed": tr.seed}
         if recipe.form in ("gated", "identified"):  # the paper's fit options do not apply, nor theirs to it
             plan = {"rounds": tr.rounds, "units": tr.units}
-        log, motions = "", tuple(r for _, r in self._training_motions)
-        if tr.log is not None:
+        logs, motions = (), tuple(r for _, r in self._training_motions)
+        if tr.logs:
             from pycontrol.cache import file_digest
 
-            log = str(self.base_dir / tr.log)
-            motions = ({"log": Path(tr.log).name, "sha256": file_digest(log)},)
+            logs = tuple(str(self.base_dir / name) for name in tr.logs)
+            motions = tuple({"log": Path(name).name, "sha256": file_digest(path)} for name, path in zip(tr.logs, logs))
+            plan = {**plan, "log_columns": dict(sorted(tr.log_columns.items())),
+                    "log_units": dict(sorted(tr.log_units.items())), "identification": tr.identification}
         return TrainingRequest(recipe=recipe, model=self.model,
-                               trajectories=tuple(t for t, _ in self._training_motions), log=log,
+                               trajectories=tuple(t for t, _ in self._training_motions), logs=logs,
                                motions=motions, plan=plan,
                                params=self.params, fmu_digest=self.fmu.digest, hold=sc.simulation.hold,
                                hold_rule=sc.simulation.hold_rule, interface=sc.simulation.interface)

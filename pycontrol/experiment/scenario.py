@@ -229,13 +229,47 @@ class Training(_Table):
     units: Annotated[int, Field(ge=2, le=200)] = Field(
         40, description="gated residual network (gnn): units per input and joint")
 
-    log: str | None = Field(None, description="a CSV log of the arm (docs/logs.md), relative to the scenario "
-                                              "file: its samples are the teaching patterns (one round; no "
-                                              "training motion is driven)")
+    log: str | list[str] | None = Field(
+        None, description="a CSV log of the arm (docs/logs.md), or a list of logs of one arm, relative to the "
+                          "scenario file: their samples are the teaching patterns (one round; no training motion "
+                          "is driven), one parameter set identified from all of them (the last log held out for "
+                          "the decisions; one log: its last quarter)")
+    log_columns: dict[str, str] = Field(default_factory=dict, description="with logs: role -> header of the "
+                                        "logs' columns (roles t u1 u2 q1 q2 qd1 qd2 qdd1 qdd2 tau1 tau2)")
+    log_units: dict[str, str] = Field(default_factory=dict, description="with logs: quantity -> unit (t: s|ms, "
+                                      "u, q: rad|deg, qd: rad/s|deg/s, qdd: rad/s2|deg/s2, tau: N.m|mN.m)")
+    identification: Literal["output_error", "equation_error"] = Field(
+        "output_error", description="with logs: output error (the model simulated under the logged commands, "
+                                    "fitted to the measured angles) or equation error (the command fitted on "
+                                    "filtered, differentiated angles). Teaching data driven on the plant FMU carry "
+                                    "its exact accelerations: they are identified by equation error")
+
+    @property
+    def logs(self) -> list[str]:
+        """The training logs (none, one or several), as the scenario names them."""
+        return [] if self.log is None else [self.log] if isinstance(self.log, str) else list(self.log)
 
     @model_validator(mode="after")
     def _some_motion(self):
+        if self.log is not None and not self.logs:
+            raise ValueError("log = []: name at least one log")
+        if (self.log_columns or self.log_units) and self.log is None:
+            raise ValueError("log_columns and log_units describe logs: give training.log too")
         if self.log is not None:
+            from pycontrol.learning.logs import DEFAULT_COLUMNS, UNITS, unit_quantities
+
+            for role in self.log_columns:
+                if role not in DEFAULT_COLUMNS:
+                    raise ValueError(f"log_columns: unknown role {role!r}{did_you_mean(role, DEFAULT_COLUMNS)}; "
+                                     f"roles: {', '.join(DEFAULT_COLUMNS)}")
+            quantities = unit_quantities()
+            for quantity, unit in self.log_units.items():
+                if quantity not in quantities:
+                    raise ValueError(f"log_units: unknown quantity {quantity!r}{did_you_mean(quantity, quantities)}; "
+                                     f"known: {', '.join(quantities)}")
+                if unit not in UNITS[quantities[quantity]]:
+                    raise ValueError(f"log_units.{quantity} = {unit!r}: known units "
+                                     f"{', '.join(UNITS[quantities[quantity]])}")
             if self.path is not None or self.motions or self.design is not None:
                 raise ValueError("give either a log or training motions (path, motions, design), not both")
             if self.rounds != 1:
@@ -515,9 +549,9 @@ def _model_checks(scenario: Scenario, source: str, base_dir: Path, fmu) -> list[
         if kinematics is not None:
             out += path_problems(spec, key, source=source, base_dir=base_dir,
                                  a_c_max=scenario.limits.a_c_max, kinematics=kinematics)
-    log = None if scenario.training is None else scenario.training.log
-    if log is not None and not (base_dir / log).is_file():
-        out.append(f"{source}: training.log = {log!r}: no such file ({base_dir / log})")
+    for log in [] if scenario.training is None else scenario.training.logs:
+        if not (base_dir / log).is_file():
+            out.append(f"{source}: training.log = {log!r}: no such file ({base_dir / log})")
     for name, file in scenario.controllers.networks.items():
         if not (base_dir / file).is_file():
             out.append(f"{source}: controllers.networks.{name} = {file!r}: no such file ({base_dir / file})")

@@ -73,7 +73,8 @@ class TrainingRequest:
     recipe : which network and how it is fitted.
     model : the controller's nominal model (its features, its initialization).
     trajectories : the training motions (:class:`pycontrol.motion.trajectory.Trajectory`).
-    log : a CSV log of the arm whose samples are the teaching patterns instead ("" for none).
+    logs : CSV logs of the arm whose samples are the teaching patterns instead (none: drive
+        the training motions); their columns, units and identification in ``plan``.
     motions : per motion, a JSON description that identifies it (path table, file
         digests, time law); it is what the key sees of the motions.
     plan : ``{"method", "rounds", "z_max_ratio", "seed", "units"}`` of the scenario's ``[training]``.
@@ -85,7 +86,7 @@ class TrainingRequest:
     recipe: NetworkRecipe
     model: NominalModel
     trajectories: tuple = field(default=(), repr=False, compare=False)
-    log: str = ""
+    logs: tuple = ()
     motions: tuple = ()
     plan: dict = field(default_factory=dict)
     params: dict = field(default_factory=dict)
@@ -218,16 +219,23 @@ def _train(request: TrainingRequest, *, fmu, cache: Cache | None, memo: dict | N
                               seconds=time.perf_counter() - began)
     if log and recipe.trained:
         log(f"training {label}")
-    log_patterns = None
-    if request.log:  # the log's samples are round 0's patterns
-        from pycontrol.learning.logs import read_log
+    log_patterns, identify_part = None, None
+    if request.logs:  # the logs' samples are round 0's patterns
+        from pycontrol.learning.logs import read_logs
+        from pycontrol.learning.output_error import log_identification, log_patterns as patterns_of_logs
 
-        log_patterns = read_log(request.log, tau_max=(request.params["tau_max1"], request.params["tau_max2"]))
+        samples = read_logs(request.logs, columns=request.plan.get("log_columns"), units=request.plan.get("log_units"))
+        tau_max = (request.params["tau_max1"], request.params["tau_max2"])
+        log_patterns, hot = patterns_of_logs(request.model, samples, tau_max)
+        if log and hot:
+            log(f"training from logs: {hot} patterns left out where the servo's demanded torque reaches its limit")
+        identify_part = log_identification(request.model, samples, tau_max=tau_max,
+                                           method=request.plan.get("identification", "output_error"), log=log)
     metadata = {"request": request.inputs(), "request_key": key}
     if gated:
         model = request.model
         start = None
-        motions = max(len(request.trajectories), 1)  # a log: one motion
+        motions = len(request.logs) if request.logs else max(len(request.trajectories), 1)
 
         def controller_for(net):
             if net is None:
@@ -236,10 +244,11 @@ def _train(request: TrainingRequest, *, fmu, cache: Cache | None, memo: dict | N
 
         def refit(net, patterns):
             if recipe.form == "identified":
-                identified = identified_model(model, patterns, motions=motions, metadata=metadata, log=log)
+                identified = identified_model(model, patterns, motions=motions, metadata=metadata, log=log,
+                                              identify_part=identify_part)
                 return identified, {"identification": identified.to_dict()}
             return fit_grounded(model, patterns, motions=motions, units=plan.get("units", 40),
-                                metadata=metadata, log=log)
+                                metadata=metadata, log=log, identify_part=identify_part)
         residual_of = None
     else:
         start = start_network(request, log_patterns)

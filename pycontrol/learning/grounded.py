@@ -79,7 +79,17 @@ def _network_command(network, patterns) -> np.ndarray:
     return out["u_nominal"] + out["c"]
 
 
-def fit_grounded(model, patterns, *, motions: int, units: int, metadata: dict | None = None, log=None):
+def _equation_error(model, patterns, motions: int):
+    """The identification of equation error: ``part -> IdentifiedModel`` for the parts
+    ``"training"`` (without the held-out motion) and ``"all"``."""
+    def identify_part(part: str, metadata: dict | None = None):
+        data = split_holdout(patterns, motions)[0] if part == "training" else patterns
+        return identify(model, data, metadata=metadata)
+    return identify_part
+
+
+def fit_grounded(model, patterns, *, motions: int, units: int, metadata: dict | None = None, log=None,
+                 identify_part=None):
     """Identify, decide and fit the default learned controller's network.
 
     Parameters
@@ -89,6 +99,10 @@ def fit_grounded(model, patterns, *, motions: int, units: int, metadata: dict | 
     motions : how many training motions the patterns cycle through (the held-out one is the last).
     units : units per input of the correction.
     log : callable taking warning lines (parameters the data cannot identify), or None.
+    identify_part : ``(part, metadata=None) -> IdentifiedModel`` for the parts
+        ``"training"`` (the held-out motion left out, as :func:`split_holdout` splits) and
+        ``"all"``; default: equation error on the patterns (output error for logs:
+        [identify_logs][pycontrol.learning.output_error.identify_logs]).
 
     Returns
     -------
@@ -99,18 +113,19 @@ def fit_grounded(model, patterns, *, motions: int, units: int, metadata: dict | 
     """
     from pycontrol.learning.residual import fit_residual
 
+    identify_part = identify_part or _equation_error(model, patterns, motions)
     train, held = split_holdout(patterns, motions)
     record = {"held_out": {"patterns": int(len(held.t)), "motion": motions - 1 if motions > 1 else "last quarter"}}
     nominal_error = command_error(_model_command(model, held), held)
     identified = None
     try:
-        trial = identify(model, train)
+        trial = identify_part("training")
         trial_error = command_error(_model_command(trial.model, held), held)
         use = trial_error <= MARGIN * nominal_error
         record["identification"] = {"held_out_error": {"nominal": nominal_error, "identified": trial_error},
-                                    "chosen": bool(use)}
+                                    "chosen": bool(use), "method": trial.method}
         if use:
-            identified = identify(model, patterns, metadata=dict(metadata or {}))
+            identified = identify_part("all", dict(metadata or {}))
     except IdentificationError as exc:
         record["identification"] = {"chosen": False, "reason": str(exc)}
     if identified is not None:
@@ -139,17 +154,20 @@ def fit_grounded(model, patterns, *, motions: int, units: int, metadata: dict | 
     return network, record
 
 
-def identified_model(model, patterns, *, motions: int, metadata: dict | None = None, log=None) -> IdentifiedModel:
+def identified_model(model, patterns, *, motions: int, metadata: dict | None = None, log=None,
+                     identify_part=None) -> IdentifiedModel:
     """The ``identified`` controller's model: the identification on all patterns, kept
     only where it predicts the held-out motion better than the nominal model (else the
-    nominal parameters, with the reason in ``metadata["decision"]``)."""
+    nominal parameters, with the reason in ``metadata["decision"]``); ``identify_part``
+    as in :func:`fit_grounded`."""
+    identify_part = identify_part or _equation_error(model, patterns, motions)
     train, held = split_holdout(patterns, motions)
     nominal_error = command_error(_model_command(model, held), held)
-    trial = identify(model, train)
+    trial = identify_part("training")
     trial_error = command_error(_model_command(trial.model, held), held)
     decision = {"held_out_error": {"nominal": nominal_error, "identified": trial_error},
                 "chosen": bool(trial_error <= MARGIN * nominal_error)}
-    result = identify(model, patterns, metadata={**(metadata or {}), "decision": decision})
+    result = identify_part("all", {**(metadata or {}), "decision": decision})
     if log:
         for name, why in result.held.items():
             log(f"identification: {name} held at its nominal value {result.start[name]:.6g}: {why}")

@@ -55,6 +55,8 @@ FIXED = ("l1", "l2", "k1", "k2")
 #: Largest standard error of a direction of ``theta`` (relative) for the data to determine it.
 DETERMINED = 2e-3
 FORMAT = "pycontrol.identified/1"
+#: The estimators (:attr:`IdentifiedModel.method`).
+METHODS = ("equation_error", "output_error")
 #: Directions the Gauss-Newton steps may move along, relative to the largest singular value
 #: (the steps are minimum-norm: the others stay where they started).
 ITERATION_RCOND = 1e-6
@@ -148,6 +150,11 @@ class IdentifiedModel(Artifact):
     residual_rms : per joint, the RMS command residual before and after [rad].
     data : SHA-256 of the teaching patterns (:func:`data_digest`), and their count.
     metadata : JSON-ready: what it was computed from.
+    method : "equation_error" (the command fitted on filtered, differentiated angles) or
+        "output_error" (the simulated angles fitted to the measured ones,
+        :mod:`pycontrol.learning.output_error`).
+    trust : lines saying what to trust it for: the noise level, the residual against it,
+        what was left out (output error).
     """
 
     FORMAT = FORMAT
@@ -165,11 +172,16 @@ class IdentifiedModel(Artifact):
     residual_rms: dict = field(default_factory=dict)
     data: dict = field(default_factory=dict)
     metadata: dict = field(default_factory=dict)
+    method: str = "equation_error"
+    trust: tuple = ()
 
     def __post_init__(self):
         object.__setattr__(self, "parameters", check_parameters(self.parameters, where="identified parameters"))
         object.__setattr__(self, "start", check_parameters(self.start, where="start parameters"))
         object.__setattr__(self, "base", tuple(self.base))
+        object.__setattr__(self, "trust", tuple(self.trust))
+        if self.method not in METHODS:
+            raise IdentificationError(f"method = {self.method!r}: one of {', '.join(METHODS)}")
 
     @property
     def model(self) -> NominalModel:
@@ -188,7 +200,8 @@ class IdentifiedModel(Artifact):
                 "base": list(self.base), "standard_errors": dict(sorted(self.standard_errors.items())),
                 "held": dict(sorted(self.held.items())), "determined": dict(sorted(self.determined.items())),
                 "scales": dict(sorted(self.scales.items())), "condition": self.condition,
-                "residual_rms": self.residual_rms, "data": self.data, "metadata": self.metadata}
+                "residual_rms": self.residual_rms, "data": self.data, "metadata": self.metadata,
+                "method": self.method, "trust": list(self.trust)}
 
     @classmethod
     def from_dict(cls, data: dict, *, where: str = "identified model") -> "IdentifiedModel":
@@ -197,23 +210,31 @@ class IdentifiedModel(Artifact):
         try:
             return cls(**{k: data[k] for k in ("parameters", "start", "sign_smoothing", "base", "standard_errors",
                                                 "held", "determined", "scales", "condition", "residual_rms",
-                                                "data")}, metadata=data.get("metadata", {}))
+                                                "data")}, metadata=data.get("metadata", {}),
+                       method=data.get("method", "equation_error"), trust=data.get("trust", ()))
         except ContourError as exc:
             raise IdentificationError(f"{where}: {exc}") from None
         except (KeyError, TypeError, ValueError) as exc:
             raise IdentificationError(f"{where}: malformed {cls.KIND}: {exc!r}") from None
 
     def report(self) -> list[str]:
-        """Readable lines: the base parameters with their standard errors, what was held."""
-        lines = [f"identified from {self.data.get('patterns', '?')} patterns: condition number {self.condition:.3g}, "
-                 f"command residual RMS {self.residual_rms.get('before')} -> {self.residual_rms.get('after')} rad"]
+        """Readable lines: the method, the base parameters with their standard errors, what
+        was held, the coefficients, and what to trust it for."""
+        if self.method == "output_error":
+            lines = [f"identified by output error (the simulated angles fitted to the measured ones) from "
+                     f"{self.data.get('samples', '?')} samples of {len(self.data.get('logs', []))} log(s): "
+                     f"condition number {self.condition:.3g}"]
+        else:
+            lines = [f"identified by equation error from {self.data.get('patterns', '?')} patterns: condition "
+                     f"number {self.condition:.3g}, command residual RMS {self.residual_rms.get('before')} -> "
+                     f"{self.residual_rms.get('after')} rad"]
         for name in self.base:
             lines.append(f"  {name:>8} = {self.parameters[name]:.6g} +- {self.standard_errors[name]:.2g} "
                          f"(start {self.start[name]:.6g})")
         lines += [f"  {name:>8} held at {self.start[name]:.6g}: {why}" for name, why in self.held.items()]
         values = self.coefficients()
         lines += [f"  coefficient {name} = {values[name]:.6g} +- {error:.2g}" for name, error in self.determined.items()]
-        return lines
+        return lines + [f"  {line}" for line in self.trust]
 
 
 class _Coordinates:

@@ -30,6 +30,7 @@ naming the column and the line), filters and differentiates the angles and retur
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -60,6 +61,11 @@ UNITS = {
 }
 _QUANTITY = {"t": "t", "u": "angle", "q": "angle", "qd": "qd", "qdd": "qdd", "tau": "tau"}
 _MAX_LISTED = 3  # lines listed per problem
+
+
+def unit_quantities() -> dict[str, str]:
+    """Quantity a log's ``units`` may name -> its kind in :data:`UNITS` (``u``, ``q``: angle)."""
+    return dict(_QUANTITY)
 
 
 class LogError(ContourError):
@@ -100,52 +106,159 @@ def read_log(path, *, columns: dict | None = None, units: dict | None = None, ta
              gap: float = DEFAULT_GAP,
              uniform_rtol: float = DEFAULT_UNIFORM_RTOL, saturation: float = DEFAULT_SATURATION,
              source: str | None = None) -> TeachingPatterns:
-    """Teaching patterns from the CSV log of an arm (see the module docstring, docs/logs.md).
+    """Teaching patterns from the CSV log of an arm (see the module docstring, docs/logs.md):
+    :func:`read_samples`, then :func:`patterns_from_samples`.
 
     Parameters
     ----------
-    path : the CSV file: one header line (lines before it starting with ``#`` and blank
-        lines anywhere are skipped), comma-separated (``;`` or tab also recognized from the
-        header), one row per sample, columns in any order, extra columns ignored.
-    columns : role -> header name, overriding :data:`DEFAULT_COLUMNS` for those roles
-        (roles ``t u1 u2 q1 q2`` required, ``qd1 qd2 qdd1 qdd2 tau1 tau2`` optional, each
-        joint on its own). Without an override a role also matches a header with the same
-        name and another unit (``q1[deg]``), which is then checked against ``units``.
-    units : quantity -> unit the log uses, to convert non-SI logs: quantities ``t`` (s, ms),
-        ``u`` and ``q`` (rad, deg), ``qd`` (rad/s, deg/s), ``qdd`` (rad/s2, deg/s2),
-        ``tau`` (N.m, mN.m). A header unit other than SI is an error unless ``units`` names
-        it; a header unit contradicting ``units`` is an error. Naming a quantity here also
-        turns off the "looks like degrees / milliseconds" guesses for it.
-    tau_max : (2,) [N.m] torque limits: samples at ``(1 - saturation) tau_max`` or beyond are
-        invalid for that joint; needs torque columns (without them nothing is marked).
-    cutoff : [Hz] the low-pass's cut-off (zero-phase Butterworth, see the module docstring).
-    order : the Butterworth order (applied twice by the forward-backward pass).
-    at : ``"midpoint"`` (default: pattern k at ``t_k + h/2`` with ``u_k``, N - 1 patterns) or
-        ``"sample"`` (at the rows).
-    edge : [s] estimates this close to the log's ends are invalid; default ``3 / cutoff``.
-    use_given : use logged velocities and accelerations (default); False: derive both from
-        the angles even when the log has them.
-    filter_given : also low-pass logged velocities and accelerations (default: as given).
-    gap : a time step longer than ``gap`` median steps is an error.
-    uniform_rtol : steps within this relative distance of the median count as uniform; else
-        the log is resampled to the median step.
-    saturation : relative margin of the saturation test.
-    source : text for :attr:`TeachingPatterns.source`; default from the file and the filter.
+    path : str or Path
+        The CSV file (:func:`read_samples`).
+    columns, units, gap, uniform_rtol : dict, dict, float, float
+        As in :func:`read_samples`.
+    tau_max, cutoff, order, at, edge, use_given, filter_given, saturation, source
+        As in :func:`patterns_from_samples`.
+
+    Returns
+    -------
+    TeachingPatterns
+        The patterns, ``valid`` False near the ends and where a joint saturated.
 
     Raises
     ------
-    LogError : every problem of the file at once (missing columns, non-numeric / NaN cells,
-        time not increasing, gaps, units), each naming the column and the line.
+    LogError
+        Every problem of the file at once, each naming the column and the line.
     """
-    from scipy import interpolate, signal
+    samples = read_samples(path, columns=columns, units=units, gap=gap, uniform_rtol=uniform_rtol)
+    return patterns_from_samples(samples, tau_max=tau_max, cutoff=cutoff, order=order, at=at, edge=edge,
+                                 use_given=use_given, filter_given=filter_given, saturation=saturation,
+                                 source=source)
+
+
+@dataclass(frozen=True)
+class LogSamples:
+    """The samples of a log on a uniform grid, SI units, before any filtering.
+
+    Attributes
+    ----------
+    path : Path
+        The file.
+    t : numpy.ndarray
+        (N,) [s] sample times, uniform step ``h``.
+    u : numpy.ndarray
+        (N, 2) [rad] the command sent at ``t_k`` and held until ``t_k+1``.
+    q : numpy.ndarray
+        (N, 2) [rad] the measured joint angles.
+    h : float
+        [s] the time step.
+    optional : dict
+        Role (``qd1 qd2 qdd1 qdd2 tau1 tau2``) -> (N,) the logged column, for the roles
+        the log has.
+    resampled : bool
+        True when uneven steps were resampled to the median step.
+    """
+
+    path: Path
+    t: np.ndarray
+    u: np.ndarray
+    q: np.ndarray
+    h: float
+    optional: dict
+    resampled: bool = False
+
+    @property
+    def tau(self) -> list:
+        """Per joint the logged motor torque (N,) [N.m], or None where the log has none."""
+        return [self.optional.get(f"tau{j}") for j in (1, 2)]
+
+    def __len__(self) -> int:
+        return len(self.t)
+
+    def part(self, start: int, stop: int) -> "LogSamples":
+        """Rows ``start:stop`` of the log (a held-out part)."""
+        from dataclasses import replace
+
+        return replace(self, t=self.t[start:stop], u=self.u[start:stop], q=self.q[start:stop],
+                       optional={k: v[start:stop] for k, v in self.optional.items()})
+
+
+def read_logs(paths, *, columns: dict | None = None, units: dict | None = None) -> list[LogSamples]:
+    """The samples of several logs of one arm (:func:`read_samples` each), every file's
+    problems reported at once.
+
+    Parameters
+    ----------
+    paths : list of str or Path
+        The CSV files.
+    columns, units : dict, optional
+        As in [read_samples][pycontrol.learning.logs.read_samples], the same for every log.
+
+    Returns
+    -------
+    list of LogSamples
+        One per file, in order.
+
+    Raises
+    ------
+    LogError
+        Every problem of every file (with several bad files, each line names its file).
+    """
+    out, errors = [], []
+    for path in paths:
+        try:
+            out.append(read_samples(path, columns=columns, units=units))
+        except LogError as exc:
+            errors.append(exc)
+    if len(errors) == 1:
+        raise errors[0]
+    if errors:
+        raise LogError(", ".join(e.path for e in errors), [f"{e.path}: {p}" for e in errors for p in e.problems])
+    return out
+
+
+def read_samples(path, *, columns: dict | None = None, units: dict | None = None, gap: float = DEFAULT_GAP,
+                 uniform_rtol: float = DEFAULT_UNIFORM_RTOL) -> LogSamples:
+    """The samples of the CSV log of an arm, checked, in SI units, on a uniform grid.
+
+    Parameters
+    ----------
+    path : str or Path
+        The CSV file: one header line (lines before it starting with ``#`` and blank lines
+        anywhere are skipped), comma-separated (``;`` or tab also recognized from the
+        header), one row per sample, columns in any order, extra columns ignored.
+    columns : dict, optional
+        Role -> header name, overriding ``DEFAULT_COLUMNS``
+        for those roles (roles ``t u1 u2 q1 q2`` required, ``qd1 qd2 qdd1 qdd2 tau1 tau2``
+        optional, each joint on its own). Without an override a role also matches a header
+        with the same name and another unit (``q1[deg]``), which is then checked against
+        ``units``.
+    units : dict, optional
+        Quantity -> unit the log uses, to convert non-SI logs: quantities ``t`` (s, ms),
+        ``u`` and ``q`` (rad, deg), ``qd`` (rad/s, deg/s), ``qdd`` (rad/s2, deg/s2), ``tau``
+        (N.m, mN.m). A header unit other than SI is an error unless ``units`` names it; a
+        header unit contradicting ``units`` is an error. Naming a quantity here also turns
+        off the "looks like degrees / milliseconds" guesses for it.
+    gap : float
+        A time step longer than ``gap`` median steps is an error.
+    uniform_rtol : float
+        Steps within this relative distance of the median count as uniform; else the log
+        is resampled to the median step.
+
+    Returns
+    -------
+    LogSamples
+        The samples.
+
+    Raises
+    ------
+    LogError
+        Every problem of the file at once (missing columns, non-numeric / NaN cells, time
+        not increasing, gaps, units), each naming the column and the line.
+    """
+    from scipy import interpolate
 
     path = Path(path)
     problems: list[str] = []
     fail = lambda: LogError(path, problems)  # noqa: E731
-    if at not in ("midpoint", "sample"):
-        raise LogError(path, [f"at = {at!r}: expected 'midpoint' or 'sample'"])
-    if not (math.isfinite(cutoff) and cutoff > 0):
-        raise LogError(path, [f"cutoff = {cutoff!r}: must be a positive frequency [Hz]"])
     units = dict(units or {})
     for k, v in units.items():
         if k not in _QUANTITY:
@@ -325,6 +438,58 @@ def read_log(path, *, columns: dict | None = None, units: dict | None = None, ta
             else:
                 data[role] = interpolate.CubicSpline(t, data[role])(grid)
         t = grid
+    optional = {role: data[role] for role in ("qd1", "qd2", "qdd1", "qdd2", "tau1", "tau2") if role in data}
+    return LogSamples(path=path, t=t, u=np.column_stack([data["u1"], data["u2"]]),
+                      q=np.column_stack([data["q1"], data["q2"]]), h=h, optional=optional, resampled=resampled)
+
+
+def patterns_from_samples(samples: LogSamples, *, tau_max=None, cutoff: float = DEFAULT_CUTOFF,
+                          order: int = DEFAULT_ORDER, at: str = "midpoint", edge: float | None = None,
+                          use_given: bool = True, filter_given: bool = False,
+                          saturation: float = DEFAULT_SATURATION, source: str | None = None) -> TeachingPatterns:
+    """Teaching patterns from a log's samples: the angles filtered and differentiated
+    (see the module docstring).
+
+    Parameters
+    ----------
+    samples : LogSamples
+        From [read_samples][pycontrol.learning.logs.read_samples].
+    tau_max : array_like, optional
+        (2,) [N.m] torque limits: samples at ``(1 - saturation) tau_max`` or beyond are
+        invalid for that joint; needs torque columns (without them nothing is marked).
+    cutoff : float
+        [Hz] the low-pass's cut-off (zero-phase Butterworth, see the module docstring).
+    order : int
+        The Butterworth order (applied twice by the forward-backward pass).
+    at : str
+        ``"midpoint"`` (default: pattern k at ``t_k + h/2`` with ``u_k``, N - 1 patterns)
+        or ``"sample"`` (at the rows).
+    edge : float, optional
+        [s] estimates this close to the log's ends are invalid; default ``3 / cutoff``.
+    use_given : bool
+        Use logged velocities and accelerations (default); False: derive both from the
+        angles even when the log has them.
+    filter_given : bool
+        Also low-pass logged velocities and accelerations (default: as given).
+    saturation : float
+        Relative margin of the saturation test.
+    source : str, optional
+        Text for ``TeachingPatterns.source``; default from the file and the filter.
+
+    Returns
+    -------
+    TeachingPatterns
+        The patterns.
+    """
+    from scipy import signal
+
+    path, t, h, resampled = samples.path, samples.t, samples.h, samples.resampled
+    if at not in ("midpoint", "sample"):
+        raise LogError(path, [f"at = {at!r}: expected 'midpoint' or 'sample'"])
+    if not (math.isfinite(cutoff) and cutoff > 0):
+        raise LogError(path, [f"cutoff = {cutoff!r}: must be a positive frequency [Hz]"])
+    data = {"u1": samples.u[:, 0], "u2": samples.u[:, 1], "q1": samples.q[:, 0], "q2": samples.q[:, 1],
+            **samples.optional}
     n = len(t)
     fs = 1.0 / h
     if cutoff >= fs / 2:

@@ -1,0 +1,800 @@
+"""Output-error identification: the model simulated under the logged commands and fitted
+to the measured angles (the simulation error).
+
+Equation error (:mod:`pycontrol.learning.identify`) fits the command ``u(q, qd, qdd; p)``
+to angles filtered and differentiated twice; noise in those regressors biases it
+(errors-in-variables: the second derivative multiplies noise by ``(2 pi f)^2``). Here the
+angles are not differentiated at all. The model derived from the Modelica package is
+integrated under the logged, held commands and its angles are compared with the
+measured ones:
+
+* The forward dynamics come from the derived inverse: below saturation the command is
+  affine in the acceleration, ``u = a(q, qd; p) + B(q; p) qdd``, so
+  ``qdd = B^-1 (u - a)`` (checked symbolically when the model is built).
+* Integration: classical Runge-Kutta, at least :data:`SUBSTEPS` steps per hold of the
+  command (the command of row k held over ``[t_k, t_k+1)``), more where the model is
+  stiff: the regularized Coulomb friction ``mu tanh(qd / v_fric)`` is a damping of
+  ``mu / v_fric`` at a velocity reversal (480 N.m.s/rad for 0.48 N.m at 1e-3 rad/s), and
+  the step is chosen so that ``dt |lambda| <= STIFFNESS_STEP`` there
+  ([substeps][pycontrol.learning.output_error.substeps]).
+* Multiple shooting: each log is cut into segments of :data:`SEGMENT` seconds; each
+  segment's initial state (``q``, ``qd``) is estimated together with the parameters, so an
+  error in the parameters cannot accumulate along a long log, and the cost stays linear
+  in the samples. The part of a log after its last whole segment is left out.
+* The fit: Levenberg-Marquardt on the weighted angle residual (each joint over its own
+  noise level), the segments' states eliminated block by block (Schur complement), so a
+  step costs one simulation with sensitivities, linear in the samples. The per-step
+  sensitivities (``d x_k / d (x_0, p)``) are propagated in the compiled kernel
+  (CasADi ``mapaccum``, :mod:`pycontrol.kernels`).
+* The start: the equation-error estimate on the same logs.
+* What the data determine, the base set, the coefficients and their standard errors:
+  as in :mod:`pycontrol.learning.identify`, from the reduced information matrix
+  ``J^T (I - P_x) J`` (the segments' states projected out) and the residual's own level.
+* Trust: the noise level of each joint is estimated from the data (the fourth
+  difference of the angles, robustly: a smooth motion sampled at 1 kHz has none), and
+  the fit's residual is judged against it (:func:`trust_lines`). Segments where a joint
+  saturates (the logged torque, else the model's torque at the estimate) are left out
+  and counted: there the command does not determine the motion.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+from dataclasses import dataclass, replace
+from functools import lru_cache
+
+import casadi as ca
+import numpy as np
+
+from pycontrol.learning.identify import (FIXED, ITERATION_RCOND, IdentificationError, IdentifiedModel,
+                                         _Coordinates, _determined_coefficients, _held_reasons, data_digest)
+from pycontrol.model.dynamics import NominalModel
+
+#: A direction of ``theta`` counts as left free by the data (an exact symmetry of the model,
+#: such as the torque scale against the gains) when its singular value is below this
+#: fraction of the largest; every other direction is estimated. Unlike equation error, no
+#: direction is held for noise: the residual here is the noise itself, and holding a
+#: direction the data inform at a nominal value that may be 50 % off biases every
+#: coefficient it enters (measured on plant A at 1e-6 rad: coupling inertias 1.7 % off when
+#: directions with a standard error above 100 % were held, within 0.3 % when estimated).
+#: The standard errors say how well each parameter is known.
+NULL_DIRECTION = 1e-13
+#: A base parameter whose relative standard error is above this is named in the trust
+#: lines as left uncertain by the noise.
+UNCERTAIN = 0.5
+#: [s] length of a shooting segment.
+SEGMENT = 0.2
+#: Runge-Kutta steps per hold of the command, at least.
+SUBSTEPS = 2
+#: A hold starting with a joint's speed below this many ``v_fric`` is integrated with the
+#: fine steps (the regularized Coulomb friction's slope has fallen to 1e-5 of its peak at
+#: 3 ``v_fric``; a hold of 1 ms at 20 rad/s^2 moves the speed by 0.02 rad/s = 20 ``v_fric``).
+REVERSAL_ZONE = 30.0
+#: Largest ``dt |lambda|`` of a Runge-Kutta step, ``lambda`` the stiffest eigenvalue of the
+#: forward dynamics (at rest, where the regularized Coulomb friction is steepest): RK4 is
+#: stable to 2.78; a quarter of that keeps the velocity reversals accurate while the fit
+#: moves the friction (a step that diverges anyway is retried with twice the steps).
+STIFFNESS_STEP = 0.7
+#: How the segment kernels are built: part of their cache key (change it when the
+#: construction below changes).
+KERNEL_FORM = ("rk4 substeps, fine near reversals (conditional), affine-in-qdd forward dynamics, sensitivities "
+               "(x0, p) by recursion, mapaccum")
+#: [rad] smallest noise level a joint is weighed by: below it the integrator's error
+#: (Runge-Kutta at 2 steps per 1 ms hold) and the log's decimal rounding are the noise.
+NOISE_FLOOR = 1e-9
+#: A joint whose residual RMS is within this factor of its noise level "explains the
+#: logs to the noise level".
+EXPLAINED = 1.5
+#: Margin below the torque limit at which the demanded torque counts as saturated (it is
+#: computed from filtered velocities and the model's gains: an estimate).
+SATURATION_MARGIN = 0.03
+#: A fit stops when an iteration lowers the cost by less than this fraction with a step
+#: below 1e-6 in every parameter (relative).
+STALLED = 1e-10
+#: Iterations of the first fit (every free parameter: it crawls along the directions the
+#: data barely see) before the base set is fitted on its own.
+FIRST_ITERATIONS = 15
+#: Levenberg-Marquardt iterations at most, per fit.
+ITERATIONS = 40
+
+
+@dataclass(frozen=True)
+class AngleLog:
+    """Measured angles under held commands: what output error is fitted to.
+
+    Attributes
+    ----------
+    t : numpy.ndarray
+        (N,) [s] sample times, uniform step ``h``.
+    u : numpy.ndarray
+        (N, 2) [rad] command of row k, held over ``[t_k, t_k+1)``.
+    q : numpy.ndarray
+        (N, 2) [rad] measured angles at ``t_k``.
+    h : float
+        [s] the step.
+    tau : numpy.ndarray or None
+        (N, 2) [N.m] logged motor torques (NaN for a joint the log lacks), or None.
+    name : str
+        What the log is (a file name), for messages.
+    """
+
+    t: np.ndarray
+    u: np.ndarray
+    q: np.ndarray
+    h: float
+    tau: np.ndarray | None = None
+    name: str = ""
+
+    @classmethod
+    def from_samples(cls, samples) -> "AngleLog":
+        """From a log's [LogSamples][pycontrol.learning.logs.LogSamples]."""
+        tau = samples.tau
+        torque = None
+        if any(x is not None for x in tau):
+            torque = np.column_stack([x if x is not None else np.full(len(samples.t), np.nan) for x in tau])
+        return cls(t=samples.t, u=samples.u, q=samples.q, h=samples.h, tau=torque, name=samples.path.name)
+
+    def part(self, start: int, stop: int) -> "AngleLog":
+        """Rows ``start:stop`` of the log."""
+        return replace(self, t=self.t[start:stop], u=self.u[start:stop], q=self.q[start:stop],
+                       tau=None if self.tau is None else self.tau[start:stop])
+
+
+def noise_level(q: np.ndarray) -> np.ndarray:
+    """Per joint the standard deviation of the angles' noise (2,) [rad], from their fourth
+    difference (white noise of std s gives std ``sqrt(70) s`` there; a smooth motion
+    sampled finely gives almost nothing), robustly (the median absolute deviation).
+
+    Parameters
+    ----------
+    q : numpy.ndarray
+        (N, 2) [rad] angles on a uniform grid, N >= 5.
+    """
+    d4 = np.diff(np.asarray(q, float), n=4, axis=0)
+    mad = np.median(np.abs(d4 - np.median(d4, axis=0)), axis=0)
+    return 1.4826 * mad / math.sqrt(70.0)
+
+
+@lru_cache(maxsize=8)
+def _forward_jacobian(smoothing: float, modelica: str | None) -> ca.Function:
+    """``(q (2), p) -> d(qd, qdd)/d(q, qd)`` (4, 4) of the forward dynamics at rest."""
+    model = NominalModel(sign_smoothing=smoothing, modelica=modelica)
+    q, qd, p, u = ca.SX.sym("q", 2), ca.SX.sym("qd", 2), ca.SX.sym("p", len(model.names)), ca.SX.sym("u", 2)
+    xdot = _forward(model, q, qd, u, p)
+    jac = ca.jacobian(xdot, ca.vertcat(q, qd))
+    return ca.Function("forward_jacobian", [q, p], [ca.substitute(jac, ca.vertcat(qd, u), ca.vertcat(ca.SX.zeros(2), q))])
+
+
+def substeps(model: NominalModel, q: np.ndarray, h: float) -> int:
+    """Runge-Kutta steps per hold ``h`` [s] for ``model`` along the angles ``q`` (N, 2):
+    at least ``SUBSTEPS``, and enough that
+    ``dt |lambda| <= STIFFNESS_STEP`` for the stiffest eigenvalue of the forward dynamics
+    at rest at up to 50 of the angles."""
+    f = _forward_jacobian(model.sign_smoothing, model.modelica)
+    rows = np.asarray(q, float)[np.linspace(0, len(q) - 1, min(50, len(q))).astype(int)]
+    stiffest = max(float(np.abs(np.linalg.eigvals(np.asarray(f(row, model.p)))).max()) for row in rows)
+    return max(SUBSTEPS, int(math.ceil(h * stiffest / STIFFNESS_STEP)))
+
+
+def _forward(model: NominalModel, q, qd, u, p):
+    """``(qd, qdd)`` of the forward dynamics below saturation, SX: ``qdd = B^-1 (u - a)``."""
+    qdd = ca.SX.sym("qdd", 2)
+    command = model.symbolic(q, qd, qdd, p)[0]
+    b = ca.jacobian(command, qdd)
+    if ca.depends_on(b, qdd):
+        raise IdentificationError("output error needs a model whose command is affine in the acceleration "
+                                  "(the servo law below saturation); this package's is not")
+    a = ca.substitute(command, qdd, ca.SX.zeros(2))
+    det = b[0, 0] * b[1, 1] - b[0, 1] * b[1, 0]
+    rhs = u - a
+    acc = ca.vertcat(b[1, 1] * rhs[0] - b[0, 1] * rhs[1], b[0, 0] * rhs[1] - b[1, 0] * rhs[0]) / det
+    return ca.vertcat(qd, acc)
+
+
+@lru_cache(maxsize=8)
+def _step_functions(smoothing: float, modelica: str | None, h: float, substeps: int, length: int):
+    """(simulate, linearize): CasADi functions of one segment of ``length`` holds.
+
+    ``simulate(x0 (4), U (2, length), p) -> Y (2, length + 1)`` the angles at the hold
+    instants; ``linearize`` also returns ``dY/dx0 (2 (length + 1), 4)`` and
+    ``dY/dp (2 (length + 1), n_p)`` (rows: sample-major, joint-minor)."""
+    model = NominalModel(sign_smoothing=smoothing, modelica=modelica)
+    n_p = len(model.names)
+    q, qd, p, u = (ca.SX.sym(n, k) for n, k in (("q", 2), ("qd", 2), ("p", n_p), ("u", 2)))
+    f = ca.Function("forward", [ca.vertcat(q, qd), u, p], [_forward(model, q, qd, u, p)])
+    def rk4(dt: float, tag: str):
+        """One Runge-Kutta step of ``dt``: the state's, and the state's with its sensitivities
+        S = dx/d(x0, p) (4, 4 + n_p) carried along (S+ = Fx S + [0 Fp])."""
+        xs = ca.SX.sym("x", 4)
+        k1 = f(xs, u, p)
+        k2 = f(xs + dt / 2 * k1, u, p)
+        k3 = f(xs + dt / 2 * k2, u, p)
+        k4 = f(xs + dt * k3, u, p)
+        xe = xs + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        s = ca.SX.sym("S", 4, 4 + n_p)
+        s_next = ca.jacobian(xe, xs) @ s + ca.horzcat(ca.SX.zeros(4, 4), ca.jacobian(xe, p))
+        z = ca.vertcat(xs, ca.vec(s))
+        return (ca.Function(f"rk4_{tag}", [xs, u, p], [xe]),
+                ca.Function(f"rk4_sensitivity_{tag}", [z, u, p], [ca.vertcat(xe, ca.vec(s_next))]))
+
+    # one hold: the substeps in a loop (the generated code's size does not grow with them);
+    # the fine ones only near a velocity reversal, where the regularized Coulomb friction is
+    # stiff (|qd| < REVERSAL_ZONE v_fric at the hold's start), elsewhere SUBSTEPS
+    coarse = min(SUBSTEPS, substeps)
+    kinds = [(coarse, rk4(h / coarse, "coarse"))]
+    if substeps > coarse and smoothing > 0:
+        kinds.append((substeps, rk4(h / substeps, "fine")))
+    holds = []
+    for k, (name, size) in enumerate((("hold", 4), ("hold_sensitivity", 4 * (5 + n_p)))):
+        zi, ui, pi = ca.MX.sym("z", size), ca.MX.sym("u", 2), ca.MX.sym("p", n_p)
+        cases = []
+        for steps, functions in kinds:
+            inner = functions[k].mapaccum(f"{name}_{steps}", steps)(zi, ca.repmat(ui, 1, steps),
+                                                                    ca.repmat(pi, 1, steps))
+            cases.append(ca.Function(f"{name}_{steps}_steps", [zi, ui, pi], [inner[:, -1]]))
+        if len(cases) == 1:
+            holds.append(cases[0])
+            continue
+        near = ca.mmin(ca.fabs(zi[2:4])) < REVERSAL_ZONE * smoothing
+        chosen = ca.Function.conditional(f"{name}_by_speed", [cases[0]], cases[1])
+        holds.append(ca.Function(name, [zi, ui, pi], [chosen(near, zi, ui, pi)]))
+    step, augmented = holds
+    tag = hashlib.sha256(f"{smoothing!r}|{modelica}|{h!r}|{substeps}|{length}".encode()).hexdigest()[:12]
+
+    x0, us, pp = ca.MX.sym("x0", 4), ca.MX.sym("U", 2, length), ca.MX.sym("p", n_p)
+    states = step.mapaccum("steps", length)(x0, us, ca.repmat(pp, 1, length))
+    simulate = ca.Function(f"oe_simulate_{tag}", [x0, us, pp], [ca.horzcat(x0[:2], states[:2, :])])
+    z0 = ca.vertcat(x0, ca.vec(ca.horzcat(ca.MX.eye(4), ca.MX.zeros(4, n_p))))
+    zs = augmented.mapaccum("sensitivity_steps", length)(z0, us, ca.repmat(pp, 1, length))
+    ys = ca.horzcat(x0[:2], zs[:2, :])
+    # S's rows 0, 1 (the angles) of every step: vec(S) is column-major, 4 rows per column
+    sens = [ca.horzcat(ca.MX.eye(2), ca.MX.zeros(2, 2 + n_p))]
+    for k in range(length):
+        sk = ca.reshape(zs[4:, k], 4, 4 + n_p)
+        sens.append(sk[:2, :])
+    jac = ca.vertcat(*sens)
+    linearize = ca.Function(f"oe_linearize_{tag}", [x0, us, pp],
+                            [ys, ca.densify(jac[:, :4]), ca.densify(jac[:, 4:])])
+    return simulate, linearize, tag
+
+
+@lru_cache(maxsize=8)
+def _kernels(smoothing: float, modelica: str | None, h: float, substeps: int, length: int):
+    """The compiled (simulate, linearize) of :func:`_step_functions`."""
+    from pycontrol.kernels import compiled
+    from pycontrol.model.dynamics import source_digest
+
+    tag = hashlib.sha256(f"{smoothing!r}|{modelica}|{h!r}|{substeps}|{length}".encode()).hexdigest()[:12]
+    names = [f"oe_simulate_{tag}", f"oe_linearize_{tag}"]
+    made_from = {"output_error": KERNEL_FORM, "model": source_digest(modelica), "smoothing": smoothing, "h": h,
+                 "substeps": substeps, "length": length, "casadi": ca.__version__}
+    functions = compiled(lambda: list(_step_functions(smoothing, modelica, h, substeps, length)[:2]),
+                         stem=f"output_error_{tag}", made_from=made_from, names=names)
+    return functions[names[0]], functions[names[1]]
+
+
+@dataclass
+class _Segments:
+    """The shooting segments of several logs: their commands, measured angles, weights."""
+
+    u: np.ndarray       # (S, L, 2)
+    q: np.ndarray       # (S, L + 1, 2)
+    t0: np.ndarray      # (S,) start time of each segment [s]
+    log: np.ndarray     # (S,) index of the log
+    start: np.ndarray   # (S,) first row in its log
+
+    def __len__(self) -> int:
+        return len(self.t0)
+
+    def select(self, mask) -> "_Segments":
+        return _Segments(self.u[mask], self.q[mask], self.t0[mask], self.log[mask], self.start[mask])
+
+
+def _segments(logs: list[AngleLog], length: int) -> _Segments:
+    us, qs, t0, which, start = [], [], [], [], []
+    for i, log in enumerate(logs):
+        for s in range((len(log.t) - 1) // length):
+            a = s * length
+            us.append(log.u[a:a + length])
+            qs.append(log.q[a:a + length + 1])
+            t0.append(log.t[a])
+            which.append(i)
+            start.append(a)
+    if not us:
+        raise IdentificationError(f"output error: no log is longer than one segment ({length} samples)")
+    return _Segments(np.array(us), np.array(qs), np.array(t0), np.array(which), np.array(start))
+
+
+def _initial_states(segments: _Segments, h: float) -> np.ndarray:
+    """(S, 4) each segment's starting angles and velocities, from a cubic fit to its first
+    samples (at most 40)."""
+    n = min(40, segments.q.shape[1])
+    tau = np.arange(n) * h
+    vander = np.vander(tau, 4, increasing=True)
+    pinv = np.linalg.pinv(vander)  # (4, n)
+    coef = np.einsum("cn,snj->scj", pinv, segments.q[:, :n, :])
+    return np.concatenate([coef[:, 0, :], coef[:, 1, :]], axis=1)
+
+
+class _Problem:
+    """The weighted angle residual of the segments and its linearization."""
+
+    def __init__(self, model: NominalModel, segments: _Segments, h: float, weights: np.ndarray, steps: int):
+        length = segments.u.shape[1]
+        self.simulate, self.linearize = _kernels(model.sign_smoothing, model.modelica, h, steps, length)
+        self.model, self.segments, self.weights = model, segments, np.asarray(weights, float)
+        self.n_p = len(model.names)
+        self.length = length
+
+    def _call(self, function, x0, u, p, outputs):
+        buf, trigger = function.buffer()
+        buf.set_arg(0, memoryview(np.ascontiguousarray(x0)))
+        buf.set_arg(1, memoryview(np.ascontiguousarray(u)))
+        buf.set_arg(2, memoryview(p))
+        for i, out in enumerate(outputs):
+            buf.set_res(i, memoryview(out))
+        trigger()
+
+    def residual(self, p: np.ndarray, x0: np.ndarray) -> np.ndarray:
+        """(S, L + 1, 2) the weighted residual ``w_j (q_sim - q_measured)``."""
+        p = np.ascontiguousarray(p, float)
+        out = np.empty_like(self.segments.q)
+        y = np.empty((self.length + 1, 2))
+        for s in range(len(self.segments)):
+            self._call(self.simulate, x0[s], self.segments.u[s], p, [y])
+            out[s] = y
+        return (out - self.segments.q) * self.weights
+
+    def linearized(self, p: np.ndarray, x0: np.ndarray):
+        """Per segment the weighted residual (S, M), ``dr/dx0`` (S, M, 4), ``dr/dp``
+        (S, M, n_p), M = 2 (L + 1)."""
+        p = np.ascontiguousarray(p, float)
+        count, m = len(self.segments), 2 * (self.length + 1)
+        r = np.empty((count, m))
+        jx = np.empty((count, m, 4))
+        jp = np.empty((count, m, self.n_p))
+        y = np.empty((self.length + 1, 2))
+        dx = np.empty((4, m))          # column-major (m, 4)
+        dp = np.empty((self.n_p, m))   # column-major (m, n_p)
+        w = np.tile(self.weights, self.length + 1)
+        for s in range(count):
+            self._call(self.linearize, x0[s], self.segments.u[s], p, [y, dx, dp])
+            r[s] = ((y - self.segments.q[s]) * self.weights).ravel()
+            jx[s] = dx.T * w[:, None]
+            jp[s] = dp.T * w[:, None]
+        return r, jx, jp
+
+
+def _fit_states(problem: _Problem, p: np.ndarray, x0: np.ndarray, iterations: int = 4) -> np.ndarray:
+    """The segments' initial states (S, 4) fitted at the parameters ``p`` (Gauss-Newton,
+    each segment on its own): a start for the joint fit that does not begin with the
+    states' error in the parameters."""
+    for _ in range(iterations):
+        r, jx, _ = problem.linearized(p, x0)
+        if not np.all(np.isfinite(jx)):
+            raise _Diverged()
+        hxx = np.einsum("smi,smk->sik", jx, jx)
+        gx = np.einsum("smi,sm->si", jx, r)
+        x0 = x0 - np.linalg.solve(hxx, gx[:, :, None])[:, :, 0]
+    return x0
+
+
+class _Diverged(Exception):
+    """The integration diverged (too few Runge-Kutta steps for the model's stiffness)."""
+
+
+def _fit(problem: _Problem, coords: _Coordinates, theta: np.ndarray, x0: np.ndarray, *, truncate: bool,
+         iterations: int = ITERATIONS):
+    """Levenberg-Marquardt over ``theta`` and the segments' states (eliminated per
+    segment). Returns (theta, x0, reduced information matrix (n, n), cost, residual count)."""
+    damping = 1e-4
+
+    def linear(theta, x0):
+        p = coords.p(theta)
+        r, jx, jp = problem.linearized(p, x0)
+        jt = jp[:, :, coords.index] * coords.dp_dtheta(p)[None, None, :]
+        return r, jx, jt
+
+    def reduce(r, jx, jt, lam):
+        hxx = np.einsum("smi,smk->sik", jx, jx)
+        hxx = hxx + lam * np.einsum("sii->si", hxx)[:, :, None] * np.eye(4)[None]
+        hxp = np.einsum("smi,smk->sik", jx, jt)
+        gx = np.einsum("smi,sm->si", jx, r)
+        if not np.all(np.isfinite(hxx)) or np.any(np.linalg.cond(hxx) > 1e14):
+            raise _Diverged()
+        inv = np.linalg.inv(hxx)
+        hpp = np.einsum("smi,smk->ik", jt, jt)
+        gp = np.einsum("smi,sm->i", jt, r)
+        a = np.einsum("sik,skl->sil", inv, hxp)          # Hxx^-1 Hxp
+        hred = hpp - np.einsum("sik,sil->kl", hxp, a)
+        gred = gp - np.einsum("sil,si->l", a, gx)
+        return hred, hpp, gred, inv, hxp, gx
+
+    r, jx, jt = linear(theta, x0)
+    cost = float(np.sum(r ** 2))
+    for _ in range(iterations):
+        improved = False
+        for _ in range(12):
+            hred, hpp, gred, inv, hxp, gx = reduce(r, jx, jt, damping)
+            hdamped = hred + damping * np.diag(np.diag(hpp))
+            eigenvalues, vectors = np.linalg.eigh(hdamped)
+            rcond = ITERATION_RCOND if truncate else 1e-7
+            # minimum-norm steps: not along the directions the data leave free (the scale of
+            # the torques against the gains, ...)
+            keep = eigenvalues > eigenvalues[-1] * rcond ** 2
+            step = -(vectors[:, keep] @ ((vectors[:, keep].T @ gred) / eigenvalues[keep]))
+            dx0 = -np.einsum("sik,sk->si", inv, gx + np.einsum("sik,k->si", hxp, step))
+            trial_theta, trial_x0 = theta + step, x0 + dx0
+            trial_cost = float(np.sum(problem.residual(coords.p(trial_theta), trial_x0) ** 2))
+            if np.isfinite(trial_cost) and trial_cost < cost:
+                theta, x0, improved = trial_theta, trial_x0, True
+                damping = max(damping / 10, 1e-12)
+                break
+            damping *= 10
+        if not improved:
+            break
+        decrease = cost - trial_cost
+        r, jx, jt = linear(theta, x0)
+        cost = float(np.sum(r ** 2))
+        if decrease <= STALLED * cost and float(np.abs(step).max(initial=0.0)) < 1e-6:
+            break
+    hred = reduce(r, jx, jt, 0.0)[0]
+    return theta, x0, hred, cost, r.size, r
+
+
+def _eig_desc(h: np.ndarray):
+    """Singular values and right singular vectors (rows) of the Jacobian behind the
+    information matrix ``h``, largest first."""
+    eigenvalues, vectors = np.linalg.eigh(h)
+    order = np.argsort(eigenvalues)[::-1]
+    return np.sqrt(np.maximum(eigenvalues[order], 0.0)), vectors[:, order].T
+
+
+@dataclass(frozen=True)
+class Fit:
+    """An output-error identification and what it says about the data.
+
+    Attributes
+    ----------
+    model : IdentifiedModel
+        The artifact (``method`` "output_error"; the trust lines in its ``trust``).
+    noise : numpy.ndarray
+        (2,) [rad] the angles' noise level estimated from the logs.
+    residual_rms : numpy.ndarray
+        (2,) [rad] RMS of the simulated minus the measured angles at the estimate.
+    worst_time : list
+        Per joint ``(log name, t [s])`` of the largest residual.
+    left_out : dict
+        What was left out: ``saturated`` samples, ``tail`` samples after the last segment.
+    """
+
+    model: IdentifiedModel
+    noise: np.ndarray
+    residual_rms: np.ndarray
+    worst_time: list
+    left_out: dict
+
+
+def trust_lines(noise, residual_rms, worst_time, left_out: dict, uncertain: list[str]) -> list[str]:
+    """What to trust the identification for, in words: the noise level, the residual
+    against it, what was left out and why.
+
+    Parameters
+    ----------
+    noise, residual_rms : array_like
+        (2,) [rad] per joint.
+    worst_time : list
+        Per joint (log name, t [s]) of the largest residual.
+    left_out : dict
+        Counts of samples left out: ``saturated``, ``tail``.
+    uncertain : list of str
+        Parameters whose standard error at this noise level is above ``UNCERTAIN`` of
+        their value.
+    """
+    lines = ["noise level of the angles (from the data): "
+             + ", ".join(f"joint {j + 1} {noise[j]:.2g} rad" for j in range(2))]
+    for j in range(2):
+        level = max(float(noise[j]), NOISE_FLOOR)
+        ratio = float(residual_rms[j]) / level
+        if ratio <= EXPLAINED:
+            lines.append(f"joint {j + 1}: residual {residual_rms[j]:.2g} rad, {ratio:.2g}x the noise: the model "
+                         "explains the logs to the noise level")
+        else:
+            name, t = worst_time[j]
+            lines.append(f"joint {j + 1}: residual {residual_rms[j]:.2g} rad, {ratio:.3g}x the noise, largest at "
+                         f"t = {t:.3f} s of {name}: the model lacks something there")
+    if left_out.get("saturated"):
+        lines.append(f"left out {left_out['saturated']} samples in segments where a joint's torque reaches its "
+                     f"limit ({left_out.get('saturation_source', 'the model torque at the estimate')}): there the "
+                     "command does not determine the motion")
+    if left_out.get("tail"):
+        lines.append(f"left out {left_out['tail']} samples at the logs' ends (after the last whole "
+                     f"{SEGMENT:g} s segment)")
+    if uncertain:
+        lines.append(f"estimated, but left uncertain by the noise (standard error above {UNCERTAIN:.0%} of the "
+                     f"value): {', '.join(uncertain)}; the coefficients they enter carry that in their errors, and a "
+                     "longer or livelier log determines them")
+    return lines
+
+
+def identify_output_error(model: NominalModel, logs: list[AngleLog], *, start: IdentifiedModel | None = None,
+                          tau_max=None, fixed=FIXED, patterns=None, metadata: dict | None = None) -> Fit:
+    """Estimate ``model``'s parameters by the simulation error of the logs (see the module
+    docstring). BLAS runs on one thread (products of about 20 columns).
+
+    Parameters
+    ----------
+    model : NominalModel
+        The start's model (the nominal one); its parameters not in ``fixed`` are estimated.
+    logs : list of AngleLog
+        The logs, one parameter set for all; the same step ``h`` each.
+    start : IdentifiedModel, optional
+        The equation-error estimate to start from (default: the nominal parameters).
+    tau_max : array_like, optional
+        (2,) [N.m] the torque limits (default: the model's ``tau_max1``, ``tau_max2``).
+    fixed : tuple of str
+        Parameters taken as known.
+    patterns : TeachingPatterns, optional
+        The logs' filtered patterns (for the model torque along them, the saturation test,
+        and the velocity reversals named in the reasons a parameter is held).
+    metadata : dict, optional
+        JSON-ready, kept in the artifact.
+
+    Returns
+    -------
+    Fit
+        The identification and its trust.
+    """
+    from threadpoolctl import threadpool_limits
+
+    with threadpool_limits(limits=1, user_api="blas"):
+        return _identify(model, logs, start=start, tau_max=tau_max, fixed=fixed, patterns=patterns,
+                         metadata=metadata)
+
+
+@lru_cache(maxsize=8)
+def _demand_function(smoothing: float, modelica: str | None) -> ca.Function:
+    """``(q, qd, u (2,) each, p) -> torque (2,)``: the motor torque the model's servo
+    demands under the command ``u`` (the torque at the acceleration the forward dynamics
+    give; for the servo law ``Kt Kv (Kp (u - q) - qd)``: the gains alone, not the masses)."""
+    model = NominalModel(sign_smoothing=smoothing, modelica=modelica)
+    q, qd, u, p = ca.SX.sym("q", 2), ca.SX.sym("qd", 2), ca.SX.sym("u", 2), ca.SX.sym("p", len(model.names))
+    qdd = _forward(model, q, qd, u, p)[2:]
+    return ca.Function("demanded_torque", [q, qd, u, p], [model.symbolic(q, qd, qdd, p)[1]])
+
+
+def demanded_torque(model: NominalModel, q, qd, u) -> np.ndarray:
+    """The motor torque (N, 2) [N.m] the model's servo demands under the logged commands
+    ``u`` at the angles ``q`` and velocities ``qd`` (each (N, 2)): what saturates in the
+    plant. It needs no acceleration, and for the servo law it depends on the gains only
+    (nameplate values), not on the masses and friction an identification moves."""
+    from pycontrol.kernels import evaluate_rows
+
+    f = _demand_function(model.sign_smoothing, model.modelica)
+    return evaluate_rows(f, [q, qd, u], model.p)[0]
+
+
+def _torque_ratio(model: NominalModel, segments: _Segments, logs: list[AngleLog], patterns, tau_max,
+                  length: int) -> tuple[np.ndarray, str, bool]:
+    """Per segment the largest ``|torque| / tau_max`` of either joint (S,), what it was read
+    from, and whether that is the log itself (True) or the servo's demand under the
+    model (False)."""
+    limit = np.asarray(tau_max, float)
+    ratio = np.zeros(len(segments))
+    if all(log.tau is not None and np.isfinite(log.tau).all() for log in logs):
+        for s in range(len(segments)):
+            tau = logs[segments.log[s]].tau[segments.start[s]:segments.start[s] + length + 1]
+            ratio[s] = float(np.max(np.abs(tau) / limit))
+        return ratio, "the logged torques", True
+    if patterns is None:
+        return ratio, "not checked: no torque columns and no patterns", True
+    torque = np.abs(demanded_torque(model, patterns.q, patterns.qd, patterns.u)) / limit
+    which = np.cumsum(np.concatenate([[False], np.diff(patterns.t) < 0]))  # the logs' times restart
+    for s in range(len(segments)):
+        t0 = segments.t0[s]
+        inside = (which == segments.log[s]) & (patterns.t >= t0 - logs[0].h) & (patterns.t <= t0 + (length + 1) * logs[0].h)
+        ratio[s] = float(torque[inside].max(initial=0.0))
+    return ratio, "the torque the servo demands under the logged commands (the model's gains)", False
+
+
+def _identify(model, logs, *, start, tau_max, fixed, patterns, metadata) -> Fit:
+    if not logs:
+        raise IdentificationError("output error: no log given")
+    h = logs[0].h
+    for log in logs[1:]:
+        if abs(log.h - h) > 1e-9 * h:
+            raise IdentificationError(f"output error: the logs have different steps ({logs[0].name}: {h:g} s, "
+                                      f"{log.name}: {log.h:g} s); resample them to one")
+    length = max(int(round(SEGMENT / h)), 4)
+    if tau_max is None:
+        tau_max = (model.parameters.get("tau_max1", math.inf), model.parameters.get("tau_max2", math.inf))
+    segments = _segments(logs, length)
+    tail = sum(len(log.t) - 1 - ((len(log.t) - 1) // length) * length for log in logs)
+    start_model = start.model if start is not None else model
+    # the demand under the nominal gains (nameplate values): the data determine only the
+    # gains' products with the masses, and an estimate that moved them must not move the test
+    ratio, saturation_source, logged = _torque_ratio(model, segments, logs, patterns, tau_max, length)
+    saturated = ratio >= (1 - 1e-6 if logged else 1 - SATURATION_MARGIN)
+    if saturated.all():
+        raise IdentificationError("output error: every segment of the logs reaches a torque limit")
+    noise = np.array([np.median([noise_level(log.q)[j] for log in logs]) for j in range(2)])
+    weights = 1.0 / np.maximum(noise, NOISE_FLOOR)
+    free = [n for n in model.names if n not in fixed]
+    coords = _Coordinates(model, free)
+    theta = np.zeros(len(free))
+    if start is not None:
+        theta = np.array([_theta_of(coords, n, start.parameters[n]) for n in free])
+    kept = segments.select(~saturated)
+    x0 = _initial_states(kept, h)
+    steps = substeps(start_model, kept.q.reshape(-1, 2), h)
+    # first every free parameter (minimum-norm steps: not along the directions the data
+    # leave free), integrating finer where the estimate is stiffer than the start
+    for _ in range(4):
+        problem = _Problem(model, kept, h, weights, steps)
+        try:
+            x0 = _fit_states(problem, coords.p(theta), x0)
+            theta, x0, hred, cost, count, r = _fit(problem, coords, theta, x0, truncate=True,
+                                                   iterations=FIRST_ITERATIONS)
+        except _Diverged:
+            steps *= 2
+            continue
+        estimate = NominalModel(dict(zip(model.names, coords.p(theta))), sign_smoothing=model.sign_smoothing,
+                                modelica=model.modelica)
+        needed = substeps(estimate, kept.q.reshape(-1, 2), h)
+        if needed <= steps:
+            break
+        steps = needed
+    # the base set (as in identify): one parameter per direction the data see; the others
+    # (the model's exact symmetries: the torque scale against the gains, ...) are held at
+    # their start values and the base set is fitted again from the first fit's values
+    from scipy.linalg import qr
+
+    s, vt = _eig_desc(hred)
+    rank = int(np.count_nonzero(s > s[0] * NULL_DIRECTION))
+    _, _, pivots = qr(vt[:rank], pivoting=True)
+    base_names = [free[k] for k in sorted(pivots[:rank].tolist())]
+    sub = _Coordinates(model, base_names)
+    theta_b = np.array([theta[free.index(n)] for n in base_names])
+    theta_b, x0, hred_b, cost, count, r = _fit(problem, sub, theta_b, _fit_states(problem, sub.p(theta_b), x0),
+                                               truncate=False)
+    sigma = math.sqrt(cost / max(count - 4 * len(kept) - len(base_names), 1))
+    s_b, vt_b = _eig_desc(hred_b)
+    cov = np.linalg.pinv(hred_b) * sigma ** 2
+    p = sub.p(theta_b)
+    derivative = sub.dp_dtheta(p)
+    errors = {n: float(math.sqrt(max(cov[k, k], 0.0)) * derivative[k]) for k, n in enumerate(base_names)}
+    values = dict(model.parameters)
+    values.update({n: float(p[model.names.index(n)]) for n in base_names})
+    theta_all = np.array([_theta_of(coords, n, values[n]) for n in free])
+    _, _, hred_all, _, _, _ = _fit(problem, coords, theta_all, x0, truncate=True, iterations=0)
+    s, vt = _eig_desc(hred_all)
+    rank = int(np.count_nonzero(s > s[0] * NULL_DIRECTION))
+    determined = _determined_coefficients(model, values, free, vt[:rank], sub, base_names, cov)
+    held_names = [n for n in free if n not in base_names]
+    held = _held_reasons(model, patterns, held_names, vt[:rank], free, base_names) if patterns is not None else \
+        {n: "the data do not determine it" for n in held_names}
+    uncertain = [n for n in base_names if errors[n] > UNCERTAIN * abs(values[n])]
+    residual = r.reshape(len(kept), length + 1, 2) / weights
+    rms = np.sqrt(np.mean(residual ** 2, axis=(0, 1)))
+    worst = []
+    for j in range(2):
+        s_idx, k = np.unravel_index(int(np.argmax(np.abs(residual[:, :, j]))), residual.shape[:2])
+        worst.append((logs[kept.log[s_idx]].name, float(kept.t0[s_idx] + k * h)))
+    left_out = {"saturated": int(saturated.sum() * length), "saturation_source": saturation_source, "tail": int(tail)}
+    trust = trust_lines(noise, rms, worst, left_out, uncertain)
+    samples = sum(len(log.t) for log in logs)
+    digest = hashlib.sha256()
+    for log in logs:
+        for a in (log.t, log.u, log.q):
+            digest.update(np.ascontiguousarray(a).tobytes())
+    data = {"sha256": digest.hexdigest(), "patterns": int(samples), "samples": int(samples),
+            "logs": [log.name for log in logs], "source": ", ".join(log.name for log in logs)}
+    if patterns is not None:
+        data["patterns_sha256"] = data_digest(patterns)
+    identified = IdentifiedModel(
+        parameters=values, start=dict(model.parameters), sign_smoothing=model.sign_smoothing, base=base_names,
+        standard_errors=errors, held=held, determined=determined, scales=dict(coords.additive),
+        condition=float(s_b[0] / s_b[-1]) if len(s_b) and s_b[-1] > 0 else math.inf,
+        residual_rms={"angles_after": rms.tolist(), "noise": noise.tolist()},
+        data=data, method="output_error", trust=tuple(trust),
+        metadata={**(metadata or {}), "segment_s": SEGMENT, "substeps": steps, "segments": int(len(kept)),
+                  "left_out": left_out, "start": "equation error" if start is not None else "nominal"})
+    return Fit(model=identified, noise=noise, residual_rms=rms, worst_time=worst, left_out=left_out)
+
+
+def _theta_of(coords: _Coordinates, name: str, value: float) -> float:
+    i = coords.names.index(name)
+    if name in coords.additive:
+        return value / coords.additive[name]
+    return math.log(max(value, 1e-300) / coords.start[i])
+
+
+def unsaturated(model: NominalModel, patterns, tau_max):
+    """``patterns`` with the samples where the servo's demanded torque (under ``model``'s
+    gains, [demanded_torque][pycontrol.learning.output_error.demanded_torque]) reaches
+    ``(1 - SATURATION_MARGIN) tau_max`` marked invalid for both joints, and their count."""
+    limit = np.asarray(tau_max, float)
+    hot = np.any(np.abs(demanded_torque(model, patterns.q, patterns.qd, patterns.u)) >= (1 - SATURATION_MARGIN) * limit,
+                 axis=1)
+    valid = patterns.valid & ~hot[:, None]
+    return replace(patterns, valid=valid), int(hot.sum())
+
+
+def identify_logs(model: NominalModel, samples: list, *, tau_max=None, method: str = "output_error",
+                  metadata: dict | None = None, log=None) -> IdentifiedModel:
+    """Identify ``model``'s parameters from several logs of one arm: equation error on the
+    filtered patterns (the start), then, by default, output error on the angles.
+
+    Parameters
+    ----------
+    model : NominalModel
+        The nominal model (the start).
+    samples : list of LogSamples
+        The logs ([read_samples][pycontrol.learning.logs.read_samples]), one step for all.
+    tau_max : array_like, optional
+        (2,) [N.m] the torque limits; default the model's ``tau_max1``, ``tau_max2``.
+    method : str
+        ``"output_error"`` (default) or ``"equation_error"`` (the start alone).
+    metadata : dict, optional
+        JSON-ready, kept in the artifact.
+    log : callable, optional
+        Takes the lines said on the console (what was left out, the trust lines).
+
+    Returns
+    -------
+    IdentifiedModel
+        The identification (its ``trust`` lines say what to trust it for).
+    """
+    from pycontrol.learning.identify import identify
+
+    if method not in ("output_error", "equation_error"):
+        raise IdentificationError(f"identification = {method!r}: 'output_error' or 'equation_error'")
+    if not samples:
+        raise IdentificationError("no log given")
+    if tau_max is None:
+        tau_max = (model.parameters.get("tau_max1", math.inf), model.parameters.get("tau_max2", math.inf))
+    patterns, hot = log_patterns(model, samples, tau_max)
+    meta = {**(metadata or {}), "logs": [str(s.path) for s in samples]}
+    start = identify(model, patterns, metadata=meta)
+    if method == "equation_error":
+        trust = (f"left out {hot} patterns where the servo's demanded torque reaches its limit",) if hot else ()
+        return replace(start, trust=start.trust + trust)
+    fit = identify_output_error(model, [AngleLog.from_samples(s) for s in samples], start=start, tau_max=tau_max,
+                                patterns=patterns, metadata=meta)
+    if log:
+        for line in fit.model.trust:
+            log(f"identification: {line}")
+    return fit.model
+
+
+def log_patterns(model: NominalModel, samples: list, tau_max):
+    """The teaching patterns of several logs, drive after drive, and how many were left out
+    as saturated: by the logged torques where the log has them, else by the torque the
+    servo demands under ``model``'s gains
+    ([unsaturated][pycontrol.learning.output_error.unsaturated])."""
+    from pycontrol.learning.logs import patterns_from_samples
+
+    patterns = None
+    for s in samples:
+        logged = all(x is not None for x in s.tau)
+        part = patterns_from_samples(s, tau_max=tau_max if logged else None)
+        patterns = part if patterns is None else patterns.concatenate(part)
+    hot = 0
+    if not all(all(x is not None for x in s.tau) for s in samples):
+        patterns, hot = unsaturated(model, patterns, tau_max)
+    return patterns, hot
+
+
+def log_identification(model: NominalModel, samples: list, *, tau_max, method: str = "output_error", log=None):
+    """``part -> IdentifiedModel`` for the held-out decisions of
+    [fit_grounded][pycontrol.learning.grounded.fit_grounded]: ``"training"`` leaves out
+    the last log (with one log, its last quarter), as ``split_holdout`` does with their
+    patterns; ``"all"`` uses every log."""
+    def identify_part(part: str, metadata: dict | None = None) -> IdentifiedModel:
+        used = samples
+        if part == "training":
+            used = samples[:-1] if len(samples) > 1 else [samples[0].part(0, int(0.75 * len(samples[0])))]
+        return identify_logs(model, used, tau_max=tau_max, method=method, metadata=metadata,
+                             log=log if part == "all" else None)
+    return identify_part
