@@ -34,7 +34,7 @@ from collections.abc import Callable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, ParamSpec, TypeVar, Union
+from typing import TYPE_CHECKING, Any, ParamSpec, TypeVar, Union, cast
 
 if TYPE_CHECKING:
     import numpy as np
@@ -405,9 +405,9 @@ def identify(source: "ScenarioLike | Sequence[PathArg]", out: str | os.PathLike 
             from pycontrol.model.dynamics import NominalModel, default_parameters
 
             defaults = default_parameters()
+            limits: tuple[float, ...] = (defaults["tau_max1"], defaults["tau_max2"])
             if nominal is None:
-                model, limits = NominalModel(sign_smoothing=defaults["v_fric"]), (defaults["tau_max1"],
-                                                                                   defaults["tau_max2"])
+                model = NominalModel(sign_smoothing=defaults["v_fric"])
             else:
                 loaded_nominal = load_scenario(nominal).scenario
                 model, limits = controller_model(loaded_nominal, defaults), tuple(loaded_nominal.limits.tau_max)
@@ -418,7 +418,9 @@ def identify(source: "ScenarioLike | Sequence[PathArg]", out: str | os.PathLike 
             from pycontrol.experiment.runner import Session
             from pycontrol.plant import Fmu
 
-            loaded = validate(source, set=set, fmu=fmu, cache=resolved)
+            if isinstance(source, (list, tuple)):  # (an empty list of logs)
+                raise ContourError("identify: no log given")
+            loaded = validate(cast(ScenarioLike, source), set=set, fmu=fmu, cache=resolved)
             fmu_path = _plant_fmu(loaded, fmu, resolved)
             if loaded.training is None:
                 raise ContourError(f"{loaded.source}: training: missing: identification drives the training motions")
