@@ -314,7 +314,8 @@ def read_samples(path, *, columns: dict | None = None, units: dict | None = None
             found_units[role] = _split(header[index[role]])[1]
         elif role in REQUIRED or role in columns:
             problems.append(f"missing column {wanted!r}{did_you_mean(wanted, header)}; the file has: "
-                            + ", ".join(repr(h) for h in header))
+                            + ", ".join(repr(h) for h in header)
+                            + f" (name it: --column {role}=HEADER, training.log_columns, or columns=)")
 
     # --- units of the headers -------------------------------------------------------------
     factor: dict[str, float] = {}
@@ -332,8 +333,8 @@ def read_samples(path, *, columns: dict | None = None, units: dict | None = None
             continue
         unit = asked or header_unit or si
         if UNITS[quantity][unit] != 1.0 and asked is None:
-            problems.append(f"column {name!r}: unit {unit!r}, not SI ({si!r}); convert the log or pass "
-                            f"units={{{group!r}: {unit!r}}}")
+            problems.append(f"column {name!r}: unit {unit!r}, not SI ({si!r}); convert the log or declare it: "
+                            f"--units {group}={unit}, training.log_units, or units={{{group!r}: {unit!r}}}")
             continue
         factor[role] = UNITS[quantity][unit]
     angle_units = {found_units[r] or "rad" for r in ("u1", "u2", "q1", "q2") if r in index}
@@ -378,7 +379,7 @@ def read_samples(path, *, columns: dict | None = None, units: dict | None = None
             median = float(np.median(positive))
             if median >= MS_STEP and "t" not in units:
                 problems.append(f"column {header[index['t']]!r}: median time step {median:g} s looks like "
-                                "milliseconds; pass units={'t': 'ms'} if it is")
+                                "milliseconds; if it is, say so: --units t=ms, training.log_units, or units={'t': 'ms'}")
             after_back = np.zeros_like(ok)
             after_back[1:] = step[:-1] <= 0  # the step back up after a step back is not a gap
             gaps = np.flatnonzero(ok & (step > gap * median) & ~after_back)
@@ -396,7 +397,8 @@ def read_samples(path, *, columns: dict | None = None, units: dict | None = None
                 big = np.flatnonzero(np.isfinite(x) & (x > 2 * math.pi))
                 if big.size:
                     problems.append(f"column {header[index[role]]!r}, {_lines_text(list(lines[big]), header_line)}: "
-                                    f"|value| up to {np.nanmax(x):g} > 2 pi: degrees? (pass units={{{group!r}: 'deg'}})")
+                                    f"|value| up to {np.nanmax(x):g} > 2 pi: degrees? (--units {group}=deg, or "
+                                    f"units={{{group!r}: 'deg'}})")
     if not ("u" in units and "q" in units):
         for j in (1, 2):
             if all(r in data and r in factor for r in (f"u{j}", f"q{j}")):
