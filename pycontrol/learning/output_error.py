@@ -135,11 +135,6 @@ class AngleLog:
             torque = np.column_stack([x if x is not None else np.full(len(samples.t), np.nan) for x in tau])
         return cls(t=samples.t, u=samples.u, q=samples.q, h=samples.h, tau=torque, name=samples.path.name)
 
-    def part(self, start: int, stop: int) -> "AngleLog":
-        """Rows ``start:stop`` of the log."""
-        return replace(self, t=self.t[start:stop], u=self.u[start:stop], q=self.q[start:stop],
-                       tau=None if self.tau is None else self.tau[start:stop])
-
 
 def noise_level(q: np.ndarray) -> np.ndarray:
     """Per joint the standard deviation of the angles' noise (2,) [rad], from their fourth
