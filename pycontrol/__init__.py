@@ -399,18 +399,11 @@ def identify(source: "ScenarioLike | Sequence[PathArg]", out: str | os.PathLike 
         files = [Path(p) for p in source] if isinstance(source, (list, tuple)) else \
             [Path(source)] if isinstance(source, (str, os.PathLike)) and Path(source).suffix.lower() == ".csv" else []
         if files:
-            from pycontrol.experiment.builders import controller_model
+            from pycontrol.experiment.builders import log_start
             from pycontrol.learning.logs import read_logs
             from pycontrol.learning.output_error import identify_logs
-            from pycontrol.model.dynamics import NominalModel, default_parameters
 
-            defaults = default_parameters()
-            limits: tuple[float, ...] = (defaults["tau_max1"], defaults["tau_max2"])
-            if nominal is None:
-                model = NominalModel(sign_smoothing=defaults["v_fric"])
-            else:
-                loaded_nominal = load_scenario(nominal).scenario
-                model, limits = controller_model(loaded_nominal, defaults), tuple(loaded_nominal.limits.tau_max)
+            model, limits = log_start(None if nominal is None else load_scenario(nominal).scenario)
             samples = read_logs(files, columns=dict(columns or {}), units=dict(units or {}))
             result = identify_logs(model, samples, tau_max=tuple(tau_max) if tau_max is not None else limits,
                                    method=identification, metadata={"logs": [str(f) for f in files]}, log=log)

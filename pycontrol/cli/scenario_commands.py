@@ -225,15 +225,9 @@ def _identify_logs(args, paths: list[Path]):
 
 def _log_model(args):
     """(the start model, the torque limits (2,) [N.m]) of an identification from logs."""
-    from pycontrol.model.dynamics import NominalModel, default_parameters
+    from pycontrol.experiment.builders import log_start
 
-    defaults = default_parameters()
-    if args.nominal is None:
-        return NominalModel(sign_smoothing=defaults["v_fric"]), (defaults["tau_max1"], defaults["tau_max2"])
-    from pycontrol.experiment.builders import controller_model
-
-    scenario = _load_one(args.nominal, None)[1]
-    return controller_model(scenario, defaults), tuple(scenario.limits.tau_max)
+    return log_start(None if args.nominal is None else _load_one(args.nominal, None)[1])
 
 
 def _sweep(args) -> int:

@@ -130,3 +130,25 @@ def motion_record(spec, *, base_dir: FilePath, law: dict) -> dict:
     if spec.kind == "csv":
         record["file_sha256"] = file_digest(base_dir / spec.file)
     return record
+
+
+def log_start(scenario=None) -> tuple[NominalModel, tuple[float, ...]]:
+    """The start of an identification from logs and its torque limits.
+
+    Parameters
+    ----------
+    scenario : Scenario, optional
+        The scenario whose nominal model is the start and whose ``limits.tau_max`` are the
+        limits; None: the Modelica defaults (the Coulomb sign regularized like the plant's).
+
+    Returns
+    -------
+    tuple
+        (the start model, the torque limits (2,) [N.m]).
+    """
+    from pycontrol.model.dynamics import default_parameters
+
+    defaults = default_parameters()
+    if scenario is None:
+        return NominalModel(sign_smoothing=defaults["v_fric"]), (defaults["tau_max1"], defaults["tau_max2"])
+    return controller_model(scenario, defaults), tuple(scenario.limits.tau_max)

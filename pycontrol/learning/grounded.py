@@ -100,9 +100,9 @@ def fit_grounded(model, patterns, *, motions: int, units: int, metadata: dict | 
     units : units per input of the correction.
     log : callable taking warning lines (parameters the data cannot identify), or None.
     identify_part : ``(part, metadata=None) -> IdentifiedModel`` for the parts
-        ``"training"`` (the held-out motion left out, as :func:`split_holdout` splits) and
-        ``"all"``; default: equation error on the patterns (output error for logs:
-        [identify_logs][pycontrol.learning.output_error.identify_logs]).
+        ``"training"`` (the held-out motion left out, as ``split_holdout`` splits) and
+        ``"all"``; default: equation error on the patterns (logs:
+        [log_identification][pycontrol.learning.output_error.log_identification]).
 
     Returns
     -------

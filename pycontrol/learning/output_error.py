@@ -764,10 +764,23 @@ def identify_logs(model: NominalModel, samples: list, *, tau_max=None, method: s
 
 
 def log_patterns(model: NominalModel, samples: list, tau_max):
-    """The teaching patterns of several logs, drive after drive, and how many were left out
-    as saturated: by the logged torques where the log has them, else by the torque the
-    servo demands under ``model``'s gains
-    ([unsaturated][pycontrol.learning.output_error.unsaturated])."""
+    """The teaching patterns of several logs, drive after drive, the saturated ones marked.
+
+    Parameters
+    ----------
+    model : NominalModel
+        Its gains give the servo's demanded torque for a log without torque columns
+        ([unsaturated][pycontrol.learning.output_error.unsaturated]).
+    samples : list of LogSamples
+        The logs.
+    tau_max : array_like
+        (2,) [N.m] the torque limits.
+
+    Returns
+    -------
+    tuple
+        (TeachingPatterns, the count of patterns left out as saturated by the demand).
+    """
     from pycontrol.learning.logs import patterns_from_samples
 
     patterns = None
@@ -782,10 +795,29 @@ def log_patterns(model: NominalModel, samples: list, tau_max):
 
 
 def log_identification(model: NominalModel, samples: list, *, tau_max, method: str = "output_error", log=None):
-    """``part -> IdentifiedModel`` for the held-out decisions of
-    [fit_grounded][pycontrol.learning.grounded.fit_grounded]: ``"training"`` leaves out
-    the last log (with one log, its last quarter), as ``split_holdout`` does with their
-    patterns; ``"all"`` uses every log."""
+    """The identification of logs for the held-out decisions of
+    [fit_grounded][pycontrol.learning.grounded.fit_grounded].
+
+    Parameters
+    ----------
+    model : NominalModel
+        The start.
+    samples : list of LogSamples
+        The logs.
+    tau_max : array_like
+        (2,) [N.m] the torque limits.
+    method : str
+        ``"output_error"`` or ``"equation_error"``.
+    log : callable, optional
+        Takes the trust lines of the identification on every log.
+
+    Returns
+    -------
+    callable
+        ``(part, metadata=None) -> IdentifiedModel``: ``"training"`` leaves out the last
+        log (with one log, its last quarter), as ``split_holdout`` does with their
+        patterns; ``"all"`` uses every log.
+    """
     def identify_part(part: str, metadata: dict | None = None) -> IdentifiedModel:
         used = samples
         if part == "training":
