@@ -66,13 +66,6 @@ def make_logs(folder, plant, noise, fmu, *, shift=0, seed=0):
     return paths
 
 
-#: Joint 2's coupling coefficients and the centrifugal ones on plant A: up to 10 % off at
-#: 1e-6 rad, where the fit ends in a local minimum of the simulation error (cost 51836
-#: against 43646 at the true parameters: the optimizer, not the data). Not judged until
-#: that is fixed (issue 34 stays open on it).
-COUPLING = ("inertia21@q2=0", "inertia21@q2=90", "centrifugal1", "centrifugal2")
-
-
 def misses(identified, plant, noise, *, skip=()) -> list[str]:
     """The command coefficients (all but ``skip``) further from the plant's true ones than
     :data:`TOLERANCE` allows (empty: the identification holds)."""
@@ -117,7 +110,7 @@ def test_the_model_simulated_from_the_plants_states_follows_the_plant_fmu(fmu):
 @pytest.mark.slow
 def test_three_noisy_logs_with_their_own_columns_identify_plant_a_through_the_cli(fmu, tmp_path, capsys):
     """`pycontrol identify a.csv b.csv c.csv --column ...` on plant A's logs at 1e-6 rad:
-    every command coefficient but :data:`COUPLING` within 0.5 % (inertias, damping) and 2 %
+    every command coefficient within 0.5 % (inertias, damping) and 2 %
     (Coulomb, static) of the plant's; the console says the noise level it found (within 25 % of the logs' own,
     1e-6 rad and the encoder steps) and the residual against it."""
     from pycontrol.cli import main
@@ -139,7 +132,7 @@ def test_three_noisy_logs_with_their_own_columns_identify_plant_a_through_the_cl
     print(said)
     identified = load_artifact(out, expect=IdentifiedModel)
     assert identified.method == "output_error"
-    assert misses(identified, PLANT_A, 1e-6, skip=COUPLING) == []
+    assert misses(identified, PLANT_A, 1e-6) == []
     noise = np.array(json.loads(out.read_text())["residual_rms"]["noise"])
     expected = np.sqrt(1e-12 + 1e-12 / 12)  # white noise and the encoder's rounding
     assert np.all(np.abs(noise / expected - 1) < 0.25), noise

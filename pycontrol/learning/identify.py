@@ -60,6 +60,9 @@ METHODS = ("equation_error", "output_error")
 #: Directions the Gauss-Newton steps may move along, relative to the largest singular value
 #: (the steps are minimum-norm: the others stay where they started).
 ITERATION_RCOND = 1e-6
+#: A positive parameter in additive coordinates stays above this fraction of its start's
+#: magnitude (the declared range's open end at zero).
+POSITIVE_FLOOR = 1e-3
 #: RMS of the weighted command residual [1] below which the fit stops: rounding (the
 #: command's part beyond the angle is O(1) after weighting, the angle itself O(1) rad).
 ROUNDING = 1e-13
@@ -238,9 +241,25 @@ class IdentifiedModel(Artifact):
 
 
 class _Coordinates:
-    """``theta <-> p`` for the free parameters (see the module docstring)."""
+    """``theta <-> p`` for the free parameters (see the module docstring).
 
-    def __init__(self, model: NominalModel, free: list[str]):
+    Parameters
+    ----------
+    model : NominalModel
+        Its parameters are the start (``theta = 0``, or 1 for an additive one).
+    free : list of str
+        The parameters ``theta`` moves.
+    linear : bool
+        Every parameter additive (``p = scale theta``, the scale its start's magnitude):
+        no barrier near zero, where a logarithmic coordinate stalls a fit whose path
+        passes close to it (output error: plant A's ``JM2`` drawn to 1e-16 while the
+        coupling inertias stayed 10 % off). The declared ranges are bounds on ``theta``
+        ([theta_bounds][pycontrol.learning.identify._Coordinates.theta_bounds]), a
+        positive parameter's lower one :data:`POSITIVE_FLOOR` of its scale. Default:
+        logarithmic for positive starts, clamped to the declared ranges.
+    """
+
+    def __init__(self, model: NominalModel, free: list[str], *, linear: bool = False):
         from pycontrol.model.dynamics import derive
 
         self.names, self.free = list(model.names), list(free)
@@ -250,12 +269,27 @@ class _Coordinates:
         units = {n: declared[n].unit for n in self.names}
         self.additive = {}
         for n in self.free:
-            if self.start[self.names.index(n)] <= 0:
+            start = self.start[self.names.index(n)]
+            if start > 0 and linear:
+                self.additive[n] = float(start)
+            elif start <= 0:
                 same = [abs(self.start[k]) for k, m in enumerate(self.names) if units[m] == units[n]
                         and self.start[k] > 0]
                 self.additive[n] = float(np.median(same)) if same else 1.0
         self.low = np.array([declared[n].min for n in self.free])
         self.high = np.array([declared[n].max for n in self.free])
+        if linear:
+            self.low = np.array([max(low, POSITIVE_FLOOR * self.additive[n]) if declared[n].positive else low
+                                 for n, low in zip(self.free, self.low)])
+
+    def theta_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """(low, high) (n,) of ``theta``: the declared ranges for additive coordinates,
+        unbounded for logarithmic ones (their ``p`` is clamped instead)."""
+        scale = np.array([self.additive.get(n, math.nan) for n in self.free])
+        additive = np.isfinite(scale)
+        low = np.where(additive, self.low / np.where(additive, scale, 1.0), -math.inf)
+        high = np.where(additive, self.high / np.where(additive, scale, 1.0), math.inf)
+        return low, high
 
     def p(self, theta: np.ndarray) -> np.ndarray:
         p = self.start.copy()

@@ -22,7 +22,10 @@ measured ones:
   error in the parameters cannot accumulate along a long log, and the cost stays linear
   in the samples. The part of a log after its last whole segment is left out.
 * The fit: Levenberg-Marquardt on the weighted angle residual (each joint over its own
-  noise level), the segments' states eliminated block by block (Schur complement), so a
+  noise level), in additive coordinates (each parameter over its start's magnitude,
+  bounded by the declared ranges: a logarithmic one stalls the fit at its barrier near
+  zero; a parameter left at a bound is said), the segments' states eliminated block
+  by block (Schur complement), so a
   step costs one simulation with sensitivities, linear in the samples. The per-step
   sensitivities (``d x_k / d (x_0, p)``) are propagated in the compiled kernel
   (CasADi ``mapaccum``, :mod:`pycontrol.kernels`).
@@ -384,6 +387,8 @@ def _fit(problem: _Problem, coords: _Coordinates, theta: np.ndarray, x0: np.ndar
     """Levenberg-Marquardt over ``theta`` and the segments' states (eliminated per
     segment). Returns (theta, x0, reduced information matrix (n, n), cost, residual count)."""
     damping = 1e-4
+    low, high = coords.theta_bounds()
+    theta = np.clip(theta, low, high)
 
     def linear(theta, x0):
         p = coords.p(theta)
@@ -413,12 +418,15 @@ def _fit(problem: _Problem, coords: _Coordinates, theta: np.ndarray, x0: np.ndar
         for _ in range(12):
             hred, hpp, gred, inv, hxp, gx = reduce(r, jx, jt, damping)
             hdamped = hred + damping * np.diag(np.diag(hpp))
-            eigenvalues, vectors = np.linalg.eigh(hdamped)
             rcond = ITERATION_RCOND if truncate else 1e-7
-            # minimum-norm steps: not along the directions the data leave free (the scale of
-            # the torques against the gains, ...)
-            keep = eigenvalues > eigenvalues[-1] * rcond ** 2
-            step = -(vectors[:, keep] @ ((vectors[:, keep].T @ gred) / eigenvalues[keep]))
+            step = _min_norm_step(hdamped, gred, rcond)
+            # a parameter at a bound the step would cross is held there for this step
+            # (an active set), the others stepped without it
+            held = ((theta <= low + 1e-12) & (step < 0)) | ((theta >= high - 1e-12) & (step > 0))
+            if held.any():
+                step = np.zeros_like(step)
+                step[~held] = _min_norm_step(hdamped[np.ix_(~held, ~held)], gred[~held], rcond)
+            step = np.clip(theta + step, low, high) - theta
             dx0 = -np.einsum("sik,sk->si", inv, gx + np.einsum("sik,k->si", hxp, step))
             trial_theta, trial_x0 = theta + step, x0 + dx0
             trial_cost = float(np.sum(problem.residual(coords.p(trial_theta), trial_x0) ** 2))
@@ -436,6 +444,15 @@ def _fit(problem: _Problem, coords: _Coordinates, theta: np.ndarray, x0: np.ndar
             break
     hred = reduce(r, jx, jt, 0.0)[0]
     return theta, x0, hred, cost, r.size, r
+
+
+def _min_norm_step(h: np.ndarray, g: np.ndarray, rcond: float) -> np.ndarray:
+    """The Gauss-Newton step ``-h^+ g`` over the eigen-directions of ``h`` above
+    ``rcond^2`` of its largest (minimum-norm: no step along the directions the data leave
+    free, such as the scale of the torques against the gains)."""
+    eigenvalues, vectors = np.linalg.eigh(h)
+    keep = eigenvalues > eigenvalues[-1] * rcond ** 2
+    return -(vectors[:, keep] @ ((vectors[:, keep].T @ g) / eigenvalues[keep]))
 
 
 def _eig_desc(h: np.ndarray):
@@ -471,7 +488,8 @@ class Fit:
     left_out: dict
 
 
-def trust_lines(noise, residual_rms, worst_time, left_out: dict, uncertain: list[str]) -> list[str]:
+def trust_lines(noise, residual_rms, worst_time, left_out: dict, uncertain: list[str],
+                bounded: list[str] = ()) -> list[str]:
     """What to trust the identification for, in words: the noise level, the residual
     against it, what was left out and why.
 
@@ -486,6 +504,8 @@ def trust_lines(noise, residual_rms, worst_time, left_out: dict, uncertain: list
     uncertain : list of str
         Parameters whose standard error at this noise level is above ``UNCERTAIN`` of
         their value.
+    bounded : list of str
+        Base parameters the fit left at a bound of their declared ranges, with their values.
     """
     lines = ["noise level of the angles (from the data): "
              + ", ".join(f"joint {j + 1} {noise[j]:.2g} rad" for j in range(2))]
@@ -510,6 +530,10 @@ def trust_lines(noise, residual_rms, worst_time, left_out: dict, uncertain: list
         lines.append(f"estimated, but left uncertain by the noise (standard error above {UNCERTAIN:.0%} of the "
                      f"value): {', '.join(uncertain)}; the coefficients they enter carry that in their errors, and a "
                      "longer or livelier log determines them")
+    if bounded:
+        lines.append(f"held at a bound of the declared range (the data pull beyond it): {', '.join(bounded)}; "
+                     "near a true value at the bound (no Stribeck excess: mu_s = 0) that is noise, otherwise the "
+                     "model lacks something the parameter stands in for")
     return lines
 
 
@@ -616,7 +640,7 @@ def _identify(model, logs, *, start, tau_max, fixed, patterns, metadata) -> Fit:
     noise = np.array([np.median([noise_level(log.q)[j] for log in logs]) for j in range(2)])
     weights = 1.0 / np.maximum(noise, NOISE_FLOOR)
     free = [n for n in model.names if n not in fixed]
-    coords = _Coordinates(model, free)
+    coords = _Coordinates(model, free, linear=True)
     theta = np.zeros(len(free))
     if start is not None:
         theta = np.array([_theta_of(coords, n, start.parameters[n]) for n in free])
@@ -649,7 +673,7 @@ def _identify(model, logs, *, start, tau_max, fixed, patterns, metadata) -> Fit:
     rank = int(np.count_nonzero(s > s[0] * NULL_DIRECTION))
     _, _, pivots = qr(vt[:rank], pivoting=True)
     base_names = [free[k] for k in sorted(pivots[:rank].tolist())]
-    sub = _Coordinates(model, base_names)
+    sub = _Coordinates(model, base_names, linear=True)
     theta_b = np.array([theta[free.index(n)] for n in base_names])
     theta_b, x0, hred_b, cost, count, r = _fit(problem, sub, theta_b, _fit_states(problem, sub.p(theta_b), x0),
                                                truncate=False)
@@ -670,6 +694,9 @@ def _identify(model, logs, *, start, tau_max, fixed, patterns, metadata) -> Fit:
     held = _held_reasons(model, patterns, held_names, vt[:rank], free, base_names) if patterns is not None else \
         {n: "the data do not determine it" for n in held_names}
     uncertain = [n for n in base_names if errors[n] > UNCERTAIN * abs(values[n])]
+    low, high = sub.theta_bounds()
+    bounded = [f"{n} = {values[n]:.3g}" for k, n in enumerate(base_names)
+               if not low[k] + 1e-9 < theta_b[k] < high[k] - 1e-9]
     residual = r.reshape(len(kept), length + 1, 2) / weights
     rms = np.sqrt(np.mean(residual ** 2, axis=(0, 1)))
     worst = []
@@ -677,7 +704,7 @@ def _identify(model, logs, *, start, tau_max, fixed, patterns, metadata) -> Fit:
         s_idx, k = np.unravel_index(int(np.argmax(np.abs(residual[:, :, j]))), residual.shape[:2])
         worst.append((logs[kept.log[s_idx]].name, float(kept.t0[s_idx] + k * h)))
     left_out = {"saturated": int(saturated.sum() * length), "saturation_source": saturation_source, "tail": int(tail)}
-    trust = trust_lines(noise, rms, worst, left_out, uncertain)
+    trust = trust_lines(noise, rms, worst, left_out, uncertain, bounded)
     samples = sum(len(log.t) for log in logs)
     digest = hashlib.sha256()
     for log in logs:
