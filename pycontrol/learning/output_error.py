@@ -44,6 +44,7 @@ from __future__ import annotations
 
 import hashlib
 import math
+import os
 from dataclasses import dataclass, replace
 from functools import lru_cache
 
@@ -70,10 +71,14 @@ UNCERTAIN = 0.5
 SEGMENT = 0.2
 #: Runge-Kutta steps per hold of the command, at least.
 SUBSTEPS = 2
-#: A hold starting with a joint's speed below this many ``v_fric`` is integrated with the
-#: fine steps (the regularized Coulomb friction's slope has fallen to 1e-5 of its peak at
-#: 3 ``v_fric``; a hold of 1 ms at 20 rad/s^2 moves the speed by 0.02 rad/s = 20 ``v_fric``).
-REVERSAL_ZONE = 30.0
+#: A hold is integrated with the fine steps when a joint's speed comes within this many
+#: ``v_fric`` of zero over it (its speed at the hold's start extrapolated over
+#: :data:`LOOK_AHEAD` holds with its acceleration there): the regularized Coulomb
+#: friction's slope ``sech^2(qd / v_fric)`` has fallen to 1.8e-4 of its peak at 5 ``v_fric``.
+REVERSAL_ZONE = 5.0
+#: Holds over which a joint's speed is extrapolated to tell whether it nears the zone (2: a
+#: margin for the acceleration changing within the hold).
+LOOK_AHEAD = 2.0
 #: Largest ``dt |lambda|`` of a Runge-Kutta step, ``lambda`` the stiffest eigenvalue of the
 #: forward dynamics (at rest, where the regularized Coulomb friction is steepest): RK4 is
 #: stable to 2.78; a quarter of that keeps the velocity reversals accurate while the fit
@@ -81,8 +86,8 @@ REVERSAL_ZONE = 30.0
 STIFFNESS_STEP = 0.7
 #: How the segment kernels are built: part of their cache key (change it when the
 #: construction below changes).
-KERNEL_FORM = ("rk4 substeps, fine near reversals (conditional), affine-in-qdd forward dynamics, sensitivities "
-               "(x0, p) by recursion, mapaccum")
+KERNEL_FORM = ("rk4 substeps, fine near reversals (conditional on the extrapolated speed), affine-in-qdd forward "
+               "dynamics, sensitivities (x0, p) by recursion, mapaccum")
 #: [rad] smallest noise level a joint is weighed by: below it the integrator's error
 #: (Runge-Kutta at 2 steps per 1 ms hold) and the log's decimal rounding are the noise.
 NOISE_FLOOR = 1e-9
@@ -95,11 +100,11 @@ SATURATION_MARGIN = 0.03
 #: A fit stops when an iteration lowers the cost by less than this fraction with a step
 #: below 1e-6 in every parameter (relative).
 STALLED = 1e-10
-#: Iterations of the first fit (every free parameter: it crawls along the directions the
-#: data barely see) before the base set is fitted on its own.
-FIRST_ITERATIONS = 15
 #: Levenberg-Marquardt iterations at most, per fit.
 ITERATIONS = 40
+#: Iterations of a pass of the first fit, after which the integration's substeps are
+#: checked against the estimate's stiffness (passes go on until one converges).
+PASS = 10
 
 
 @dataclass(frozen=True)
@@ -218,7 +223,8 @@ def _step_functions(smoothing: float, modelica: str | None, h: float, substeps: 
 
     # one hold: the substeps in a loop (the generated code's size does not grow with them);
     # the fine ones only near a velocity reversal, where the regularized Coulomb friction is
-    # stiff (|qd| < REVERSAL_ZONE v_fric at the hold's start), elsewhere SUBSTEPS
+    # stiff (a joint's speed within REVERSAL_ZONE v_fric of zero over the hold, extrapolated
+    # from its start), elsewhere SUBSTEPS
     coarse = min(SUBSTEPS, substeps)
     kinds = [(coarse, rk4(h / coarse, "coarse"))]
     if substeps > coarse and smoothing > 0:
@@ -234,7 +240,11 @@ def _step_functions(smoothing: float, modelica: str | None, h: float, substeps: 
         if len(cases) == 1:
             holds.append(cases[0])
             continue
-        near = ca.mmin(ca.fabs(zi[2:4])) < REVERSAL_ZONE * smoothing
+        speed = zi[2:4]
+        later = speed + LOOK_AHEAD * h * f(zi[:4], ui, pi)[2:4]
+        zone = REVERSAL_ZONE * smoothing
+        crossing = ca.logic_and(ca.fmin(speed, later) < zone, ca.fmax(speed, later) > -zone)
+        near = ca.logic_or(crossing[0], crossing[1])
         chosen = ca.Function.conditional(f"{name}_by_speed", [cases[0]], cases[1])
         holds.append(ca.Function(name, [zi, ui, pi], [chosen(near, zi, ui, pi)]))
     step, augmented = holds
@@ -316,52 +326,51 @@ def _initial_states(segments: _Segments, h: float) -> np.ndarray:
 
 
 class _Problem:
-    """The weighted angle residual of the segments and its linearization."""
+    """The weighted angle residual of the segments and its linearization: the segment
+    kernels mapped over every segment, on as many threads as this process has cores
+    (CasADi ``map``, ``"thread"``)."""
 
     def __init__(self, model: NominalModel, segments: _Segments, h: float, weights: np.ndarray, steps: int):
-        length = segments.u.shape[1]
-        self.simulate, self.linearize = _kernels(model.sign_smoothing, model.modelica, h, steps, length)
+        count, length = segments.u.shape[:2]
+        simulate, linearize = _kernels(model.sign_smoothing, model.modelica, h, steps, length)
+        threads = min(len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1, count)
+        # the parameters (input 2) shared by every segment, not repeated
+        self.simulate, self.linearize = (f.map(f"{f.name()}_segments", "thread", count, [2], [],
+                                               {"max_num_threads": threads}) for f in (simulate, linearize))
         self.model, self.segments, self.weights = model, segments, np.asarray(weights, float)
         self.n_p = len(model.names)
         self.length = length
+        self.commands = np.ascontiguousarray(segments.u.reshape(-1, 2))  # (S L, 2): the map's (2, S L), column-major
+        self._buffers = {}
 
-    def _call(self, function, x0, u, p, outputs):
-        buf, trigger = function.buffer()
-        buf.set_arg(0, memoryview(np.ascontiguousarray(x0)))
-        buf.set_arg(1, memoryview(np.ascontiguousarray(u)))
-        buf.set_arg(2, memoryview(p))
+    def _call(self, function, x0, p, outputs):
+        if function not in self._buffers:   # (making one allocates the map's work: 20 ms)
+            self._buffers[function] = function.buffer()
+        buf, trigger = self._buffers[function]
+        buf.set_arg(0, memoryview(np.ascontiguousarray(x0)))   # (S, 4): the map's (4, S)
+        buf.set_arg(1, memoryview(self.commands))
+        buf.set_arg(2, memoryview(np.ascontiguousarray(p, float)))
         for i, out in enumerate(outputs):
             buf.set_res(i, memoryview(out))
         trigger()
 
     def residual(self, p: np.ndarray, x0: np.ndarray) -> np.ndarray:
         """(S, L + 1, 2) the weighted residual ``w_j (q_sim - q_measured)``."""
-        p = np.ascontiguousarray(p, float)
-        out = np.empty_like(self.segments.q)
-        y = np.empty((self.length + 1, 2))
-        for s in range(len(self.segments)):
-            self._call(self.simulate, x0[s], self.segments.u[s], p, [y])
-            out[s] = y
-        return (out - self.segments.q) * self.weights
+        y = np.empty_like(self.segments.q)   # (S, L + 1, 2): the map's (2, (L + 1) S)
+        self._call(self.simulate, x0, p, [y])
+        return (y - self.segments.q) * self.weights
 
     def linearized(self, p: np.ndarray, x0: np.ndarray):
         """Per segment the weighted residual (S, M), ``dr/dx0`` (S, M, 4), ``dr/dp``
         (S, M, n_p), M = 2 (L + 1)."""
-        p = np.ascontiguousarray(p, float)
         count, m = len(self.segments), 2 * (self.length + 1)
-        r = np.empty((count, m))
-        jx = np.empty((count, m, 4))
-        jp = np.empty((count, m, self.n_p))
-        y = np.empty((self.length + 1, 2))
-        dx = np.empty((4, m))          # column-major (m, 4)
-        dp = np.empty((self.n_p, m))   # column-major (m, n_p)
+        y = np.empty_like(self.segments.q)
+        dx = np.empty((count, 4, m))          # the map's (m, 4 S), column-major
+        dp = np.empty((count, self.n_p, m))   # the map's (m, n_p S), column-major
+        self._call(self.linearize, x0, p, [y, dx, dp])
         w = np.tile(self.weights, self.length + 1)
-        for s in range(count):
-            self._call(self.linearize, x0[s], self.segments.u[s], p, [y, dx, dp])
-            r[s] = ((y - self.segments.q[s]) * self.weights).ravel()
-            jx[s] = dx.T * w[:, None]
-            jp[s] = dp.T * w[:, None]
-        return r, jx, jp
+        r = ((y - self.segments.q) * self.weights).reshape(count, m)
+        return r, dx.transpose(0, 2, 1) * w[None, :, None], dp.transpose(0, 2, 1) * w[None, :, None]
 
 
 def _fit_states(problem: _Problem, p: np.ndarray, x0: np.ndarray, iterations: int = 4) -> np.ndarray:
@@ -385,7 +394,7 @@ class _Diverged(Exception):
 def _fit(problem: _Problem, coords: _Coordinates, theta: np.ndarray, x0: np.ndarray, *, truncate: bool,
          iterations: int = ITERATIONS):
     """Levenberg-Marquardt over ``theta`` and the segments' states (eliminated per
-    segment). Returns (theta, x0, reduced information matrix (n, n), cost, residual count)."""
+    segment), at most ``iterations``."""
     damping = 1e-4
     low, high = coords.theta_bounds()
     theta = np.clip(theta, low, high)
@@ -413,6 +422,7 @@ def _fit(problem: _Problem, coords: _Coordinates, theta: np.ndarray, x0: np.ndar
 
     r, jx, jt = linear(theta, x0)
     cost = float(np.sum(r ** 2))
+    converged = False
     for _ in range(iterations):
         improved = False
         for _ in range(12):
@@ -436,14 +446,44 @@ def _fit(problem: _Problem, coords: _Coordinates, theta: np.ndarray, x0: np.ndar
                 break
             damping *= 10
         if not improved:
+            converged = True
             break
         decrease = cost - trial_cost
         r, jx, jt = linear(theta, x0)
         cost = float(np.sum(r ** 2))
         if decrease <= STALLED * cost and float(np.abs(step).max(initial=0.0)) < 1e-6:
+            converged = True
             break
-    hred = reduce(r, jx, jt, 0.0)[0]
-    return theta, x0, hred, cost, r.size, r
+    return _Fitted(theta, x0, reduce(r, jx, jt, 0.0)[0], cost, r, converged)
+
+
+@dataclass
+class _Fitted:
+    """Where a [_fit][pycontrol.learning.output_error._fit] ended.
+
+    Attributes
+    ----------
+    theta : numpy.ndarray
+        (n,) the coordinates.
+    x0 : numpy.ndarray
+        (S, 4) the segments' initial states.
+    information : numpy.ndarray
+        (n, n) the reduced information matrix ``J^T (I - P_x) J`` (the states projected out).
+    cost : float
+        The weighted residual's sum of squares.
+    r : numpy.ndarray
+        (S, M) the weighted residual.
+    converged : bool
+        Whether it stopped for a stalled cost or a step no trial improved on (not for the
+        iteration limit).
+    """
+
+    theta: np.ndarray
+    x0: np.ndarray
+    information: np.ndarray
+    cost: float
+    r: np.ndarray
+    converged: bool
 
 
 def _min_norm_step(h: np.ndarray, g: np.ndarray, rcond: float) -> np.ndarray:
@@ -648,46 +688,51 @@ def _identify(model, logs, *, start, tau_max, fixed, patterns, metadata) -> Fit:
     x0 = _initial_states(kept, h)
     steps = substeps(start_model, kept.q.reshape(-1, 2), h)
     # first every free parameter (minimum-norm steps: not along the directions the data
-    # leave free), integrating finer where the estimate is stiffer than the start
-    for _ in range(4):
+    # leave free), in passes of PASS iterations while the estimate asks for finer
+    # integration than the pass had (a stiffer friction: too coarse a step bends the cost)
+    for _ in range(12):
         problem = _Problem(model, kept, h, weights, steps)
         try:
             x0 = _fit_states(problem, coords.p(theta), x0)
-            theta, x0, hred, cost, count, r = _fit(problem, coords, theta, x0, truncate=True,
-                                                   iterations=FIRST_ITERATIONS)
+            fitted = _fit(problem, coords, theta, x0, truncate=True, iterations=PASS)
         except _Diverged:
             steps *= 2
             continue
+        theta, x0 = fitted.theta, fitted.x0
         estimate = NominalModel(dict(zip(model.names, coords.p(theta))), sign_smoothing=model.sign_smoothing,
                                 modelica=model.modelica)
         needed = substeps(estimate, kept.q.reshape(-1, 2), h)
-        if needed <= steps:
+        if needed > steps:
+            steps = needed
+        elif fitted.converged:
             break
-        steps = needed
     # the base set (as in identify): one parameter per direction the data see; the others
-    # (the model's exact symmetries: the torque scale against the gains, ...) are held at
-    # their start values and the base set is fitted again from the first fit's values
+    # (the model's exact symmetries: the torque scale against the gains, ...) are held where
+    # the first fit left them (at its minimum: holding them at their start values instead
+    # moved plant A's cost from 43636 to 1.9e7, and 40 iterations to come back), and the
+    # base set polished from there: its information matrix gives the standard errors
     from scipy.linalg import qr
 
-    s, vt = _eig_desc(hred)
+    s, vt = _eig_desc(fitted.information)
     rank = int(np.count_nonzero(s > s[0] * NULL_DIRECTION))
     _, _, pivots = qr(vt[:rank], pivoting=True)
     base_names = [free[k] for k in sorted(pivots[:rank].tolist())]
-    sub = _Coordinates(model, base_names, linear=True)
-    theta_b = np.array([theta[free.index(n)] for n in base_names])
-    theta_b, x0, hred_b, cost, count, r = _fit(problem, sub, theta_b, _fit_states(problem, sub.p(theta_b), x0),
-                                               truncate=False)
-    sigma = math.sqrt(cost / max(count - 4 * len(kept) - len(base_names), 1))
+    first = dict(zip(model.names, coords.p(theta).tolist()))
+    sub = _Coordinates(NominalModel(first, sign_smoothing=model.sign_smoothing, modelica=model.modelica), base_names,
+                       linear=True)
+    theta_b = np.array([_theta_of(sub, n, first[n]) for n in base_names])
+    polished = _fit(problem, sub, theta_b, x0, truncate=False)
+    theta_b, x0, hred_b, r = polished.theta, polished.x0, polished.information, polished.r
+    sigma = math.sqrt(polished.cost / max(r.size - 4 * len(kept) - len(base_names), 1))
     s_b, vt_b = _eig_desc(hred_b)
     cov = np.linalg.pinv(hred_b) * sigma ** 2
     p = sub.p(theta_b)
     derivative = sub.dp_dtheta(p)
     errors = {n: float(math.sqrt(max(cov[k, k], 0.0)) * derivative[k]) for k, n in enumerate(base_names)}
     values = dict(model.parameters)
-    values.update({n: float(p[model.names.index(n)]) for n in base_names})
+    values.update({n: float(p[model.names.index(n)]) for n in free})
     theta_all = np.array([_theta_of(coords, n, values[n]) for n in free])
-    _, _, hred_all, _, _, _ = _fit(problem, coords, theta_all, x0, truncate=True, iterations=0)
-    s, vt = _eig_desc(hred_all)
+    s, vt = _eig_desc(_fit(problem, coords, theta_all, x0, truncate=True, iterations=0).information)
     rank = int(np.count_nonzero(s > s[0] * NULL_DIRECTION))
     determined = _determined_coefficients(model, values, free, vt[:rank], sub, base_names, cov)
     held_names = [n for n in free if n not in base_names]
