@@ -35,9 +35,11 @@ plant. ``--no-paper`` skips GNN-FC (its fit is the slow part).
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -78,52 +80,229 @@ def main() -> None:
         names = ["mismatch"]
     rows = {}
     print(f"{'scenario':22s}{'nominal':>10s}{'GNN-FC':>10s}{'identified':>11s}{'gnn':>10s}"
-          f"{'ILC k=' + str(args.trials):>10s}{'gain':>10s}{'inside':>8s}{'bound':>7s}{'s':>6s}   (Cartesian E_rms [mm])")
-    ratios, gains, off, costs = [], [], [], []
+          f"{'ILC k=' + str(args.trials):>10s}{'floor':>10s}{'gain':>10s}{'inside':>8s}{'bound':>7s}{'s':>6s}   "
+          "(Cartesian E_rms [mm])")
+    ratios, gains, off, costs, floor_ratios, floors, loaded = [], [], [], [], [], {}, {}
     with Fmu() as fmu:
         for name in names:
-            scenario = load(name, fmu=fmu)
+            scenario = loaded[name] = load(name, fmu=fmu)
             controllers = scenario.controllers.model_copy(update={"compare": compare, "ilc_trials": args.trials})
             scenario = scenario.model_copy(update={"controllers": controllers})
             began = time.perf_counter()
             result = run_scenario(scenario, base_dir=shipped_scenarios()[name].parent, fmu=fmu,
                                   cache=Cache(args.cache))
             e = {n: result.e_rms_cart_mm(n) for n in compare}
+            floors[name] = floor_mm(result, scenario, fmu)
             coverage = result.controllers["gnn"].coverage.inside
+            floor_ratios.append(e["gnn"] / floors[name])
             ratios.append(e["gnn"] / e["nominal"])
             ok = e["gnn"] <= BOUND_FACTOR * e["nominal"] + BOUND_MM
             (gains if coverage >= IN_COVERAGE else off).append(e["nominal"] / e["gnn"])
             costs.append(result.seconds["run gnn"] / result.seconds["run nominal"])
             fc = "" if args.no_paper else f"{e['gnn_fc']:10.3g}"
-            rows[name] = {"e_rms_cart_mm": e, "inside": coverage, "bound_ok": ok, "gnn_cost_vs_nominal": costs[-1]}
+            rows[name] = {"e_rms_cart_mm": e, "floor_mm": floors[name], "inside": coverage, "bound_ok": ok,
+                          "gnn_cost_vs_nominal": costs[-1]}
             if name == "mismatch" and args.figure and not args.quick:
                 figure(result, scenario, args.figure)
             print(f"{name:22s}{e['nominal']:10.3g}{fc:>10s}{e['identified']:11.3g}{e['gnn']:10.3g}{e['ilc']:10.3g}"
-                  f"{e['nominal'] / e['gnn']:10.3g}{100 * coverage:7.0f}%{'ok' if ok else 'NO':>7s}"
+                  f"{floors[name]:10.3g}{e['nominal'] / e['gnn']:10.3g}{100 * coverage:7.0f}%{'ok' if ok else 'NO':>7s}"
                   f"{time.perf_counter() - began:6.0f}")
-    print(f"(gain: nominal / gnn; inside: gnn's coverage of the test motion; bound: gnn <= {BOUND_FACTOR:g} x "
-          f"nominal + {BOUND_MM:g} mm; in coverage: inside >= {100 * IN_COVERAGE:.0f} %)")
+    print(f"(floor: the nominal inverse given the plant's true parameters; gain: nominal / gnn; inside: gnn's "
+          f"coverage of the test motion; bound: gnn <= {BOUND_FACTOR:g} x nominal + {BOUND_MM:g} mm; in coverage: "
+          f"inside >= {100 * IN_COVERAGE:.0f} %)")
+    print(f"teaching data driven on the plant FMU: floor_ratio_max={max(floor_ratios):.3g} (gnn / floor, the "
+          "largest over the set)")
+    with Fmu() as fmu:
+        from_logs = logs_section(names, loaded, floors, fmu=fmu, cache=Cache(args.cache), quick=args.quick,
+                                 paper=not args.no_paper)
     if args.reteach:
         reteach(args.reteach, Cache(args.cache))
     identify_s = identification_seconds()
+    timing = log_identification_seconds(quick=args.quick)
+    print(f"identification from three 10 s logs (output error): {timing['identify_logs_s']:.3g} s; from one "
+          f"{timing['long_log_s']:.0f} s log ({timing['long_log_samples']} samples): {timing['identify_long_s']:.3g} s, "
+          f"{timing['identify_long_rss_mb']:.0f} MB at most")
     design_s = design_seconds(quick=args.quick)
     settings = "one start, quick" if args.quick else "pycontrol plan defaults"
     print(f"identification of 10,000 patterns: {identify_s:.3g} s; plan design ({settings}): {design_s:.3g} s; "
           f"gnn run / nominal inverse run: {max(costs):.3g} at most")
     median = statistics.median(gains) if gains else float("nan")
     off_min = min(off) if off else float("nan")
+    figures = from_logs["figures"]
     print(f"learning: worst_vs_nominal={max(ratios):.3g} median_gain_in_coverage={median:.3g} "
-          f"off_coverage_gain_min={off_min:.3g}")
+          f"off_coverage_gain_min={off_min:.3g} floor_ratio_max={max(floor_ratios):.3g} "
+          f"logs_off_coverage_gain_min={_g(figures['logs_off_coverage_gain_min'])} "
+          f"logs_floor_ratio_max={_g(figures['logs_floor_ratio_max'])} "
+          f"identify_logs_s={timing['identify_logs_s']:.3g} identify_600k_s={_g(timing['identify_600k_s'])} "
+          f"identify_600k_rss_mb={_g(timing['identify_600k_rss_mb'])}")
     written = _record.write("learning", {
             "scenarios": rows, "worst_vs_nominal": max(ratios),
             "median_gain_in_coverage": None if not gains else median,
             "off_coverage_gain_min": None if not off else off_min, "identify_s_10k": identify_s,
-            "design_s": design_s, "gnn_cost_vs_nominal": max(costs)}, path=args.json, quick=args.quick)
+            "design_s": design_s, "gnn_cost_vs_nominal": max(costs), "floor_ratio_max": max(floor_ratios),
+            "logs": from_logs, **figures, **timing}, path=args.json, quick=args.quick)
     if written:
         print(f"wrote {written}", file=sys.stderr)
 
 
-def figure(result, scenario, path: str) -> None:
+def _g(value) -> str:
+    return "n/a" if value is None else f"{value:.3g}"
+
+
+def floor_mm(result, scenario, fmu) -> float:
+    """Cartesian E_rms [mm] of the exact model's floor on ``result``'s trajectory: the
+    nominal inverse given the plant's true parameters (``[plant]`` over the nominal ones)."""
+    from pycontrol.control.controllers import NominalInverse
+    from pycontrol.control.drive import drive
+    from pycontrol.control.metrics import run_metrics
+    from pycontrol.experiment import builders
+
+    model = builders.controller_model(scenario, fmu.parameters)
+    params = builders.plant_parameters(scenario)
+    true = replace(model, parameters={**model.parameters,
+                                      **{k: v for k, v in params.items() if k in model.parameters}})
+    sim = scenario.simulation
+    run = drive(NominalInverse(true), result.trajectory, params=params, fmu=fmu, dt=sim.hold, hold=sim.hold_rule,
+                interface=sim.interface)
+    return run_metrics(run, tau_max=result.tau_max, path=result.trajectory.path).e_rms_cart_mm
+
+
+#: The logs' noise [rad] (white, on angles rounded to 1e-6 rad encoder steps).
+LOG_NOISE = 1e-6
+
+
+def logs_section(names, loaded, floors, *, fmu, cache, quick: bool, paper: bool) -> dict:
+    """The mismatch set trained from logs instead of teaching data: per plant, three logs
+    (the region plan's training curve, circle and rounded rectangle, driven by the nominal
+    inverse on the plant; angles on 1e-6 rad encoder steps plus :data:`LOG_NOISE` of white
+    noise), ``training.log`` naming them, identified by output error and, for comparison,
+    by equation error. Prints a table and returns its rows and figures."""
+    import tempfile
+
+    from pycontrol.experiment import builders
+    from pycontrol.experiment.plans import plan_trajectories, read_plan
+    from pycontrol.experiment.runner import run_scenario
+    from pycontrol.experiment.scenario import Training
+    from pycontrol.experiment.synthetic_logs import simulated_logs
+    from pycontrol.resources import shipped_scenarios
+
+    methods = ("output_error",) if quick else ("output_error", "equation_error")
+    chosen = names
+    print(f"\nfrom three logs per plant ({LOG_NOISE:g} rad noise on 1e-6 rad encoder steps; the region plan's "
+          "training curve, circle and rounded rectangle): Cartesian E_rms [mm]")
+    print(f"  {'scenario':22s}{'nominal':>10s}{'GNN-FC':>10s}{'gnn (OE)':>10s}{'gnn (EE)':>10s}{'floor':>10s}"
+          f"{'gain':>9s}{'/floor':>8s}{'inside':>8s}")
+    rows, made = {}, {}
+    plan = read_plan(ROOT / "scenarios" / "data" / "region_plan.toml")
+    plan = plan.model_copy(update={"motions": plan.motions[1:]})  # the training curve, circle, rectangle
+    with tempfile.TemporaryDirectory() as folder:
+        for name in chosen:
+            scenario = loaded[name]
+            params = builders.plant_parameters(scenario)
+            model = builders.controller_model(scenario, fmu.parameters)
+            key = repr((sorted(params.items()), sorted(model.parameters.items())))
+            if key not in made:  # one arm, one set of logs, for all its scenarios
+                motions = plan_trajectories(plan, base_dir=ROOT / "scenarios" / "data", model=model,
+                                            limits=scenario.limits)
+                made[key] = simulated_logs(Path(folder) / f"plant{len(made)}", motions, model=model, plant=params,
+                                           fmu=fmu, noise=LOG_NOISE, seed=len(made))
+            e, coverage = {}, None
+            for method in methods:
+                compare = ["nominal", "gnn", *(["gnn_fc"] if paper and method == "output_error" else [])]
+                variant = scenario.model_copy(update={
+                    "training": Training(log=[str(p) for p in made[key]], identification=method),
+                    "controllers": scenario.controllers.model_copy(update={"compare": compare})})
+                result = run_scenario(variant, base_dir=shipped_scenarios()[name].parent, fmu=fmu, cache=cache)
+                e["nominal"] = result.e_rms_cart_mm("nominal")
+                e[f"gnn_{method}"] = result.e_rms_cart_mm("gnn")
+                if "gnn_fc" in compare:
+                    e["gnn_fc"] = result.e_rms_cart_mm("gnn_fc")
+                if method == "output_error":
+                    coverage = result.controllers["gnn"].coverage.inside
+            gnn = e["gnn_output_error"]
+            rows[name] = {"e_rms_cart_mm": e, "floor_mm": floors[name], "inside": coverage}
+            print(f"  {name:22s}{e['nominal']:10.3g}{_g(e.get('gnn_fc')):>10s}{gnn:10.3g}"
+                  f"{_g(e.get('gnn_equation_error')):>10s}{floors[name]:10.3g}{e['nominal'] / gnn:9.3g}"
+                  f"{gnn / floors[name]:8.3g}{100 * coverage:7.0f}%")
+    far = [r for r in rows.values() if r["inside"] < IN_COVERAGE]
+    near = [r for r in rows.values() if r["inside"] >= IN_COVERAGE]
+
+    def figures(method: str) -> dict:
+        gnn = f"gnn_{method}"
+        return {"off_coverage_gain_min": min((r["e_rms_cart_mm"]["nominal"] / r["e_rms_cart_mm"][gnn] for r in far),
+                                             default=None),
+                "floor_ratio_max": max((r["e_rms_cart_mm"][gnn] / r["floor_mm"] for r in rows.values()),
+                                       default=None)}
+    oe = figures("output_error")
+    out = {"logs_off_coverage_gain_min": oe["off_coverage_gain_min"], "logs_floor_ratio_max": oe["floor_ratio_max"]}
+    if "equation_error" in methods:
+        ee = figures("equation_error")
+        out.update({"logs_ee_off_coverage_gain_min": ee["off_coverage_gain_min"],
+                    "logs_ee_floor_ratio_max": ee["floor_ratio_max"]})
+        print(f"  equation error for comparison: off_coverage_gain_min={_g(ee['off_coverage_gain_min'])} "
+              f"floor_ratio_max={_g(ee['floor_ratio_max'])}")
+    if paper:
+        worse = [n for n, r in rows.items() if r["inside"] >= IN_COVERAGE
+                 and r["e_rms_cart_mm"]["gnn_output_error"] > r["e_rms_cart_mm"]["gnn_fc"]]
+        out["logs_in_coverage_beats_gnn_fc"] = not worse
+        print(f"  inside the region gnn (OE) is at least as good as GNN-FC: {'yes' if not worse else 'no: ' + ', '.join(worse)}"
+              f" ({len(near)} scenario(s))")
+    print(f"  (gain: nominal / gnn (OE); /floor: gnn (OE) / floor; far: inside < {100 * IN_COVERAGE:.0f} %)")
+    return {"scenarios": rows, "noise_rad": LOG_NOISE, "figures": out}
+
+
+def log_identification_seconds(*, quick: bool) -> dict:
+    """Wall times of output error from logs, its kernels compiled (a second call): three
+    10 s logs of plant A (two training curves and a circle of the region), and one long
+    log (a training curve driven for 600 s, 600,000 samples; 60 s with ``quick``) in a
+    process of its own, which measures its peak resident memory too."""
+    import subprocess
+    import tempfile
+
+    from pycontrol.experiment.synthetic_logs import simulated_logs
+    from pycontrol.learning.logs import read_logs
+    from pycontrol.learning.output_error import identify_logs
+    from pycontrol.model.dynamics import NominalModel
+    from pycontrol.motion.paths import Circle, TrainingCurve
+    from pycontrol.motion.trajectory import fixed_period
+    from pycontrol.plant import Fmu
+
+    plant = {"m2": 2.628, "Kt1": 0.0936, "Kt2": 0.0549, "D1": 12.0, "D2": 12.0, "mu1": 0.48, "mu2": 0.48,
+             "mu_s1": 0.24, "mu_s2": 0.24, "v_st": 0.02, "tau_max1": 3.0, "tau_max2": 3.0}
+    model = NominalModel({"D1": 8.0, "D2": 8.0, "mu1": 0.32, "mu2": 0.32}, sign_smoothing=1e-3)
+    motions = [fixed_period(TrainingCurve((0.28, 0.12), 0.02, harmonic=2), period=10.0),
+               fixed_period(TrainingCurve((0.30, 0.15), 0.03, harmonic=3), period=10.0),
+               fixed_period(Circle((0.29, 0.14), 0.04), period=10.0)]
+    long_s = 60.0 if quick else 600.0
+    code = ("import resource, sys, time\n"
+            "from pycontrol.learning.logs import read_logs\n"
+            "from pycontrol.learning.output_error import identify_logs\n"
+            "from pycontrol.model.dynamics import NominalModel\n"
+            "model = NominalModel({'D1': 8.0, 'D2': 8.0, 'mu1': 0.32, 'mu2': 0.32}, sign_smoothing=1e-3)\n"
+            "samples = read_logs([sys.argv[1]])\n"
+            "began = time.perf_counter()\n"
+            "identify_logs(model, samples)\n"
+            "print(time.perf_counter() - began, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)\n")
+    with tempfile.TemporaryDirectory() as folder, Fmu() as fmu:
+        samples = read_logs(simulated_logs(folder, motions, model=model, plant=plant, fmu=fmu, noise=LOG_NOISE))
+        if not quick:
+            identify_logs(model, samples)
+        began = time.perf_counter()
+        identify_logs(model, samples)
+        three = time.perf_counter() - began
+        long_log = simulated_logs(folder, [fixed_period(TrainingCurve((0.28, 0.12), 0.02, harmonic=2), period=10.0,
+                                                        duration=long_s)],
+                                  model=model, plant=plant, fmu=fmu, noise=LOG_NOISE, stem="long")[0]
+        done = subprocess.run([sys.executable, "-c", code, str(long_log)], capture_output=True, text=True,
+                              env={**os.environ, "PYTHONPATH": str(ROOT)})
+        if done.returncode != 0:
+            raise SystemExit(f"the long log's identification failed:\n{done.stderr[-3000:]}")
+    long_s_measured, peak_mb = map(float, done.stdout.strip().splitlines()[-1].split())
+    full = not quick
+    return {"identify_logs_s": three, "long_log_s": long_s, "long_log_samples": int(long_s * 1000),
+            "identify_long_s": long_s_measured, "identify_long_rss_mb": peak_mb,
+            "identify_600k_s": long_s_measured if full else None, "identify_600k_rss_mb": peak_mb if full else None}
+
     """mismatch.toml's identification (the gnn network's record of it) drawn into ``path``."""
     from pycontrol.experiment import report
     from pycontrol.learning.identify import IdentifiedModel

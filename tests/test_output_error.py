@@ -43,27 +43,20 @@ def _models(plant):
 
 def make_logs(folder, plant, noise, fmu, *, shift=0, seed=0):
     """Three logs of ``plant`` (1 kHz, angles rounded to 1e-6 rad encoder steps plus white
-    noise of std ``noise``), the commands those of the nominal inverse; ``shift`` delays
-    the angles by that many samples against the commands (a planted fault)."""
+    noise of std ``noise``, the commands those of the nominal inverse, this file's own
+    column names); ``shift`` delays the angles by that many samples (a planted fault)."""
     from pycontrol.experiment.plans import plan_trajectories, read_plan
     from pycontrol.experiment.scenario import Limits
+    from pycontrol.experiment.synthetic_logs import simulated_logs
 
     model, _ = _models(plant)
     limits = plant[2]
     (folder / "plan.toml").write_text(PLAN)
     motions = plan_trajectories(read_plan(folder / "plan.toml"), base_dir=folder, model=model,
                                 limits=Limits(tau_max=[0.7 * x for x in limits]))
-    rng = np.random.default_rng(seed)
-    paths = []
-    for i, motion in enumerate(motions):
-        r = drive(ctl.NominalInverse(model), motion, fmu=fmu,
-                  params={**plant[0], "tau_max1": limits[0], "tau_max2": limits[1]}).result
-        q = np.round(r.q / 1e-6) * 1e-6 + rng.normal(scale=noise, size=r.q.shape)
-        if shift:
-            q = np.concatenate([np.repeat(q[:1], shift, axis=0), q[:-shift]])
-        paths.append(folder / f"log{i}.csv")
-        np.savetxt(paths[-1], np.column_stack([r.t, r.u, q]), delimiter=",", comments="", fmt="%.10g", header=HEADER)
-    return paths
+    return simulated_logs(folder, motions, model=model, plant={**plant[0], "tau_max1": limits[0],
+                                                               "tau_max2": limits[1]},
+                          fmu=fmu, noise=noise, seed=seed, shift=shift, header=HEADER)
 
 
 def misses(identified, plant, noise, *, skip=()) -> list[str]:

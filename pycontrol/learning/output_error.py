@@ -29,7 +29,8 @@ measured ones:
   step costs one simulation with sensitivities, linear in the samples. The per-step
   sensitivities (``d x_k / d (x_0, p)``) are propagated in the compiled kernel
   (CasADi ``mapaccum``, :mod:`pycontrol.kernels`).
-* The start: the equation-error estimate on the same logs.
+* The start: the equation-error estimate on the same logs (at most
+  :data:`START_PATTERNS` of their patterns).
 * What the data determine, the base set, the coefficients and their standard errors:
   as in :mod:`pycontrol.learning.identify`, from the reduced information matrix
   ``J^T (I - P_x) J`` (the segments' states projected out) and the residual's own level.
@@ -57,13 +58,15 @@ from pycontrol.model.dynamics import NominalModel
 
 #: A direction of ``theta`` counts as left free by the data (an exact symmetry of the model,
 #: such as the torque scale against the gains) when its singular value is below this
-#: fraction of the largest; every other direction is estimated. Unlike equation error, no
-#: direction is held for noise: the residual here is the noise itself, and holding a
-#: direction the data inform at a nominal value that may be 50 % off biases every
-#: coefficient it enters (measured on plant A at 1e-6 rad: coupling inertias 1.7 % off when
-#: directions with a standard error above 100 % were held, within 0.3 % when estimated).
-#: The standard errors say how well each parameter is known.
-NULL_DIRECTION = 1e-13
+#: fraction of the largest: the singular values come from the eigenvalues of the
+#: information matrix ``J^T J``, which resolve about 1e-16 of the largest, so 1e-8 of the
+#: largest singular value, and below it a direction is rounding. Every other direction is
+#: estimated: unlike equation error, none is held for noise (the residual here is the noise
+#: itself, and holding a direction the data inform at a nominal value that may be 50 % off
+#: biases every coefficient it enters: plant A's coupling inertias 1.7 % off at 1e-6 rad
+#: when directions with a standard error above 100 % were held, within 0.3 % when
+#: estimated). The standard errors say how well each parameter is known.
+NULL_DIRECTION = 1e-7
 #: A base parameter whose relative standard error is above this is named in the trust
 #: lines as left uncertain by the noise.
 UNCERTAIN = 0.5
@@ -97,9 +100,19 @@ EXPLAINED = 1.5
 #: Margin below the torque limit at which the demanded torque counts as saturated (it is
 #: computed from filtered velocities and the model's gains: an estimate).
 SATURATION_MARGIN = 0.03
-#: A fit stops when an iteration lowers the cost by less than this fraction with a step
-#: below 1e-6 in every parameter (relative).
-STALLED = 1e-10
+#: A fit stops when an iteration lowers the cost (the residual weighed by the noise: a
+#: chi-square) by less than this: 0.01 of a unit is a tenth of a standard error along the
+#: step, well inside what the data determine.
+SETTLED = 0.01
+#: Segments per kernel call (the Jacobians of one call in memory at a time: about 20 MB).
+CHUNK = 100
+#: The equation-error start of output error uses at most about this many of the logs'
+#: patterns (every k-th: a start needs only to be near; a 10-minute log's 600,000 would
+#: cost as much as the output-error fit).
+START_PATTERNS = 30000
+#: Segments the first fit uses at most (spread evenly over the logs; 30 s of 1 kHz
+#: samples), before every segment is fitted from its estimate.
+FIRST_SEGMENTS = 150
 #: Levenberg-Marquardt iterations at most, per fit.
 ITERATIONS = 40
 #: Iterations of a pass of the first fit, after which the integration's substeps are
@@ -325,30 +338,78 @@ def _initial_states(segments: _Segments, h: float) -> np.ndarray:
     return np.concatenate([coef[:, 0, :], coef[:, 1, :]], axis=1)
 
 
+@dataclass
+class _Normal:
+    """The linearized residual at one point, reduced to what a Gauss-Newton step needs
+    (the Jacobians themselves are not kept: memory stays that of a chunk of segments).
+
+    Attributes
+    ----------
+    r : numpy.ndarray
+        (S, M) the weighted residual, M = 2 (L + 1).
+    hxx : numpy.ndarray
+        (S, 4, 4) per segment ``Jx^T Jx`` (its initial state's block).
+    hxp : numpy.ndarray
+        (S, 4, n) per segment ``Jx^T Jtheta``.
+    gx : numpy.ndarray
+        (S, 4) per segment ``Jx^T r``.
+    hpp : numpy.ndarray
+        (n, n) ``Jtheta^T Jtheta`` over every segment.
+    gp : numpy.ndarray
+        (n,) ``Jtheta^T r`` over every segment.
+    """
+
+    r: np.ndarray
+    hxx: np.ndarray
+    hxp: np.ndarray
+    gx: np.ndarray
+    hpp: np.ndarray
+    gp: np.ndarray
+
+    @property
+    def cost(self) -> float:
+        return float(np.sum(self.r ** 2))
+
+    def reduced(self, damping: float):
+        """The states eliminated (Schur complement) with Levenberg-Marquardt ``damping`` on
+        their blocks: (information (n, n), gradient (n,), Hxx^-1 (S, 4, 4))."""
+        hxx = self.hxx + damping * np.einsum("sii->si", self.hxx)[:, :, None] * np.eye(4)[None]
+        if not np.all(np.isfinite(hxx)) or np.any(np.linalg.cond(hxx) > 1e14):
+            raise _Diverged()
+        inv = np.linalg.inv(hxx)
+        a = inv @ self.hxp                                   # Hxx^-1 Hxp (S, 4, n)
+        information = self.hpp - np.einsum("sik,sil->kl", self.hxp, a)
+        gradient = self.gp - np.einsum("sil,si->l", a, self.gx)
+        return information, gradient, inv
+
+
 class _Problem:
     """The weighted angle residual of the segments and its linearization: the segment
-    kernels mapped over every segment, on as many threads as this process has cores
-    (CasADi ``map``, ``"thread"``)."""
+    kernels mapped over :data:`CHUNK` segments at a time, on as many threads as this
+    process has cores (CasADi ``map``, ``"thread"``)."""
 
     def __init__(self, model: NominalModel, segments: _Segments, h: float, weights: np.ndarray, steps: int):
         count, length = segments.u.shape[:2]
-        simulate, linearize = _kernels(model.sign_smoothing, model.modelica, h, steps, length)
-        threads = min(len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1, count)
-        # the parameters (input 2) shared by every segment, not repeated
-        self.simulate, self.linearize = (f.map(f"{f.name()}_segments", "thread", count, [2], [],
-                                               {"max_num_threads": threads}) for f in (simulate, linearize))
+        self._kernels = _kernels(model.sign_smoothing, model.modelica, h, steps, length)
+        self._threads = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+        self._maps: dict = {}
         self.model, self.segments, self.weights = model, segments, np.asarray(weights, float)
         self.n_p = len(model.names)
         self.length = length
-        self.commands = np.ascontiguousarray(segments.u.reshape(-1, 2))  # (S L, 2): the map's (2, S L), column-major
-        self._buffers = {}
+        self.chunks = [slice(a, min(a + CHUNK, count)) for a in range(0, count, CHUNK)]
+        self._w = np.tile(self.weights, length + 1)
 
-    def _call(self, function, x0, p, outputs):
-        if function not in self._buffers:   # (making one allocates the map's work: 20 ms)
-            self._buffers[function] = function.buffer()
-        buf, trigger = self._buffers[function]
-        buf.set_arg(0, memoryview(np.ascontiguousarray(x0)))   # (S, 4): the map's (4, S)
-        buf.set_arg(1, memoryview(self.commands))
+    def _call(self, which: int, x0, u, p, outputs):
+        """Kernel ``which`` (0 simulate, 1 linearize) over ``len(x0)`` segments."""
+        key = (which, len(x0))
+        if key not in self._maps:  # the parameters (input 2) shared by every segment, not repeated
+            f = self._kernels[which]
+            mapped = f.map(f"{f.name()}_{len(x0)}", "thread", len(x0), [2], [],
+                           {"max_num_threads": min(self._threads, len(x0))})
+            self._maps[key] = mapped.buffer()   # (making one allocates the map's work)
+        buf, trigger = self._maps[key]
+        buf.set_arg(0, memoryview(np.ascontiguousarray(x0)))   # (c, 4): the map's (4, c)
+        buf.set_arg(1, memoryview(np.ascontiguousarray(u)))    # (c, L, 2): the map's (2, c L)
         buf.set_arg(2, memoryview(np.ascontiguousarray(p, float)))
         for i, out in enumerate(outputs):
             buf.set_res(i, memoryview(out))
@@ -357,20 +418,70 @@ class _Problem:
     def residual(self, p: np.ndarray, x0: np.ndarray) -> np.ndarray:
         """(S, L + 1, 2) the weighted residual ``w_j (q_sim - q_measured)``."""
         y = np.empty_like(self.segments.q)   # (S, L + 1, 2): the map's (2, (L + 1) S)
-        self._call(self.simulate, x0, p, [y])
+        for c in self.chunks:
+            self._call(0, x0[c], self.segments.u[c], p, [y[c]])
         return (y - self.segments.q) * self.weights
 
-    def linearized(self, p: np.ndarray, x0: np.ndarray):
-        """Per segment the weighted residual (S, M), ``dr/dx0`` (S, M, 4), ``dr/dp``
-        (S, M, n_p), M = 2 (L + 1)."""
+    def normal(self, p: np.ndarray, x0: np.ndarray, coords: _Coordinates | None = None) -> _Normal:
+        """The residual and its normal equations at ``p``, ``x0``, the parameters' columns
+        those of ``coords``' free ones (none: the states' blocks alone)."""
         count, m = len(self.segments), 2 * (self.length + 1)
-        y = np.empty_like(self.segments.q)
-        dx = np.empty((count, 4, m))          # the map's (m, 4 S), column-major
-        dp = np.empty((count, self.n_p, m))   # the map's (m, n_p S), column-major
-        self._call(self.linearize, x0, p, [y, dx, dp])
-        w = np.tile(self.weights, self.length + 1)
-        r = ((y - self.segments.q) * self.weights).reshape(count, m)
-        return r, dx.transpose(0, 2, 1) * w[None, :, None], dp.transpose(0, 2, 1) * w[None, :, None]
+        index = [] if coords is None else coords.index
+        scale = np.zeros(0) if coords is None else coords.dp_dtheta(p)
+        n = len(index)
+        r = np.empty((count, m))
+        hxx, hxp, gx = np.empty((count, 4, 4)), np.empty((count, 4, n)), np.empty((count, 4))
+        hpp, gp = np.zeros((n, n)), np.zeros(n)
+        for c in self.chunks:
+            size = c.stop - c.start
+            y = np.empty((size, self.length + 1, 2))
+            dx = np.empty((size, 4, m))          # the map's (m, 4 c), column-major
+            dp = np.empty((size, self.n_p, m))   # the map's (m, n_p c), column-major
+            self._call(1, x0[c], self.segments.u[c], p, [y, dx, dp])
+            rc = ((y - self.segments.q[c]) * self.weights).reshape(size, m)
+            jx = dx * self._w
+            jt = dp[:, index, :] * (scale[None, :, None] * self._w)
+            r[c] = rc
+            hxx[c] = jx @ jx.transpose(0, 2, 1)
+            hxp[c] = jx @ jt.transpose(0, 2, 1)
+            gx[c] = (jx @ rc[:, :, None])[:, :, 0]
+            hpp += (jt @ jt.transpose(0, 2, 1)).sum(axis=0)
+            gp += (jt @ rc[:, :, None])[:, :, 0].sum(axis=0)
+        if not (np.all(np.isfinite(hxx)) and np.all(np.isfinite(hpp))):
+            raise _Diverged()
+        return _Normal(r, hxx, hxp, gx, hpp, gp)
+
+
+def _passes(model: NominalModel, segments: _Segments, h: float, weights: np.ndarray, coords: _Coordinates,
+            theta: np.ndarray, x0: np.ndarray, steps: int, *, states: bool = True):
+    """The fit of every free parameter (minimum-norm steps: not along the directions the data
+    leave free) in passes of :data:`PASS` iterations, until one converges at an estimate
+    that asks for no finer integration than the pass had (a stiffer friction: too coarse a
+    step bends the cost). ``states``: fit the segments' states at the start first.
+
+    Returns
+    -------
+    tuple
+        (theta, x0, Runge-Kutta steps per hold, the last pass's [_Fitted][pycontrol.learning.output_error._Fitted]).
+    """
+    for _ in range(12):
+        problem = _Problem(model, segments, h, weights, steps)
+        try:
+            if states:
+                x0 = _fit_states(problem, coords.p(theta), x0)
+            fitted = _fit(problem, coords, theta, x0, truncate=True, iterations=PASS)
+        except _Diverged:
+            steps, states = steps * 2, True
+            continue
+        theta, x0 = fitted.theta, fitted.x0
+        estimate = NominalModel(dict(zip(model.names, coords.p(theta))), sign_smoothing=model.sign_smoothing,
+                                modelica=model.modelica)
+        needed = substeps(estimate, segments.q.reshape(-1, 2), h)
+        if needed > steps:
+            steps, states = needed, True
+        elif fitted.converged:
+            break
+    return theta, x0, steps, fitted
 
 
 def _fit_states(problem: _Problem, p: np.ndarray, x0: np.ndarray, iterations: int = 4) -> np.ndarray:
@@ -378,12 +489,8 @@ def _fit_states(problem: _Problem, p: np.ndarray, x0: np.ndarray, iterations: in
     each segment on its own): a start for the joint fit that does not begin with the
     states' error in the parameters."""
     for _ in range(iterations):
-        r, jx, _ = problem.linearized(p, x0)
-        if not np.all(np.isfinite(jx)):
-            raise _Diverged()
-        hxx = np.einsum("smi,smk->sik", jx, jx)
-        gx = np.einsum("smi,sm->si", jx, r)
-        x0 = x0 - np.linalg.solve(hxx, gx[:, :, None])[:, :, 0]
+        normal = problem.normal(p, x0)
+        x0 = x0 - np.linalg.solve(normal.hxx, normal.gx[:, :, None])[:, :, 0]
     return x0
 
 
@@ -398,36 +505,14 @@ def _fit(problem: _Problem, coords: _Coordinates, theta: np.ndarray, x0: np.ndar
     damping = 1e-4
     low, high = coords.theta_bounds()
     theta = np.clip(theta, low, high)
-
-    def linear(theta, x0):
-        p = coords.p(theta)
-        r, jx, jp = problem.linearized(p, x0)
-        jt = jp[:, :, coords.index] * coords.dp_dtheta(p)[None, None, :]
-        return r, jx, jt
-
-    def reduce(r, jx, jt, lam):
-        hxx = np.einsum("smi,smk->sik", jx, jx)
-        hxx = hxx + lam * np.einsum("sii->si", hxx)[:, :, None] * np.eye(4)[None]
-        hxp = np.einsum("smi,smk->sik", jx, jt)
-        gx = np.einsum("smi,sm->si", jx, r)
-        if not np.all(np.isfinite(hxx)) or np.any(np.linalg.cond(hxx) > 1e14):
-            raise _Diverged()
-        inv = np.linalg.inv(hxx)
-        hpp = np.einsum("smi,smk->ik", jt, jt)
-        gp = np.einsum("smi,sm->i", jt, r)
-        a = np.einsum("sik,skl->sil", inv, hxp)          # Hxx^-1 Hxp
-        hred = hpp - np.einsum("sik,sil->kl", hxp, a)
-        gred = gp - np.einsum("sil,si->l", a, gx)
-        return hred, hpp, gred, inv, hxp, gx
-
-    r, jx, jt = linear(theta, x0)
-    cost = float(np.sum(r ** 2))
+    normal = problem.normal(coords.p(theta), x0, coords)
+    cost = normal.cost
     converged = False
     for _ in range(iterations):
         improved = False
         for _ in range(12):
-            hred, hpp, gred, inv, hxp, gx = reduce(r, jx, jt, damping)
-            hdamped = hred + damping * np.diag(np.diag(hpp))
+            hred, gred, inv = normal.reduced(damping)
+            hdamped = hred + damping * np.diag(np.diag(normal.hpp))
             rcond = ITERATION_RCOND if truncate else 1e-7
             step = _min_norm_step(hdamped, gred, rcond)
             # a parameter at a bound the step would cross is held there for this step
@@ -437,7 +522,7 @@ def _fit(problem: _Problem, coords: _Coordinates, theta: np.ndarray, x0: np.ndar
                 step = np.zeros_like(step)
                 step[~held] = _min_norm_step(hdamped[np.ix_(~held, ~held)], gred[~held], rcond)
             step = np.clip(theta + step, low, high) - theta
-            dx0 = -np.einsum("sik,sk->si", inv, gx + np.einsum("sik,k->si", hxp, step))
+            dx0 = -np.einsum("sik,sk->si", inv, normal.gx + normal.hxp @ step)
             trial_theta, trial_x0 = theta + step, x0 + dx0
             trial_cost = float(np.sum(problem.residual(coords.p(trial_theta), trial_x0) ** 2))
             if np.isfinite(trial_cost) and trial_cost < cost:
@@ -449,12 +534,12 @@ def _fit(problem: _Problem, coords: _Coordinates, theta: np.ndarray, x0: np.ndar
             converged = True
             break
         decrease = cost - trial_cost
-        r, jx, jt = linear(theta, x0)
-        cost = float(np.sum(r ** 2))
-        if decrease <= STALLED * cost and float(np.abs(step).max(initial=0.0)) < 1e-6:
+        normal = problem.normal(coords.p(theta), x0, coords)
+        cost = normal.cost
+        if decrease <= SETTLED:
             converged = True
             break
-    return _Fitted(theta, x0, reduce(r, jx, jt, 0.0)[0], cost, r, converged)
+    return _Fitted(theta, x0, normal.reduced(0.0)[0], cost, normal.r, converged)
 
 
 @dataclass
@@ -474,7 +559,7 @@ class _Fitted:
     r : numpy.ndarray
         (S, M) the weighted residual.
     converged : bool
-        Whether it stopped for a stalled cost or a step no trial improved on (not for the
+        Whether it stopped for a settled cost or a step no trial improved on (not for the
         iteration limit).
     """
 
@@ -687,61 +772,47 @@ def _identify(model, logs, *, start, tau_max, fixed, patterns, metadata) -> Fit:
     kept = segments.select(~saturated)
     x0 = _initial_states(kept, h)
     steps = substeps(start_model, kept.q.reshape(-1, 2), h)
-    # first every free parameter (minimum-norm steps: not along the directions the data
-    # leave free), in passes of PASS iterations while the estimate asks for finer
-    # integration than the pass had (a stiffer friction: too coarse a step bends the cost)
-    for _ in range(12):
-        problem = _Problem(model, kept, h, weights, steps)
-        try:
-            x0 = _fit_states(problem, coords.p(theta), x0)
-            fitted = _fit(problem, coords, theta, x0, truncate=True, iterations=PASS)
-        except _Diverged:
-            steps *= 2
-            continue
-        theta, x0 = fitted.theta, fitted.x0
-        estimate = NominalModel(dict(zip(model.names, coords.p(theta))), sign_smoothing=model.sign_smoothing,
-                                modelica=model.modelica)
-        needed = substeps(estimate, kept.q.reshape(-1, 2), h)
-        if needed > steps:
-            steps = needed
-        elif fitted.converged:
-            break
+    # a long log: the fit first on FIRST_SEGMENTS of its segments spread evenly over it, then
+    # on all of them from there (a few iterations), their states fitted first
+    chosen = np.zeros(len(kept), bool)
+    chosen[np.unique(np.linspace(0, len(kept) - 1, min(len(kept), FIRST_SEGMENTS)).round().astype(int))] = True
+    theta, x0[chosen], steps, fitted = _passes(model, kept.select(chosen), h, weights, coords, theta, x0[chosen],
+                                               steps)
+    if not chosen.all():
+        x0[~chosen] = _fit_states(_Problem(model, kept.select(~chosen), h, weights, steps), coords.p(theta),
+                                  x0[~chosen])
+        theta, x0, steps, fitted = _passes(model, kept, h, weights, coords, theta, x0, steps, states=False)
+    r = fitted.r
     # the base set (as in identify): one parameter per direction the data see; the others
     # (the model's exact symmetries: the torque scale against the gains, ...) are held where
-    # the first fit left them (at its minimum: holding them at their start values instead
-    # moved plant A's cost from 43636 to 1.9e7, and 40 iterations to come back), and the
-    # base set polished from there: its information matrix gives the standard errors
+    # the fit left them (at its minimum: holding them at their start values instead moved
+    # plant A's cost from 43636 to 1.9e7). The base set's information matrix is the fit's,
+    # restricted to it: its standard errors.
     from scipy.linalg import qr
 
     s, vt = _eig_desc(fitted.information)
     rank = int(np.count_nonzero(s > s[0] * NULL_DIRECTION))
     _, _, pivots = qr(vt[:rank], pivoting=True)
-    base_names = [free[k] for k in sorted(pivots[:rank].tolist())]
-    first = dict(zip(model.names, coords.p(theta).tolist()))
-    sub = _Coordinates(NominalModel(first, sign_smoothing=model.sign_smoothing, modelica=model.modelica), base_names,
-                       linear=True)
-    theta_b = np.array([_theta_of(sub, n, first[n]) for n in base_names])
-    polished = _fit(problem, sub, theta_b, x0, truncate=False)
-    theta_b, x0, hred_b, r = polished.theta, polished.x0, polished.information, polished.r
-    sigma = math.sqrt(polished.cost / max(r.size - 4 * len(kept) - len(base_names), 1))
-    s_b, vt_b = _eig_desc(hred_b)
-    cov = np.linalg.pinv(hred_b) * sigma ** 2
-    p = sub.p(theta_b)
-    derivative = sub.dp_dtheta(p)
-    errors = {n: float(math.sqrt(max(cov[k, k], 0.0)) * derivative[k]) for k, n in enumerate(base_names)}
+    index = sorted(pivots[:rank].tolist())
+    base_names = [free[k] for k in index]
     values = dict(model.parameters)
-    values.update({n: float(p[model.names.index(n)]) for n in free})
-    theta_all = np.array([_theta_of(coords, n, values[n]) for n in free])
-    s, vt = _eig_desc(_fit(problem, coords, theta_all, x0, truncate=True, iterations=0).information)
-    rank = int(np.count_nonzero(s > s[0] * NULL_DIRECTION))
+    values.update(zip(free, coords.p(theta)[coords.index].tolist()))
+    sub = _Coordinates(NominalModel(values, sign_smoothing=model.sign_smoothing, modelica=model.modelica), base_names,
+                       linear=True)
+    p = sub.p(np.array([_theta_of(sub, n, values[n]) for n in base_names]))
+    scale = sub.dp_dtheta(p) / coords.dp_dtheta(p)[index]   # d theta / d theta_base
+    hred_b = fitted.information[np.ix_(index, index)] * np.outer(scale, scale)
+    sigma = math.sqrt(fitted.cost / max(r.size - 4 * len(kept) - len(base_names), 1))
+    s_b, _ = _eig_desc(hred_b)
+    cov = np.linalg.pinv(hred_b) * sigma ** 2
+    errors = {n: float(math.sqrt(max(cov[k, k], 0.0)) * sub.dp_dtheta(p)[k]) for k, n in enumerate(base_names)}
     determined = _determined_coefficients(model, values, free, vt[:rank], sub, base_names, cov)
     held_names = [n for n in free if n not in base_names]
     held = _held_reasons(model, patterns, held_names, vt[:rank], free, base_names) if patterns is not None else \
         {n: "the data do not determine it" for n in held_names}
     uncertain = [n for n in base_names if errors[n] > UNCERTAIN * abs(values[n])]
-    low, high = sub.theta_bounds()
-    bounded = [f"{n} = {values[n]:.3g}" for k, n in enumerate(base_names)
-               if not low[k] + 1e-9 < theta_b[k] < high[k] - 1e-9]
+    low, high = coords.theta_bounds()
+    bounded = [f"{free[k]} = {values[free[k]]:.3g}" for k in index if not low[k] + 1e-9 < theta[k] < high[k] - 1e-9]
     residual = r.reshape(len(kept), length + 1, 2) / weights
     rms = np.sqrt(np.mean(residual ** 2, axis=(0, 1)))
     worst = []
@@ -762,7 +833,7 @@ def _identify(model, logs, *, start, tau_max, fixed, patterns, metadata) -> Fit:
     identified = IdentifiedModel(
         parameters=values, start=dict(model.parameters), sign_smoothing=model.sign_smoothing, base=base_names,
         standard_errors=errors, held=held, determined=determined, scales=dict(coords.additive),
-        condition=float(s_b[0] / s_b[-1]) if len(s_b) and s_b[-1] > 0 else math.inf,
+        condition=float(s_b[0] / max(s_b[-1], s_b[0] * 1e-16)) if len(s_b) else 1.0,
         residual_rms={"angles_after": rms.tolist(), "noise": noise.tolist()},
         data=data, method="output_error", trust=tuple(trust),
         metadata={**(metadata or {}), "segment_s": SEGMENT, "substeps": steps, "segments": int(len(kept)),
@@ -823,7 +894,8 @@ def identify_logs(model: NominalModel, samples: list, *, tau_max=None, method: s
         tau_max = (model.parameters.get("tau_max1", math.inf), model.parameters.get("tau_max2", math.inf))
     patterns, hot = log_patterns(model, samples, tau_max)
     meta = {**(metadata or {}), "logs": [str(s.path) for s in samples]}
-    start = identify(model, patterns, metadata=meta)
+    thin = 1 if method == "equation_error" else max(1, math.ceil(len(patterns) / START_PATTERNS))
+    start = identify(model, patterns.every(thin), metadata=meta)
     if method == "equation_error":
         trust = (f"left out {hot} patterns where the servo's demanded torque reaches its limit",) if hot else ()
         return replace(start, trust=start.trust + trust)

@@ -94,6 +94,11 @@ class TeachingPatterns:
         return cls(t=result.t, q=result.q, qd=result.qd, qdd=result.qdd, u=result.u, valid=valid,
                    source=source or result.source)
 
+    def every(self, step: int) -> "TeachingPatterns":
+        """Every ``step``-th pattern (a thinned set: the same motion, fewer rows)."""
+        return TeachingPatterns(*(getattr(self, k)[::step] for k in ("t", "q", "qd", "qdd", "u", "valid")),
+                                source=f"{self.source} (every {step})" if step > 1 else self.source)
+
     def concatenate(self, other: "TeachingPatterns") -> "TeachingPatterns":
         """These patterns followed by ``other``'s."""
         return TeachingPatterns(*(np.concatenate([getattr(self, k), getattr(other, k)])
