@@ -119,7 +119,8 @@ def main() -> None:
         reteach(args.reteach, Cache(args.cache))
     identify_s = identification_seconds()
     timing = log_identification_seconds(quick=args.quick)
-    print(f"identification from three 10 s logs (output error): {timing['identify_logs_s']:.3g} s; from one "
+    what = "one 10 s log (quick)" if args.quick else "three 10 s logs"
+    print(f"identification from {what} (output error): {timing['identify_logs_s']:.3g} s; from one "
           f"{timing['long_log_s']:.0f} s log ({timing['long_log_samples']} samples): {timing['identify_long_s']:.3g} s, "
           f"{timing['identify_long_rss_mb']:.0f} MB at most")
     design_s = design_seconds(quick=args.quick)
@@ -169,6 +170,10 @@ def floor_mm(result, scenario, fmu) -> float:
 
 #: The logs' noise [rad] (white, on angles rounded to 1e-6 rad encoder steps).
 LOG_NOISE = 1e-6
+#: The logs' motions are timed under this fraction of the torque limits (a log of an arm at
+#: work, not at its limits: the minimum-time law's rectangle at the limits themselves
+#: saturates on a plant with more friction than the model).
+LOG_TORQUE = 0.7
 
 
 def logs_section(names, loaded, floors, *, fmu, cache, quick: bool, paper: bool) -> dict:
@@ -189,12 +194,15 @@ def logs_section(names, loaded, floors, *, fmu, cache, quick: bool, paper: bool)
     methods = ("output_error",) if quick else ("output_error", "equation_error")
     chosen = names
     print(f"\nfrom three logs per plant ({LOG_NOISE:g} rad noise on 1e-6 rad encoder steps; the region plan's "
-          "training curve, circle and rounded rectangle): Cartesian E_rms [mm]")
+          f"training curve, circle and rounded rectangle timed under {LOG_TORQUE:.0%} of the torque limits"
+          f"{'; quick: a 3 s training curve and the circle' if quick else ''}): Cartesian E_rms [mm]")
     print(f"  {'scenario':22s}{'nominal':>10s}{'GNN-FC':>10s}{'gnn (OE)':>10s}{'gnn (EE)':>10s}{'floor':>10s}"
-          f"{'gain':>9s}{'/floor':>8s}{'inside':>8s}")
+          f"{'gain':>10s}{'/floor':>10s}{'inside':>8s}")
     rows, made = {}, {}
     plan = read_plan(ROOT / "scenarios" / "data" / "region_plan.toml")
     plan = plan.model_copy(update={"motions": plan.motions[1:]})  # the training curve, circle, rectangle
+    if quick:
+        plan = plan.model_copy(update={"period": 3.0, "motions": plan.motions[:1]})
     with tempfile.TemporaryDirectory() as folder:
         for name in chosen:
             scenario = loaded[name]
@@ -202,8 +210,8 @@ def logs_section(names, loaded, floors, *, fmu, cache, quick: bool, paper: bool)
             model = builders.controller_model(scenario, fmu.parameters)
             key = repr((sorted(params.items()), sorted(model.parameters.items())))
             if key not in made:  # one arm, one set of logs, for all its scenarios
-                motions = plan_trajectories(plan, base_dir=ROOT / "scenarios" / "data", model=model,
-                                            limits=scenario.limits)
+                limits = scenario.limits.model_copy(update={"tau_max": [LOG_TORQUE * x for x in scenario.limits.tau_max]})
+                motions = plan_trajectories(plan, base_dir=ROOT / "scenarios" / "data", model=model, limits=limits)
                 made[key] = simulated_logs(Path(folder) / f"plant{len(made)}", motions, model=model, plant=params,
                                            fmu=fmu, noise=LOG_NOISE, seed=len(made))
             e, coverage = {}, None
@@ -222,8 +230,8 @@ def logs_section(names, loaded, floors, *, fmu, cache, quick: bool, paper: bool)
             gnn = e["gnn_output_error"]
             rows[name] = {"e_rms_cart_mm": e, "floor_mm": floors[name], "inside": coverage}
             print(f"  {name:22s}{e['nominal']:10.3g}{_g(e.get('gnn_fc')):>10s}{gnn:10.3g}"
-                  f"{_g(e.get('gnn_equation_error')):>10s}{floors[name]:10.3g}{e['nominal'] / gnn:9.3g}"
-                  f"{gnn / floors[name]:8.3g}{100 * coverage:7.0f}%")
+                  f"{_g(e.get('gnn_equation_error')):>10s}{floors[name]:10.3g}{e['nominal'] / gnn:10.3g}"
+                  f"{gnn / floors[name]:10.3g}{100 * coverage:7.0f}%")
     far = [r for r in rows.values() if r["inside"] < IN_COVERAGE]
     near = [r for r in rows.values() if r["inside"] >= IN_COVERAGE]
 
@@ -254,8 +262,9 @@ def logs_section(names, loaded, floors, *, fmu, cache, quick: bool, paper: bool)
 def log_identification_seconds(*, quick: bool) -> dict:
     """Wall times of output error from logs, its kernels compiled (a second call): three
     10 s logs of plant A (two training curves and a circle of the region), and one long
-    log (a training curve driven for 600 s, 600,000 samples; 60 s with ``quick``) in a
-    process of its own, which measures its peak resident memory too."""
+    log (a training curve driven for 600 s, 600,000 samples) in a process of its own, which
+    measures its peak resident memory too. ``quick``: one 10 s log, and a 10 s long one, a smoke
+    run."""
     import subprocess
     import tempfile
 
@@ -273,7 +282,9 @@ def log_identification_seconds(*, quick: bool) -> dict:
     motions = [fixed_period(TrainingCurve((0.28, 0.12), 0.02, harmonic=2), period=10.0),
                fixed_period(TrainingCurve((0.30, 0.15), 0.03, harmonic=3), period=10.0),
                fixed_period(Circle((0.29, 0.14), 0.04), period=10.0)]
-    long_s = 60.0 if quick else 600.0
+    long_s = 10.0 if quick else 600.0
+    if quick:
+        motions = motions[:1]
     code = ("import resource, sys, time\n"
             "from pycontrol.learning.logs import read_logs\n"
             "from pycontrol.learning.output_error import identify_logs\n"

@@ -20,6 +20,7 @@ The chosen parts are then fitted on all patterns. The test motion never decides 
 
 from __future__ import annotations
 
+import math
 from dataclasses import replace
 
 import numpy as np
@@ -116,6 +117,13 @@ def fit_grounded(model, patterns, *, motions: int, units: int, metadata: dict | 
     identify_part = identify_part or _equation_error(model, patterns, motions)
     train, held = split_holdout(patterns, motions)
     record = {"held_out": {"patterns": int(len(held.t)), "motion": motions - 1 if motions > 1 else "last quarter"}}
+    if not held.valid.any():
+        from pycontrol.learning.patterns import TrainingError
+
+        part = f"the last of the {motions} motions or logs" if motions > 1 else "the last quarter of the data"
+        raise TrainingError(f"the held-out part ({part}, {len(held.t)} patterns) has no sample below the torque "
+                            "limits: nothing to judge the identification and the correction by; put last a motion "
+                            "or log on which the arm does not saturate")
     nominal_error = command_error(_model_command(model, held), held)
     identified = None
     try:
@@ -132,7 +140,7 @@ def fit_grounded(model, patterns, *, motions: int, units: int, metadata: dict | 
         record["identification"].update(held=identified.held, base=list(identified.base))
         if log:
             for name, why in identified.held.items():
-                log(f"identification: {name} held at its nominal value {identified.start[name]:.6g}: {why}")
+                log(held_line(identified, name, why))
     base = identified.model if identified is not None else model
     base_error = command_error(_model_command(base, held), held)
     try:
@@ -170,7 +178,26 @@ def identified_model(model, patterns, *, motions: int, metadata: dict | None = N
     result = identify_part("all", {**(metadata or {}), "decision": decision})
     if log:
         for name, why in result.held.items():
-            log(f"identification: {name} held at its nominal value {result.start[name]:.6g}: {why}")
+            log(held_line(result, name, why))
     if not decision["chosen"]:
         result = replace(result, parameters=dict(result.start), base=(), standard_errors={}, determined={})
     return result
+
+
+def held_line(identified: IdentifiedModel, name: str, why: str) -> str:
+    """The console line of a parameter the identification held: at its nominal value, or
+    (output error) where the fit of every parameter left it.
+
+    Parameters
+    ----------
+    identified : IdentifiedModel
+        The identification.
+    name : str
+        The parameter held.
+    why : str
+        The reason (from ``identified.held``).
+    """
+    value, start = identified.parameters[name], identified.start[name]
+    at = (f"its nominal value {start:.6g}" if math.isclose(value, start, rel_tol=1e-9)
+          else f"{value:.6g} (nominal {start:.6g}; where the fit of every parameter left it)")
+    return f"identification: {name} held at {at}: {why}"

@@ -419,6 +419,10 @@ def _identify(model: NominalModel, patterns, *, fixed=FIXED, min_speed: float | 
     _, _, pivots = qr(vt[:rank], pivoting=True)
     base = sorted(pivots[:rank].tolist())
     base_names = [free[k] for k in base]
+    if not base_names:
+        raise IdentificationError(f"the data determine no parameter above their noise ({int(counts.sum())} valid "
+                                  f"samples of {patterns.source or 'unnamed patterns'}): give a longer or livelier "
+                                  "log, below the torque limits")
     # held parameters start again from their start values; refit the base set alone
     sub = _Coordinates(model, base_names)
     theta_b = np.array([theta[free.index(n)] for n in base_names])
@@ -503,16 +507,21 @@ def coefficients(model: NominalModel) -> dict[str, float]:
     return dict(zip(names, np.asarray(f(model.p)[0]).ravel().tolist()))
 
 
-def _determined_coefficients(model, values, free, directions, coords, base, cov) -> dict[str, float]:
+def _determined_coefficients(model, values, free, directions, coords, base, cov, *,
+                             direction_coords=None) -> dict[str, float]:
     """Coefficient name -> standard error, for the coefficients whose gradient (in the free
-    parameters' theta) lies in the span of the determined directions."""
+    parameters' theta of ``direction_coords``, default ``coords``) lies in the span of the
+    determined ``directions``; the error from ``cov``, the base parameters' covariance in
+    ``coords``' theta."""
     fitted = NominalModel({**model.parameters, **values}, sign_smoothing=model.sign_smoothing)
     f, names = _coefficient_function(model.sign_smoothing, model.modelica, len(model.names))
     jac = np.asarray(f(fitted.p)[1])
+
+    def scales(c, which):
+        return np.array([c.additive.get(n, fitted.p[model.names.index(n)]) for n in which])
     index = [model.names.index(n) for n in free]
-    scale = np.array([coords.additive.get(n, fitted.p[i]) for n, i in zip(free, index)])
-    grad = jac[:, index] * scale[None, :]
-    base_index = [free.index(n) for n in base]
+    grad = jac[:, index] * scales(direction_coords or coords, free)[None, :]
+    grad_base = jac[:, [model.names.index(n) for n in base]] * scales(coords, base)[None, :]
     out = {}
     for k, name in enumerate(names):
         g = grad[k]
@@ -521,7 +530,7 @@ def _determined_coefficients(model, values, free, directions, coords, base, cov)
             continue
         outside = g - directions.T @ (directions @ g) if len(directions) else g
         if np.linalg.norm(outside) <= 1e-2 * norm:
-            gb = g[base_index]
+            gb = grad_base[k]
             out[name] = float(math.sqrt(max(gb @ cov @ gb, 0.0)))
     return out
 

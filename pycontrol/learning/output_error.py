@@ -806,7 +806,7 @@ def _identify(model, logs, *, start, tau_max, fixed, patterns, metadata) -> Fit:
     s_b, _ = _eig_desc(hred_b)
     cov = np.linalg.pinv(hred_b) * sigma ** 2
     errors = {n: float(math.sqrt(max(cov[k, k], 0.0)) * sub.dp_dtheta(p)[k]) for k, n in enumerate(base_names)}
-    determined = _determined_coefficients(model, values, free, vt[:rank], sub, base_names, cov)
+    determined = _determined_coefficients(model, values, free, vt[:rank], sub, base_names, cov, direction_coords=coords)
     held_names = [n for n in free if n not in base_names]
     held = _held_reasons(model, patterns, held_names, vt[:rank], free, base_names) if patterns is not None else \
         {n: "the data do not determine it" for n in held_names}
