@@ -1,18 +1,18 @@
 """The default learned controller's fit: identify the arm, then learn what is left.
 
 ``gnn`` commands a model of the arm plus a gated local correction
-(:mod:`pycontrol.learning.residual`). The model is the nominal one with its physical
-parameters identified from the teaching patterns (:mod:`pycontrol.learning.identify`):
+([pycontrol.learning.residual][pycontrol.learning.residual]). The model is the nominal one with its physical
+parameters identified from the teaching patterns ([pycontrol.learning.identify][pycontrol.learning.identify]):
 physics holds everywhere, so it is global and ungated. The correction learns what the
 model's form lacks, where the patterns were, and fades outside them.
 
 Each part is decided on training data alone: the patterns of one training motion are held
 out (the last motion; with a single motion, the last quarter of it), the parts are fitted
 on the others and judged on it by the command error (the weighted RMS of the model's
-command minus the applied one, :func:`command_error`):
+command minus the applied one, [command_error][pycontrol.learning.grounded.command_error]):
 
 * identified or nominal parameters: the identified ones when they predict the held-out
-  commands better (by :data:`MARGIN`);
+  commands better (by ``MARGIN``);
 * correction or none: the correction when it improves on that model there.
 
 The chosen parts are then fitted on all patterns. The test motion never decides anything.
@@ -107,7 +107,7 @@ def fit_grounded(model, patterns, *, motions: int, units: int, metadata: dict | 
 
     Returns
     -------
-    (network, record): the :class:`pycontrol.learning.residual.GatedResidualNetwork` on the
+    (network, record): the [GatedResidualNetwork][pycontrol.learning.residual.GatedResidualNetwork] on the
     chosen model (its ``nominal_parameters`` are that model's; zero correction when none is
     chosen; ``metadata["identification"]`` the identification on all patterns), and a
     JSON-ready record of the decisions with their held-out errors.
@@ -167,7 +167,7 @@ def identified_model(model, patterns, *, motions: int, metadata: dict | None = N
     """The ``identified`` controller's model: the identification on all patterns, kept
     only where it predicts the held-out motion better than the nominal model (else the
     nominal parameters, with the reason in ``metadata["decision"]``); ``identify_part``
-    as in :func:`fit_grounded`."""
+    as in [fit_grounded][pycontrol.learning.grounded.fit_grounded]."""
     identify_part = identify_part or _equation_error(model, patterns, motions)
     train, held = split_holdout(patterns, motions)
     nominal_error = command_error(_model_command(model, held), held)

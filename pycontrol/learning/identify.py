@@ -1,6 +1,6 @@
 """Identification: the arm's physical parameters estimated from teaching patterns.
 
-The controllers' model (:class:`pycontrol.model.dynamics.NominalModel`, derived from the
+The controllers' model ([NominalModel][pycontrol.model.dynamics.NominalModel], derived from the
 Modelica source) has the parameters of the physics: masses, centres of gravity, motor
 inertias, gains, friction (viscous, Coulomb, Stribeck). Where a plant differs from the
 model in these, the difference holds on every motion, so estimating them carries over the
@@ -9,7 +9,7 @@ whole workspace, which a network learned on local data cannot.
 The estimate is nonlinear least squares on the teaching patterns' commands,
 ``min sum_k sum_j w_j^2 (u_j(q_k, qd_k, qdd_k; p) - u_kj)^2`` over the valid samples,
 formulated with the model's CasADi functions (the inverse and its Jacobian in the
-parameters, compiled: :mod:`pycontrol.kernels`) and solved by Gauss-Newton with a line
+parameters, compiled: [pycontrol.kernels][pycontrol.kernels]) and solved by Gauss-Newton with a line
 search. ``w_j`` is one over the RMS of joint j's command beyond its angle (``u - q``, what
 the dynamics explain), so both joints weigh alike.
 
@@ -17,21 +17,21 @@ the dynamics explain), so both joints weigh alike.
   positive (positive, scale-free: ``theta`` is a relative change), ``p_i = s_i theta_i``
   for one that starts at zero (a Stribeck excess; ``s_i`` the typical size of parameters
   of its unit). Bounds are the Modelica declarations' (``min``, ``max``); the geometry
-  (:data:`FIXED`: link lengths, gear ratios) is taken as known.
+  (``FIXED``: link lengths, gear ratios) is taken as known.
 * What the data determine (the base parameters, as in Gautier & Khalil's method): the SVD
   of the weighted Jacobian ``J = dr/dtheta`` at the estimate. A direction ``v_k`` of
   singular value ``s_k`` is determined when its standard error ``sigma / s_k`` is below
-  :data:`DETERMINED` (``sigma`` the residual's RMS). QR with column pivoting of those
+  ``DETERMINED`` (``sigma`` the residual's RMS). QR with column pivoting of those
   directions then picks one parameter per direction (the base set); the others are held
   at their start values, named, with the reason, and the fit is repeated over the base set.
   The quantities to judge an identification by are the model's command coefficients
-  (:func:`coefficients`: inertias, damping, Coulomb and static friction, each over the
+  ([coefficients][pycontrol.learning.identify.coefficients]: inertias, damping, Coulomb and static friction, each over the
   servo gain), functions of the parameters that any equivalent parameter set shares: a
   coefficient is determined when its gradient lies in the span of the determined directions.
 * Standard errors from ``sigma^2 (J^T J)^-1`` over the base set; the condition number is
   ``s_max / s_min`` of the base set's scaled Jacobian.
 
-The result is an artifact (:class:`IdentifiedModel`): values, uncertainties, what was
+The result is an artifact ([IdentifiedModel][pycontrol.learning.identify.IdentifiedModel]): values, uncertainties, what was
 held and why, and the digest of the data it came from.
 """
 
@@ -55,7 +55,7 @@ FIXED = ("l1", "l2", "k1", "k2")
 #: Largest standard error of a direction of ``theta`` (relative) for the data to determine it.
 DETERMINED = 2e-3
 FORMAT = "pycontrol.identified/1"
-#: The estimators (:attr:`IdentifiedModel.method`).
+#: The estimators ([method][IdentifiedModel.method]).
 METHODS = ("equation_error", "output_error")
 #: Directions the Gauss-Newton steps may move along, relative to the largest singular value
 #: (the steps are minimum-norm: the others stay where they started).
@@ -147,15 +147,15 @@ class IdentifiedModel(Artifact):
     standard_errors : name -> standard error [SI] of each base parameter.
     held : name -> why it was held at its start value.
     determined : name -> standard error [rad per unit] of each model coefficient
-        (:func:`coefficients`) the data determine.
+        ([coefficients][pycontrol.learning.identify.coefficients]) the data determine.
     scales : name -> ``s_i`` of the additive parameters (those that started at zero).
     condition : condition number of the base set's scaled Jacobian.
     residual_rms : per joint, the RMS command residual before and after [rad].
-    data : SHA-256 of the teaching patterns (:func:`data_digest`), and their count.
+    data : SHA-256 of the teaching patterns ([data_digest][pycontrol.learning.identify.data_digest]), and their count.
     metadata : JSON-ready: what it was computed from.
     method : "equation_error" (the command fitted on filtered, differentiated angles) or
         "output_error" (the simulated angles fitted to the measured ones,
-        :mod:`pycontrol.learning.output_error`).
+        [pycontrol.learning.output_error][pycontrol.learning.output_error]).
     trust : lines saying what to trust it for: the noise level, the residual against it,
         what was left out (output error).
     """
@@ -192,7 +192,7 @@ class IdentifiedModel(Artifact):
         return NominalModel(self.parameters, sign_smoothing=self.sign_smoothing)
 
     def coefficients(self, values: dict | None = None) -> dict[str, float]:
-        """The model's coefficients (:func:`coefficients`) for ``values`` (name -> value, any
+        """The model's coefficients ([coefficients][pycontrol.learning.identify.coefficients]) for ``values`` (name -> value, any
         subset of the parameters; default: the identified ones)."""
         return coefficients(NominalModel({**self.start, **(values or self.parameters)},
                                          sign_smoothing=self.sign_smoothing))
@@ -254,8 +254,8 @@ class _Coordinates:
         no barrier near zero, where a logarithmic coordinate stalls a fit whose path
         passes close to it (output error: plant A's ``JM2`` drawn to 1e-16 while the
         coupling inertias stayed 10 % off). The declared ranges are bounds on ``theta``
-        ([theta_bounds][pycontrol.learning.identify._Coordinates.theta_bounds]), a
-        positive parameter's lower one :data:`POSITIVE_FLOOR` of its scale. Default:
+        (``theta_bounds``), a
+        positive parameter's lower one ``POSITIVE_FLOOR`` of its scale. Default:
         logarithmic for positive starts, clamped to the declared ranges.
     """
 
@@ -364,7 +364,7 @@ def _away_from_reversals(patterns, min_speed: float):
 def identify(model: NominalModel, patterns, *, fixed=FIXED, min_speed: float | None = None,
              metadata: dict | None = None) -> IdentifiedModel:
     """Estimate ``model``'s parameters from teaching patterns of the actual plant (see
-    :func:`_identify` for the parameters). BLAS runs on one thread: the products here are
+    ``_identify`` for the parameters). BLAS runs on one thread: the products here are
     of 20 columns, and a second thread on a shared core only waits."""
     from threadpoolctl import threadpool_limits
 
@@ -379,7 +379,7 @@ def _identify(model: NominalModel, patterns, *, fixed=FIXED, min_speed: float | 
     Parameters
     ----------
     model : the start (the nominal model); its parameters not in ``fixed`` are estimated.
-    patterns : :class:`pycontrol.learning.patterns.TeachingPatterns` (``u`` the applied command,
+    patterns : [TeachingPatterns][pycontrol.learning.patterns.TeachingPatterns] (``u`` the applied command,
         ``valid`` False where a joint saturated).
     fixed : parameters taken as known.
     min_speed : samples where a joint turns slower than this [rad/s] are left out for that
@@ -456,7 +456,7 @@ def _identify(model: NominalModel, patterns, *, fixed=FIXED, min_speed: float | 
     return result
 
 
-#: Reference speeds of :func:`coefficients` [rad/s]: a fast one (beyond the Stribeck
+#: Reference speeds of [coefficients][pycontrol.learning.identify.coefficients] [rad/s]: a fast one (beyond the Stribeck
 #: region) and a slow one (inside it, above the Coulomb regularization of 1e-3 rad/s).
 FAST, SLOW = 1.0, 0.005
 
@@ -499,9 +499,9 @@ def coefficients(model: NominalModel) -> dict[str, float]:
     * ``inertiaJK@q2=0``, ``@q2=90``: d u_J / d qdd_K at rest, arm stretched and bent
       (the own and coupled inertias over the servo gain ``Kp Kv Kt``) [rad s^2/rad];
     * ``centrifugalJ``: d^2 u_J / d qd_K^2 / 2 of the other joint's speed at q2 = 90 deg;
-    * ``dampingJ``: d u_J / d qd_J at :data:`FAST` (``1/Kp + D / (Kp Kv Kt)``);
-    * ``coulombJ``: the command's odd part at :data:`FAST` beyond that slope (the Coulomb
-      level over the gain); ``staticJ``: its odd part at :data:`SLOW` (with the Stribeck excess).
+    * ``dampingJ``: d u_J / d qd_J at ``FAST`` (``1/Kp + D / (Kp Kv Kt)``);
+    * ``coulombJ``: the command's odd part at ``FAST`` beyond that slope (the Coulomb
+      level over the gain); ``staticJ``: its odd part at ``SLOW`` (with the Stribeck excess).
     """
     f, names = _coefficient_function(model.sign_smoothing, model.modelica, len(model.names))
     return dict(zip(names, np.asarray(f(model.p)[0]).ravel().tolist()))

@@ -1,7 +1,7 @@
 """Output-error identification: the model simulated under the logged commands and fitted
 to the measured angles (the simulation error).
 
-Equation error (:mod:`pycontrol.learning.identify`) fits the command ``u(q, qd, qdd; p)``
+Equation error ([pycontrol.learning.identify][pycontrol.learning.identify]) fits the command ``u(q, qd, qdd; p)``
 to angles filtered and differentiated twice; noise in those regressors biases it
 (errors-in-variables: the second derivative multiplies noise by ``(2 pi f)^2``). Here the
 angles are not differentiated at all. The model derived from the Modelica package is
@@ -11,13 +11,13 @@ measured ones:
 * The forward dynamics come from the derived inverse: below saturation the command is
   affine in the acceleration, ``u = a(q, qd; p) + B(q; p) qdd``, so
   ``qdd = B^-1 (u - a)`` (checked symbolically when the model is built).
-* Integration: classical Runge-Kutta, at least :data:`SUBSTEPS` steps per hold of the
+* Integration: classical Runge-Kutta, at least ``SUBSTEPS`` steps per hold of the
   command (the command of row k held over ``[t_k, t_k+1)``), more where the model is
   stiff: the regularized Coulomb friction ``mu tanh(qd / v_fric)`` is a damping of
   ``mu / v_fric`` at a velocity reversal (480 N.m.s/rad for 0.48 N.m at 1e-3 rad/s), and
   the step is chosen so that ``dt |lambda| <= STIFFNESS_STEP`` there
   ([substeps][pycontrol.learning.output_error.substeps]).
-* Multiple shooting: each log is cut into segments of :data:`SEGMENT` seconds; each
+* Multiple shooting: each log is cut into segments of ``SEGMENT`` seconds; each
   segment's initial state (``q``, ``qd``) is estimated together with the parameters, so an
   error in the parameters cannot accumulate along a long log, and the cost stays linear
   in the samples. The part of a log after its last whole segment is left out.
@@ -28,15 +28,15 @@ measured ones:
   by block (Schur complement), so a
   step costs one simulation with sensitivities, linear in the samples. The per-step
   sensitivities (``d x_k / d (x_0, p)``) are propagated in the compiled kernel
-  (CasADi ``mapaccum``, :mod:`pycontrol.kernels`).
+  (CasADi ``mapaccum``, [pycontrol.kernels][pycontrol.kernels]).
 * The start: the equation-error estimate on the same logs (at most
-  :data:`START_PATTERNS` of their patterns).
+  ``START_PATTERNS`` of their patterns).
 * What the data determine, the base set, the coefficients and their standard errors:
-  as in :mod:`pycontrol.learning.identify`, from the reduced information matrix
+  as in [pycontrol.learning.identify][pycontrol.learning.identify], from the reduced information matrix
   ``J^T (I - P_x) J`` (the segments' states projected out) and the residual's own level.
 * Trust: the noise level of each joint is estimated from the data (the fourth
   difference of the angles, robustly: a smooth motion sampled at 1 kHz has none), and
-  the fit's residual is judged against it (:func:`trust_lines`). Segments where a joint
+  the fit's residual is judged against it ([trust_lines][pycontrol.learning.output_error.trust_lines]). Segments where a joint
   saturates (the logged torque, else the model's torque at the estimate) are left out
   and counted: there the command does not determine the motion.
 """
@@ -76,7 +76,7 @@ SEGMENT = 0.2
 SUBSTEPS = 2
 #: A hold is integrated with the fine steps when a joint's speed comes within this many
 #: ``v_fric`` of zero over it (its speed at the hold's start extrapolated over
-#: :data:`LOOK_AHEAD` holds with its acceleration there): the regularized Coulomb
+#: ``LOOK_AHEAD`` holds with its acceleration there): the regularized Coulomb
 #: friction's slope ``sech^2(qd / v_fric)`` has fallen to 1.8e-4 of its peak at 5 ``v_fric``.
 REVERSAL_ZONE = 5.0
 #: Holds over which a joint's speed is extrapolated to tell whether it nears the zone (2: a
@@ -282,7 +282,7 @@ def _step_functions(smoothing: float, modelica: str | None, h: float, substeps: 
 
 @lru_cache(maxsize=8)
 def _kernels(smoothing: float, modelica: str | None, h: float, substeps: int, length: int):
-    """The compiled (simulate, linearize) of :func:`_step_functions`."""
+    """The compiled (simulate, linearize) of ``_step_functions``."""
     from pycontrol.kernels import compiled
     from pycontrol.model.dynamics import source_digest
 
@@ -385,7 +385,7 @@ class _Normal:
 
 class _Problem:
     """The weighted angle residual of the segments and its linearization: the segment
-    kernels mapped over :data:`CHUNK` segments at a time, on as many threads as this
+    kernels mapped over ``CHUNK`` segments at a time, on as many threads as this
     process has cores (CasADi ``map``, ``"thread"``)."""
 
     def __init__(self, model: NominalModel, segments: _Segments, h: float, weights: np.ndarray, steps: int):
@@ -455,14 +455,14 @@ class _Problem:
 def _passes(model: NominalModel, segments: _Segments, h: float, weights: np.ndarray, coords: _Coordinates,
             theta: np.ndarray, x0: np.ndarray, steps: int, *, states: bool = True):
     """The fit of every free parameter (minimum-norm steps: not along the directions the data
-    leave free) in passes of :data:`PASS` iterations, until one converges at an estimate
+    leave free) in passes of ``PASS`` iterations, until one converges at an estimate
     that asks for no finer integration than the pass had (a stiffer friction: too coarse a
     step bends the cost). ``states``: fit the segments' states at the start first.
 
     Returns
     -------
     tuple
-        (theta, x0, Runge-Kutta steps per hold, the last pass's [_Fitted][pycontrol.learning.output_error._Fitted]).
+        (theta, x0, Runge-Kutta steps per hold, the last pass's ``_Fitted``).
     """
     for _ in range(12):
         problem = _Problem(model, segments, h, weights, steps)
@@ -544,7 +544,7 @@ def _fit(problem: _Problem, coords: _Coordinates, theta: np.ndarray, x0: np.ndar
 
 @dataclass
 class _Fitted:
-    """Where a [_fit][pycontrol.learning.output_error._fit] ended.
+    """Where a ``_fit`` ended.
 
     Attributes
     ----------
