@@ -5,6 +5,7 @@ plant's true parameters (their command coefficients); never the estimator's own 
 
 import json
 
+import casadi as ca
 import numpy as np
 import pytest
 
@@ -101,11 +102,12 @@ def test_the_model_simulated_from_the_plants_states_follows_the_plant_fmu(fmu):
 
 
 @pytest.mark.slow
-def test_three_noisy_logs_with_their_own_columns_identify_plant_a_through_the_cli(fmu, tmp_path, capsys):
+def test_three_noisy_logs_with_their_own_columns_identify_plant_a_through_the_cli(fmu, tmp_path, capsys, monkeypatch):
     """`pycontrol identify a.csv b.csv c.csv --column ...` on plant A's logs at 1e-6 rad:
     every command coefficient within 0.5 % (inertias, damping) and 2 %
     (Coulomb, static) of the plant's; the console says the noise level it found (within 25 % of the logs' own,
-    1e-6 rad and the encoder steps) and the residual against it."""
+    1e-6 rad and the encoder steps) and the residual against it. The same logs fitted with
+    the simulated model's Coriolis sign flipped (a planted fault) miss those tolerances."""
     from pycontrol.cli import main
     from pycontrol.control.artifacts import load_artifact
     from pycontrol.learning.identify import IdentifiedModel
@@ -130,6 +132,27 @@ def test_three_noisy_logs_with_their_own_columns_identify_plant_a_through_the_cl
     expected = np.sqrt(1e-12 + 1e-12 / 12)  # white noise and the encoder's rounding
     assert np.all(np.abs(noise / expected - 1) < 0.25), noise
     assert "noise level of the angles (from the data)" in said and "explains the logs to the noise level" in said
+    # a planted fault: the simulated model's centrifugal and Coriolis terms with their sign
+    # flipped (qdd(q, qd) -> 2 qdd(q, 0) - qdd(q, -qd) flips the even part of the command in
+    # qd beyond its value at rest); its own kernels (another KERNEL_FORM), the same logs
+    from pycontrol.learning import output_error as oe
+    from pycontrol.learning.logs import read_logs
+
+    monkeypatch.setattr(oe, "KERNEL_FORM", oe.KERNEL_FORM + " (test: Coriolis sign flipped)")
+    forward = oe._forward
+
+    def flipped(model, q, qd, u, p):
+        rest = forward(model, q, 0 * qd, u, p)
+        return ca.vertcat(qd, 2 * rest[2:] - forward(model, q, -qd, u, p)[2:])
+    monkeypatch.setattr(oe, "_forward", flipped)
+    oe._step_functions.cache_clear()
+    oe._kernels.cache_clear()
+    model, _ = _models(PLANT_A)
+    faulty = oe.identify_logs(model, read_logs(logs, columns=ROLES), tau_max=PLANT_A[2])
+    oe._step_functions.cache_clear()
+    oe._kernels.cache_clear()
+    print("\n".join(faulty.report()))
+    assert misses(faulty, PLANT_A, 1e-6) != []
 
 
 @pytest.mark.slow
