@@ -73,8 +73,25 @@ def render() -> str:
             for scenario, row in record["scenarios"].items():
                 values = " | ".join(f"{v:.3g}" for v in row["e_rms_cart_mm"].values())
                 lines.append(f"| `{scenario}` | {values} | {100 * row['inside']:.0f} % |")
+        if isinstance(record.get("logs"), dict):
+            lines += _logs_table(record["logs"])
         lines.append("")
     return "\n".join(lines).rstrip() + "\n"
+
+
+def _logs_table(logs: dict) -> list[str]:
+    """The mismatch set trained from simulated logs: E_rms [mm] per controller, the floor."""
+    columns = [("nominal", "nominal"), ("gnn_output_error", "gnn (output error)"),
+               ("gnn_equation_error", "gnn (equation error)"), ("gnn_fc", "GNN-FC")]
+    lines = ["", f"Trained from three logs per plant ({logs['noise_rad']:g} rad of noise on 1e-6 rad encoder "
+             "steps), Cartesian E_rms [mm]; floor: the nominal inverse given the plant's true parameters:", "",
+             "| scenario | " + " | ".join(label for _, label in columns) + " | floor | inside |",
+             "|---" * (len(columns) + 3) + "|"]
+    for scenario, row in logs["scenarios"].items():
+        e = row["e_rms_cart_mm"]
+        cells = " | ".join(f"{e[key]:.3g}" if key in e else "" for key, _ in columns)
+        lines.append(f"| `{scenario}` | {cells} | {row['floor_mm']:.3g} | {100 * row['inside']:.0f} % |")
+    return lines
 
 
 def _num(value: float, digits: int = 3) -> str:
