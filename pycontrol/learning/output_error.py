@@ -36,9 +36,11 @@ measured ones:
   ``J^T (I - P_x) J`` (the segments' states projected out) and the residual's own level.
 * Trust: the noise level of each joint is estimated from the data (the fourth
   difference of the angles, robustly: a smooth motion sampled at 1 kHz has none), and
-  the fit's residual is judged against it ([trust_lines][pycontrol.learning.output_error.trust_lines]). Segments where a joint
-  saturates (the logged torque, else the model's torque at the estimate) are left out
-  and counted: there the command does not determine the motion.
+  the fit's residual is judged against it
+  ([trust_lines][pycontrol.learning.output_error.trust_lines]). A segment is used up to
+  its first sample where a joint saturates (the logged torque, else the torque the servo
+  demands under the nominal gains), the rest left out and counted: there the command does
+  not determine the motion.
 """
 
 from __future__ import annotations
@@ -104,6 +106,9 @@ SATURATION_MARGIN = 0.03
 #: chi-square) by less than this: 0.01 of a unit is a tenth of a standard error along the
 #: step, well inside what the data determine.
 SETTLED = 0.01
+#: A segment is used up to its first sample at a torque limit when that leaves at least this
+#: many samples (the servo loop's time constant, 1 / Kp = 40 ms, is 40 of them at 1 kHz).
+MIN_SAMPLES = 40
 #: Segments per kernel call (the Jacobians of one call in memory at a time: about 20 MB).
 CHUNK = 100
 #: The equation-error start of output error uses at most about this many of the logs'
@@ -304,12 +309,13 @@ class _Segments:
     t0: np.ndarray      # (S,) start time of each segment [s]
     log: np.ndarray     # (S,) index of the log
     start: np.ndarray   # (S,) first row in its log
+    used: np.ndarray    # (S, L + 1) 1.0 for a sample the fit uses, 0.0 for one after a saturation
 
     def __len__(self) -> int:
         return len(self.t0)
 
     def select(self, mask) -> "_Segments":
-        return _Segments(self.u[mask], self.q[mask], self.t0[mask], self.log[mask], self.start[mask])
+        return _Segments(self.u[mask], self.q[mask], self.t0[mask], self.log[mask], self.start[mask], self.used[mask])
 
 
 def _segments(logs: list[AngleLog], length: int) -> _Segments:
@@ -324,7 +330,8 @@ def _segments(logs: list[AngleLog], length: int) -> _Segments:
             start.append(a)
     if not us:
         raise IdentificationError(f"output error: no log is longer than one segment ({length} samples)")
-    return _Segments(np.array(us), np.array(qs), np.array(t0), np.array(which), np.array(start))
+    return _Segments(np.array(us), np.array(qs), np.array(t0), np.array(which), np.array(start),
+                     np.ones((len(us), length + 1)))
 
 
 def _initial_states(segments: _Segments, h: float) -> np.ndarray:
@@ -397,7 +404,9 @@ class _Problem:
         self.n_p = len(model.names)
         self.length = length
         self.chunks = [slice(a, min(a + CHUNK, count)) for a in range(0, count, CHUNK)]
-        self._w = np.tile(self.weights, length + 1)
+        # per segment and residual row: the joint's weight, 0 after a saturation
+        self._w = np.repeat(segments.used, 2, axis=1) * np.tile(self.weights, length + 1)[None, :]   # (S, M)
+        self._wq = segments.used[:, :, None] * self.weights                                          # (S, L + 1, 2)
 
     def _call(self, which: int, x0, u, p, outputs):
         """Kernel ``which`` (0 simulate, 1 linearize) over ``len(x0)`` segments."""
@@ -420,7 +429,7 @@ class _Problem:
         y = np.empty_like(self.segments.q)   # (S, L + 1, 2): the map's (2, (L + 1) S)
         for c in self.chunks:
             self._call(0, x0[c], self.segments.u[c], p, [y[c]])
-        return (y - self.segments.q) * self.weights
+        return (y - self.segments.q) * self._wq
 
     def normal(self, p: np.ndarray, x0: np.ndarray, coords: _Coordinates | None = None) -> _Normal:
         """The residual and its normal equations at ``p``, ``x0``, the parameters' columns
@@ -438,9 +447,10 @@ class _Problem:
             dx = np.empty((size, 4, m))          # the map's (m, 4 c), column-major
             dp = np.empty((size, self.n_p, m))   # the map's (m, n_p c), column-major
             self._call(1, x0[c], self.segments.u[c], p, [y, dx, dp])
-            rc = ((y - self.segments.q[c]) * self.weights).reshape(size, m)
-            jx = dx * self._w
-            jt = dp[:, index, :] * (scale[None, :, None] * self._w)
+            rc = ((y - self.segments.q[c]) * self._wq[c]).reshape(size, m)
+            w = self._w[c][:, None, :]
+            jx = dx * w
+            jt = dp[:, index, :] * scale[None, :, None] * w
             r[c] = rc
             hxx[c] = jx @ jx.transpose(0, 2, 1)
             hxp[c] = jx @ jt.transpose(0, 2, 1)
@@ -645,9 +655,9 @@ def trust_lines(noise, residual_rms, worst_time, left_out: dict, uncertain: list
             lines.append(f"joint {j + 1}: residual {residual_rms[j]:.2g} rad, {ratio:.3g}x the noise, largest at "
                          f"t = {t:.3f} s of {name}: the model lacks something there")
     if left_out.get("saturated"):
-        lines.append(f"left out {left_out['saturated']} samples in segments where a joint's torque reaches its "
-                     f"limit ({left_out.get('saturation_source', 'the model torque at the estimate')}): there the "
-                     "command does not determine the motion")
+        lines.append(f"left out {left_out['saturated']} samples at or after a joint's torque reaching its limit "
+                     f"within their segment ({left_out.get('saturation_source', 'the model torque at the estimate')}): "
+                     "there the command does not determine the motion")
     if left_out.get("tail"):
         lines.append(f"left out {left_out['tail']} samples at the logs' ends (after the last whole "
                      f"{SEGMENT:g} s segment)")
@@ -721,24 +731,30 @@ def demanded_torque(model: NominalModel, q, qd, u) -> np.ndarray:
 
 def _torque_ratio(model: NominalModel, segments: _Segments, logs: list[AngleLog], patterns, tau_max,
                   length: int) -> tuple[np.ndarray, str, bool]:
-    """Per segment the largest ``|torque| / tau_max`` of either joint (S,), what it was read
-    from, and whether that is the log itself (True) or the servo's demand under the
-    model (False)."""
+    """Per segment and sample the largest ``|torque| / tau_max`` of either joint (S, L + 1),
+    what it was read from, and whether that is the log itself (True) or the servo's demand
+    under the model (False: interpolated from the patterns' times, the larger of each
+    sample's and its neighbours')."""
     limit = np.asarray(tau_max, float)
-    ratio = np.zeros(len(segments))
+    ratio = np.zeros((len(segments), length + 1))
     if all(log.tau is not None and np.isfinite(log.tau).all() for log in logs):
         for s in range(len(segments)):
             tau = logs[segments.log[s]].tau[segments.start[s]:segments.start[s] + length + 1]
-            ratio[s] = float(np.max(np.abs(tau) / limit))
+            ratio[s] = np.max(np.abs(tau) / limit, axis=1)
         return ratio, "the logged torques", True
     if patterns is None:
         return ratio, "not checked: no torque columns and no patterns", True
-    torque = np.abs(demanded_torque(model, patterns.q, patterns.qd, patterns.u)) / limit
+    torque = np.max(np.abs(demanded_torque(model, patterns.q, patterns.qd, patterns.u)) / limit, axis=1)
     which = np.cumsum(np.concatenate([[False], np.diff(patterns.t) < 0]))  # the logs' times restart
-    for s in range(len(segments)):
-        t0 = segments.t0[s]
-        inside = (which == segments.log[s]) & (patterns.t >= t0 - logs[0].h) & (patterns.t <= t0 + (length + 1) * logs[0].h)
-        ratio[s] = float(torque[inside].max(initial=0.0))
+    offsets = np.arange(length + 1) * logs[0].h
+    for i in range(len(logs)):
+        rows = which == i
+        here = np.flatnonzero(segments.log == i)
+        if not rows.any() or not len(here):
+            continue
+        times = segments.t0[here][:, None] + offsets[None, :]
+        at = np.interp(times.ravel(), patterns.t[rows], torque[rows]).reshape(times.shape)
+        ratio[here] = np.maximum(at, np.maximum(np.roll(at, 1, axis=1), np.roll(at, -1, axis=1)))
     return ratio, "the torque the servo demands under the logged commands (the model's gains)", False
 
 
@@ -759,9 +775,13 @@ def _identify(model, logs, *, start, tau_max, fixed, patterns, metadata) -> Fit:
     # the demand under the nominal gains (nameplate values): the data determine only the
     # gains' products with the masses, and an estimate that moved them must not move the test
     ratio, saturation_source, logged = _torque_ratio(model, segments, logs, patterns, tau_max, length)
-    saturated = ratio >= (1 - 1e-6 if logged else 1 - SATURATION_MARGIN)
+    # a segment is used up to its first sample at a torque limit (the simulation from its
+    # start holds until then), if that leaves at least MIN_SAMPLES
+    used = np.cumsum(ratio >= (1 - 1e-6 if logged else 1 - SATURATION_MARGIN), axis=1) == 0
+    saturated = used.sum(axis=1) < MIN_SAMPLES
     if saturated.all():
         raise IdentificationError("output error: every segment of the logs reaches a torque limit")
+    segments = replace(segments, used=used.astype(float))
     noise = np.array([np.median([noise_level(log.q)[j] for log in logs]) for j in range(2)])
     weights = 1.0 / np.maximum(noise, NOISE_FLOOR)
     free = [n for n in model.names if n not in fixed]
@@ -802,7 +822,8 @@ def _identify(model, logs, *, start, tau_max, fixed, patterns, metadata) -> Fit:
     p = sub.p(np.array([_theta_of(sub, n, values[n]) for n in base_names]))
     scale = sub.dp_dtheta(p) / coords.dp_dtheta(p)[index]   # d theta / d theta_base
     hred_b = fitted.information[np.ix_(index, index)] * np.outer(scale, scale)
-    sigma = math.sqrt(fitted.cost / max(r.size - 4 * len(kept) - len(base_names), 1))
+    count = 2 * int(kept.used.sum())   # the residuals the fit used
+    sigma = math.sqrt(fitted.cost / max(count - 4 * len(kept) - len(base_names), 1))
     s_b, _ = _eig_desc(hred_b)
     cov = np.linalg.pinv(hred_b) * sigma ** 2
     errors = {n: float(math.sqrt(max(cov[k, k], 0.0)) * sub.dp_dtheta(p)[k]) for k, n in enumerate(base_names)}
@@ -814,12 +835,13 @@ def _identify(model, logs, *, start, tau_max, fixed, patterns, metadata) -> Fit:
     low, high = coords.theta_bounds()
     bounded = [f"{free[k]} = {values[free[k]]:.3g}" for k in index if not low[k] + 1e-9 < theta[k] < high[k] - 1e-9]
     residual = r.reshape(len(kept), length + 1, 2) / weights
-    rms = np.sqrt(np.mean(residual ** 2, axis=(0, 1)))
+    rms = np.sqrt(np.sum(residual ** 2, axis=(0, 1)) / kept.used.sum())
     worst = []
     for j in range(2):
         s_idx, k = np.unravel_index(int(np.argmax(np.abs(residual[:, :, j]))), residual.shape[:2])
         worst.append((logs[kept.log[s_idx]].name, float(kept.t0[s_idx] + k * h)))
-    left_out = {"saturated": int(saturated.sum() * length), "saturation_source": saturation_source, "tail": int(tail)}
+    left_out = {"saturated": int(segments.used.size - kept.used.sum()), "saturation_source": saturation_source,
+                "tail": int(tail)}
     trust = trust_lines(noise, rms, worst, left_out, uncertain, bounded)
     samples = sum(len(log.t) for log in logs)
     digest = hashlib.sha256()
