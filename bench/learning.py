@@ -119,7 +119,7 @@ def main() -> None:
         reteach(args.reteach, Cache(args.cache))
     identify_s = identification_seconds()
     timing = log_identification_seconds(quick=args.quick)
-    what = "one 10 s log (quick)" if args.quick else "three 10 s logs"
+    what = f"one {QUICK_LOG_S:g} s log (quick)" if args.quick else "three 10 s logs"
     print(f"identification from {what} (output error): {timing['identify_logs_s']:.3g} s; from one "
           f"{timing['long_log_s']:.0f} s log ({timing['long_log_samples']} samples): {timing['identify_long_s']:.3g} s, "
           f"{timing['identify_long_rss_mb']:.0f} MB at most")
@@ -174,6 +174,8 @@ LOG_NOISE = 1e-6
 #: work, not at its limits: the minimum-time law's rectangle at the limits themselves
 #: saturates on a plant with more friction than the model).
 LOG_TORQUE = 0.7
+#: ``--quick``: the length [s] of the log whose identification is timed (a smoke run).
+QUICK_LOG_S = 3.0
 
 
 def logs_section(names, loaded, floors, *, fmu, cache, quick: bool, paper: bool) -> dict:
@@ -263,8 +265,8 @@ def log_identification_seconds(*, quick: bool) -> dict:
     """Wall times of output error from logs, its kernels compiled (a second call): three
     10 s logs of plant A (two training curves and a circle of the region), and one long
     log (a training curve driven for 600 s, 600,000 samples) in a process of its own, which
-    measures its peak resident memory too. ``quick``: one 10 s log, and a 10 s long one, a smoke
-    run."""
+    measures its peak resident memory too. ``quick``: one log of ``QUICK_LOG_S`` (the first
+    seconds of the training curve) as both, a smoke run."""
     import subprocess
     import tempfile
 
@@ -282,9 +284,9 @@ def log_identification_seconds(*, quick: bool) -> dict:
     motions = [fixed_period(TrainingCurve((0.28, 0.12), 0.02, harmonic=2), period=10.0),
                fixed_period(TrainingCurve((0.30, 0.15), 0.03, harmonic=3), period=10.0),
                fixed_period(Circle((0.29, 0.14), 0.04), period=10.0)]
-    long_s = 10.0 if quick else 600.0
+    long_s = QUICK_LOG_S if quick else 600.0
     if quick:
-        motions = motions[:1]
+        motions = [fixed_period(TrainingCurve((0.28, 0.12), 0.02, harmonic=2), period=10.0, duration=QUICK_LOG_S)]
     code = ("import resource, sys, time\n"
             "from pycontrol.learning.logs import read_logs\n"
             "from pycontrol.learning.output_error import identify_logs\n"
