@@ -316,6 +316,8 @@ def log_identification_seconds(*, quick: bool) -> dict:
             "identify_long_s": long_s_measured, "identify_long_rss_mb": peak_mb,
             "identify_600k_s": long_s_measured if full else None, "identify_600k_rss_mb": peak_mb if full else None}
 
+
+def figure(result, scenario, path: str) -> None:
     """mismatch.toml's identification (the gnn network's record of it) drawn into ``path``."""
     from pycontrol.experiment import report
     from pycontrol.learning.identify import IdentifiedModel
