@@ -115,3 +115,24 @@ def test_a_fit_that_did_not_converge_is_said_on_the_command_line():
     assert line.startswith("case1: gnn_fc: warning: the fit did not converge (round 1, joint 2: The maximum")
     assert "not a minimum" in line
     assert _fit_lines("gnn_fc", [{"joints": [{"converged": True}]}]) == [] and unconverged([]) == []
+
+
+def test_fits_that_did_not_converge_are_one_line_unless_verbose(capsys, monkeypatch):
+    """Three fits, two stopped early: one stderr line counting and naming them; with
+    ``--verbose`` each in full; nothing when every fit converged."""
+    from pycontrol.cli import options
+    from pycontrol.cli.scenario_commands import _warn_fits
+
+    stopped = [{"joints": [{"converged": False, "message": "The maximum number of function evaluations is exceeded."}]}]
+    fits = {"case1: gnn_fc": stopped, "case1: gnn_nfc": [{"joints": [{"converged": True}]}], "case2: gnn_fc": stopped}
+    monkeypatch.setattr(options, "_verbosity", 1)
+    _warn_fits(fits)
+    (line,) = capsys.readouterr().err.splitlines()
+    assert line.startswith("warning: 2 of 3 network fits stopped before converging (case1: gnn_fc, case2: gnn_fc)")
+    assert "-v" in line
+    monkeypatch.setattr(options, "_verbosity", 2)
+    _warn_fits(fits)
+    lines = capsys.readouterr().err.splitlines()
+    assert [x.split(": warning")[0] for x in lines] == ["case1: gnn_fc", "case2: gnn_fc"]
+    _warn_fits({"case1: gnn_nfc": fits["case1: gnn_nfc"]})
+    assert capsys.readouterr().err == ""

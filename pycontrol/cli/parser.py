@@ -29,14 +29,15 @@ or a refused call, with a message and no traceback):
                2 an invalid scenario (nothing is run). A controller whose torque reached the plant's
                limit still ran: its line says SATURATED (joint j), summary.json has saturated: true
                and the plots label it; exit 0, since the baselines (MTD, taught) saturate at sharp
-               corners by design. A fit that did not converge is a warning on stderr
-  train        0 trained (a fit that did not converge: a warning on stderr); 2 error
+               corners by design. Network fits that did not converge: one warning line on stderr
+               that counts and names them (each in full with -v)
+  train        0 trained (fits that did not converge: a warning line on stderr, as run); 2 error
   identify     0 written; 2 error
   sweep        0 every point ran; 1 a point or controller failed (sweep.csv's status; saturated
                ones are its saturated column); 2 an invalid sweep; 130 interrupted
   export       0 written; 2 an invalid scenario or a controller that cannot be exported
   plan         0 written; 2 error (e.g. no design within the limits)
-  table1       0 written (a fit that did not converge: a warning on stderr); 2 error
+  table1       0 written (fits that did not converge: a warning line on stderr, as run); 2 error
   cache        0 listed, cleared, or every entry verified; 1 verify found a bad entry (each is
                named by kind/key); 2 error
 """

@@ -70,7 +70,7 @@ def _run(args) -> int:
         print("\n".join(problems), file=sys.stderr)
         return 2
     out, cache = Path(args.out), _cache(args)
-    failed = False
+    failed, fits = False, {}
     steps = sum(len(sc.controllers.compare) for _, sc, _ in scenarios)
     with _progress(steps, "scenarios") as bar:
         def log(message: str) -> None:
@@ -84,10 +84,9 @@ def _run(args) -> int:
                                   plant_cache=cache)
             result.write(out / scenario.name)
             print(_run_line(result, out / scenario.name))
-            for name, rounds in result.training.items():
-                for line in _fit_lines(name, rounds, f"{scenario.name}: "):
-                    _warn(line)
+            fits.update({f"{scenario.name}: {name}": rounds for name, rounds in result.training.items()})
             failed |= not all(r.ok for r in result.controllers.values())
+    _warn_fits(fits)
     return 1 if failed else 0
 
 
@@ -102,6 +101,32 @@ def _fit_lines(name: str, rounds, where: str = "") -> list[str]:
     return [f"{where}{name}: warning: the fit did not converge ({'; '.join(stops)}): the network is where the fit "
             "stopped, not a minimum of its loss, so its errors may be larger than a converged fit's would be (more "
             "training motions or rounds, or fewer network units, may help)"]
+
+
+def _warn_fits(fits: dict) -> None:
+    """Say on stderr which of a command's network fits did not converge: every one in
+    full with ``--verbose``; else one line that counts them and names where they are.
+
+    Parameters
+    ----------
+    fits : dict
+        A fit's place (``"case1: gnn_fc"``) to its rounds of fit summaries (as
+        ``summary.json``'s ``training`` lists them).
+    """
+    from pycontrol.learning.training import unconverged
+
+    stopped = [place for place, rounds in fits.items() if unconverged(rounds)]
+    if not stopped:
+        return
+    if options._verbosity >= 2:
+        for place in stopped:
+            where, _, name = place.rpartition(": ")
+            for line in _fit_lines(name, fits[place], f"{where}: " if where else ""):
+                _warn(line)
+        return
+    _warn(f"warning: {len(stopped)} of {len(fits)} network fits stopped before converging ({', '.join(stopped)}): "
+          "each network is where its fit stopped, not a minimum of its loss; -v or summary.json's training for "
+          "details")
 
 
 def _run_line(result, folder: Path) -> str:
@@ -142,12 +167,12 @@ def _train(args) -> int:
     out = Path(args.out) if args.out is not None else Path("results") / _folder_name(scenario.name) / "networks"
     with Fmu(fmu_path) as fmu:
         session = Session(scenario, base_dir=base_dir, fmu=fmu, cache=_cache(args), log=_detail)
+        fits = {}
         for name in names:
-            network, fits, cached = session.network(name)
+            network, fits[name], cached = session.network(name)
             path = network.save(out / f"{name}.json")
             print(f"{name}: {path}" + (" (from the cache)" if cached else ""))
-            for line in _fit_lines(name, fits):
-                _warn(line)
+    _warn_fits(fits)
     return 0
 
 
@@ -330,10 +355,9 @@ def _table1(args) -> int:
                      jobs=args.jobs or default_jobs())
     written = report.write(args.json)
     print(report.text())
-    for case in [*report.table1, *report.fig9, *([report.mismatch] if report.mismatch else [])]:
-        for name, rounds in case.result.training.items():
-            for line in _fit_lines(name, rounds, f"{case.key}: "):
-                _warn(line)
+    _warn_fits({f"{case.key}: {name}": rounds
+                for case in [*report.table1, *report.fig9, *([report.mismatch] if report.mismatch else [])]
+                for name, rounds in case.result.training.items()})
     print(f"wrote {len(written)} files into {Path(args.json).parent}/ ({Path(args.json).name}, "
           f"{Path(args.json).stem}.txt, and per case its summary, CSV, plots and networks)")
     return 0
