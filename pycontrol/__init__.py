@@ -525,7 +525,8 @@ def simulate(fmu: str | os.PathLike | None = None, *, input: "str | os.PathLike 
     Parameters
     ----------
     fmu : the FMU (default: the plant of the shipped Modelica source, from ``cache``).
-    input : an input CSV (a ``time`` column, then inputs by name) or a structured array.
+    input : an input CSV (time first, ``t[s]`` or ``time``, then the inputs, ``u1[rad]`` or
+        ``u1``; other columns are left out) or a structured array.
     start_values : variable name -> start value.
     start_time, stop_time, step_size, output_interval, relative_tolerance, solver, output, fmi_type :
         as :func:`fmpy.simulate_fmu` (None: the FMU's default experiment).

@@ -128,23 +128,47 @@ def test_cache_verify_finds_a_corrupted_entry(tmp_path, capsys):
     assert [e["key"] for e in cache.entries()] == [good]
 
 
-def test_simulate_equals_fmpy_simulate_fmu(fmu_path, tmp_path, capsys):
+def test_simulate_equals_fmpy_simulate_fmu_and_writes_what_a_log_reader_reads(fmu_path, tmp_path, capsys):
+    """An input CSV in fmpy's format (``time,u1,u2``) and one in the project's (a run's
+    CSV: ``t[s],u1[rad],...`` among other columns) give what fmpy.simulate_fmu gives; the
+    output (``t[s]``, ``name[unit]``, the inputs first) is read as a log with no renaming;
+    an input without its column, or in another unit, exits 2 naming the header expected."""
     from fmpy import simulate_fmu
     from fmpy.util import read_csv
 
-    t = np.linspace(0.0, 0.5, 51)
-    lines = ["time,u1,u2"] + [f"{ti!r},{0.2 * math.sin(6 * ti)!r},{-0.1 * ti!r}" for ti in t.tolist()]
+    from pycontrol.learning.logs import read_logs
+    from pycontrol.plant.result import PlantResult
+
+    t = np.round(np.arange(0.0, 0.5 + 1e-9, 0.01), 12)
+    u = np.column_stack([0.2 * np.sin(6 * t), -0.1 * t])
+    lines = ["time,u1,u2"] + [f"{ti!r},{a!r},{b!r}" for ti, (a, b) in zip(t.tolist(), u.tolist())]
     (tmp_path / "in.csv").write_text("\n".join(lines) + "\n")
     out = tmp_path / "out.csv"
     assert main(["simulate", str(fmu_path), "--input", str(tmp_path / "in.csv"), "--set", "D1=0.012",
-                 "--set", "q1_0=0.1", "--stop-time", "0.5", "--output", str(out)]) == 0
-    ours = read_csv(str(out))
-    theirs = simulate_fmu(str(fmu_path), stop_time=0.5, input=read_csv(str(tmp_path / "in.csv")),
+                 "--set", "q1_0=0.1", "--stop-time", "0.5", "--output-interval", "0.01", "--output", str(out)]) == 0
+    assert out.read_text().startswith("t[s],u1[rad],u2[rad],q1[rad],q2[rad],qd1[rad/s]")
+    theirs = simulate_fmu(str(fmu_path), stop_time=0.5, output_interval=0.01, input=read_csv(str(tmp_path / "in.csv")),
                           start_values={"D1": 0.012, "q1_0": 0.1})
-    assert ours.dtype.names == theirs.dtype.names and len(ours) == len(theirs) > 100
-    for name in ("time", "q1", "q2", "qd1", "x", "y"):
-        assert np.max(np.abs(ours[name] - theirs[name])) <= 1e-12, name
-    assert abs(ours["q1"][0] - 0.1) < 1e-12 and np.ptp(ours["q2"]) > 0  # the start value and the input took
+    (log,) = read_logs([out])
+    assert len(log.t) == len(theirs) == 51
+    for j, name in enumerate(("q1", "q2")):
+        assert np.max(np.abs(log.q[:, j] - theirs[name])) <= 1e-12, name
+    assert np.max(np.abs(log.u - u)) <= 1e-12 and abs(log.q[0, 0] - 0.1) < 1e-12
+    # a run's CSV as the input: its other columns are left out, and said
+    zeros = np.zeros_like(u)
+    PlantResult(t=t, u=u, q=zeros, qd=zeros, qdd=zeros, tau=zeros, x=t * 0, y=t * 0).to_csv(tmp_path / "run.csv")
+    capsys.readouterr()
+    again = tmp_path / "again.csv"
+    assert main(["simulate", str(fmu_path), "--input", str(tmp_path / "run.csv"), "--set", "D1=0.012",
+                 "--set", "q1_0=0.1", "--stop-time", "0.5", "--output-interval", "0.01", "--output", str(again)]) == 0
+    assert "left out: q1[rad], q2[rad]" in capsys.readouterr().err
+    assert np.array_equal(read_logs([again])[0].q, log.q)
+    for header, said in (("t[s],v1[rad],u2[rad]", "no column for the FMU's input u1 (expected 'u1[rad]' or 'u1')"),
+                         ("t[s],u1[deg],u2[rad]", "column 'u1[deg]': unit 'deg', the FMU's input u1 is in 'rad'"),
+                         ("t[ms],u1,u2", "first column 't[ms]'")):
+        (tmp_path / "bad.csv").write_text(header + "\n0.0,0.1,0.2\n0.5,0.1,0.2\n")
+        assert main(["simulate", str(fmu_path), "--input", str(tmp_path / "bad.csv"), "--stop-time", "0.1"]) == 2
+        assert said in capsys.readouterr().err, header
     assert main(["simulate", str(fmu_path), "--set", "nonexistent=1", "--stop-time", "0.1"]) == 2
 
 

@@ -92,10 +92,12 @@ def _info(args) -> int:
 
 def _simulate(args) -> int:
     """Simulate an FMU with fmpy (fmpy.simulate_fmu, the options of `fmpy simulate`): an
-    input CSV (fmpy's format: a "time" column, then inputs by name), start values (--set
-    NAME=VALUE, FMU variables here), the stop time, and the result written as CSV (fmpy's
-    write_csv) or printed. The default FMU is the plant of the shipped Modelica source."""
-    from pycontrol.plant.fmpy_run import simulate_fmu
+    input CSV (time first as t[s] or time, then a column per FMU input, u1[rad] or u1; a
+    run CSV or a log will do: other columns are left out), start values (--set NAME=VALUE,
+    FMU variables here), the stop time, and the result (the inputs, then the outputs)
+    written as CSV with t[s] and name[unit] headers, as run CSVs and logs, or printed. The
+    default FMU is the plant of the shipped Modelica source."""
+    from pycontrol.plant.fmpy_run import fmu_units, simulate_fmu
     from pycontrol.experiment.overrides import parse_value
 
     start_values = {}
@@ -109,19 +111,20 @@ def _simulate(args) -> int:
         result = simulate_fmu(fmu, input=args.input, start_values=start_values, start_time=args.start_time,
                               stop_time=args.stop_time, step_size=args.step_size,
                               output_interval=args.output_interval, relative_tolerance=args.relative_tolerance,
-                              solver=args.solver, output=args.output_variables, fmi_type=args.interface)
+                              solver=args.solver, output=args.output_variables, fmi_type=args.interface, log=_say)
     except ContourError:
         raise
     except Exception as exc:  # fmpy's refusals (an unknown variable, a bad CSV) are bad input
         raise ContourError(f"{fmu}: {type(exc).__name__}: {exc}") from None
+    units = fmu_units(fmu)
     if args.output:
-        result.write_csv(args.output)
+        result.write_csv(args.output, units=units)
         _say(f"wrote {len(result.array)} rows of {', '.join(result.names)} to {args.output}")
     else:
         from io import StringIO
 
         buffer = StringIO()
-        result.write_csv(buffer)
+        result.write_csv(buffer, units=units)
         sys.stdout.write(buffer.getvalue())
     return 0
 

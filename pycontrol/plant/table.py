@@ -4,6 +4,7 @@ column per variable)."""
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from pathlib import Path
 from typing import IO, Any
 
@@ -44,10 +45,24 @@ class ResultTable:
         """The structured array itself."""
         return self.array
 
-    def write_csv(self, file: str | Path | IO[str]) -> None:
-        """Write the table as CSV: a header of quoted names, then the rows, every number
-        with ``repr`` (it reads back exactly); fmpy's ``write_csv`` format."""
-        lines = [",".join(f'"{name}"' for name in self.names)]
+    def write_csv(self, file: str | Path | IO[str], units: Mapping[str, str | None] | None = None) -> None:
+        """Write the table as CSV, every number with ``repr`` (it reads back exactly).
+
+        Parameters
+        ----------
+        file : str, Path or file
+            Where to write.
+        units : Mapping or None
+            Column name to unit: the header is the project's (``t[s]``, then
+            ``name[unit]``, as run CSVs and logs). None: fmpy's ``write_csv`` header
+            (quoted names, ``time``).
+        """
+        if units is None:
+            header = [f'"{name}"' for name in self.names]
+        else:
+            header = ["t[s]" if name == "time" else f"{name}[{units[name]}]" if units.get(name) else name
+                      for name in self.names]
+        lines = [",".join(header)]
         columns = [self.array[name] for name in self.names]
         for i in range(len(self.array)):
             lines.append(",".join(repr(c[i].item()) for c in columns))
