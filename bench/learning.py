@@ -281,6 +281,7 @@ def log_identification_seconds(*, quick: bool) -> dict:
     plant = {"m2": 2.628, "Kt1": 0.0936, "Kt2": 0.0549, "D1": 12.0, "D2": 12.0, "mu1": 0.48, "mu2": 0.48,
              "mu_s1": 0.24, "mu_s2": 0.24, "v_st": 0.02, "tau_max1": 3.0, "tau_max2": 3.0}
     model = NominalModel({"D1": 8.0, "D2": 8.0, "mu1": 0.32, "mu2": 0.32}, sign_smoothing=1e-3)
+    limits = (plant["tau_max1"], plant["tau_max2"])   # (the model has none: they are the plant's)
     motions = [fixed_period(TrainingCurve((0.28, 0.12), 0.02, harmonic=2), period=10.0),
                fixed_period(TrainingCurve((0.30, 0.15), 0.03, harmonic=3), period=10.0),
                fixed_period(Circle((0.29, 0.14), 0.04), period=10.0)]
@@ -294,14 +295,14 @@ def log_identification_seconds(*, quick: bool) -> dict:
             "model = NominalModel({'D1': 8.0, 'D2': 8.0, 'mu1': 0.32, 'mu2': 0.32}, sign_smoothing=1e-3)\n"
             "samples = read_logs([sys.argv[1]])\n"
             "began = time.perf_counter()\n"
-            "identify_logs(model, samples)\n"
+            "identify_logs(model, samples, tau_max=(3.0, 3.0))\n"
             "print(time.perf_counter() - began, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)\n")
     with tempfile.TemporaryDirectory() as folder, Fmu() as fmu:
         samples = read_logs(simulated_logs(folder, motions, model=model, plant=plant, fmu=fmu, noise=LOG_NOISE))
         if not quick:
-            identify_logs(model, samples)
+            identify_logs(model, samples, tau_max=limits)
         began = time.perf_counter()
-        identify_logs(model, samples)
+        identify_logs(model, samples, tau_max=limits)
         three = time.perf_counter() - began
         long_log = simulated_logs(folder, [fixed_period(TrainingCurve((0.28, 0.12), 0.02, harmonic=2), period=10.0,
                                                         duration=long_s)],

@@ -132,12 +132,19 @@ def test_three_noisy_logs_with_their_own_columns_identify_plant_a_through_the_cl
     expected = np.sqrt(1e-12 + 1e-12 / 12)  # white noise and the encoder's rounding
     assert np.all(np.abs(noise / expected - 1) < 0.25), noise
     assert "noise level of the angles (from the data)" in said and "explains the logs to the noise level" in said
-    # a planted fault: the simulated model's centrifugal and Coriolis terms with their sign
-    # flipped (qdd(q, qd) -> 2 qdd(q, 0) - qdd(q, -qd) flips the even part of the command in
-    # qd beyond its value at rest); its own kernels (another KERNEL_FORM), the same logs
+    # the held-out judge of logs (angle_errors): the plant's true parameters predict a log's
+    # angles to its noise level (the logs' own: 1), the nominal ones do not
     from pycontrol.learning import output_error as oe
     from pycontrol.learning.logs import read_logs
 
+    model, true = _models(PLANT_A)
+    judged = oe.angle_errors(model, [true, model], read_logs(logs[-1:], columns=ROLES), tau_max=PLANT_A[2],
+                             steps=identified.metadata["substeps"])
+    print(f"angle error on {logs[-1].name} [noise levels]: true parameters {judged[0]:.3g}, nominal {judged[1]:.3g}")
+    assert 0.75 < judged[0] < 1.33 and judged[1] > 3
+    # a planted fault: the simulated model's centrifugal and Coriolis terms with their sign
+    # flipped (qdd(q, qd) -> 2 qdd(q, 0) - qdd(q, -qd) flips the even part of the command in
+    # qd beyond its value at rest); its own kernels (another KERNEL_FORM), the same logs
     monkeypatch.setattr(oe, "KERNEL_FORM", oe.KERNEL_FORM + " (test: Coriolis sign flipped)")
     forward = oe._forward
 
@@ -147,7 +154,6 @@ def test_three_noisy_logs_with_their_own_columns_identify_plant_a_through_the_cl
     monkeypatch.setattr(oe, "_forward", flipped)
     oe._step_functions.cache_clear()
     oe._kernels.cache_clear()
-    model, _ = _models(PLANT_A)
     faulty = oe.identify_logs(model, read_logs(logs, columns=ROLES), tau_max=PLANT_A[2])
     oe._step_functions.cache_clear()
     oe._kernels.cache_clear()

@@ -219,7 +219,7 @@ def _train(request: TrainingRequest, *, fmu, cache: Cache | None, memo: dict | N
                               seconds=time.perf_counter() - began)
     if log and recipe.trained:
         log(f"training {label}")
-    log_patterns, identify_part = None, None
+    log_patterns, identify_part, judge = None, None, None
     if request.logs:  # the logs' samples are round 0's patterns
         from pycontrol.learning.logs import read_logs
         from pycontrol.learning.output_error import log_identification, log_patterns as patterns_of_logs
@@ -229,8 +229,8 @@ def _train(request: TrainingRequest, *, fmu, cache: Cache | None, memo: dict | N
         log_patterns, hot = patterns_of_logs(request.model, samples, tau_max)
         if log and hot:
             log(f"training from logs: {hot} patterns left out where the servo's demanded torque reaches its limit")
-        identify_part = log_identification(request.model, samples, tau_max=tau_max,
-                                           method=request.plan.get("identification", "output_error"), log=log)
+        identify_part, judge = log_identification(request.model, samples, tau_max=tau_max,
+                                                  method=request.plan.get("identification", "output_error"), log=log)
     metadata = {"request": request.inputs(), "request_key": key}
     if gated:
         model = request.model
@@ -245,10 +245,10 @@ def _train(request: TrainingRequest, *, fmu, cache: Cache | None, memo: dict | N
         def refit(net, patterns):
             if recipe.form == "identified":
                 identified = identified_model(model, patterns, motions=motions, metadata=metadata, log=log,
-                                              identify_part=identify_part)
+                                              identify_part=identify_part, judge=judge)
                 return identified, {"identification": identified.to_dict()}
             return fit_grounded(model, patterns, motions=motions, units=plan.get("units", 40),
-                                metadata=metadata, log=log, identify_part=identify_part)
+                                metadata=metadata, log=log, identify_part=identify_part, judge=judge)
         residual_of = None
     else:
         start = start_network(request, log_patterns)

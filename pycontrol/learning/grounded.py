@@ -21,7 +21,8 @@ The chosen parts are then fitted on all patterns. The test motion never decides 
 from __future__ import annotations
 
 import math
-from dataclasses import replace
+from collections.abc import Callable
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -89,8 +90,40 @@ def _equation_error(model, patterns, motions: int):
     return identify_part
 
 
+@dataclass(frozen=True)
+class Judge:
+    """How the held-out part judges the identified model against the nominal one.
+
+    Attributes
+    ----------
+    errors : callable
+        ``(models) -> list of float``: each model's error on the held-out part (lower is
+        better; the identification is kept at ``MARGIN`` times the nominal model's or less).
+    measure : str
+        What the error is, for the console and the record.
+    """
+
+    errors: Callable
+    measure: str
+
+
+def _command_judge(held) -> Judge:
+    """The default judge: [command_error][pycontrol.learning.grounded.command_error] on the
+    held-out patterns."""
+    return Judge(lambda models: [command_error(_model_command(m, held), held) for m in models],
+                 "command error on the held-out patterns")
+
+
+def _decision_line(use: bool, errors: list[float], judge: Judge) -> str:
+    """The console line of the identification's held-out decision."""
+    nominal, identified = errors
+    verdict = "kept" if use else "not kept, the nominal parameters used"
+    return (f"identification {verdict}: {judge.measure} {identified:.3g} against {nominal:.3g} for the nominal "
+            f"model (kept at {MARGIN:g} x or less)")
+
+
 def fit_grounded(model, patterns, *, motions: int, units: int, metadata: dict | None = None, log=None,
-                 identify_part=None):
+                 identify_part=None, judge: Judge | None = None):
     """Identify, decide and fit the default learned controller's network.
 
     Parameters
@@ -104,6 +137,9 @@ def fit_grounded(model, patterns, *, motions: int, units: int, metadata: dict | 
         ``"training"`` (the held-out motion left out, as ``split_holdout`` splits) and
         ``"all"``; default: equation error on the patterns (logs:
         [log_identification][pycontrol.learning.output_error.log_identification]).
+    judge : Judge, optional
+        How the held-out part judges the identification; default the command error on the
+        held-out patterns.
 
     Returns
     -------
@@ -124,14 +160,16 @@ def fit_grounded(model, patterns, *, motions: int, units: int, metadata: dict | 
         raise TrainingError(f"the held-out part ({part}, {len(held.t)} patterns) has no sample below the torque "
                             "limits: nothing to judge the identification and the correction by; put last a motion "
                             "or log on which the arm does not saturate")
-    nominal_error = command_error(_model_command(model, held), held)
+    judge = judge or _command_judge(held)
     identified = None
     try:
         trial = identify_part("training")
-        trial_error = command_error(_model_command(trial.model, held), held)
+        nominal_error, trial_error = judge.errors([model, trial.model])
         use = trial_error <= MARGIN * nominal_error
         record["identification"] = {"held_out_error": {"nominal": nominal_error, "identified": trial_error},
-                                    "chosen": bool(use), "method": trial.method}
+                                    "measure": judge.measure, "chosen": bool(use), "method": trial.method}
+        if log:
+            log(_decision_line(use, [nominal_error, trial_error], judge))
         if use:
             identified = identify_part("all", dict(metadata or {}))
     except IdentificationError as exc:
@@ -163,18 +201,20 @@ def fit_grounded(model, patterns, *, motions: int, units: int, metadata: dict | 
 
 
 def identified_model(model, patterns, *, motions: int, metadata: dict | None = None, log=None,
-                     identify_part=None) -> IdentifiedModel:
+                     identify_part=None, judge: Judge | None = None) -> IdentifiedModel:
     """The ``identified`` controller's model: the identification on all patterns, kept
     only where it predicts the held-out motion better than the nominal model (else the
     nominal parameters, with the reason in ``metadata["decision"]``); ``identify_part``
-    as in [fit_grounded][pycontrol.learning.grounded.fit_grounded]."""
+    and ``judge`` as in [fit_grounded][pycontrol.learning.grounded.fit_grounded]."""
     identify_part = identify_part or _equation_error(model, patterns, motions)
     train, held = split_holdout(patterns, motions)
-    nominal_error = command_error(_model_command(model, held), held)
+    judge = judge or _command_judge(held)
     trial = identify_part("training")
-    trial_error = command_error(_model_command(trial.model, held), held)
-    decision = {"held_out_error": {"nominal": nominal_error, "identified": trial_error},
+    nominal_error, trial_error = judge.errors([model, trial.model])
+    decision = {"held_out_error": {"nominal": nominal_error, "identified": trial_error}, "measure": judge.measure,
                 "chosen": bool(trial_error <= MARGIN * nominal_error)}
+    if log:
+        log(_decision_line(decision["chosen"], [nominal_error, trial_error], judge))
     result = identify_part("all", {**(metadata or {}), "decision": decision})
     if log:
         for name, why in result.held.items():

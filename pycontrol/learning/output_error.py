@@ -758,7 +758,27 @@ def _torque_ratio(model: NominalModel, segments: _Segments, logs: list[AngleLog]
     return ratio, "the torque the servo demands under the logged commands (the model's gains)", False
 
 
-def _identify(model, logs, *, start, tau_max, fixed, patterns, metadata) -> Fit:
+@dataclass
+class _Prepared:
+    """The logs cut into shooting segments, each used up to its first saturated sample."""
+
+    h: float                 # [s] the logs' step
+    length: int              # holds per segment
+    segments: _Segments      # every segment, ``used`` set
+    saturated: np.ndarray    # (S,) segments with fewer than MIN_SAMPLES used samples
+    saturation_source: str   # what the saturation test read
+    tail: int                # samples after the last whole segment of each log
+    noise: np.ndarray        # (2,) [rad] the noise level of the angles, per joint
+    weights: np.ndarray      # (2,) [1/rad] the residual's weights, 1 / noise
+
+    @property
+    def kept(self) -> _Segments:
+        return self.segments.select(~self.saturated)
+
+
+def _prepare(model: NominalModel, logs: list[AngleLog], tau_max, patterns) -> _Prepared:
+    """The segments of ``logs`` (one step for all), the saturation test under ``model``'s
+    gains (the logged torques when there are any), and the noise level."""
     if not logs:
         raise IdentificationError("output error: no log given")
     h = logs[0].h
@@ -771,7 +791,6 @@ def _identify(model, logs, *, start, tau_max, fixed, patterns, metadata) -> Fit:
         tau_max = (model.parameters.get("tau_max1", math.inf), model.parameters.get("tau_max2", math.inf))
     segments = _segments(logs, length)
     tail = sum(len(log.t) - 1 - ((len(log.t) - 1) // length) * length for log in logs)
-    start_model = start.model if start is not None else model
     # the demand under the nominal gains (nameplate values): the data determine only the
     # gains' products with the masses, and an estimate that moved them must not move the test
     ratio, saturation_source, logged = _torque_ratio(model, segments, logs, patterns, tau_max, length)
@@ -781,9 +800,60 @@ def _identify(model, logs, *, start, tau_max, fixed, patterns, metadata) -> Fit:
     saturated = used.sum(axis=1) < MIN_SAMPLES
     if saturated.all():
         raise IdentificationError("output error: every segment of the logs reaches a torque limit")
-    segments = replace(segments, used=used.astype(float))
     noise = np.array([np.median([noise_level(log.q)[j] for log in logs]) for j in range(2)])
-    weights = 1.0 / np.maximum(noise, NOISE_FLOOR)
+    return _Prepared(h, length, replace(segments, used=used.astype(float)), saturated, saturation_source, int(tail),
+                     noise, 1.0 / np.maximum(noise, NOISE_FLOOR))
+
+
+def angle_errors(reference: NominalModel, models: list[NominalModel], samples: list, *, tau_max,
+                 steps: int | None = None) -> list[float]:
+    """How well each model predicts the angles of ``samples``: the RMS of the angle residual
+    over the samples below the torque limits, in units of the logs' noise level (1: the
+    model explains the logs to their noise), each model simulated under the logged
+    commands from every segment's initial state fitted to the angles, its parameters fixed.
+
+    Parameters
+    ----------
+    reference : NominalModel
+        Its gains give the saturation test: every model is judged on the same samples.
+    models : list of NominalModel
+        The models to judge.
+    samples : list of LogSamples
+        The logs (a held-out part).
+    tau_max : array_like
+        (2,) [N.m] the torque limits.
+    steps : int, optional
+        Runge-Kutta steps per hold (default: what ``reference`` needs along the logs).
+
+    Returns
+    -------
+    list of float
+        One error [1] per model.
+    """
+    from threadpoolctl import threadpool_limits
+
+    patterns, _ = log_patterns(reference, samples, tau_max)
+    logs = [AngleLog.from_samples(s) for s in samples]
+    with threadpool_limits(limits=1, user_api="blas"):
+        prepared = _prepare(reference, logs, tau_max, patterns)
+        kept = prepared.kept
+        steps = steps or substeps(reference, kept.q.reshape(-1, 2), prepared.h)
+        x_start = _initial_states(kept, prepared.h)
+        out = []
+        for model in models:
+            problem = _Problem(model, kept, prepared.h, prepared.weights, steps)
+            x0 = _fit_states(problem, model.p, x_start.copy())
+            r = problem.residual(model.p, x0)
+            out.append(float(np.sqrt(np.sum(r ** 2) / (2 * kept.used.sum()))))
+    return out
+
+
+def _identify(model, logs, *, start, tau_max, fixed, patterns, metadata) -> Fit:
+    prepared = _prepare(model, logs, tau_max, patterns)
+    h, length, segments, saturated = prepared.h, prepared.length, prepared.segments, prepared.saturated
+    saturation_source, tail, noise, weights = (prepared.saturation_source, prepared.tail, prepared.noise,
+                                               prepared.weights)
+    start_model = start.model if start is not None else model
     free = [n for n in model.names if n not in fixed]
     coords = _Coordinates(model, free, linear=True)
     theta = np.zeros(len(free))
@@ -962,7 +1032,8 @@ def log_patterns(model: NominalModel, samples: list, tau_max):
 
 def log_identification(model: NominalModel, samples: list, *, tau_max, method: str = "output_error", log=None):
     """The identification of logs for the held-out decisions of
-    [fit_grounded][pycontrol.learning.grounded.fit_grounded].
+    [fit_grounded][pycontrol.learning.grounded.fit_grounded], and how the held-out log
+    judges a model.
 
     Parameters
     ----------
@@ -979,15 +1050,31 @@ def log_identification(model: NominalModel, samples: list, *, tau_max, method: s
 
     Returns
     -------
-    callable
-        ``(part, metadata=None) -> IdentifiedModel``: ``"training"`` leaves out the last
-        log (with one log, its last quarter), as ``split_holdout`` does with their
-        patterns; ``"all"`` uses every log.
+    tuple
+        (``identify_part``, ``judge``): ``identify_part(part, metadata=None) ->
+        IdentifiedModel``, ``"training"`` leaving out the last log (with one log, its last
+        quarter), as ``split_holdout`` does with their patterns, ``"all"`` using every log;
+        ``judge`` a [Judge][pycontrol.learning.grounded.Judge] of the held-out log by
+        [angle_errors][pycontrol.learning.output_error.angle_errors] (output error; None
+        for equation error: the command error judges).
     """
+    from pycontrol.learning.grounded import Judge
+
+    if len(samples) > 1:
+        training, held = samples[:-1], samples[-1:]
+    else:
+        cut = int(0.75 * len(samples[0].t))
+        training, held = [samples[0].part(0, cut)], [samples[0].part(cut, len(samples[0].t))]
+    steps: dict = {}
+
     def identify_part(part: str, metadata: dict | None = None) -> IdentifiedModel:
-        used = samples
-        if part == "training":
-            used = samples[:-1] if len(samples) > 1 else [samples[0].part(0, int(0.75 * len(samples[0])))]
-        return identify_logs(model, used, tau_max=tau_max, method=method, metadata=metadata,
-                             log=log if part == "all" else None)
-    return identify_part
+        result = identify_logs(model, training if part == "training" else samples, tau_max=tau_max, method=method,
+                               metadata=metadata, log=log if part == "all" else None)
+        steps[part] = result.metadata.get("substeps")
+        return result
+
+    def errors(models: list) -> list[float]:
+        return angle_errors(model, models, held, tau_max=tau_max, steps=steps.get("training"))
+    judge = Judge(errors, "angle error on the held-out log (output error, in units of its noise level)") \
+        if method == "output_error" else None
+    return identify_part, judge
