@@ -45,6 +45,39 @@ def _scenario(tmp_path, text, name="s.toml"):
     return path
 
 
+def test_a_newcomers_mistakes_are_all_said_in_one_round_each_once_on_the_key_written(tmp_path):
+    """An unreachable corner in a path the schema refuses (no corner rule), a negative plant
+    friction the nominal model inherits, another tool's word for a time law, and a circle
+    in millimetres: every one in one `validate`, each once, on the key the user wrote. The
+    reach of (0.52, 0.085) m against l1 + l2 = 0.465 m (the shipped arm) is the oracle."""
+    (tmp_path / "a.toml").write_text(
+        '[path]\nkind = "polyline"\npoints = [[0.30, 0.10], [0.52, 0.085], [0.30, 0.20]]\n'
+        '[timing]\nlaw = "minimum_time"\n[plant]\nD1 = -0.016\n[controllers]\ncompare = ["nominal"]\n')
+    (tmp_path / "mm.toml").write_text('[path]\nkind = "circle"\ncentre = [280.0, 140.0]\nradius = 20.0\n')
+    proc = _validate(tmp_path / "a.toml", tmp_path / "mm.toml")
+    assert proc.returncode == 2
+    lines = proc.stderr.splitlines()
+    assert np.hypot(0.52, 0.085) > 0.25 + 0.215
+    for fragment in ("path.corner: missing required key", "point (0.52, 0.085) m", "(did you mean 'optimal'?)",
+                     "plant.D1 = -0.016", "mm.toml: path: the path looks like millimetres"):
+        assert sum(fragment in x for x in lines) == 1, (fragment, proc.stderr)
+    assert not any("nominal" in x and "D1" in x for x in lines), proc.stderr
+    assert len(lines) == 5, proc.stderr
+
+
+def test_a_path_alone_is_a_scenario_that_validates_and_runs(tmp_path, fmu_path):
+    """The defaults of a minimal scenario (a path only) hold on their own: the minimum-time
+    law, and without a [training] table the paper's controllers that need none."""
+    (tmp_path / "p.toml").write_text('[path]\nkind = "circle"\ncentre = [0.28, 0.14]\nradius = 0.02\n')
+    proc = _validate(tmp_path / "p.toml")
+    assert proc.returncode == 0, proc.stderr
+    assert "optimal; taught, mtd, nominal" in proc.stdout
+    run = subprocess.run([sys.executable, "-m", "pycontrol", "run", str(tmp_path / "p.toml"), "--out",
+                          str(tmp_path / "out"), "--fmu", str(fmu_path), "-q"], capture_output=True, text=True)
+    assert run.returncode == 0, run.stderr
+    assert (tmp_path / "out" / "p" / "summary.json").is_file()
+
+
 def test_a_corner_out_of_reach_and_a_corner_arc_that_does_not_fit_are_both_listed(tmp_path):
     path = _scenario(tmp_path, """
 [path]

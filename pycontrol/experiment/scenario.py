@@ -17,6 +17,7 @@ import tomllib
 from pathlib import Path
 from typing import Annotated, Literal, Union, get_args, get_origin
 
+import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, create_model, field_validator, model_validator
 
 from pycontrol.errors import ContourError, did_you_mean
@@ -141,7 +142,9 @@ class Controllers(_Table):
     :mod:`pycontrol.experiment.registry`), and saved networks to use instead of training."""
 
     compare: Annotated[list[Literal[tuple(REGISTRY)]], Field(min_length=1)] = Field(
-        list(PAPER), description="any of " + ", ".join(REGISTRY))
+        list(PAPER), description="any of " + ", ".join(REGISTRY) + " (default: the paper's, "
+                                 + ", ".join(PAPER) + "; without a [training] table those that need none, "
+                                 + ", ".join(k for k in PAPER if not REGISTRY[k].learned) + ")")
     networks: dict[str, str] = Field(
         default_factory=dict, description="saved network files (JSON, as `pycontrol train` writes them) "
                                           "to use instead of training, by controller, relative to the "
@@ -323,7 +326,8 @@ class Scenario(_Table):
     name: str | None = Field(None, description="name used for the output folder (default: file name)")
     description: str = Field("", description="what this scenario is and where it comes from")
     path: PathSpec = Field(description="the objective contour")
-    timing: Timing = Field(description="time law")
+    timing: Timing = Field(default_factory=lambda: Timing(law="optimal"),
+                           description="time law (default: law = 'optimal', minimum time under [limits])")
     limits: Limits = Field(default_factory=Limits, description="torque and speed limits")
     plant: Plant = Field(default_factory=Plant, description="the actual arm: its Modelica package and parameter "
                                                             "overrides, SI units")
@@ -332,6 +336,24 @@ class Scenario(_Table):
     controllers: Controllers = Field(default_factory=Controllers, description="controllers to compare")
     training: Training | None = Field(None, description="network training; required for gnn_* controllers")
 
+    @model_validator(mode="before")
+    @classmethod
+    def _untrained_comparison_without_training(cls, document):
+        """Without a ``[training]`` table and an explicit ``controllers.compare``, the
+        default comparison is the paper's controllers that need no training."""
+        if isinstance(document, dict) and document.get("training") is None:
+            controllers = document.get("controllers", {})
+            if isinstance(controllers, dict) and "compare" not in controllers:
+                untrained = [k for k in PAPER if not REGISTRY[k].learned]
+                document = {**document, "controllers": {**controllers, "compare": untrained}}
+        return document
+
+
+#: Other tools' words for a value of ours, offered as "did you mean" when they are not close
+#: in spelling (the time laws: toppra and the literature say minimum time).
+SYNONYMS = {"minimum_time": "optimal", "min_time": "optimal", "time_optimal": "optimal", "minimum-time": "optimal",
+            "constant_speed": "fixed_period", "constant_velocity": "fixed_period", "fixed": "fixed_period",
+            "periodic": "fixed_period"}
 
 #: Discriminated-union tags pydantic puts in error locations, and the table each stands for.
 PATH_TAGS = {"circle": CirclePath, "training_curve": TrainingCurvePath, "polyline": PolylinePath, "csv": CsvPath}
@@ -402,8 +424,12 @@ def problems_from(exc: ValidationError, source: str, *, root: type[BaseModel] = 
             if len(shown) > 60:
                 shown = shown[:57] + "..."
             msg = err["msg"].removeprefix("Value error, ")
-            if err["type"] == "literal_error" and isinstance(value, str):  # a misspelt name
-                msg += did_you_mean(value, re.findall(r"'([^']*)'", str(err.get("ctx", {}).get("expected", ""))))
+            if err["type"] == "literal_error" and isinstance(value, str):  # a misspelt name, or another's word
+                expected = re.findall(r"'([^']*)'", str(err.get("ctx", {}).get("expected", "")))
+                hint = did_you_mean(value, expected)
+                if not hint and SYNONYMS.get(value.lower()) in expected:
+                    hint = f" (did you mean {SYNONYMS[value.lower()]!r}?)"
+                msg += hint
             out.append(f"{source}: {key} = {shown}: {msg}")
     return out
 
@@ -488,13 +514,16 @@ def _parameter_checks(scenario: Scenario, source: str, fmu) -> tuple[list[str], 
         except ContourError as exc:
             out += [f"{source}: plant.modelica: {line}" if not line.startswith("plant.modelica") else f"{source}: {line}"
                     for line in str(exc).splitlines()]
+    bad_plant = []
     for name, value in scenario.plant.parameters.items() if parameters is not None else ():
         info = parameters.get(name)
         if info is None:
             out.append(f"{source}: plant.{name}: unknown {known}" + did_you_mean(name, parameters)
                        + f"; known: {', '.join(parameters)}")
+            bad_plant.append(name)
         elif (problem := info.problem(value)) is not None:
             out.append(f"{source}: plant.{name} = {value!r}: {problem}")
+            bad_plant.append(name)
     nominal: list[str] = []
     try:
         folder = nominal_package(scenario)
@@ -505,16 +534,19 @@ def _parameter_checks(scenario: Scenario, source: str, fmu) -> tuple[list[str], 
     except ContourError as exc:
         nominal += [f"{source}: nominal.modelica: {line}" if not line.startswith("nominal.modelica")
                     else f"{source}: {line}" for line in str(exc).splitlines()]
-    return out, nominal
+    return out, nominal, bad_plant
 
 
-def _model_checks(scenario: Scenario, source: str, base_dir: Path, fmu) -> list[str]:
+def _model_checks(scenario: Scenario, source: str, base_dir: Path, fmu, refused_path=None) -> list[str]:
     """Checks that need more than the schema: parameter names and ranges (against the FMU
-    ``fmu`` when given, else the plant's package), cross-key rules, reachable paths, files."""
+    ``fmu`` when given, else the plant's package), cross-key rules, reachable paths, files.
+    ``refused_path``: the document's ``[path]`` when the schema refused it (a missing
+    corner rule, ...): its corner points are checked for reach all the same, so that an
+    unreachable point is said in the same round as the rest."""
     from pycontrol.experiment.tables import nominal_model, path_problems
     from pycontrol.model.kinematics import ArmKinematics
 
-    out, nominal_problems = _parameter_checks(scenario, source, fmu)  # (``scenario`` may be partial)
+    out, nominal_problems, bad_plant = _parameter_checks(scenario, source, fmu)  # (``scenario`` may be partial)
     out += nominal_problems
     if scenario.timing is not None and scenario.path is not None and scenario.timing.law == "fixed_period":
         if scenario.timing.period is None:
@@ -524,10 +556,23 @@ def _model_checks(scenario: Scenario, source: str, base_dir: Path, fmu) -> list[
                        f"use paper, optimal or raw for path.kind = {scenario.path.kind!r}")
     kinematics = None
     try:
-        # (a bad parameter of the nominal model is said once, not again by the kinematics)
-        kinematics = None if nominal_problems else ArmKinematics.of(nominal_model(scenario))
+        # (a bad parameter of the nominal model is said once, not again by the kinematics; a
+        # bad plant value the nominal model inherits was said on the plant's key: the
+        # kinematics without it, so the paths are still checked)
+        plant = Plant(modelica=scenario.plant.modelica,
+                      **{k: v for k, v in scenario.plant.parameters.items() if k not in bad_plant})
+        kept = scenario.model_copy(update={"plant": plant})
+        kinematics = None if nominal_problems else ArmKinematics.of(nominal_model(kept))
     except ContourError as exc:
         out.append(f"{source}: nominal: {exc}")
+    if scenario.path is None and kinematics is not None and isinstance(refused_path, dict):
+        try:
+            points = np.asarray(refused_path.get("points"), dtype=float).reshape(-1, 2)
+            kinematics.check_reachable(points, what="point")
+        except (TypeError, ValueError):
+            pass  # (the points' own shape is the schema's to say)
+        except ContourError as exc:
+            out.append(f"{source}: path: {exc}")
     specs = [("path", scenario.path, None if scenario.timing is None else scenario.timing.law)]
     if scenario.training is not None:
         specs.append(("training.path", scenario.training.path, "fixed_period"))
@@ -605,7 +650,7 @@ def parse(document: dict, *, source: str = "<scenario>", base_dir: str | Path = 
         problems = problems_from(exc, source)
         partial, dropped = _salvage(document, exc)
         if partial is not None:
-            checked = _model_checks(partial, source, Path(base_dir), fmu)
+            checked = _model_checks(partial, source, Path(base_dir), fmu, refused_path=document.get("path"))
             heads = tuple(f"{source}: {key}{end}" for key in dropped for end in " :.[=")
             problems += [p for p in checked if not p.startswith(heads) and p not in problems]
         raise ScenarioError(problems) from None

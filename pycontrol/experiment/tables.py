@@ -137,10 +137,15 @@ def path_problems(spec, key: str, *, source: str, base_dir: FilePath, a_c_max: f
         path = build_path(spec, base_dir=base_dir, a_c_max=a_c_max)
     except (ContourError, ValueError, OSError) as exc:
         return out + [f"{source}: {key}: {exc}"]
-    if not out:  # the arcs and lines between reachable corners
+    if not out:  # the arcs and lines between reachable corners (each extreme point once)
+        extremes = np.unique(np.asarray(path.extreme_points(), dtype=float).reshape(-1, 2), axis=0)
         try:
-            kinematics.check_reachable(path.extreme_points(), what="path point")
+            kinematics.check_reachable(extremes, what="path point")
         except ContourError as exc:
+            if _reachable(kinematics, extremes * 1e-3):
+                return [f"{source}: {key}: the path looks like millimetres (its points reach |x|, |y| = "
+                        f"{np.abs(extremes).max():.4g}; the arm reaches {kinematics.l1 + kinematics.l2:.4g} m): "
+                        "give its coordinates and sizes in metres"]
             out.append(f"{source}: {key}: {exc}")
     return out
 
