@@ -64,3 +64,25 @@ def test_a_damaged_file_is_refused_with_its_path(tmp_path, damage, message):
     with pytest.raises(ContourError, match=message) as err:
         load_artifact(path)
     assert str(path) in str(err.value)
+
+
+def test_info_of_an_identified_model_shows_its_values_errors_and_what_was_held(tmp_path, capsys):
+    """`pycontrol info ident.json`: a row per parameter with its value, nominal value and
+    standard error, or why it was held (the values written are the oracle)."""
+    from pycontrol.cli import main
+    from pycontrol.learning.identify import IdentifiedModel
+    from pycontrol.model.dynamics import NominalModel
+
+    nominal = NominalModel().parameters
+    values = {**nominal, "m2": 2.61, "D1": 0.0123}
+    identified = IdentifiedModel(parameters=values, start=dict(nominal), base=("m2", "D1"),
+                                 standard_errors={"m2": 0.004, "D1": 2e-5}, held={"mu_s1": "joint 1 reverses its "
+                                 "velocity 0 time(s) in the data"}, trust=("explains the logs to the noise level",))
+    path = identified.save(tmp_path / "ident.json")
+    assert main(["info", str(path)]) == 0
+    out = capsys.readouterr().out
+    rows = {line.split()[0]: line for line in out.splitlines() if line.startswith("  ") and len(line.split()) > 2}
+    assert "2.61" in rows["m2"] and "0.004" in rows["m2"] and "base parameter" in rows["m2"]
+    assert "0.0123" in rows["D1"] and "2e-05" in rows["D1"]
+    assert "held: joint 1 reverses its velocity 0 time(s)" in rows["mu_s1"]
+    assert "entries" not in out and "trust: explains the logs to the noise level" in out

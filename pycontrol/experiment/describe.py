@@ -189,8 +189,35 @@ def artifact_info(path: str | Path) -> dict:
             contents[key] = f"{len(value)} entries" if len(value) > 6 else value
         else:
             contents[key] = value
-    return {"kind": artifact.KIND, "format": artifact.FORMAT, "path": str(path), "class": type(artifact).__name__,
+    info = {"kind": artifact.KIND, "format": artifact.FORMAT, "path": str(path), "class": type(artifact).__name__,
             "contents": contents, "metadata": getattr(artifact, "metadata", {}) or {}}
+    from pycontrol.learning.identify import IdentifiedModel
+
+    if isinstance(artifact, IdentifiedModel):  # its values, errors and what was held, not a count
+        info["parameters"] = [{"name": n, "value": v, "nominal": artifact.start.get(n),
+                               "standard_error": artifact.standard_errors.get(n), "held": artifact.held.get(n)}
+                              for n, v in artifact.parameters.items()]
+        info["trust"] = list(artifact.trust)
+    return info
+
+
+def _parameter_lines(rows: list[dict]) -> list[str]:
+    """An identified model's parameters as a table: value, nominal, standard error, or why
+    it was held (parameters the identification did not estimate: nominal and value equal,
+    no error, no reason)."""
+    lines = [f"  {'parameter':10s} {'value':>12s} {'nominal':>12s} {'std. error':>11s}  estimated?"]
+    for r in rows:
+        error = r["standard_error"]
+        if error is not None:
+            status = "yes (base parameter)"
+        elif r["held"]:
+            status = f"held: {r['held']}"
+        else:
+            status = "no (taken as known)"
+        nominal = "" if r["nominal"] is None else f"{r['nominal']:12.6g}"
+        lines.append(f"  {r['name']:10s} {r['value']:12.6g} {nominal:>12s} "
+                     f"{'' if error is None else format(error, '11.3g'):>11s}  {status}")
+    return lines
 
 
 def cache_info(cache) -> dict:
@@ -286,7 +313,11 @@ def text(path: str | Path, *, overrides: Mapping[str, Any] | None = None, fmu: A
             head += ": resolved settings (defaults included):"
         return head + "\n" + json.dumps(info["settings"], indent=1, sort_keys=True)
     lines = [f"{info['kind']} ({info['format']}) {info['path']}"]
-    lines += [f"  {k}: {json.dumps(v) if isinstance(v, (dict, list)) else v}" for k, v in info["contents"].items()]
+    lines += [f"  {k}: {json.dumps(v) if isinstance(v, (dict, list)) else v}" for k, v in info["contents"].items()
+              if not ("parameters" in info and k in ("parameters", "start", "standard_errors", "held", "trust"))]
+    if "parameters" in info:
+        lines += _parameter_lines(info["parameters"])
+        lines += [f"  trust: {line}" for line in info["trust"]]
     if info["metadata"]:
         lines.append("  trained/identified on (metadata):")
         lines += ["    " + line for line in json.dumps(_abridged(info["metadata"]), indent=1, sort_keys=True).splitlines()]
