@@ -288,6 +288,8 @@ def log_identification_seconds(*, quick: bool) -> dict:
     long_s = QUICK_LOG_S if quick else 600.0
     if quick:
         motions = [fixed_period(TrainingCurve((0.28, 0.12), 0.02, harmonic=2), period=10.0, duration=QUICK_LOG_S)]
+    # the child's own peak: VmHWM of /proc/self/status (its memory since its exec; Linux keeps
+    # ru_maxrss across exec, so that would report this process's size when it forked)
     code = ("import resource, sys, time\n"
             "from pycontrol.learning.logs import read_logs\n"
             "from pycontrol.learning.output_error import identify_logs\n"
@@ -296,7 +298,13 @@ def log_identification_seconds(*, quick: bool) -> dict:
             "samples = read_logs([sys.argv[1]])\n"
             "began = time.perf_counter()\n"
             "identify_logs(model, samples, tau_max=(3.0, 3.0))\n"
-            "print(time.perf_counter() - began, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)\n")
+            "seconds = time.perf_counter() - began\n"
+            "try:\n"
+            "    status = open('/proc/self/status').read().split('VmHWM:')[1]\n"
+            "    peak = float(status.split()[0]) / 1024\n"
+            "except (OSError, IndexError):\n"
+            "    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024\n"
+            "print(seconds, peak)\n")
     with tempfile.TemporaryDirectory() as folder, Fmu() as fmu:
         samples = read_logs(simulated_logs(folder, motions, model=model, plant=plant, fmu=fmu, noise=LOG_NOISE))
         if not quick:

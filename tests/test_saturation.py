@@ -136,3 +136,39 @@ def test_fits_that_did_not_converge_are_one_line_unless_verbose(capsys, monkeypa
     assert [x.split(": warning")[0] for x in lines] == ["case1: gnn_fc", "case2: gnn_fc"]
     _warn_fits({"case1: gnn_nfc": fits["case1: gnn_nfc"]})
     assert capsys.readouterr().err == ""
+
+
+HEXAGON = """[path]
+kind = "polyline"
+points = [[0.31, 0.14], [0.295, 0.166], [0.265, 0.166], [0.25, 0.14], [0.265, 0.114], [0.295, 0.114]]
+closed = true
+corner = { eps_max = 0.002 }
+[timing]
+law = "optimal"
+[limits]
+torque_margin = {margin}
+[plant]   # twice the paper's friction; the model is the paper's
+D1 = 0.016
+D2 = 0.016
+mu1 = 0.0016
+mu2 = 0.0016
+[nominal]
+base = "paper"
+[controllers]
+compare = ["nominal"]
+"""
+
+
+def test_a_plan_at_the_whole_torque_limit_says_so_and_a_margin_leaves_room(tmp_path, fmu_path):
+    """A hexagon at minimum time on a plant with twice the model's friction: every
+    controller saturates, and the run says the plan used the whole limit and names
+    limits.torque_margin; with a 10 % margin nothing saturates (the plant's own torques,
+    summary.json, are the oracle) and no note is said."""
+    for margin, saturated in ((0.0, True), (0.1, False)):
+        (tmp_path / "hex.toml").write_text(HEXAGON.replace("{margin}", str(margin)))
+        proc = run_cli("run", tmp_path / "hex.toml", "--out", tmp_path / str(margin), "--fmu", fmu_path)
+        assert proc.returncode == 0, proc.stderr
+        summary = json.loads((tmp_path / str(margin) / "hex" / "summary.json").read_text())
+        assert summary["controllers"]["nominal"]["saturated"] is saturated, proc.stdout
+        assert ("set limits.torque_margin" in proc.stderr) is saturated, proc.stderr
+        assert any("every controller reached the torque limit" in n for n in summary["notes"]) is saturated

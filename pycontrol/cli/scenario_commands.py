@@ -63,7 +63,7 @@ def _run(args) -> int:
     """Run each scenario (all are validated first) and write DIR/<scenario>/summary.json,
     one CSV per controller and PNG plots. Trained networks are cached by content and reused.
     Exit 1 if a controller failed (its error is in summary.json; the others ran)."""
-    from pycontrol.experiment.runner import run_scenario
+    from pycontrol.experiment.runner import run_scenario, saturation_note
 
     scenarios, problems = _load_all(args.files, _fmu_given(args), _overrides(args))  # all validated before any runs
     if problems:
@@ -84,6 +84,9 @@ def _run(args) -> int:
                                   plant_cache=cache)
             result.write(out / scenario.name)
             print(_run_line(result, out / scenario.name))
+            note = saturation_note(scenario, result.controllers)
+            if note:
+                _say(f"{scenario.name}: note: {note}")
             fits.update({f"{scenario.name}: {name}": rounds for name, rounds in result.training.items()})
             failed |= not all(r.ok for r in result.controllers.values())
     _warn_fits(fits)

@@ -71,8 +71,9 @@ def controller_model(scenario, defaults: dict[str, float]) -> NominalModel:
 def motion_trajectory(spec, *, law: str, period: float | None, limits, hold: float, base_dir: FilePath,
                       model: NominalModel):
     """A motion: path table ``spec`` timed by ``law`` (``fixed_period`` with ``period``, or
-    ``paper``, ``optimal``, ``raw`` under the ``[limits]`` table ``limits``; a hold-aware
-    plan uses the command period ``hold``), with the model's kinematics."""
+    ``paper``, ``optimal``, ``raw`` under the ``[limits]`` table ``limits``, the first two to
+    ``(1 - limits.torque_margin) tau_max``; a hold-aware plan uses the command period
+    ``hold``), with the model's kinematics."""
     kin = ArmKinematics.of(model)
     if law == "fixed_period":
         return trajectory.fixed_period(build_path(spec, base_dir=base_dir), period=period, kinematics=kin)
@@ -81,7 +82,8 @@ def motion_trajectory(spec, *, law: str, period: float | None, limits, hold: flo
         path = build_path(spec, base_dir=base_dir) if path is None else path
         return trajectory.constant_speed(path, speed=limits.v_s, kinematics=kin)
     path = build_path(spec, base_dir=base_dir, a_c_max=limits.a_c_max)
-    plan = Limits(tau_max=tuple(limits.tau_max), speed=limits.v_s, acceleration=limits.acceleration,
+    planned = tuple((1.0 - limits.torque_margin) * t for t in limits.tau_max)
+    plan = Limits(tau_max=planned, speed=limits.v_s, acceleration=limits.acceleration,
                   torque_rate=limits.torque_rate, command_period=hold if limits.hold_aware else None)
     if law == "paper":
         return trajectory.paper(path, plan, a_c_max=limits.a_c_max, model=model, kinematics=kin)

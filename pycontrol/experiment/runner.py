@@ -501,6 +501,24 @@ def run_scenario(scenario, *, base_dir: str | Path = ".", fmu=None, cache=None, 
     finally:
         if owner is not fmu:
             owner.close()
+    sources = session.sources(fmu_given=fmu is not None)
+    note = saturation_note(scenario, results)
+    if note:
+        sources["notes"] = [*sources["notes"], note]
     return ScenarioResult(scenario=scenario, trajectory=trajectory, controllers=results, training=training,
                           networks=networks, tau_max=tuple(float(v) for v in session.tau_max), seconds=seconds,
-                          sources=session.sources(fmu_given=fmu is not None))
+                          sources=sources)
+
+
+def saturation_note(scenario, results: dict) -> str | None:
+    """The note of a run in which every controller that ran reached the torque limit on a
+    planned time law (paper, optimal): the plan used the limit the nominal model allows, and
+    this plant needs more; what to set (``limits.torque_margin``). None otherwise."""
+    ran = [r for r in results.values() if r.ok]
+    law = scenario.timing.law
+    if not ran or law not in ("paper", "optimal") or not all(r.saturated for r in ran):
+        return None
+    margin = scenario.limits.torque_margin
+    return (f"every controller reached the torque limit: the {law} law plans to {1 - margin:.0%} of limits.tau_max "
+            "with the nominal model, and this plant needs more (more friction or inertia than the model has); set "
+            f"limits.torque_margin (now {margin:g}; e.g. {min(margin + 0.1, 0.5):g}) to leave room for it")

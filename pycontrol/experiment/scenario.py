@@ -83,6 +83,17 @@ class PolylinePath(_Table):
     kind: Literal["polyline"] = Field(description="path kind")
     points: Annotated[list[Point], Field(min_length=2)] = Field(description="corner points, a list of (x, y) [m]")
     corner: CornerRule = Field(description="corner rounding rule")
+    closed: bool = Field(False, description="back to the first point at the end (it is added to points; the "
+                                            "motion starts and stops there, so that point is not rounded)")
+
+    @model_validator(mode="before")
+    @classmethod
+    def _close(cls, table):
+        """With ``closed = true``, the first point appended unless the last one is it."""
+        if isinstance(table, dict) and table.get("closed") is True and isinstance(table.get("points"), list) \
+                and len(table["points"]) >= 2 and table["points"][-1] != table["points"][0]:
+            table = {**table, "points": [*table["points"], table["points"][0]]}
+        return table
 
 
 class CsvPath(_Table):
@@ -119,6 +130,10 @@ class Limits(_Table):
     acceleration: Positive | None = Field(None, description="bound on the tool's Cartesian acceleration, "
                                                             "optimal law [m/s2]")
     torque_rate: Positive | None = Field(None, description="bound on the rate of torque change, optimal law [N.m/s]")
+    torque_margin: Annotated[float, Field(ge=0.0, lt=0.9)] = Field(
+        0.0, description="the paper and optimal laws plan to (1 - torque_margin) x tau_max with the nominal "
+                         "model, leaving the rest for what the model lacks (a plant with more friction or "
+                         "inertia saturates at the whole limit); the plant still saturates at tau_max")
     hold_aware: bool = Field(True, description="plan for the command hold (simulation.hold): the torque "
                                                "ripple within each hold stays inside tau_max")
     saturation: Literal["error", "warn"] = Field(
