@@ -146,7 +146,7 @@ def test_simulate_equals_fmpy_simulate_fmu_and_writes_what_a_log_reader_reads(fm
     out = tmp_path / "out.csv"
     assert main(["simulate", str(fmu_path), "--input", str(tmp_path / "in.csv"), "--set", "D1=0.012",
                  "--set", "q1_0=0.1", "--stop-time", "0.5", "--output-interval", "0.01", "--output", str(out)]) == 0
-    assert out.read_text().startswith("t[s],u1[rad],u2[rad],q1[rad],q2[rad],qd1[rad/s]")
+    assert out.read_text().startswith("t[s],u1[rad],u2[rad],q1[rad],q2[rad],qd1[rad/s],qd2[rad/s],x[m],y[m]\n")
     theirs = simulate_fmu(str(fmu_path), stop_time=0.5, output_interval=0.01, input=read_csv(str(tmp_path / "in.csv")),
                           start_values={"D1": 0.012, "q1_0": 0.1})
     (log,) = read_logs([out])
@@ -170,6 +170,42 @@ def test_simulate_equals_fmpy_simulate_fmu_and_writes_what_a_log_reader_reads(fm
         assert main(["simulate", str(fmu_path), "--input", str(tmp_path / "bad.csv"), "--stop-time", "0.1"]) == 2
         assert said in capsys.readouterr().err, header
     assert main(["simulate", str(fmu_path), "--set", "nonexistent=1", "--stop-time", "0.1"]) == 2
+
+
+def test_a_runs_csv_goes_through_identify_and_simulate_and_back_without_renaming(fmu_path, tmp_path, capsys):
+    """One CSV convention: a run's CSV is a log for `identify` and an input for `simulate`,
+    whose output is a log for `identify` again: the angles simulated equal the run's (the
+    same plant, held commands and start state), and both identifications (equation error)
+    give the plant's command coefficients (its true parameters the oracle) within 1 %."""
+    import json
+
+    (tmp_path / "c.toml").write_text(CIRCLE.format(period=3.0) + "[plant]\nD1 = 0.012\n")
+    assert main(["run", str(tmp_path / "c.toml"), "--out", str(tmp_path / "out"), "--fmu", str(fmu_path), "-q"]) == 0
+    run_csv = tmp_path / "out" / "circle" / "nominal.csv"
+    common = ["--identification", "equation_error", "--tau-max", "2,1"]
+    assert main(["identify", str(run_csv), *common, "--out", str(tmp_path / "a.json")]) == 0
+    first = np.loadtxt(run_csv, delimiter=",", skiprows=1, max_rows=1)
+    header = run_csv.read_text().split("\n", 1)[0].split(",")
+    start = []  # the run's start state (the plant starts on the trajectory, moving)
+    for column in ("q1[rad]", "q2[rad]", "qd1[rad/s]", "qd2[rad/s]"):
+        start += ["--set", f"{column.split('[')[0]}_0={float(first[header.index(column)])!r}"]
+    assert main(["simulate", str(fmu_path), "--input", str(run_csv), "--set", "D1=0.012", *start, "--stop-time", "3",
+                 "--output-interval", "0.001", "--output", str(tmp_path / "sim.csv")]) == 0
+    ran, simulated = (np.loadtxt(f, delimiter=",", skiprows=1) for f in (run_csv, tmp_path / "sim.csv"))
+    gap = np.abs(ran[:, [header.index("q1[rad]"), header.index("q2[rad]")]] - simulated[:, 3:5]).max()
+    print(f"largest angle difference, run against simulate: {gap:.3g} rad")
+    assert main(["identify", str(tmp_path / "sim.csv"), *common, "--out", str(tmp_path / "b.json")]) == 0
+    from pycontrol.control.artifacts import load_artifact
+    from pycontrol.learning.identify import IdentifiedModel, coefficients
+    from pycontrol.model.dynamics import NominalModel
+
+    true = coefficients(NominalModel({"D1": 0.012}, sign_smoothing=1e-3))
+    for name in "ab":
+        got = load_artifact(tmp_path / f"{name}.json", expect=IdentifiedModel).coefficients()
+        worst = max(abs(got[k] / v - 1) for k, v in true.items() if not k.startswith(("coulomb", "static")))
+        print(name, f"largest relative coefficient error {worst:.2e}")
+        assert worst <= 0.01
+    assert gap <= 1e-9
 
 
 def test_set_equals_the_key_written_in_toml_byte_for_byte(fmu_path, tmp_path, capsys):

@@ -94,9 +94,10 @@ def _simulate(args) -> int:
     """Simulate an FMU with fmpy (fmpy.simulate_fmu, the options of `fmpy simulate`): an
     input CSV (time first as t[s] or time, then a column per FMU input, u1[rad] or u1; a
     run CSV or a log will do: other columns are left out), start values (--set NAME=VALUE,
-    FMU variables here), the stop time, and the result (the inputs, then the outputs)
-    written as CSV with t[s] and name[unit] headers, as run CSVs and logs, or printed. The
-    default FMU is the plant of the shipped Modelica source."""
+    FMU variables here), the stop time, and the result (the inputs, then the outputs that
+    do not depend on them directly; others with --output-variables) written as CSV with
+    t[s] and name[unit] headers, as run CSVs and logs, or printed. The default FMU is the
+    plant of the shipped Modelica source."""
     from pycontrol.plant.fmpy_run import fmu_units, simulate_fmu
     from pycontrol.experiment.overrides import parse_value
 

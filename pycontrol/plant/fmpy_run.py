@@ -57,6 +57,31 @@ def fmu_units(fmu: str | Path, causality: str | None = None) -> dict[str, str | 
     return out
 
 
+def state_outputs(fmu: str | Path) -> list[str]:
+    """The FMU's outputs that do not depend on an input directly (its model structure's
+    dependencies): the angles, velocities and tool position of the plant, not its
+    acceleration and torque. Those are sampled by fmpy after each step under the command
+    of the step before, so a row of them would not go with its own command (a log's
+    convention); name them in ``output`` to record them all the same.
+
+    Parameters
+    ----------
+    fmu : str or Path
+        The FMU file.
+
+    Returns
+    -------
+    list of str
+        The outputs' names, in the model description's order.
+    """
+    from fmpy import read_model_description
+
+    description = read_model_description(str(fmu))
+    inputs = {v.name for v in description.modelVariables if v.causality == "input"}
+    return [o.variable.name for o in description.outputs
+            if o.dependencies is None or not inputs & {d.name for d in o.dependencies}]
+
+
 def read_input_csv(path: str | Path, inputs: Mapping[str, str | None]) -> tuple[np.ndarray, list[str]]:
     """An input CSV mapped onto an FMU's inputs: time first (``t[s]`` or ``time``), then a
     column per input, named ``u1[rad]`` (the FMU's unit) or ``u1``.
@@ -141,10 +166,11 @@ def simulate_fmu(fmu: str | Path, *, input: str | Path | np.ndarray | None = Non
     start_time, stop_time, step_size, output_interval, relative_tolerance, solver : float or str
         As ``fmpy.simulate_fmu`` (None: the FMU's default experiment).
     output : Sequence of str or None
-        The variables to record (default: the FMU's inputs, then its outputs, so the
-        result reads as a log). An input's column holds the value applied from the row's
-        time on, as a log's command column (fmpy's recorder reads the inputs before the
-        next step sets them: one row late).
+        The variables to record (default: the FMU's inputs, then its outputs that do not
+        depend on the inputs directly, [state_outputs][pycontrol.plant.fmpy_run.state_outputs],
+        so the result reads as a log). An input's column holds the value applied from the
+        row's time on, as a log's command column (fmpy's recorder reads the inputs before
+        the next step sets them: one row late).
     fmi_type : str or None
         ``"ModelExchange"`` or ``"CoSimulation"`` (default: fmpy's choice).
     log : callable or None
@@ -160,7 +186,7 @@ def simulate_fmu(fmu: str | Path, *, input: str | Path | np.ndarray | None = Non
     else:
         signals = input
     if not output:
-        output = [*fmu_units(fmu, "input"), *fmu_units(fmu, "output")]
+        output = [*fmu_units(fmu, "input"), *state_outputs(fmu)]
     result = fmpy_simulate(str(fmu), start_time=start_time, stop_time=stop_time, step_size=step_size,
                            output_interval=output_interval, relative_tolerance=relative_tolerance, solver=solver,
                            start_values=dict(start_values or {}), input=signals, output=list(output),
