@@ -89,6 +89,10 @@ LOOK_AHEAD = 2.0
 #: stable to 2.78; a quarter of that keeps the velocity reversals accurate while the fit
 #: moves the friction (a step that diverges anyway is retried with twice the steps).
 STIFFNESS_STEP = 0.7
+#: The fine steps per hold are rounded up to a multiple of this: plants and logs that need
+#: nearly as many share one compiled kernel (a compile costs seconds; a few more steps near
+#: the reversals cost less).
+STEP_GRID = 8
 #: How the segment kernels are built: part of their cache key (change it when the
 #: construction below changes).
 KERNEL_FORM = ("rk4 substeps, fine near reversals (conditional on the extrapolated speed), affine-in-qdd forward "
@@ -189,13 +193,14 @@ def _forward_jacobian(smoothing: float, modelica: str | None) -> ca.Function:
 
 def substeps(model: NominalModel, q: np.ndarray, h: float) -> int:
     """Runge-Kutta steps per hold ``h`` [s] for ``model`` along the angles ``q`` (N, 2):
-    at least ``SUBSTEPS``, and enough that
-    ``dt |lambda| <= STIFFNESS_STEP`` for the stiffest eigenvalue of the forward dynamics
-    at rest at up to 50 of the angles."""
+    ``SUBSTEPS``, or, where the stiffest eigenvalue of the forward dynamics at rest at up
+    to 50 of the angles asks for more (``dt |lambda| <= STIFFNESS_STEP``), that many
+    rounded up to a multiple of ``STEP_GRID``."""
     f = _forward_jacobian(model.sign_smoothing, model.modelica)
     rows = np.asarray(q, float)[np.linspace(0, len(q) - 1, min(50, len(q))).astype(int)]
     stiffest = max(float(np.abs(np.linalg.eigvals(np.asarray(f(row, model.p)))).max()) for row in rows)
-    return max(SUBSTEPS, int(math.ceil(h * stiffest / STIFFNESS_STEP)))
+    needed = int(math.ceil(h * stiffest / STIFFNESS_STEP))
+    return SUBSTEPS if needed <= SUBSTEPS else STEP_GRID * math.ceil(needed / STEP_GRID)
 
 
 def _forward(model: NominalModel, q, qd, u, p):
