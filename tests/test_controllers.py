@@ -79,7 +79,7 @@ def test_mtd_is_the_per_joint_linear_servo_inverse():
 
 def test_gnn_controller_refuses_inputs_beyond_z_max():
     net = initial_network(NominalModel(), np.full((2, 5), 0.05))
-    with pytest.raises(ctl.ControllerError, match=r"leaves the network's input range: q of joint 1 reaches"):
+    with pytest.raises(ctl.ControllerError, match=r"leaves the network's input range: the angle of joint 1 reaches"):
         ctl.GnnController(net).command(CIRCLE)
 
 

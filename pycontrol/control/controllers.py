@@ -65,7 +65,7 @@ import numpy as np
 from pycontrol.control.hold import HOLD_RULES, HoldQuadrature, hold_quadrature
 from pycontrol.model.dynamics import NominalModel
 from pycontrol.errors import ContourError
-from pycontrol.learning.network import FEATURE_UNITS, GaussianNetwork, joint_function
+from pycontrol.learning.network import FEATURE_UNITS, FEATURE_WORDS, GaussianNetwork, joint_function
 
 DEFAULT_HOLD = "average"
 DEFAULT_DT = 1e-3
@@ -238,7 +238,7 @@ def _check_range(network: GaussianNetwork, z: np.ndarray, label: str) -> None:
         j, e = over[0]
         name = network.inputs[e]
         raise ControllerError(
-            f"{label}: the desired motion leaves the network's input range: {name} of joint {j + 1} "
+            f"{label}: the desired motion leaves the network's input range: the {FEATURE_WORDS[name]} of joint {j + 1} "
             f"reaches {peak[j, e]:.4g} {FEATURE_UNITS[name]}, Z_max is {network.z_max[j, e]:.4g}")
 
 

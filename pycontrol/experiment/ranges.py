@@ -27,7 +27,7 @@ import numpy as np
 
 from pycontrol.experiment import builders, registry
 from pycontrol.learning.envelope import Envelope
-from pycontrol.learning.network import FEATURE_UNITS, FEATURES, features
+from pycontrol.learning.network import FEATURE_UNITS, FEATURE_WORDS, FEATURES, features
 
 
 @dataclass(frozen=True)
@@ -90,7 +90,8 @@ def range_findings(scenario, *, base_dir: Path, fmu_parameters: dict) -> list[Fi
             if over.size:
                 j, e = over[0]
                 out.append(Finding(level, name, f"{label}: the test motion leaves the network's input range: "
-                                   f"{inputs[e]} of joint {j + 1} reaches {peak[j, e]:.4g} {FEATURE_UNITS[inputs[e]]}, "
+                                   f"the {FEATURE_WORDS[inputs[e]]} of joint {j + 1} reaches {peak[j, e]:.4g} "
+                                   f"{FEATURE_UNITS[inputs[e]]}, "
                                    f"Z_max will be {z_max[j, e]:.4g} ({scenario.training.z_max_ratio:g} x the "
                                    "training motions' largest)"))
         coverage = Envelope.of(z_train, inputs, t=t_train).coverage(z_test)

@@ -43,7 +43,8 @@ class Coverage:
     inside : fraction of the samples inside (0 .. 1).
     distance_max : the largest distance of a sample outside, in half-ranges (0 if none).
     distance_p95 : the 95th percentile of the distance over all samples.
-    worst : where the largest distance is, e.g. ``"qdd of joint 2"`` (None if none outside).
+    worst : where the largest distance is, in words, e.g. ``"the acceleration of joint 2"``
+        (None if none outside).
     samples : how many samples were checked.
     """
 
@@ -177,7 +178,9 @@ class Envelope:
         worst = None
         if np.any(per_sample > 0):
             k, j, t = np.unravel_index(np.argmax(d), d.shape)
-            worst = f"{self.inputs[t]} of joint {j + 1}"
+            from pycontrol.learning.network import FEATURE_WORDS
+
+            worst = f"the {FEATURE_WORDS.get(self.inputs[t], self.inputs[t])} of joint {j + 1}"
         return Coverage(inside=inside, distance_max=float(per_sample.max()),
                         distance_p95=float(np.percentile(per_sample, 95)), worst=worst, samples=int(len(d)))
 
