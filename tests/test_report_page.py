@@ -105,6 +105,8 @@ def test_a_runs_page_shows_its_metrics_pictures_coverage_and_training(tmp_path, 
     page, messages = open_page(browser, folder / "index.html")
     assert_images_load(page, folder)
     assert {"contour.png", "error.png", "torque.png", "coverage.png"} <= {p.name for p in folder.glob("*.png")}
+    plant = summary["plant"]["parameters"]  # the header says the plant's friction
+    assert f"D1 = {plant['D1']:.4g}, D2 = {plant['D2']:.4g}" in page.content()
     # the metrics table is summary.json's, row by row
     names = page.evaluate("Array.from(document.querySelectorAll('#metrics tbody tr')).map(r => r.dataset.controller)")
     assert names == RUN["controllers"]["compare"]  # in the scenario's order (summary.json sorts its keys)

@@ -75,6 +75,11 @@ def test_torque_png_draws_the_plant_limits_and_the_planned_ones():
                   if not line.get_label().startswith("_")}
         assert levels["plant limit (saturation)"] == plant and levels["planned within (limits.tau_max)"] == planned
     assert "nominal (saturated)" in figure.axes[0].get_legend_handles_labels()[1]
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    FigureCanvasAgg(figure).draw()  # the legend lies outside both panels (it hid the curves)
+    legend = figure.axes[0].get_legend().get_window_extent()
+    assert not any(legend.overlaps(ax.get_window_extent()) for ax in figure.axes[:2])
     same = torque_figure(t, {"nominal": tau}, (2.0, 1.0), planned=(2.0, 1.0)).axes[0].get_legend_handles_labels()[1]
     assert "planned within (limits.tau_max = the plant's)" in same
     # the contour panels name the measure they show: the tracking error, not a "deviation"

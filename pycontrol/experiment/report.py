@@ -126,10 +126,12 @@ def torque_figure(t: np.ndarray, torques: dict[str, np.ndarray], tau_max, *, pla
                            label=f"planned within (limits.tau_max{same})" if sign == 1 else None)
         ax.set_ylabel(f"tau{j + 1} [N.m]")
         ax.grid(alpha=0.3)
-    axes[0].set_title(title)
-    axes[0].legend(fontsize=8)
+    fig.suptitle(title, fontsize=10, y=0.99)
+    # the legend above the curves, not over them (it hid the planned limits)
+    axes[0].legend(fontsize=7, loc="lower left", bbox_to_anchor=(0.0, 1.02), ncol=3, borderaxespad=0.0,
+                   frameon=False)
     axes[1].set_xlabel("t [s]")
-    fig.subplots_adjust(left=0.11, right=0.97, bottom=0.10, top=0.93, hspace=0.12)  # fixed margins: tight_layout costs 0.3 s a figure
+    fig.subplots_adjust(left=0.11, right=0.97, bottom=0.10, top=0.80, hspace=0.12)  # fixed margins: tight_layout costs 0.3 s a figure
     return fig
 
 

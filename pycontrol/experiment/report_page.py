@@ -79,6 +79,10 @@ def run_page(summary: dict, folder: Path) -> str:
                                                                      ("nominal", "controllers' model"))
                if summary.get(key)]
     parameters = sorted((summary.get("plant") or {}).get("parameters", {}).items())
+    values = dict(parameters)
+    friction = [f"{k} = {_number(values[k])}" for k in ("D1", "D2", "mu1", "mu2") if k in values]
+    if friction:  # the header says what arm ran, its friction first (the rest below)
+        sources.append(("plant friction", ", ".join(friction)))
     return _environment().get_template("run.html").render(
         summary=summary, settings=settings + sources, columns=RUN_COLUMNS, rows=rows, pictures=pictures,
         training=training, notes=summary.get("notes", []), parameters=[(k, _number(v)) for k, v in parameters],
