@@ -470,7 +470,7 @@ def _coefficient_function(smoothing: float, modelica: str | None, n_p: int) -> t
     at = lambda e, qv, qdv: ca.substitute(e, ca.vertcat(q, qd, qdd), ca.DM([*qv, *qdv, 0, 0]))  # noqa: E731
     names, values = [], []
     for j in range(2):
-        for q2, tag in ((0.0, "0"), (math.pi / 2, "90")):
+        for q2, tag in ((0.0, "0"), (math.pi / 2, "pi/2")):  # [rad]
             for k in range(2):
                 names.append(f"inertia{j + 1}{k + 1}@q2={tag}")
                 values.append(at(ca.jacobian(u[j], qdd[k]), (0.0, q2), (0.0, 0.0)))
@@ -496,9 +496,9 @@ def coefficients(model: NominalModel) -> dict[str, float]:
     judged by whatever the parameterization (each a function of the parameters; two
     parameter sets with the same coefficients give the same command):
 
-    * ``inertiaJK@q2=0``, ``@q2=90``: d u_J / d qdd_K at rest, arm stretched and bent
+    * ``inertiaJK@q2=0``, ``@q2=pi/2``: d u_J / d qdd_K at rest, arm stretched and bent
       (the own and coupled inertias over the servo gain ``Kp Kv Kt``) [rad s^2/rad];
-    * ``centrifugalJ``: d^2 u_J / d qd_K^2 / 2 of the other joint's speed at q2 = 90 deg;
+    * ``centrifugalJ``: d^2 u_J / d qd_K^2 / 2 of the other joint's speed at q2 = pi/2 rad;
     * ``dampingJ``: d u_J / d qd_J at ``FAST`` (``1/Kp + D / (Kp Kv Kt)``);
     * ``coulombJ``: the command's odd part at ``FAST`` beyond that slope (the Coulomb
       level over the gain); ``staticJ``: its odd part at ``SLOW`` (with the Stribeck excess).
