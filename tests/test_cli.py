@@ -350,3 +350,19 @@ def test_export_takes_the_plant_fmu(fmu_path, tmp_path, capsys):
     assert main(["export", str(tmp_path / "circle.toml"), "--controller", "nominal", "--fmu", str(fmu_path),
                  "--out", str(out), "-q"]) == 0
     assert (out / "ServoArm.fmu").read_bytes() == fmu_path.read_bytes() and (out / "system.ssp").is_file()
+
+
+def test_a_slow_check_says_what_it_is_doing_and_a_quick_one_says_nothing(capsys, monkeypatch):
+    import time
+
+    from pycontrol.cli import options
+
+    monkeypatch.setattr(options, "SLOW_CHECK_S", 0.05)
+    monkeypatch.setattr(options, "_verbosity", 1)
+    with options._slow_note("a.toml: checking ..."):
+        pass
+    time.sleep(0.1)
+    assert capsys.readouterr().err == ""
+    with options._slow_note("a.toml: checking ..."):
+        time.sleep(0.2)
+    assert capsys.readouterr().err == "a.toml: checking ...\n"

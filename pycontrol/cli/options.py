@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import argparse
 import sys
+import threading
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -104,6 +106,23 @@ def _load_one(file, fmu, overrides: dict[str, Any] | None = None) -> tuple:
     return base_dir, scenario
 
 
+#: A check that takes longer than this [s] says on stderr what it is doing.
+SLOW_CHECK_S = 1.0
+
+
+@contextmanager
+def _slow_note(line: str):
+    """Say ``line`` (a progress line, :func:`_say`) if the block takes longer than
+    ``SLOW_CHECK_S``; nothing for a quick one."""
+    timer = threading.Timer(SLOW_CHECK_S, _say, args=(line,))
+    timer.daemon = True
+    timer.start()
+    try:
+        yield
+    finally:
+        timer.cancel()
+
+
 def _load_all(files, fmu, overrides: dict[str, Any] | None = None) -> tuple[list, list[str]]:
     """Every scenario loaded (``overrides``, dotted key -> value, set first; validated
     against ``fmu`` (None: each one's plant package), its ranges checked before any training:
@@ -118,20 +137,22 @@ def _load_all(files, fmu, overrides: dict[str, Any] | None = None) -> tuple[list
 
     scenarios, problems = [], []
     for name in files:
-        try:
-            scenario = load(name, fmu=fmu, overrides=overrides)
-        except ScenarioError as exc:
-            problems += exc.problems
-            continue
-        base_dir = scenario_file(name).parent
-        try:
-            parameters = plant_parameter_info(scenario, fmu=fmu)
-            findings = range_findings(scenario, base_dir=base_dir, fmu_parameters=parameters)
-            forecast = ignored_keys(scenario, source=str(name)) + torque_findings(
-                scenario, base_dir=base_dir, fmu_parameters=parameters, source=str(name))
-        except ContourError as exc:  # a motion that cannot be built: the scenario's own problem
-            problems.append(f"{name}: {exc}")
-            continue
+        with _slow_note(f"{name}: checking (the Modelica package's parameters, the paths, the training motions' "
+                        "ranges and torques; a new package or motion takes longer the first time) ..."):
+            try:
+                scenario = load(name, fmu=fmu, overrides=overrides)
+            except ScenarioError as exc:
+                problems += exc.problems
+                continue
+            base_dir = scenario_file(name).parent
+            try:
+                parameters = plant_parameter_info(scenario, fmu=fmu)
+                findings = range_findings(scenario, base_dir=base_dir, fmu_parameters=parameters)
+                forecast = ignored_keys(scenario, source=str(name)) + torque_findings(
+                    scenario, base_dir=base_dir, fmu_parameters=parameters, source=str(name))
+            except ContourError as exc:  # a motion that cannot be built: the scenario's own problem
+                problems.append(f"{name}: {exc}")
+                continue
         errors = [f.line(str(name)) for f in findings if f.level == "error"]
         errors += [line for level, line in forecast if level == "error"]
         for level, line in forecast:
