@@ -155,7 +155,7 @@ BAD_SWEEPS = {
                'sweep.together."plant.D1": it is swept itself']),
     "points": ({"grid": {"plant.D1": [0.008, -8.0], "path.radius": [0.02, 0.4], "plant.D3": [1.0]}},
                ["points p000, p001, p002, p003 (4 of 4): plant.D3: unknown FMU parameter",
-                "point p001 (plant.D1 = 0.008, path.radius = 0.4, plant.D3 = 1.0): path: path point",
+                "points p001, p003 (2 of 4): path: path point",
                 "points p002, p003 (2 of 4): plant.D1 = -8.0: expected a number >= 0"]),
 }
 

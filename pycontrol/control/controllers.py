@@ -65,7 +65,8 @@ import numpy as np
 from pycontrol.control.hold import HOLD_RULES, HoldQuadrature, hold_quadrature
 from pycontrol.model.dynamics import NominalModel
 from pycontrol.errors import ContourError
-from pycontrol.learning.network import FEATURE_UNITS, FEATURE_WORDS, GaussianNetwork, joint_function
+from pycontrol.learning.envelope import FEATURE_WORDS
+from pycontrol.learning.network import FEATURE_UNITS, GaussianNetwork, joint_function
 
 DEFAULT_HOLD = "average"
 DEFAULT_DT = 1e-3

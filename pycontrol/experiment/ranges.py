@@ -26,8 +26,8 @@ from pathlib import Path
 import numpy as np
 
 from pycontrol.experiment import builders, registry
-from pycontrol.learning.envelope import Envelope
-from pycontrol.learning.network import FEATURE_UNITS, FEATURE_WORDS, FEATURES, features
+from pycontrol.learning.envelope import FEATURE_WORDS, Envelope
+from pycontrol.learning.network import FEATURE_UNITS, FEATURES, features
 
 
 @dataclass(frozen=True)

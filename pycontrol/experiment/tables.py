@@ -138,7 +138,7 @@ def path_problems(spec, key: str, *, source: str, base_dir: FilePath, a_c_max: f
     except (ContourError, ValueError, OSError) as exc:
         return out + [f"{source}: {key}: {exc}"]
     if not out:  # the arcs and lines between reachable corners (each extreme point once)
-        extremes = np.unique(np.asarray(path.extreme_points(), dtype=float).reshape(-1, 2), axis=0)
+        extremes = np.unique(np.asarray(path.extreme_points(), dtype=float).reshape(-1, 2).round(9), axis=0)
         try:
             kinematics.check_reachable(extremes, what="path point")
         except ContourError as exc:

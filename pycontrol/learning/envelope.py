@@ -26,6 +26,11 @@ import numpy as np
 
 from pycontrol.errors import ContourError
 
+#: What each network input is, in words a user can place (messages and reports; the
+#: inputs of eq. 16, ``pycontrol.learning.network.FEATURES``).
+FEATURE_WORDS = {"q": "angle", "qd": "velocity", "qdd": "acceleration",
+                 "i": "interference torque (the model's coupling of the links)", "f": "friction torque (the model's)"}
+
 #: Default number of cells per input.
 DEFAULT_CELLS = 32
 
@@ -178,8 +183,6 @@ class Envelope:
         worst = None
         if np.any(per_sample > 0):
             k, j, t = np.unravel_index(np.argmax(d), d.shape)
-            from pycontrol.learning.network import FEATURE_WORDS
-
             worst = f"the {FEATURE_WORDS.get(self.inputs[t], self.inputs[t])} of joint {j + 1}"
         return Coverage(inside=inside, distance_max=float(per_sample.max()),
                         distance_p95=float(np.percentile(per_sample, 95)), worst=worst, samples=int(len(d)))

@@ -59,9 +59,6 @@ from pycontrol.learning.artifact import Artifact
 FEATURES = ("q", "qd", "qdd", "i", "f")
 #: Units of the input elements (for messages and reports).
 FEATURE_UNITS = {"q": "rad", "qd": "rad/s", "qdd": "rad/s2", "i": "N.m", "f": "N.m"}
-#: What each input element is, in words a user can place (messages and reports).
-FEATURE_WORDS = {"q": "angle", "qd": "velocity", "qdd": "acceleration",
-                 "i": "interference torque (the model's coupling of the links)", "f": "friction torque (the model's)"}
 #: Units per input element at initialization (appendix: one two-unit sub-network each).
 UNITS_PER_FEATURE = 2
 #: sigma = 0.57 Z_max (A.3).
