@@ -37,7 +37,8 @@ or a refused call, with a message and no traceback):
                ones are its saturated column); 2 an invalid sweep; 130 interrupted
   export       0 written; 2 an invalid scenario or a controller that cannot be exported
   plan         0 written; 2 error (e.g. no design within the limits)
-  table1       0 written (fits that did not converge: a warning line on stderr, as run); 2 error
+  table1       0 written (fits that did not converge: named on each case's progress line on stderr;
+               with -q one warning line, with -v each in full); 2 error
   cache        0 listed, cleared, or every entry verified; 1 verify found a bad entry (each is
                named by kind/key); 2 error
 """

@@ -358,9 +358,10 @@ def _table1(args) -> int:
                      jobs=args.jobs or default_jobs())
     written = report.write(args.json)
     print(report.text())
-    _warn_fits({f"{case.key}: {name}": rounds
-                for case in [*report.table1, *report.fig9, *([report.mismatch] if report.mismatch else [])]
-                for name, rounds in case.result.training.items()})
+    if options._verbosity != 1:  # (normally each case's progress line names its fits that stopped early)
+        _warn_fits({f"{case.key}: {name}": rounds
+                    for case in [*report.table1, *report.fig9, *([report.mismatch] if report.mismatch else [])]
+                    for name, rounds in case.result.training.items()})
     print(f"wrote {len(written)} files into {Path(args.json).parent}/ ({Path(args.json).name}, "
           f"{Path(args.json).stem}.txt, and per case its summary, CSV, plots and networks)")
     return 0

@@ -311,9 +311,15 @@ def run_all(*, scenario_dir: str | Path | None = None, fmu=None, cache=None, par
     done: dict[str, CaseResult] = {}
 
     def finished(result: CaseResult, when: str) -> None:
+        from pycontrol.learning.training import unconverged
+
         done[result.key] = result
-        if log:
-            log(f"{result.key}: E_fc {result.e_fc_mm:.3e} mm, E_nfc {result.e_nfc_mm:.3e} mm ({when})")
+        if log:  # one line a case, with the fits that stopped before converging
+            fits = result.result.training
+            stopped = [name for name, rounds in fits.items() if unconverged(rounds)]
+            note = (f"; {len(stopped)} of {len(fits)} network fits stopped before converging: {', '.join(stopped)} "
+                    "(-v or summary.json's training for details)") if stopped else ""
+            log(f"{result.key}: E_fc {result.e_fc_mm:.3e} mm, E_nfc {result.e_nfc_mm:.3e} mm ({when}{note})")
 
     if jobs == 1 or len(order) == 1:
         owner = fmu if isinstance(fmu, plant.Fmu) else plant.Fmu(fmu)
