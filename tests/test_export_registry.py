@@ -61,3 +61,18 @@ def test_export_writes_or_refuses_every_registry_controller(name, scenario, tmp_
     else:
         assert code == 0, err
         assert {p.name for p in out.iterdir()} == FILES
+
+
+def test_gnn_without_its_correction_is_labelled_by_the_model_it_kept():
+    """The label says what the held-out decisions kept: the identified model, or the
+    nominal one when the identification was not kept (its record absent)."""
+    from types import SimpleNamespace
+
+    from pycontrol.experiment.registry import kind
+    from pycontrol.model.dynamics import NominalModel
+
+    build = kind("gnn").build
+    kept = SimpleNamespace(corrects=False, metadata={"identification": {}}, nominal=NominalModel())
+    dropped = SimpleNamespace(corrects=False, metadata={}, nominal=NominalModel())
+    assert build(None, kept).label == "GNN: identified model, no correction"
+    assert build(None, dropped).label == "GNN: nominal model (identification not kept), no correction"

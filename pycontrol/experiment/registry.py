@@ -92,6 +92,16 @@ def _network(cls, label):
     return lambda model, network: cls(network, label=label)
 
 
+def _gnn(model, network):
+    """``gnn``'s controller, labelled by what its held-out decisions kept: the correction on
+    its model, or the model alone (identified, or nominal when the identification was not
+    kept)."""
+    if network.corrects:
+        return ctl.GatedResidualGnn(network)
+    base = "identified model" if "identification" in network.metadata else "nominal model (identification not kept)"
+    return ctl.NominalInverse(network.nominal, label=f"GNN: {base}, no correction")
+
+
 def _kinds() -> dict[str, ControllerKind]:
     rows = [
         ("taught", "taught data", True, None, lambda model, network: ctl.TaughtData()),
@@ -107,9 +117,7 @@ def _kinds() -> dict[str, ControllerKind]:
          NetworkRecipe(parameterization="cholesky"), None),
         ("identified", "identified model", False, NetworkRecipe(form="identified"),
          lambda model, identified: ctl.NominalInverse(identified.model, label="identified model")),
-        ("gnn", "GNN, gated residual (default)", False, NetworkRecipe(form="gated"),
-         lambda model, network: ctl.GatedResidualGnn(network) if network.corrects
-         else ctl.NominalInverse(network.nominal, label="GNN: identified model, no correction")),
+        ("gnn", "GNN, gated residual (default)", False, NetworkRecipe(form="gated"), _gnn),
     ]
     out = {}
     for name, label, paper, recipe, build in rows:

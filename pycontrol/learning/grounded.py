@@ -189,13 +189,21 @@ def fit_grounded(model, patterns, *, motions: int, units: int, metadata: dict | 
         corrected_error, use = None, False
         record["correction_error"] = str(exc)
     record["correction"] = {"held_out_error": {"model": base_error, "corrected": corrected_error}, "chosen": bool(use)}
+    if log:
+        shown = "none fitted" if corrected_error is None else f"{corrected_error:.3g}"
+        log(f"local correction {'kept' if use else 'not kept'}: command error on the held-out patterns {shown} "
+            f"against {base_error:.3g} for the {'identified' if identified is not None else 'nominal'} model alone "
+            f"(kept at {MARGIN:g} x or less)")
     meta = dict(metadata or {})
     if identified is not None:
         meta["identification"] = identified.to_dict()
     network, fit_record = fit_residual(base, patterns, units=units, metadata=meta)
-    if not use:
+    if not use:  # the correction dropped: what is left is the whole residual, not the dropped fit's
         network = replace(network, regressor_weights=np.zeros_like(network.regressor_weights),
                           unit_weights=np.zeros_like(network.unit_weights))
+        fit_record = {**fit_record, "correction": "not kept", "joints": [
+            {**joint, "rms_left": joint["rms_target"], "rms_left_of_the_dropped_fit": joint["rms_left"]}
+            for joint in fit_record["joints"]]}
     record["fit"] = fit_record
     return network, record
 
