@@ -86,6 +86,9 @@ def test_torque_png_draws_the_plant_limits_and_the_planned_ones():
     p = np.column_stack([np.cos(t), np.sin(t)])
     title = contour_figure(p, {"nominal": p + 1e-4}, title="x").axes[0].get_title()
     assert "largest tracking error 0.141 mm" in title and "deviation" not in title
+    # and beside it the table's measure, the largest contour error, when given
+    title = contour_figure(p, {"nominal": p + 1e-4}, contour_max_mm={"nominal": 0.1}).axes[0].get_title()
+    assert "largest contour error 0.1 mm" in title
 
 
 def test_the_measures_have_one_name_each_defined_in_the_docs():

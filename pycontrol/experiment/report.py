@@ -47,26 +47,29 @@ def auto_magnification(objective: np.ndarray, runs: dict[str, np.ndarray], *, ta
 
 
 def contour_figure(objective: np.ndarray, runs: dict[str, np.ndarray], *, title: str = "",
-                   factor: float | None = None, cols: int = 3):
+                   factor: float | None = None, cols: int = 3, contour_max_mm: dict[str, float] | None = None):
     """Objective contour and each run's actual contour, one panel per run, each with its
     deviation magnified (the factor in the panel's title) as in the paper's figures. The
     title gives the run's largest tracking error |p_d(t) - p(t)|, the distance to where the
-    arm should be at that instant (docs/measures.md; the contour error, to the path, is
-    error.png's).
+    arm should be at that instant (what is drawn magnified), and, given ``contour_max_mm``
+    (name -> [mm]), the largest contour error beside it, the table's measure
+    (docs/measures.md).
 
     Parameters
     ----------
     objective : (N, 2) objective tool points [m] at the sample times.
     runs : controller name -> (N, 2) actual tool points [m] at the same times.
     factor : one magnification for all panels; default per panel :func:`auto_magnification`.
+    contour_max_mm : dict or None
+        Controller name to its largest contour error [mm], shown beside the tracking error.
     """
     import math
 
     names = list(runs)
     cols = min(cols, max(len(names), 1))
-    rows = math.ceil(len(names) / cols)
-    fig = Figure(figsize=(4.2 * cols, 4.0 * rows))
-    axes = fig.subplots(rows, cols, squeeze=False)
+    grid_rows = math.ceil(len(names) / cols)
+    fig = Figure(figsize=(4.2 * cols, 4.0 * grid_rows))
+    axes = fig.subplots(grid_rows, cols, squeeze=False)
     for ax, name in zip(axes.ravel(), names):
         actual = np.asarray(runs[name], float)
         k = auto_magnification(objective, {name: actual}) if factor is None else factor
@@ -76,7 +79,9 @@ def contour_figure(objective: np.ndarray, runs: dict[str, np.ndarray], *, title:
         ax.plot(objective[rows, 0] * 1e3, objective[rows, 1] * 1e3, "k-", lw=2.5, alpha=0.3, label="objective")
         ax.plot(shown[rows, 0] * 1e3, shown[rows, 1] * 1e3, lw=1.0, label="actual")
         ax.set_aspect("equal", adjustable="datalim")
-        ax.set_title(f"{name}\nlargest tracking error {worst:.3g} mm, shown x{k:g}", fontsize=8)
+        contour = "" if contour_max_mm is None or name not in contour_max_mm else \
+            f"\nlargest contour error {contour_max_mm[name]:.3g} mm (to the path)"
+        ax.set_title(f"{name}\nlargest tracking error {worst:.3g} mm, shown x{k:g}{contour}", fontsize=8)
         ax.tick_params(labelsize=7)
         ax.set_xlabel("x [mm]", fontsize=7)
         ax.set_ylabel("y [mm]", fontsize=7)
@@ -85,7 +90,9 @@ def contour_figure(objective: np.ndarray, runs: dict[str, np.ndarray], *, title:
         ax.set_visible(False)
     axes[0, 0].legend(fontsize=7)
     fig.suptitle(f"{title}: objective vs actual contour".strip(": "), fontsize=10)
-    fig.subplots_adjust(left=0.08, right=0.98, bottom=0.08, top=0.86, wspace=0.35, hspace=0.45)  # fixed margins: tight_layout costs 0.3 s a figure
+    # fixed margins (tight_layout costs 0.3 s a figure): 0.95 in above the panels for the
+    # figure's title and the panels' three-line titles
+    fig.subplots_adjust(left=0.08, right=0.98, bottom=0.08, top=1 - 0.95 / (4.0 * grid_rows), wspace=0.35, hspace=0.6)
     return fig
 
 

@@ -194,10 +194,11 @@ class ScenarioResult:
         runs = {shown_as[n]: r.run for n, r in ok.items()}
         first = next(iter(runs.values()))
         title = self.scenario.name
-        written.append(report.save(report.contour_figure(
-            first.desired.p, {k: r.result.xy for k, r in runs.items()}, title=title), folder / "contour.png"))
         path = self.trajectory.path
         errors = {k: contour_errors(path, r.result.xy) * 1e3 for k, r in runs.items()}
+        written.append(report.save(report.contour_figure(
+            first.desired.p, {k: r.result.xy for k, r in runs.items()}, title=title,
+            contour_max_mm={k: float(np.max(e)) for k, e in errors.items()}), folder / "contour.png"))
         written.append(report.save(report.error_figure(first.result.t, errors, title=f"{title}: contour error"),
                                    folder / "error.png"))
         planned = self.scenario.limits.tau_max if self.scenario.timing.law in ("paper", "optimal") else None
