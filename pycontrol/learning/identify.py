@@ -567,8 +567,13 @@ def _held_reasons(model, patterns, held: list[str], directions: np.ndarray, free
             if name in friction and turns[friction[name]] < 2:
                 out[name] = (f"joint {friction[name] + 1} reverses its velocity {turns[friction[name]]} time(s) in "
                              f"the data: a motion with velocity reversals of that joint determines it")
-            else:
-                out[name] = "the data do not excite it (no motion in the patterns changes the command with it)"
+            else:  # (said against the data: how fast and hard the joints moved)
+                rows = patterns.valid.all(axis=1)
+                speed = np.abs(patterns.qd[rows]).max(axis=0) if rows.any() else np.zeros(2)
+                accel = np.abs(patterns.qdd[rows]).max(axis=0) if rows.any() else np.zeros(2)
+                out[name] = ("changing it alone changes the command too little along these motions to determine it "
+                             f"(joint speeds up to {speed[0]:.2g}, {speed[1]:.2g} rad/s, accelerations up to "
+                             f"{accel[0]:.2g}, {accel[1]:.2g} rad/s2): faster or harder motions determine it")
         else:
             out[name] = (f"the data determine it only together with {', '.join(partners) or 'other parameters'}; "
                          f"those carry the combination")
