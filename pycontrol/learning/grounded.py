@@ -114,6 +114,12 @@ def _command_judge(held) -> Judge:
                  "command error on the held-out patterns")
 
 
+def _json(error: float) -> float | None:
+    """A held-out error as the record keeps it: None for one that is not finite (a model
+    whose simulation diverged from the log)."""
+    return float(error) if math.isfinite(error) else None
+
+
 def _decision_line(use: bool, errors: list[float], judge: Judge) -> str:
     """The console line of the identification's held-out decision."""
     nominal, identified = errors
@@ -166,7 +172,7 @@ def fit_grounded(model, patterns, *, motions: int, units: int, metadata: dict | 
         trial = identify_part("training")
         nominal_error, trial_error = judge.errors([model, trial.model])
         use = trial_error <= MARGIN * nominal_error
-        record["identification"] = {"held_out_error": {"nominal": nominal_error, "identified": trial_error},
+        record["identification"] = {"held_out_error": {"nominal": _json(nominal_error), "identified": _json(trial_error)},
                                     "measure": judge.measure, "chosen": bool(use), "method": trial.method}
         if log:
             log(_decision_line(use, [nominal_error, trial_error], judge))
@@ -219,8 +225,8 @@ def identified_model(model, patterns, *, motions: int, metadata: dict | None = N
     judge = judge or _command_judge(held)
     trial = identify_part("training")
     nominal_error, trial_error = judge.errors([model, trial.model])
-    decision = {"held_out_error": {"nominal": nominal_error, "identified": trial_error}, "measure": judge.measure,
-                "chosen": bool(trial_error <= MARGIN * nominal_error)}
+    decision = {"held_out_error": {"nominal": _json(nominal_error), "identified": _json(trial_error)},
+                "measure": judge.measure, "chosen": bool(trial_error <= MARGIN * nominal_error)}
     if log:
         log(_decision_line(decision["chosen"], [nominal_error, trial_error], judge))
     result = identify_part("all", {**(metadata or {}), "decision": decision})

@@ -833,7 +833,7 @@ def angle_errors(reference: NominalModel, models: list[NominalModel], samples: l
     Returns
     -------
     list of float
-        One error [1] per model.
+        One error [1] per model (inf for a model whose simulation diverges from the log).
     """
     from threadpoolctl import threadpool_limits
 
@@ -847,9 +847,12 @@ def angle_errors(reference: NominalModel, models: list[NominalModel], samples: l
         out = []
         for model in models:
             problem = _Problem(model, kept, prepared.h, prepared.weights, steps)
-            x0 = _fit_states(problem, model.p, x_start.copy())
-            r = problem.residual(model.p, x0)
-            out.append(float(np.sqrt(np.sum(r ** 2) / (2 * kept.used.sum()))))
+            try:
+                x0 = _fit_states(problem, model.p, x_start.copy())
+                error = float(np.sqrt(np.sum(problem.residual(model.p, x0) ** 2) / (2 * kept.used.sum())))
+            except (_Diverged, np.linalg.LinAlgError):
+                error = math.inf  # its simulation does not follow the log at all
+            out.append(error if math.isfinite(error) else math.inf)
     return out
 
 
