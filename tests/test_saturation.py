@@ -180,3 +180,18 @@ def test_a_plan_at_the_whole_torque_limit_says_so_and_a_margin_leaves_room(tmp_p
         assert summary["controllers"]["nominal"]["saturated"] is saturated, proc.stdout
         assert ("set limits.torque_margin" in proc.stderr) is saturated, proc.stderr
         assert any("every controller reached the torque limit" in n for n in summary["notes"]) is saturated
+
+
+def test_the_decisions_of_gnn_are_one_console_line():
+    """`pycontrol run` says what gnn's held-out decisions kept, from its training record
+    (the record is the oracle); controllers without such decisions say nothing."""
+    from pycontrol.cli.scenario_commands import _decisions
+
+    kept = [{"identification": {"chosen": True, "base": ["m2", "D1", "mu1"], "held": {"Kv1": "..."},
+                                "held_out_error": {"nominal": 0.35, "identified": 0.0012}},
+             "correction": {"chosen": False, "held_out_error": {"model": 0.0012, "corrected": 0.0015}}}]
+    assert _decisions(kept) == ("identified (3 of 4 parameters estimated; held-out 0.0012 against 0.35 for the "
+                                "nominal model); no local correction (held-out 0.0015 against 0.0012 without it)")
+    dropped = [{"identification": {"chosen": False, "reason": "no log"}, "correction": {"chosen": True}}]
+    assert _decisions(dropped) == "nominal parameters (identification not kept: no log); local correction kept"
+    assert _decisions([{"joints": []}]) is None and _decisions([]) is None

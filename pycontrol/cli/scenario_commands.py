@@ -87,6 +87,10 @@ def _run(args) -> int:
             note = saturation_note(scenario, result.controllers)
             if note:
                 _say(f"{scenario.name}: note: {note}")
+            for name, rounds in result.training.items():
+                decided = _decisions(rounds)
+                if decided:
+                    _say(f"{scenario.name}: {name}: {decided}")
             fits.update({f"{scenario.name}: {name}": rounds for name, rounds in result.training.items()})
             failed |= not all(r.ok for r in result.controllers.values())
     _warn_fits(fits)
@@ -130,6 +134,33 @@ def _warn_fits(fits: dict) -> None:
     _warn(f"warning: {len(stopped)} of {len(fits)} network fits stopped before converging ({', '.join(stopped)}): "
           "each network is where its fit stopped, not a minimum of its loss; -v or summary.json's training for "
           "details")
+
+
+def _decisions(rounds) -> str | None:
+    """What the held-out decisions of a gated controller (``gnn``) kept, in one line, from
+    its last round's training record (None for a controller without such decisions)."""
+    record = (rounds or [{}])[-1]
+    identification, correction = record.get("identification"), record.get("correction")
+    if not isinstance(correction, dict):
+        return None
+    parts = []
+    if isinstance(identification, dict):
+        error = identification.get("held_out_error") or {}
+        if identification.get("chosen"):
+            estimated = len(identification.get("base", []))
+            part = f"identified ({estimated} of {estimated + len(identification.get('held', {}))} parameters estimated"
+        else:
+            part = "nominal parameters (identification not kept" + (
+                f": {identification['reason']}" if identification.get("reason") else "")
+        if error.get("identified") is not None and error.get("nominal") is not None:
+            part += f"; held-out {error['identified']:.3g} against {error['nominal']:.3g} for the nominal model"
+        parts.append(part + ")")
+    error = correction.get("held_out_error") or {}
+    part = "local correction kept" if correction.get("chosen") else "no local correction"
+    if error.get("corrected") is not None and error.get("model") is not None:
+        part += f" (held-out {error['corrected']:.3g} against {error['model']:.3g} without it)"
+    parts.append(part)
+    return "; ".join(parts)
 
 
 def _run_line(result, folder: Path) -> str:
