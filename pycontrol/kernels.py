@@ -14,10 +14,13 @@ the same bits for the same inputs in every process. The library is a cache entry
 kernel's by what its source is generated from: its function's serialization, the form
 of the map, CasADi's version), the compiler's version line and the flags: verified on
 load, rebuilt when altered or when it does not load (another machine's library).
+[`shared_library`][pycontrol.kernels.shared_library] compiles and loads hand-written C
+the same way (the plant driver's held-command loops, [`fmu_driver`][pycontrol.plant.fmu_driver]).
 """
 
 from __future__ import annotations
 
+import ctypes
 import hashlib
 import os
 import shutil
@@ -85,7 +88,7 @@ def compiled(functions, *, stem: str, cache=None, made_from: dict | None = None,
     from pycontrol.cache import current, digest
 
     cache = cache if cache is not None else current()
-    cc, version = _compiler()
+    _, version = _compiler()
     if made_from is None:
         names, source = [f.name() for f in functions], _source(functions, stem)
         identity = {"source": hashlib.sha256(source.encode()).hexdigest()}
@@ -94,31 +97,69 @@ def compiled(functions, *, stem: str, cache=None, made_from: dict | None = None,
     else:
         source, identity = None, {"made_from": made_from}
     key = digest({**identity, "compiler": version, "flags": CFLAGS})
-    with cache.lock("kernels", key):  # processes needing the same kernel compile it once
+
+    def generate():
+        if source is not None:
+            return source
+        built_functions = functions()
+        if sorted(f.name() for f in built_functions) != sorted(names):
+            raise KernelError(f"kernel {stem}: built {[f.name() for f in built_functions]}, named {names}")
+        return _source(built_functions, stem)
+
+    return _cached_library(cache, key, stem, generate, {"stem": stem, "functions": names, "compiler": version},
+                           lambda library: {name: ca.external(name, str(library)) for name in names})
+
+
+def shared_library(source: str, *, stem: str, cache=None) -> ctypes.CDLL:
+    """A C source compiled once per cache folder (with :data:`CFLAGS`, keyed by the source,
+    the compiler's version line and the flags, like the kernels) and loaded with ctypes.
+
+    Parameters
+    ----------
+    source : str
+        The C source.
+    stem : str
+        A name for messages and the cache record.
+    cache : pycontrol.cache.Cache or None
+        Default [`current`][pycontrol.cache.current].
+
+    Returns
+    -------
+    ctypes.CDLL
+        The loaded library.
+    """
+    from pycontrol.cache import current, digest
+
+    cache = cache if cache is not None else current()
+    _, version = _compiler()
+    key = digest({"source": hashlib.sha256(source.encode()).hexdigest(), "compiler": version, "flags": CFLAGS})
+    return _cached_library(cache, key, stem, lambda: source, {"stem": stem, "compiler": version},
+                           lambda library: ctypes.CDLL(str(library)))
+
+
+def _cached_library(cache, key: str, stem: str, generate, record: dict, load):
+    """``load(path)`` of the library cached under ``key``, compiled from ``generate()`` (its
+    C source) when it is missing or does not load (another machine's library)."""
+    with cache.lock("kernels", key):  # processes needing the same library compile it once
         library = cache.get("kernels", key, suffix=".so")
         if library is not None:
             try:
-                return {name: ca.external(name, str(library)) for name in names}
-            except RuntimeError:
-                pass  # intact bytes that do not load (another machine's library): rebuild
-        if source is None:
-            built_functions = functions()
-            if sorted(f.name() for f in built_functions) != sorted(names):
-                raise KernelError(f"kernel {stem}: built {[f.name() for f in built_functions]}, named {names}")
-            source = _source(built_functions, stem)
+                return load(library)
+            except (RuntimeError, OSError):
+                pass  # intact bytes that do not load: rebuild
+        cc, _ = _compiler()
         with tempfile.TemporaryDirectory(prefix="pycontrol-kernel-") as tmp:
             c_file, built = Path(tmp) / f"{stem}.c", Path(tmp) / f"{stem}.so"
-            c_file.write_text(source)
+            c_file.write_text(generate())
             # relative names: the library's bytes do not depend on the temporary folder
             run = subprocess.run([cc, *CFLAGS, c_file.name, "-o", built.name, "-lm"], cwd=tmp, capture_output=True,
                                  text=True)
             if run.returncode != 0:
                 raise KernelError(f"compiling kernel {stem} with {cc} failed:\n{run.stderr[-2000:]}")
-            library = cache.put("kernels", key, built.read_bytes(), suffix=".so",
-                                record={"stem": stem, "functions": names, "compiler": version})
+            library = cache.put("kernels", key, built.read_bytes(), suffix=".so", record=record)
     try:
-        return {name: ca.external(name, str(library)) for name in names}
-    except RuntimeError as exc:
+        return load(library)
+    except (RuntimeError, OSError) as exc:
         raise KernelError(f"kernel {library} was rebuilt but does not load: {exc}") from None
 
 

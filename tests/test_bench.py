@@ -25,6 +25,8 @@ SCRIPTS = sorted(p.stem for p in (ROOT / "bench").glob("*.py") if not p.name.sta
 #: The keys each bench's JSON must hold, and those of them that must be finite numbers.
 KEYS = {
     "controller_fmu": ({"controllers", "step_us", "share_of_1ms"}, {"step_us", "share_of_1ms"}),
+    "drive": ({"fmu_step_us", "us_per_hold", "fmpy_us_per_hold", "vs_fmu_step", "me_us_per_hold", "same_bits"},
+              {"fmu_step_us", "us_per_hold", "fmpy_us_per_hold", "vs_fmu_step", "me_us_per_hold"}),
     "experiments": ({"scenario", "unit_s", "cold_s", "warm_s", "cold_units", "warm_units"},
                     {"unit_s", "cold_s", "warm_s", "cold_units", "warm_units"}),
     "fresh_clone": ({"debian_s", "first_install_s"}, {"debian_s", "first_install_s"}),

@@ -127,3 +127,43 @@ def test_large_step_saturates_at_tau_max_never_above(any_fmu):
         tau_max = np.array([2.0, 1.0])
         assert np.all(np.abs(r.tau) <= tau_max), interface
         np.testing.assert_allclose(np.abs(r.tau[1:50]), np.tile(tau_max, (49, 1)), rtol=0, atol=0)
+
+
+@pytest.mark.parametrize("interface", ["CoSimulation", "ModelExchange"])
+def test_the_compiled_loop_is_the_fmpy_loop_to_the_bit(any_fmu, interface, commands):
+    """Oracle: fmpy's own calls in a Python loop (``engine="fmpy"``) over the same holds,
+    with big friction and a torque limit low enough to saturate (the FMU's switching
+    paths); both FMI versions, both interfaces."""
+    t, u = commands
+    params = {**PARAMETER_SETS["big friction (D=8, mu=0.32)"], "tau_max1": 0.5, "tau_max2": 0.3}
+    c = simulate(u, t=t, params=params, interface=interface, fmu=any_fmu)
+    reference = simulate(u, t=t, params=params, interface=interface, fmu=any_fmu, engine="fmpy")
+    assert np.abs(c.tau).max() >= 0.3  # saturated
+    for key in ("q", "qd", "tau"):
+        assert np.array_equal(getattr(c, key), getattr(reference, key)), key
+
+
+def test_a_call_the_fmu_refuses_in_the_compiled_loop_is_an_error_naming_it_and_the_hold(fmu, commands):
+    """A doStep that fails (status 3, fmi3Error) at the hold of t = 0.5 s, planted in the
+    compiled loop's record: the loop stops there and the error names the call and the time."""
+    import ctypes
+
+    from pycontrol.errors import PlantError
+    from pycontrol.plant.fmu_driver import _CompiledLoop
+
+    t, u = commands
+    step_type = ctypes.CFUNCTYPE(ctypes.c_int, ctypes.c_void_p, ctypes.c_double, ctypes.c_double, ctypes.c_bool,
+                                 *(ctypes.c_void_p,) * 4)
+    steps = []
+
+    def refusing_step(_instance, time, _h, *_rest):
+        steps.append(time)
+        return 3 if time >= 0.5 - 1e-12 else 0
+
+    planted = step_type(refusing_step)
+    with fmu.instance("CoSimulation", u0=u[0]) as session:
+        loop = _CompiledLoop(session, u, t, "CoSimulation")
+        loop.record.do_step = ctypes.cast(planted, ctypes.c_void_p).value
+        with pytest.raises(PlantError, match=r"the step \(doStep\) \(status 3\) in the hold at t = 0\.5 s"):
+            loop.cs()
+    assert len(steps) == 501  # the holds up to the refused one, none after

@@ -82,6 +82,30 @@ def test_scenario_runs_and_its_summary_is_what_its_csv_and_plots_hold(out_dir, s
             image.verify()
 
 
+@pytest.mark.parametrize("scenario", [pytest.param(s, id=s.stem, marks=shared_training(s.stem)) for s in SCENARIOS])
+def test_every_run_of_the_compiled_drive_is_the_fmpy_loops_to_the_bit(out_dir, scenario, fmu):
+    """Oracle: fmpy's own calls in a Python loop (``engine="fmpy"``), the reference path the
+    compiled loop replaced. Each controller's saved CSV holds the held commands it applied
+    and the plant's response at 17 significant digits (exact doubles); the plant started at
+    the CSV's first state. Re-driven through the fmpy loop over its first 2 s (the loop does
+    the same at every hold; the rest would cost the suite 10 s), the response must be the
+    same to the bit."""
+    from pycontrol.plant import simulate
+
+    summary = _summary(out_dir, scenario)
+    if summary["plant"]["fmu_sha256"] != fmu.digest:
+        pytest.skip(f"{scenario.stem}'s plant is another package's FMU")
+    ran = [name for name, m in summary["controllers"].items() if "error" not in m]
+    for name in ran:
+        c = {k: v[:2001] for k, v in _csv(out_dir / scenario.stem / f"{name}.csv").items()}
+        start = {"q1_0": c["q1"][0], "q2_0": c["q2"][0], "qd1_0": c["qd1"][0], "qd2_0": c["qd2"][0]}
+        again = simulate(np.column_stack([c["u1"], c["u2"]]), t=c["t"], interface="CoSimulation", fmu=fmu,
+                         params={**summary["plant"]["parameters"], **start}, engine="fmpy")
+        for key, column in (("q", "q"), ("qd", "qd"), ("tau", "tau")):
+            assert np.array_equal(getattr(again, key), np.column_stack([c[f"{column}1"], c[f"{column}2"]])), \
+                (name, key)
+
+
 def _exact_case(path: Path) -> str | None:
     """Why the exact-model check does not apply to a scenario file, or None if it does."""
     doc = tomllib.loads(path.read_text())

@@ -60,7 +60,7 @@ def torque_limits(fmu, params: dict | None = None) -> np.ndarray:
 
 def drive(controller: Controller, trajectory, *, params: dict | None = None, dt: float = DEFAULT_DT,
           hold: str = DEFAULT_HOLD, fmu=None, interface: str = "CoSimulation", substeps: int = 1,
-          settle: float = 0.0) -> Run:
+          settle: float = 0.0, engine: str = "c") -> Run:
     """Command the plant FMU with ``controller`` along ``trajectory``.
 
     Parameters
@@ -78,6 +78,8 @@ def drive(controller: Controller, trajectory, *, params: dict | None = None, dt:
         are taken at the midpoints (``substeps=2``), the torque checks of realizable
         trajectories look inside the holds.
     settle : go on holding the last command this long past the motion's end [s].
+    engine : the loop over the holds, ``"c"`` (compiled) or ``"fmpy"`` (the Python loop, the
+        reference): the same results to the bit (see [`fmu_driver`][pycontrol.plant.fmu_driver]).
     """
     from pycontrol import plant
 
@@ -97,11 +99,12 @@ def drive(controller: Controller, trajectory, *, params: dict | None = None, dt:
                           controller=command.controller, hold=command.hold)
     full = {**params, **trajectory.initial_state}
     if substeps == 1:
-        result, fine = plant.simulate(command.u, t=command.t, params=full, interface=interface, fmu=fmu), None
+        result, fine = plant.simulate(command.u, t=command.t, params=full, interface=interface, fmu=fmu,
+                                      engine=engine), None
     else:
         t_fine = (command.t[:, None] + dt * np.arange(substeps)[None] / substeps).ravel()[:1 - substeps]
         fine = plant.simulate(np.repeat(command.u, substeps, axis=0)[:1 - substeps], t=t_fine, params=full,
-                              interface=interface, fmu=fmu)
+                              interface=interface, fmu=fmu, engine=engine)
         result = fine.select(slice(0, None, substeps))
     return Run(command=command, desired=trajectory(command.t, order=2), result=result, fine=fine,
                substeps=substeps, params=full)

@@ -160,3 +160,42 @@ def raw_cs_calls(fmu, n_inputs: int, n_outputs: int):
             lambda: fmu.fmi3SetFloat64(fmu.component, u_refs, n_inputs, u_buf, n_inputs),
             lambda: fmu.fmi3GetFloat64(fmu.component, y_refs, n_outputs, y_buf, n_outputs),
             lambda t, h: fmu.fmi3DoStep(fmu.component, t, h, fmi3Boolean(True), *refs))
+
+
+#: The FMI functions the compiled held-command loops call (``pycontrol/plant/drive_loop.c``),
+#: by role: FMI 3.0 name, FMI 2.0 name.
+LOOP_FUNCTIONS = {
+    "set_real": ("fmi3SetFloat64", "fmi2SetReal"),
+    "get_real": ("fmi3GetFloat64", "fmi2GetReal"),
+    "do_step": ("fmi3DoStep", "fmi2DoStep"),
+    "set_time": ("fmi3SetTime", "fmi2SetTime"),
+    "set_states": ("fmi3SetContinuousStates", "fmi2SetContinuousStates"),
+    "get_states": ("fmi3GetContinuousStates", "fmi2GetContinuousStates"),
+    "get_derivatives": ("fmi3GetContinuousStateDerivatives", "fmi2GetDerivatives"),
+    "get_directional": ("fmi3GetDirectionalDerivative", "fmi2GetDirectionalDerivative"),
+}
+CS_ROLES = ("set_real", "get_real", "do_step")
+ME_ROLES = ("set_real", "get_real", "set_time", "set_states", "get_states", "get_derivatives", "get_directional")
+
+
+def loop_entry_points(fmu, roles) -> tuple[bool, dict[str, int]]:
+    """The addresses of the FMU library's functions for the compiled loops.
+
+    Parameters
+    ----------
+    fmu : Fmi2AsFmi3 or fmpy.fmi3.FMU3Model or fmpy.fmi3.FMU3Slave
+        An instance from [`open_fmu`][pycontrol.plant.fmi_versions.open_fmu].
+    roles : sequence of str
+        Keys of [`LOOP_FUNCTIONS`][pycontrol.plant.fmi_versions.LOOP_FUNCTIONS].
+
+    Returns
+    -------
+    tuple of (bool, dict of str to int)
+        Whether the calls are FMI 3.0's, and role -> function address.
+    """
+    import ctypes
+
+    fmi3 = not isinstance(fmu, Fmi2AsFmi3)
+    dll = fmu.dll if fmi3 else fmu.fmu.dll
+    return fmi3, {role: ctypes.cast(getattr(dll, LOOP_FUNCTIONS[role][0 if fmi3 else 1]), ctypes.c_void_p).value
+                  for role in roles}

@@ -10,6 +10,13 @@ The input semantics and the result are those of :mod:`pycontrol.plant.result`:
   (fmpy's own ME loop does not: it lets CVODE run past the points where inputs change.)
 * ``simulate(..., interface="CoSimulation")``: the FMU's own embedded integrator, one
   ``fmi3DoStep`` (``fmi2DoStep``) per hold period.
+
+The loop over the holds runs in C by default (``engine="c"``: ``drive_loop.c``, compiled
+once per cache folder by [`shared_library`][pycontrol.kernels.shared_library]): fmpy
+loads, instantiates and initializes the FMU and creates CVODE; the C loop then makes
+the same FMI and CVODE calls, with the same arguments and in the same order, as the
+Python loop kept as the reference (``engine="fmpy"``), so both give the same results to
+the bit at a fraction of the interpreter's cost per hold.
 """
 
 from __future__ import annotations
@@ -25,6 +32,10 @@ import numpy as np
 from pycontrol.errors import PlantError
 from pycontrol.plant.fmu_cache import default_fmu
 from pycontrol.plant.result import INPUTS, SIGNALS, PlantResult, check_grid, from_rows
+
+#: How the holds are looped over: ``"c"`` (compiled, the default) or ``"fmpy"`` (the Python
+#: loop through fmpy's calls, the reference).
+ENGINES = ("c", "fmpy")
 
 
 class Fmu:
@@ -148,7 +159,7 @@ class _Session:
 
 def simulate(u, *, t, params: dict[str, float] | None = None,
              interface: str = "ModelExchange", tolerance: float | None = None,
-             fmu: Fmu | str | Path | None = None) -> PlantResult:
+             fmu: Fmu | str | Path | None = None, engine: str = "c") -> PlantResult:
     """Simulate the plant FMU under the held commands ``u``.
 
     Parameters
@@ -160,16 +171,20 @@ def simulate(u, *, t, params: dict[str, float] | None = None,
         (the FMU's embedded integrator: Dormand-Prince 5(4), Rosenbrock 2(3) while stiff).
     tolerance : relative tolerance; default the FMU's default experiment tolerance.
     fmu : an open :class:`Fmu`, or a path; default ``fmus/ServoArm.fmu`` (built if missing).
+    engine : ``"c"`` (the compiled loop) or ``"fmpy"`` (the Python loop): the same results
+        to the bit (see the module docstring).
     """
     u, t = check_grid(u, t)
+    if engine not in ENGINES:
+        raise PlantError(f"engine must be one of {ENGINES}, not {engine!r}")
     owner = fmu if isinstance(fmu, Fmu) else Fmu(fmu)
     try:
         with owner.instance(interface, params, tolerance=tolerance, start_time=t[0], u0=u[0]) as s:
             if interface == "CoSimulation":
-                rows = _run_cs(s, u, t)
+                rows = _run_cs(s, u, t) if engine == "fmpy" else _CompiledLoop(s, u, t, "CoSimulation").cs()
             else:
                 rows = _run_me(s, u, t, tolerance if tolerance is not None
-                               else float(owner.description.defaultExperiment.tolerance))
+                               else float(owner.description.defaultExperiment.tolerance), engine)
     finally:
         if owner is not fmu:
             owner.close()
@@ -197,14 +212,17 @@ def _run_cs(s: _Session, u: np.ndarray, t: np.ndarray) -> np.ndarray:
     return rows
 
 
-def _run_me(s: _Session, u: np.ndarray, t: np.ndarray, rtol: float) -> np.ndarray:
+def _run_me(s: _Session, u: np.ndarray, t: np.ndarray, rtol: float, engine: str) -> np.ndarray:
     fmu = s.fmu
     fmu.updateDiscreteStates()
     fmu.enterContinuousTimeMode()
     nx = len(s.owner.states)
-    solver = _HeldInputCVode(fmu, s.owner, nx, rtol)
+    loop = _CompiledLoop(s, u, t, "ModelExchange") if engine == "c" else None
+    solver = _HeldInputCVode(fmu, s.owner, nx, rtol, loop)
     rows = np.empty((t.size, len(SIGNALS)))
     try:
+        if loop is not None:
+            return loop.me(solver)
         for k in range(t.size):
             s.set(INPUTS, u[k])
             fmu.setTime(t[k])
@@ -220,9 +238,10 @@ def _run_me(s: _Session, u: np.ndarray, t: np.ndarray, rtol: float) -> np.ndarra
 
 class _HeldInputCVode:
     """CVODE (BDF, dense LU, FMU directional derivatives as Jacobian) over one hold
-    interval at a time: re-initialized at the interval start, stopped exactly at its end."""
+    interval at a time: re-initialized at the interval start, stopped exactly at its end.
+    With a compiled ``loop``, the right-hand side and the Jacobian are its C functions."""
 
-    def __init__(self, fmu, owner: Fmu, nx: int, rtol: float):
+    def __init__(self, fmu, owner: Fmu, nx: int, rtol: float, loop: "_CompiledLoop | None" = None):
         from fmpy.sundials import (CV_BDF, CVodeCreate, CVodeInit, CVodeSetLinearSolver,
                                    CVodeSetMaxNumSteps, CVRhsFn, N_VNew_Serial, NV_DATA_S,
                                    SUNContext, SUNContext_Create, SUNDenseMatrix,
@@ -236,7 +255,7 @@ class _HeldInputCVode:
         self.y = N_VNew_Serial(nx, self.ctx)
         self.yarr = np.ctypeslib.as_array(NV_DATA_S(self.y), (nx,))
         self.mem = CVodeCreate(CV_BDF, self.ctx)
-        self._rhs = CVRhsFn(self._f)
+        self._rhs = CVRhsFn(self._f) if loop is None else ctypes.cast(loop.lib.pc_rhs, CVRhsFn)
         self._get_states()
         _ok(CVodeInit(self.mem, self._rhs, 0.0, self.y), "CVodeInit")
         tolerances = sundials_cvode.CVodeSStolerances
@@ -249,7 +268,11 @@ class _HeldInputCVode:
         jac_type = ctypes.CFUNCTYPE(ctypes.c_int, ctypes.c_double, ctypes.c_void_p, ctypes.c_void_p,
                                     ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p,
                                     ctypes.c_void_p, ctypes.c_void_p)
-        self._jac = jac_type(self._j)
+        self._jac = jac_type(self._j) if loop is None else ctypes.cast(loop.lib.pc_jac, jac_type)
+        if loop is not None:
+            set_user_data = sundials_cvode.CVodeSetUserData
+            set_user_data.argtypes = [ctypes.c_void_p, ctypes.c_void_p]
+            _ok(set_user_data(self.mem, ctypes.addressof(loop.record)), "CVodeSetUserData")
         set_jac = sundials_cvode.CVodeSetJacFn
         set_jac.argtypes = [ctypes.c_void_p, jac_type]
         _ok(set_jac(self.mem, self._jac), "CVodeSetJacFn")
@@ -318,6 +341,100 @@ class _HeldInputCVode:
         free_ctx = sundials_core.SUNContext_Free
         free_ctx.argtypes = [ctypes.c_void_p]
         free_ctx(ctypes.byref(self.ctx))
+
+
+class _DriveRecord(ctypes.Structure):
+    """The ``pc_drive`` record of ``drive_loop.c`` (same fields, same order)."""
+
+    _fields_ = [("fmi3", ctypes.c_int), ("failed_call", ctypes.c_int), ("status", ctypes.c_int),
+                *((name, ctypes.c_void_p) for name in ("instance", "set_real", "get_real", "do_step", "set_time",
+                                                       "set_states", "get_states", "get_derivatives",
+                                                       "get_directional", "u_refs")),
+                ("n_u", ctypes.c_size_t), ("y_refs", ctypes.c_void_p), ("n_y", ctypes.c_size_t),
+                ("state_refs", ctypes.c_void_p), ("derivative_refs", ctypes.c_void_p), ("n_x", ctypes.c_size_t),
+                *((name, ctypes.c_void_p) for name in ("cvode_mem", "y", "cvode_reinit", "cvode_set_stop_time",
+                                                       "cvode", "nv_data", "dense_data"))]
+
+
+#: ``drive_loop.c``'s call codes (``CALL_*``), as the error messages name them.
+_CALLS = {1: "setting the inputs", 2: "reading the outputs", 3: "the step (doStep)", 4: "setting the time",
+          5: "the continuous states", 6: "CVodeReInit", 7: "CVodeSetStopTime", 8: "CVODE"}
+
+
+def _loop_library():
+    """``drive_loop.c`` compiled and loaded (once per process and cache folder)."""
+    from pycontrol.cache import current
+    from pycontrol.kernels import shared_library
+
+    key = str(current().root)
+    if key not in _LIBRARIES:
+        source = (Path(__file__).parent / "drive_loop.c").read_text()
+        lib = shared_library(source, stem="drive_loop")
+        for name in ("pc_drive_cs", "pc_drive_me"):
+            fun = getattr(lib, name)
+            fun.argtypes = [ctypes.POINTER(_DriveRecord), *(ctypes.c_void_p,) * 2, ctypes.c_size_t, ctypes.c_void_p]
+            fun.restype = ctypes.c_size_t
+        _LIBRARIES[key] = lib
+    return _LIBRARIES[key]
+
+
+_LIBRARIES: dict[str, ctypes.CDLL] = {}
+
+
+class _CompiledLoop:
+    """The held-command loop of one simulation in C (``drive_loop.c``): the record of the
+    FMU's functions and value references, the held commands and the rows it fills."""
+
+    def __init__(self, s: _Session, u: np.ndarray, t: np.ndarray, interface: str):
+        from pycontrol.plant.fmi_versions import CS_ROLES, ME_ROLES, loop_entry_points
+
+        self.session, self.lib = s, _loop_library()
+        self.t = np.ascontiguousarray(t, dtype=float)
+        self.u = np.ascontiguousarray(u, dtype=float)
+        self.rows = np.empty((self.t.size, len(SIGNALS)))
+        vr = s.owner.vr
+        refs = {name: np.array([vr[n] for n in names], dtype=np.uint32)
+                for name, names in (("u", INPUTS), ("y", SIGNALS), ("x", s.owner.states),
+                                    ("dx", s.owner.derivatives))}
+        self._refs = refs  # kept alive while the record points into them
+        fmi3, functions = loop_entry_points(s.fmu, ME_ROLES if interface == "ModelExchange" else CS_ROLES)
+        self.record = _DriveRecord(fmi3=int(fmi3), instance=getattr(s.fmu.component, "value", s.fmu.component), **functions,
+                                   u_refs=refs["u"].ctypes.data, n_u=len(INPUTS),
+                                   y_refs=refs["y"].ctypes.data, n_y=len(SIGNALS),
+                                   state_refs=refs["x"].ctypes.data, derivative_refs=refs["dx"].ctypes.data,
+                                   n_x=len(s.owner.states))
+
+    def cs(self) -> np.ndarray:
+        """Co-Simulation: the rows (N, len(SIGNALS)) at the hold instants."""
+        return self._run(self.lib.pc_drive_cs)
+
+    def me(self, solver: "_HeldInputCVode") -> np.ndarray:
+        """Model Exchange with ``solver`` (made with this loop): the rows at the hold instants."""
+        from fmpy.sundials.libraries import sundials_core, sundials_cvode, sundials_sunmatrixdense
+
+        r = self.record
+        r.cvode_mem, r.y = solver.mem, ctypes.cast(solver.y, ctypes.c_void_p).value
+        for field, function in (("cvode_reinit", sundials_cvode.CVodeReInit),
+                                ("cvode_set_stop_time", sundials_cvode.CVodeSetStopTime),
+                                ("cvode", sundials_cvode.CVode), ("nv_data", sundials_core.N_VGetArrayPointer),
+                                ("dense_data", sundials_sunmatrixdense.SUNDenseMatrix_Data)):
+            setattr(r, field, ctypes.cast(function, ctypes.c_void_p).value)
+        return self._run(self.lib.pc_drive_me)
+
+    def _run(self, function) -> np.ndarray:
+        done = function(ctypes.byref(self.record), self.t.ctypes.data, self.u.ctypes.data, self.t.size,
+                        self.rows.ctypes.data)
+        messages = self.session.messages
+        if done < self.t.size:
+            call, status, t = _CALLS.get(self.record.failed_call, "?"), self.record.status, self.t[done]
+            if self.record.failed_call == 8:
+                raise PlantError("; ".join(messages) or f"CVODE failed with flag {status} in "
+                                 f"[{t}, {self.t[done + 1]}] s")
+            raise PlantError("; ".join(messages) or f"the FMU refused {call} (status {status}) in the hold at "
+                             f"t = {t} s")
+        if messages:
+            raise PlantError("; ".join(messages))
+        return self.rows
 
 
 def _ok(flag: int, what: str) -> None:
