@@ -88,6 +88,11 @@ def package_parameter_info(package) -> dict[str, ParameterInfo]:
     parameter a Modelica package's top model declares: what its FMU will declare, without
     building it (read by pymoca, as the FMU's build reads them).
 
+    Flattening the package takes pymoca about a second, on every validation of a scenario;
+    the result is a cache entry (kind ``parameter_info``, [`current`][pycontrol.cache.current])
+    keyed by the package's content, pymoca's version and the source of the modules that
+    read it, so a package changed in any file, or a changed reader, is read again.
+
     Parameters
     ----------
     package : ModelicaPackage
@@ -98,6 +103,26 @@ def package_parameter_info(package) -> dict[str, ParameterInfo]:
     ModelError
         The package does not translate or breaks the contract (file and line).
     """
-    return {v.name: ParameterInfo(name=v.name, start=v.start, min=v.min, max=v.max, unit=v.unit,
+    import hashlib
+
+    import pymoca
+
+    from pycontrol.cache import current, digest
+
+    readers = [Path(__file__).with_name(name) for name in ("modelica.py", "package.py", "parameters.py")]
+    key = digest({"package": package.digest, "pymoca": pymoca.__version__,
+                  "readers": [hashlib.sha256(path.read_bytes()).hexdigest() for path in readers]})
+    cache = current()
+    stored = cache.get_json("parameter_info", key)
+    if stored is not None:
+        return {name: ParameterInfo(**{**fields, "min": -math.inf if fields["min"] is None else fields["min"],
+                                       "max": math.inf if fields["max"] is None else fields["max"]})
+                for name, fields in stored.items()}
+    info = {v.name: ParameterInfo(name=v.name, start=v.start, min=v.min, max=v.max, unit=v.unit,
                                   description=v.description)
             for v in package.explicit_model().parameters}
+    cache.put_json("parameter_info", key, {
+        name: {"name": p.name, "start": p.start, "min": p.min if math.isfinite(p.min) else None,
+               "max": p.max if math.isfinite(p.max) else None, "unit": p.unit, "description": p.description}
+        for name, p in info.items()}, record={"package": package.record()})
+    return info
