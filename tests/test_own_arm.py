@@ -9,6 +9,7 @@ the plant's reference simulation (check-plant), and fmpy's SSP runner against th
 CSV (the one-step offset of tests/test_export.py)."""
 
 import json
+import math
 import shutil
 import zipfile
 
@@ -233,3 +234,25 @@ def test_a_folder_that_is_not_a_package_is_refused_by_name(tmp_path, capsys):
     assert main(["info", str(PACKAGE)]) == 0
     out = capsys.readouterr().out
     assert "m_tip" in out and "kg" in out and ">= 0" in out and "FMU contract  kept" in out
+
+
+def test_a_packages_parameters_are_read_again_when_a_file_changes(tmp_path):
+    """The cached parameter declarations follow the package's files: the oracle is the
+    edited source itself (m2's declared value, 2.19 in the shipped file, set to 2.5)."""
+    from pycontrol.cache import Cache, using
+    from pycontrol.plant.package import ModelicaPackage
+    from pycontrol.plant.parameters import package_parameter_info
+
+    folder = tmp_path / "ContourArm"
+    shutil.copytree(modelica_dir() / "ContourArm", folder)
+    top = folder / "ServoArm.mo"
+    shipped = '  parameter Types.Mass m2(min=0) = 2.19 "Mass of link 2 (> 0)";'
+    assert shipped in top.read_text()
+    with using(Cache(tmp_path / "cache")):
+        first = package_parameter_info(ModelicaPackage.at(folder))
+        assert package_parameter_info(ModelicaPackage.at(folder)) == first  # from the cache
+        top.write_text(top.read_text().replace(shipped, shipped.replace("2.19", "2.5")))
+        edited = package_parameter_info(ModelicaPackage.at(folder))
+    assert first["m2"].start == 2.19 and edited["m2"].start == 2.5
+    assert first["m2"].max == math.inf and first["m2"].min == 0.0
+    assert {k: v for k, v in edited.items() if k != "m2"} == {k: v for k, v in first.items() if k != "m2"}

@@ -14,6 +14,7 @@ FMU build, the reference simulation and the tests' cross-checks.
 from __future__ import annotations
 
 import fnmatch
+import hashlib
 import math
 import os
 import re
@@ -293,9 +294,9 @@ def _flatten_error(exc: Exception, model: str, model_dir: Path) -> ModelError:
     return ModelError(f"{where}pymoca could not flatten {model}: {exc}{hint}")
 
 
-@lru_cache(maxsize=8)
 def load_model(model_dir: str | os.PathLike | None = None, model: str | None = None) -> ExplicitModel:
-    """Flatten ``model`` with pymoca and return its explicit form.
+    """Flatten ``model`` with pymoca and return its explicit form (once per process for
+    the same folder, model and ``.mo`` files' content: a file edited since is read again).
 
     Parameters
     ----------
@@ -311,10 +312,20 @@ def load_model(model_dir: str | os.PathLike | None = None, model: str | None = N
         A file does not parse (file and line), a name does not resolve (the file and line
         where it is used), or the model is not an explicit ODE this way.
     """
-    from pymoca.backends.casadi.api import generate_model
-
     model = default_model(model_dir) if model is None else model
     model_dir = modelica_dir() if model_dir is None else Path(model_dir)
+    content = hashlib.sha256()
+    for path in sorted(model_dir.rglob("*.mo")):
+        content.update(path.relative_to(model_dir).as_posix().encode() + b"\0" + path.read_bytes() + b"\0")
+    return _load_model(model_dir, model, content.hexdigest())
+
+
+@lru_cache(maxsize=8)
+def _load_model(model_dir: Path, model: str, _content: str) -> ExplicitModel:
+    """[`load_model`][pycontrol.plant.modelica.load_model] of a folder whose ``.mo`` files
+    hash to ``_content``."""
+    from pymoca.backends.casadi.api import generate_model
+
     tree = _parse_tree(model_dir)
     cls = _class(tree, model)
     try:
