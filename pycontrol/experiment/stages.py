@@ -203,11 +203,6 @@ def train(request: TrainingRequest, *, fmu, cache: Cache | None = None, memo: di
 
 def _train(request: TrainingRequest, *, fmu, cache: Cache | None, memo: dict | None, log, label: str
            ) -> TrainedNetwork:
-    from pycontrol.control import controllers as ctl
-    from pycontrol.control.teaching import collect_patterns, teach
-    from pycontrol.learning.grounded import fit_grounded, identified_model
-    from pycontrol.learning.training import fit
-
     began = time.perf_counter()
     key = request.key()
     recipe, plan = request.recipe, request.plan
@@ -217,6 +212,8 @@ def _train(request: TrainingRequest, *, fmu, cache: Cache | None, memo: dict | N
         if entry is not None:
             return from_entry(entry, key, where=f"cache entry networks/{key[:16]}", cached=True,
                               seconds=time.perf_counter() - began)
+    from pycontrol.control import controllers as ctl
+
     if log and recipe.trained:
         log(f"training {label}")
     log_patterns, identify_part, judge = None, None, None
@@ -232,7 +229,10 @@ def _train(request: TrainingRequest, *, fmu, cache: Cache | None, memo: dict | N
         identify_part, judge = log_identification(request.model, samples, tau_max=tau_max,
                                                   method=request.plan.get("identification", "output_error"), log=log)
     metadata = {"request": request.inputs(), "request_key": key}
+    # the fitting modules (SciPy's optimizers among them) only where something is fitted
     if gated:
+        from pycontrol.learning.grounded import fit_grounded, identified_model
+
         model = request.model
         start = None
         motions = len(request.logs) if request.logs else max(len(request.trajectories), 1)
@@ -254,6 +254,8 @@ def _train(request: TrainingRequest, *, fmu, cache: Cache | None, memo: dict | N
         start = start_network(request, log_patterns)
         if not recipe.trained:
             return TrainedNetwork(start, [], key, seconds=time.perf_counter() - began)
+        from pycontrol.learning.training import fit
+
         method = plan.get("method", "lm")
         options = {"method": method, "seed": plan.get("seed", 0),
                    # the paper's per-pattern descent fits the paper's own parameters
@@ -274,6 +276,8 @@ def _train(request: TrainingRequest, *, fmu, cache: Cache | None, memo: dict | N
         if cache is not None:
             cache.put_json("networks", key, entry_of(trained), record=request.inputs())
         return trained
+    from pycontrol.control.teaching import collect_patterns, teach
+
     start_key = request.start_key()
     memo = {} if memo is None else memo
     patterns = memo.get(start_key)

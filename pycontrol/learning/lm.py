@@ -51,7 +51,6 @@ from functools import lru_cache
 import casadi as ca
 import numpy as np
 from scipy.linalg import lapack
-from scipy.optimize import least_squares
 
 from pycontrol.kernels import compiled
 from pycontrol.learning.joint import (JointFit, _free_mask, _from_theta, _layout, _model, _per_unit,
@@ -297,6 +296,8 @@ def _fit_lm(net: JointNetwork, z, u, scale, parameterization, *, max_iterations,
             rms_initial=r0, rms_final=r0, patterns=count, parameters=size, iterations=0, converged=True,
             history=history, message=f"start at target RMS {target_rms:g} rad"), theta0
     progress["cost"] = 0.5 * float(linearized(x0)["f"] @ linearized(x0)["f"])
+    from scipy.optimize import least_squares  # here: a run whose networks are cached does not load it
+
     sol = least_squares(lambda x: linearized(x)["f"], x0, jac=lambda x: linearized(x)["jacobian"],
                         method="trf", tr_solver="exact", x_scale="jac", ftol=None, xtol=1e-15, gtol=1e-15,
                         max_nfev=max_iterations, callback=callback)
