@@ -167,3 +167,22 @@ def test_a_call_the_fmu_refuses_in_the_compiled_loop_is_an_error_naming_it_and_t
         with pytest.raises(PlantError, match=r"the step \(doStep\) \(status 3\) in the hold at t = 0\.5 s"):
             loop.cs()
     assert len(steps) == 501  # the holds up to the refused one, none after
+
+
+def test_an_fmu_handle_reused_after_a_refused_instance_gives_a_fresh_handles_results(any_fmu_path, commands):
+    """The handle keeps the FMU's library loaded between instances; an instance the FMU
+    refuses (a negative mass) unloads it. Oracle: a fresh handle's run."""
+    from pycontrol.errors import PlantError
+    from pycontrol.plant import Fmu
+
+    t, u = (a[:201] for a in commands)
+    with Fmu(any_fmu_path) as reused:
+        first = simulate(u, t=t, interface="CoSimulation", fmu=reused)
+        with pytest.raises(PlantError):
+            simulate(u, t=t, params={"m1": -1.0}, interface="CoSimulation", fmu=reused)
+        again = [simulate(u, t=t, interface=i, fmu=reused) for i in ("CoSimulation", "ModelExchange")]
+    with Fmu(any_fmu_path) as fresh:
+        oracle = [simulate(u, t=t, interface=i, fmu=fresh) for i in ("CoSimulation", "ModelExchange")]
+    assert np.array_equal(first.q, oracle[0].q)
+    for run, reference in zip(again, oracle):
+        assert np.array_equal(run.q, reference.q) and np.array_equal(run.tau, reference.tau)

@@ -21,19 +21,51 @@ from typing import Callable
 def open_fmu(description, unzip_dir: str, interface: str, log: Callable[[int, str], None],
              *, instance_name: str = "arm", logging_on: bool = False):
     """Load and instantiate the FMU; returns an object with FMI 3.0 call names (fmpy's
-    own object for FMI 3.0, a :class:`Fmi2AsFmi3` for FMI 2.0).
+    own object for FMI 3.0, a [`Fmi2AsFmi3`][pycontrol.plant.fmi_versions.Fmi2AsFmi3] for
+    FMI 2.0). Its ``freeInstance`` also unloads the library.
 
     Parameters
     ----------
-    description : fmpy's model description of the archive.
-    unzip_dir : folder the archive was extracted to.
-    interface : ``"ModelExchange"`` or ``"CoSimulation"``.
-    log : called with (status, message) for every message the FMU logs.
-
+    description : fmpy.model_description.ModelDescription
+        fmpy's model description of the archive.
+    unzip_dir : str
+        Folder the archive was extracted to.
+    interface : str
+        ``"ModelExchange"`` or ``"CoSimulation"``.
+    log : callable
+        Called with (status, message) for every message the FMU logs.
+    instance_name : str
+        The instance's name.
+    logging_on : bool
+        Whether the FMU logs its debug categories.
 
     Notes
     -----
     When instantiation fails, the error is fmpy's (the FMU logged why).
+    """
+    loaded = load_fmu(description, unzip_dir, interface, instance_name=instance_name)
+    try:
+        return instantiate(loaded, log, logging_on=logging_on)
+    except Exception:
+        loaded.freeLibrary()
+        raise
+
+
+def load_fmu(description, unzip_dir: str, interface: str, *, instance_name: str = "arm"):
+    """fmpy's object of the FMU's library for ``interface``: loaded, its functions bound
+    (about 8 ms of fmpy's wrapping), not instantiated. Instantiate it with
+    [`instantiate`][pycontrol.plant.fmi_versions.instantiate], as often as needed.
+
+    Parameters
+    ----------
+    description : fmpy.model_description.ModelDescription
+        fmpy's model description of the archive.
+    unzip_dir : str
+        Folder the archive was extracted to.
+    interface : str
+        ``"ModelExchange"`` or ``"CoSimulation"``.
+    instance_name : str
+        The name of its instances.
     """
     if interface not in ("ModelExchange", "CoSimulation"):
         raise ValueError(f"interface must be 'ModelExchange' or 'CoSimulation', not {interface!r}")
@@ -41,22 +73,49 @@ def open_fmu(description, unzip_dir: str, interface: str, log: Callable[[int, st
     kwargs = dict(guid=description.guid, unzipDirectory=unzip_dir, modelIdentifier=kind.modelIdentifier,
                   instanceName=instance_name)
     if description.fmiVersion.startswith("3"):
-        from fmpy.fmi3 import FMU3Model, FMU3Slave, fmi3LogMessageCallback
+        from fmpy.fmi3 import FMU3Model, FMU3Slave
 
-        fmu = (FMU3Model if interface == "ModelExchange" else FMU3Slave)(**kwargs)
-        callback = fmi3LogMessageCallback(lambda _env, status, _cat, message: log(status, message.decode()))
-        fmu._pycontrol_logger = callback  # kept alive as long as the instance
-        try:
-            fmu.instantiate(loggingOn=logging_on, logMessage=callback)
-        except Exception:
-            fmu.freeLibrary()
-            raise
-        return fmu
+        return (FMU3Model if interface == "ModelExchange" else FMU3Slave)(**kwargs)
     if description.fmiVersion.startswith("2"):
         from fmpy.fmi2 import FMU2Model, FMU2Slave
 
-        return Fmi2AsFmi3((FMU2Model if interface == "ModelExchange" else FMU2Slave)(**kwargs), log, logging_on)
+        return (FMU2Model if interface == "ModelExchange" else FMU2Slave)(**kwargs)
     raise ValueError(f"FMI version {description.fmiVersion} is not supported (2.0 and 3.0 are)")
+
+
+def instantiate(loaded, log: Callable[[int, str], None], *, logging_on: bool = False):
+    """A new instance of a [`load_fmu`][pycontrol.plant.fmi_versions.load_fmu] object,
+    with FMI 3.0 call names; free it with
+    [`free_instance`][pycontrol.plant.fmi_versions.free_instance] to keep the library.
+
+    Parameters
+    ----------
+    loaded : fmpy.fmi3.FMU3Model or fmpy.fmi3.FMU3Slave or fmpy.fmi2.FMU2Model or fmpy.fmi2.FMU2Slave
+        The loaded library.
+    log : callable
+        Called with (status, message) for every message the FMU logs.
+    logging_on : bool
+        Whether the FMU logs its debug categories.
+    """
+    from fmpy.fmi2 import FMU2Model, FMU2Slave
+
+    if isinstance(loaded, (FMU2Model, FMU2Slave)):
+        return Fmi2AsFmi3(loaded, log, logging_on)
+    from fmpy.fmi3 import fmi3LogMessageCallback
+
+    callback = fmi3LogMessageCallback(lambda _env, status, _cat, message: log(status, message.decode()))
+    loaded._pycontrol_logger = callback  # kept alive as long as the instance
+    loaded.instantiate(loggingOn=logging_on, logMessage=callback)
+    return loaded
+
+
+def free_instance(fmu) -> None:
+    """Free an instance of [`instantiate`][pycontrol.plant.fmi_versions.instantiate],
+    keeping its library loaded (fmpy's ``freeInstance`` also unloads it)."""
+    if isinstance(fmu, Fmi2AsFmi3):
+        fmu.fmu.fmi2FreeInstance(fmu.fmu.component)
+    else:
+        fmu.fmi3FreeInstance(fmu.component)
 
 
 class Fmi2AsFmi3:
@@ -73,11 +132,7 @@ class Fmi2AsFmi3:
             lambda _env, _name, status, _cat, message: log(status, message.decode()))
         self._callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
         self._callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
-        try:
-            fmu.instantiate(callbacks=self._callbacks, loggingOn=logging_on)
-        except Exception:
-            fmu.freeLibrary()
-            raise
+        fmu.instantiate(callbacks=self._callbacks, loggingOn=logging_on)
 
     @property
     def component(self):

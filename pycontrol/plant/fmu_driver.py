@@ -69,6 +69,8 @@ class Fmu:
         self.derivatives = [d.name for d in self.description.modelVariables if d.derivative is not None]
         self.outputs = [v.name for v in self.description.modelVariables if v.causality == "output"]
         self._digest = None
+        #: interface -> fmpy's loaded library, instantiated anew by every instance()
+        self._loaded: dict[str, object] = {}
 
     @property
     def digest(self) -> str:
@@ -81,6 +83,10 @@ class Fmu:
 
 
     def close(self) -> None:
+        """Unload the FMU's libraries and delete the extracted files."""
+        for loaded in self._loaded.values():
+            loaded.freeLibrary()
+        self._loaded.clear()
         shutil.rmtree(self._dir, ignore_errors=True)
 
     def __enter__(self):
@@ -102,13 +108,18 @@ class Fmu:
                  tolerance: float | None = None, start_time: float = 0.0,
                  u0=(0.0, 0.0)):
         """An initialized FMU instance (fmpy object with FMI 3.0 call names, see
-        :func:`pycontrol.plant.fmi_versions.open_fmu`), freed on exit.
+        [`instantiate`][pycontrol.plant.fmi_versions.instantiate]), freed on exit. The
+        FMU's library stays loaded for the next instance (fmpy's loading and wrapping of its
+        functions cost more than a short simulation), unloaded by
+        [`close`][pycontrol.plant.fmu_driver.Fmu.close], or at once after an instance
+        that failed.
 
-        Every refused call raises :class:`PlantError` with the FMU's logged message.
+        Every refused call raises [`PlantError`][pycontrol.errors.PlantError] with the
+        FMU's logged message.
         """
         from fmpy.fmi1 import FMICallException
 
-        from pycontrol.plant.fmi_versions import open_fmu
+        from pycontrol.plant.fmi_versions import free_instance, instantiate, load_fmu
 
         params = self.check_params(params)
         messages: list[str] = []
@@ -119,10 +130,16 @@ class Fmu:
 
         if interface not in ("ModelExchange", "CoSimulation"):
             raise PlantError(f"interface must be 'ModelExchange' or 'CoSimulation', not {interface!r}")
+        loaded = self._loaded.pop(interface, None)
         try:
-            fmu = open_fmu(self.description, self._dir, interface, log)
+            if loaded is None:
+                loaded = load_fmu(self.description, self._dir, interface)
+            fmu = instantiate(loaded, log)
         except Exception as exc:
+            if loaded is not None:
+                loaded.freeLibrary()
             raise PlantError("; ".join(messages) or f"cannot instantiate the FMU: {exc}") from exc
+        clean = False
         try:
             try:
                 if params:
@@ -133,6 +150,7 @@ class Fmu:
                     tolerance=tolerance if tolerance is not None else default_tolerance, startTime=start_time)
                 fmu.exitInitializationMode()
                 yield _Session(fmu, self, messages)
+                clean = True
             except FMICallException as exc:
                 raise PlantError("; ".join(messages) or str(exc)) from None
         finally:
@@ -140,7 +158,11 @@ class Fmu:
                 fmu.terminate()
             except Exception:  # an instance in error state may refuse; freeing still works
                 pass
-            fmu.freeInstance()
+            free_instance(fmu)
+            if clean and interface not in self._loaded:
+                self._loaded[interface] = loaded
+            else:
+                loaded.freeLibrary()
 
 
 @dataclass
