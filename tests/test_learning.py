@@ -3,6 +3,7 @@ against an independent inverse of the plant (tests/arm_oracle.py), its envelope 
 ILC's update against a dense solve, and range checks before training."""
 
 import numpy as np
+import scipy.linalg
 import pytest
 
 import arm_oracle
@@ -122,19 +123,19 @@ def test_the_envelope_counts_the_cells_a_motion_passes_between_samples():
 
 
 def test_ilc_update_is_the_norm_optimal_step():
-    """The conjugate-gradient update against the dense solve of (G^T G + w I) du = G^T e,
-    G built from the impulse response of the joint's servo filter."""
+    """The update against the dense solve of (G^T G + w I) du = G^T e, G built from the
+    impulse response of the joint's servo filter; at the default weight over 2000 holds,
+    where conjugate gradients stopped 1e-3 off."""
     from scipy.signal import lfilter
 
-    from pycontrol.control.ilc import servo_filter, update
+    from pycontrol.control.ilc import DEFAULT_WEIGHT, servo_filter, update
 
-    n, weight = 400, 1e-4
     filters = [servo_filter(MODEL, j, 1e-3) for j in range(2)]
     rng = np.random.default_rng(3)
-    error = rng.normal(size=(n, 2)) * 1e-4
-    du = update(error, filters, weight=weight)
-    for j, (b, a) in enumerate(filters):
-        impulse = lfilter(b, a, np.eye(n)[0])
-        g = np.array([[impulse[r - c] if r >= c else 0.0 for c in range(n)] for r in range(n)])
-        dense = np.linalg.solve(g.T @ g + weight * np.eye(n), g.T @ error[:, j])
-        assert np.abs(du[:, j] - dense).max() <= 1e-8 * np.abs(dense).max()
+    for n, weight in ((400, 1e-4), (2000, DEFAULT_WEIGHT)):
+        error = rng.normal(size=(n, 2)) * 1e-4
+        du = update(error, filters, weight=weight)
+        for j, (b, a) in enumerate(filters):
+            g = scipy.linalg.toeplitz(lfilter(b, a, np.eye(n)[0]), np.zeros(n))
+            dense = np.linalg.solve(g.T @ g + weight * np.eye(n), g.T @ error[:, j])
+            assert np.abs(du[:, j] - dense).max() <= 1e-8 * np.abs(dense).max(), (n, j)

@@ -15,9 +15,9 @@ linear servo loop (paper eq. 3 without the interference and the Coulomb friction
     M_jj qdd + (Kv Kt + D) qd + Kp Kv Kt q = Kp Kv Kt u,     u held over each period dt
 
 discretized exactly for the hold (zero-order hold), ``M_jj`` the joint's own inertia.
-``G`` is lower-triangular Toeplitz; the least-squares problem is solved by conjugate
-gradients on the normal equations with ``G`` and ``G^T`` applied as the discrete filter
-and its time reverse (:func:`scipy.signal.lfilter`), never formed. Trial 0 commands the
+``G`` is lower-triangular Toeplitz, the product of a banded filter matrix and the
+inverse of another; the least-squares problem is solved exactly as a banded system
+(see [`update`][pycontrol.control.ilc.update]), ``G`` never formed. Trial 0 commands the
 nominal inverse dynamics (held as the scenario's hold rule says), so ILC refines the
 model-based feedforward.
 """
@@ -102,26 +102,52 @@ def servo_filter(model: NominalModel, joint: int, dt: float) -> tuple[np.ndarray
     return np.ravel(b), np.ravel(a)
 
 
-def update(error: np.ndarray, filters, *, weight: float = DEFAULT_WEIGHT, tol: float = 1e-12) -> np.ndarray:
-    """The norm-optimal command change (N, 2) [rad] for the joint error (N, 2) [rad]."""
-    from scipy.signal import lfilter
-    from scipy.sparse.linalg import LinearOperator, cg
+def update(error: np.ndarray, filters, *, weight: float = DEFAULT_WEIGHT) -> np.ndarray:
+    """The norm-optimal command change (N, 2) [rad] for the joint error (N, 2) [rad].
+
+    Parameters
+    ----------
+    error : numpy.ndarray
+        (N, 2) [rad], the joint error at the hold instants.
+    filters : sequence of tuple
+        Per joint the servo filter ``(b, a)`` of
+        [`servo_filter`][pycontrol.control.ilc.servo_filter].
+    weight : float
+        The command-change weight ``w``.
+
+    Notes
+    -----
+    ``G = A^-1 B`` with ``A`` and ``B`` the banded lower-triangular Toeplitz matrices of
+    the filter's denominator and numerator (zero initial state), so the minimizer of
+    ``|e - G du|^2 + w |du|^2`` is ``du = B^T mu`` with ``(w A A^T + B B^T) mu = A e``
+    (the optimality conditions with ``y = G du`` as a variable, ``y`` and its multiplier
+    eliminated): a banded symmetric positive definite system, solved by banded Cholesky
+    in O(N), exact to rounding. (Conjugate gradients on the normal equations, used
+    before, did not converge in 2000 iterations at the default weight over 10 000
+    holds: its step was off by 0.1 % at 2000 holds.)
+    """
+    from scipy import sparse
+    from scipy.linalg import LinAlgError, solveh_banded
 
     out = np.empty_like(error)
     n = error.shape[0]
     for j, (b, a) in enumerate(filters):
-        def g(x):
-            return lfilter(b, a, x)
+        b, a = np.asarray(b, float) / a[0], np.asarray(a, float) / a[0]
+        width = max(b.size, a.size)
 
-        def gt(y):
-            return lfilter(b, a, y[::-1])[::-1]
+        def toeplitz(c):
+            return sparse.diags([np.full(n, ci) for ci in c], [-i for i in range(c.size)], shape=(n, n), format="csr")
 
-        normal = LinearOperator((n, n), matvec=lambda x: gt(g(x)) + weight * x, dtype=float)
-        rhs = gt(error[:, j])
-        du, info = cg(normal, rhs, rtol=tol, atol=0.0, maxiter=2000)
-        if info < 0:
-            raise ControllerError(f"ILC: the update of joint {j + 1} failed (conjugate gradients: {info})")
-        out[:, j] = du
+        big_a, big_b = toeplitz(a), toeplitz(b)
+        m = (weight * (big_a @ big_a.T) + big_b @ big_b.T).todia()
+        bands = np.zeros((width, n))  # upper form: row width-1-d holds the d-th superdiagonal
+        for d in range(width):
+            bands[width - 1 - d, d:] = m.diagonal(d)
+        try:
+            mu = solveh_banded(bands, big_a @ error[:, j])
+        except LinAlgError as exc:
+            raise ControllerError(f"ILC: the update of joint {j + 1} failed (banded Cholesky: {exc})") from None
+        out[:, j] = big_b.T @ mu
     return out
 
 
