@@ -34,7 +34,7 @@ from collections.abc import Callable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, ParamSpec, TypeVar, Union, cast
+from typing import TYPE_CHECKING, Any, Literal, ParamSpec, TypeVar, Union, cast
 
 if TYPE_CHECKING:
     import numpy as np
@@ -266,7 +266,8 @@ def validate(scenario: ScenarioLike, *, set: Mapping[str, Any] | None = None,
 @_in_cache
 def run(scenario: ScenarioLike, out: str | os.PathLike | None = None, *, set: Mapping[str, Any] | None = None,
         fmu: str | os.PathLike | None = None, cache: CacheLike = DEFAULT_CACHE, log: Log | None = None,
-        base_dir: str | os.PathLike | None = None) -> "ScenarioResult":
+        base_dir: str | os.PathLike | None = None,
+        plots: Literal["none", "summary", "all"] = "all") -> "ScenarioResult":
     """Run one scenario (``pycontrol run``) and return its
     :class:`~pycontrol.experiment.runner.ScenarioResult`: ``result.as_array()`` (controller
     -> NumPy structured array), ``result.write_csv(folder)``, ``result.to_dataframe()``
@@ -284,6 +285,10 @@ def run(scenario: ScenarioLike, out: str | os.PathLike | None = None, *, set: Ma
     cache : see the module docstring.
     log : callable taking progress lines, or None.
     base_dir : see :func:`validate`.
+    plots : str
+        With ``out``, the pictures to draw (as ``--plots``): ``"all"``, ``"summary"``
+        (contour.png and error.png) or ``"none"``
+        ([`ScenarioResult.write`][pycontrol.experiment.runner.ScenarioResult.write]).
 
     Raises
     ------
@@ -300,7 +305,7 @@ def run(scenario: ScenarioLike, out: str | os.PathLike | None = None, *, set: Ma
         result = run_scenario(loaded.scenario, base_dir=loaded.base_dir, fmu=fmu, plant_cache=resolved, cache=resolved,
                               log=log)
     if out is not None:
-        result.write(Path(out))
+        result.write(Path(out), plots=plots)
     return result
 
 

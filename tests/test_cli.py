@@ -344,6 +344,22 @@ def test_quiet_and_verbose(fmu_path, tmp_path, capsys):
     assert quiet.err == "" and quiet.out == verbose.out
 
 
+def test_plots_draws_the_pictures_asked_for_and_the_page_shows_only_those(fmu_path, tmp_path):
+    """``--plots summary`` draws contour.png and error.png (an earlier run's torque.png is
+    removed), ``--plots none`` no picture; index.html shows what was drawn; the default
+    is all of them."""
+    (tmp_path / "circle.toml").write_text(CIRCLE.format(period=1.0))
+    folder = tmp_path / "o" / "circle"
+    folder.mkdir(parents=True)
+    (folder / "torque.png").write_bytes(b"an earlier run's picture")
+    args = ["run", str(tmp_path / "circle.toml"), "--fmu", str(fmu_path), "--out", str(tmp_path / "o"), "-q"]
+    for plots, drawn in (("summary", ["contour.png", "error.png"]), ("none", [])):
+        assert main([*args, "--plots", plots]) == 0
+        assert sorted(p.name for p in folder.glob("*.png")) == drawn, plots
+        assert re.findall(r'<img src="([^"]+)"', (folder / "index.html").read_text()) == drawn, plots
+    assert _options(_commands()["run"])["--plots"]["default"] == "all"
+
+
 def test_export_takes_the_plant_fmu(fmu_path, tmp_path, capsys):
     (tmp_path / "circle.toml").write_text(CIRCLE.format(period=1.0))
     out = tmp_path / "export"

@@ -176,3 +176,38 @@ def test_run_refuses_a_broken_file_before_running_anything(tmp_path):
     assert proc.returncode == 2 and "Traceback" not in proc.stderr
     assert "path.radus" in proc.stderr
     assert not (tmp_path / "fig7_corner").exists()
+
+
+def test_the_csv_writer_writes_what_numpy_savetxt_writes_byte_for_byte(tmp_path):
+    """Oracle: ``numpy.savetxt`` with the project's CSV convention (header line, commas,
+    ``%.17g``), on a run's CSV columns (``_write_csv``) and on numbers at the edges of
+    the format (signed zeros, NaN, infinities, the smallest subnormal, exponents of both
+    signs, integers), over more rows than one chunk of the writer; and the held-input CSV
+    (``time,u1,u2``)."""
+    from types import SimpleNamespace
+
+    from pycontrol.experiment.runner import _columns, _write_csv
+    from pycontrol.plant import write_held_input_csv
+    from pycontrol.plant.table import CSV_CHUNK_ROWS, write_number_csv
+
+    def savetxt(path, columns):
+        np.savetxt(path, np.column_stack(list(columns.values())), delimiter=",", header=",".join(columns),
+                   comments="", fmt="%.17g")
+        return path.read_bytes()
+
+    rng = np.random.default_rng(5)
+    n = CSV_CHUNK_ROWS + 3
+    values = rng.standard_normal((n, 15)) * 10.0 ** rng.integers(-300, 300, (n, 15))
+    values[:9, 0] = [0.0, -0.0, np.nan, np.inf, -np.inf, 5e-324, 1e16, 0.1, 123456789012345678.0]
+    values[:, 1] = np.arange(n)
+    values[:, 2] = np.arange(n) * 1e-3
+    t, two = values[:, 2], values[:, :2]
+    run = SimpleNamespace(desired=SimpleNamespace(q=values[:, 3:5], p=values[:, 5:7]),
+                          result=SimpleNamespace(t=t, u=two, q=values[:, 7:9], qd=values[:, 9:11], tau=values[:, 11:13],
+                                                 x=values[:, 13], y=values[:, 14]))
+    assert _write_csv(run, tmp_path / "run.csv").read_bytes() == savetxt(tmp_path / "oracle.csv", _columns(run))
+    one = {"only": values[:1, 0]}
+    assert write_number_csv(tmp_path / "one.csv", one).read_bytes() == savetxt(tmp_path / "one_oracle.csv", one)
+    held = write_held_input_csv(tmp_path / "held.csv", two, t=t).read_bytes()
+    times, commands = np.repeat(t, 2)[1:-1], np.repeat(two[:-1], 2, axis=0)
+    assert held == savetxt(tmp_path / "held_oracle.csv", {"time": times, "u1": commands[:, 0], "u2": commands[:, 1]})

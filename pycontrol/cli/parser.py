@@ -155,6 +155,9 @@ def _parser() -> argparse.ArgumentParser:
     p = _command(sub, "run", _run, help="run scenarios: metrics, CSV, plots and an index.html page per scenario")
     _scenario_argument(p, many=True)
     _out_option(p, "results", what="output folder: DIR/<scenario>/ per scenario")
+    p.add_argument("--plots", choices=("none", "summary", "all"), default="all",
+                   help="pictures to draw: all, summary (contour.png and error.png, which the page leads with) or "
+                        "none (default: %(default)s)")
     _fmu_options(p)
 
     p = _command(sub, "train", _train, help="train a scenario's networks and save them")

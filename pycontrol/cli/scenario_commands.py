@@ -61,8 +61,9 @@ def _scenarios(args) -> int:
 
 def _run(args) -> int:
     """Run each scenario (all are validated first) and write DIR/<scenario>/summary.json,
-    one CSV per controller and PNG plots. Trained networks are cached by content and reused.
-    Exit 1 if a controller failed (its error is in summary.json; the others ran)."""
+    one CSV per controller, PNG plots (--plots) and index.html. Trained networks are cached
+    by content and reused. Exit 1 if a controller failed (its error is in summary.json; the
+    others ran)."""
     from pycontrol.experiment.runner import run_scenario, saturation_note
 
     scenarios, problems = _load_all(args.files, _fmu_given(args), _overrides(args))  # all validated before any runs
@@ -82,7 +83,7 @@ def _run(args) -> int:
         for base_dir, scenario, _ in scenarios:
             result = run_scenario(scenario, base_dir=base_dir, fmu=_fmu_given(args), cache=cache, log=log,
                                   plant_cache=cache)
-            result.write(out / scenario.name)
+            result.write(out / scenario.name, plots=args.plots)
             print(_run_line(result, out / scenario.name))
             note = saturation_note(scenario, result.controllers)
             if note:

@@ -3,6 +3,13 @@ time, torque against its limit. Pure functions of arrays; they return matplotlib
 and never show them. They are :class:`matplotlib.figure.Figure` objects made without
 pyplot, so they need no display and leave the user's matplotlib backend alone (saving a
 PNG uses the Agg canvas whatever the backend).
+
+A time series is drawn through the samples that set its pixels
+([`fit_to_pixels`][pycontrol.experiment.report.fit_to_pixels]): the picture of all of
+them, from at most four points per pixel column (an eighth of a 10 s run's samples). A
+contour is drawn through all its samples (matplotlib's path simplification, within 1/9
+pixel, is the reduction it needs): its lines are not what a contour picture costs, its
+panels' text and ticks are.
 """
 
 from __future__ import annotations
@@ -13,15 +20,90 @@ import numpy as np
 from matplotlib.figure import Figure
 
 
-#: Points drawn per line at most: a 10 s run at 1 ms is 10001 samples, and drawing them all
-#: costs more than the run's plant simulation; every k-th sample (and the last) is drawn.
-MAX_POINTS = 2500
+#: The resolution [dots per inch] ``save`` writes the pictures at: the time series'
+#: figures are made at it, their lines reduced to its pixel columns.
+DPI = 120
 
 
-def _thin(n: int) -> np.ndarray:
-    """Indices of at most :data:`MAX_POINTS` of ``n`` samples, evenly strided, the last included."""
-    index = np.arange(0, n, max(1, -(-n // MAX_POINTS)))
-    return index if index[-1] == n - 1 else np.append(index, n - 1)
+def pixel_column_extremes(px: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """The samples a line needs to cover the pixels all its samples cover: of each run of
+    consecutive samples in one pixel column, the first, the lowest, the highest and the last.
+
+    Drawn in order, they make the same picture: within a column the dropped samples lie
+    between the lowest and the highest kept one, on the vertical the kept ones span, and
+    the line enters and leaves each column at the same samples (the M4 reduction of line
+    charts, Jugel et al., VLDB 2014). NaN samples, which break a line, are kept with their
+    neighbours.
+
+    Parameters
+    ----------
+    px : numpy.ndarray
+        (N,) the samples' horizontal place [pixels] (sample k is in column ``floor(px[k])``),
+        e.g. non-decreasing for a time series drawn against time.
+    y : numpy.ndarray
+        (N,) the samples' values, in any unit that maps to the vertical monotonically (the
+        data of a linear or a logarithmic axis).
+
+    Returns
+    -------
+    numpy.ndarray
+        Increasing indices into ``px`` and ``y``, the first and the last sample among them:
+        at most four per run, so at most about four per pixel column for a time series.
+    """
+    px, y = np.asarray(px, dtype=float), np.asarray(y, dtype=float)
+    n = len(px)
+    if n == 0:
+        return np.arange(0)
+    column = np.floor(px)
+    first = np.flatnonzero(np.r_[True, column[1:] != column[:-1]])  # of each run
+    counts = np.diff(np.r_[first, n])
+    kept = [first, first + counts - 1]
+    for extreme in (np.fmin, np.fmax):  # of the numbers: NaN ignored
+        at = np.flatnonzero(y == np.repeat(extreme.reduceat(y, first), counts))
+        run = np.searchsorted(first, at, side="right")
+        kept.append(at[np.r_[True, run[1:] != run[:-1]]])  # the first sample at the extreme
+    gaps = np.flatnonzero(np.isnan(y))
+    kept.append(np.clip(np.r_[gaps - 1, gaps, gaps + 1], 0, n - 1))
+    return np.unique(np.concatenate(kept))
+
+
+def fit_to_pixels(fig: Figure, *, best: tuple = ()) -> Figure:
+    """Reduce each data line of a figure of time series to the samples that set its pixels
+    at the figure's dpi
+    ([`pixel_column_extremes`][pycontrol.experiment.report.pixel_column_extremes]; this
+    module's figures are made at ``DPI``).
+
+    Parameters
+    ----------
+    fig : matplotlib.figure.Figure
+        Every line in and the margins set: the limits and the pixel columns are final.
+        Lines in other coordinates (``axhline``) are left as they are.
+    best : tuple of matplotlib.legend.Legend
+        The legends at ``loc="best"``: pinned first where all the samples put them
+        (matplotlib puts such a legend where it covers the fewest samples, and would
+        count the kept ones).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        ``fig``.
+    """
+    from matplotlib.backends.backend_agg import RendererAgg
+
+    for ax in fig.axes:
+        ax.get_xlim()  # settles the limits (both axes) as a draw would: the pixels below are the drawn ones
+    for legend in best:
+        box = legend.get_window_extent(RendererAgg(int(fig.bbox.width), int(fig.bbox.height), fig.dpi))
+        anchor = legend.get_bbox_to_anchor()
+        legend.set_loc(((box.x0 - anchor.x0) / anchor.width, (box.y0 - anchor.y0) / anchor.height))
+    for ax in fig.axes:
+        for line in ax.get_lines():
+            if line.get_transform() is not ax.transData:
+                continue
+            xy = np.asarray(line.get_xydata(), dtype=float)
+            keep = pixel_column_extremes(ax.transData.transform(xy)[:, 0], xy[:, 1])
+            line.set_data(xy[keep, 0], xy[keep, 1])
+    return fig
 
 
 def magnified(objective: np.ndarray, actual: np.ndarray, factor: float) -> np.ndarray:
@@ -75,9 +157,8 @@ def contour_figure(objective: np.ndarray, runs: dict[str, np.ndarray], *, title:
         k = auto_magnification(objective, {name: actual}) if factor is None else factor
         worst = float(np.linalg.norm(actual - objective, axis=1).max()) * 1e3
         shown = magnified(objective, actual, k)
-        rows = _thin(len(objective))
-        ax.plot(objective[rows, 0] * 1e3, objective[rows, 1] * 1e3, "k-", lw=2.5, alpha=0.3, label="objective")
-        ax.plot(shown[rows, 0] * 1e3, shown[rows, 1] * 1e3, lw=1.0, label="actual")
+        ax.plot(objective[:, 0] * 1e3, objective[:, 1] * 1e3, "k-", lw=2.5, alpha=0.3, label="objective")
+        ax.plot(shown[:, 0] * 1e3, shown[:, 1] * 1e3, lw=1.0, label="actual")
         ax.set_aspect("equal", adjustable="datalim")
         contour = "" if contour_max_mm is None or name not in contour_max_mm else \
             f"\nlargest contour error {contour_max_mm[name]:.3g} mm (to the path)"
@@ -99,18 +180,17 @@ def contour_figure(objective: np.ndarray, runs: dict[str, np.ndarray], *, title:
 def error_figure(t: np.ndarray, errors: dict[str, np.ndarray], *, title: str = "",
                  ylabel: str = "contour error [mm]"):
     """Error over time per controller; ``errors`` name -> (N,) values (log scale)."""
-    fig = Figure(figsize=(7.0, 3.6))
+    fig = Figure(figsize=(7.0, 3.6), dpi=DPI)
     ax = fig.subplots()
     for name, e in errors.items():
-        rows = _thin(len(t))
-        ax.semilogy(t[rows], np.maximum(np.abs(e[rows]), 1e-9), lw=1, label=name)
+        ax.semilogy(t, np.maximum(np.abs(e), 1e-9), lw=1, label=name)
     ax.set_xlabel("t [s]")
     ax.set_ylabel(ylabel)
     ax.set_title(title)
     ax.grid(alpha=0.3, which="both")
-    ax.legend(fontsize=8)
+    legend = ax.legend(fontsize=8)
     fig.subplots_adjust(left=0.11, right=0.97, bottom=0.13, top=0.91)  # fixed margins: tight_layout costs 0.3 s a figure
-    return fig
+    return fit_to_pixels(fig, best=(legend,))
 
 
 def torque_figure(t: np.ndarray, torques: dict[str, np.ndarray], tau_max, *, planned=None, title: str = ""):
@@ -118,12 +198,11 @@ def torque_figure(t: np.ndarray, torques: dict[str, np.ndarray], tau_max, *, pla
     (its saturation, red dashed) and the limits the trajectory was planned within,
     ``planned`` (2,) (``limits.tau_max`` of the paper and optimal laws, grey dotted; None:
     a law that plans without them)."""
-    fig = Figure(figsize=(7.0, 5.0))
+    fig = Figure(figsize=(7.0, 5.0), dpi=DPI)
     axes = fig.subplots(2, 1, sharex=True)
     for j, ax in enumerate(axes):
         for name, tau in torques.items():
-            rows = _thin(len(t))
-            ax.plot(t[rows], tau[rows, j], lw=1, label=name)
+            ax.plot(t, tau[:, j], lw=1, label=name)
         for sign in (1, -1):
             ax.axhline(sign * tau_max[j], color="r", ls="--", lw=1,
                        label="plant limit (saturation)" if sign == 1 else None)
@@ -139,14 +218,14 @@ def torque_figure(t: np.ndarray, torques: dict[str, np.ndarray], tau_max, *, pla
                    frameon=False)
     axes[1].set_xlabel("t [s]")
     fig.subplots_adjust(left=0.11, right=0.97, bottom=0.10, top=0.80, hspace=0.12)  # fixed margins: tight_layout costs 0.3 s a figure
-    return fig
+    return fit_to_pixels(fig)
 
 
 def save(fig, path: str | Path) -> Path:
-    """Write ``fig`` as PNG."""
+    """Write ``fig`` as PNG at ``DPI``."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=120)
+    fig.savefig(path, dpi=DPI)
     return path
 
 
@@ -163,14 +242,13 @@ def coverage_figure(t: np.ndarray, errors: dict[str, np.ndarray], distance: np.n
     gate : (N, 2) the gated network's gate per joint (1: full correction), or None.
     margin : the gate's margin [half-ranges], drawn on the distance axis.
     """
-    fig = Figure(figsize=(7.5, 5.2))
+    fig = Figure(figsize=(7.5, 5.2), dpi=DPI)
     top, bottom = fig.subplots(2, 1, sharex=True, gridspec_kw={"height_ratios": [3, 2]})
     for name, e in errors.items():
-        rows = _thin(len(t))
-        top.semilogy(t[rows], np.maximum(np.abs(e[rows]), 1e-9), lw=1, label=name)
+        top.semilogy(t, np.maximum(np.abs(e), 1e-9), lw=1, label=name)
     top.set_ylabel("contour error [mm]")
     top.grid(alpha=0.3, which="both")
-    top.legend(fontsize=8)
+    legend = top.legend(fontsize=8)
     top.set_title(title)
     inside = distance <= 0
     bottom.fill_between(t, 0, 1, where=inside, color="tab:green", alpha=0.15, lw=0,
@@ -187,7 +265,7 @@ def coverage_figure(t: np.ndarray, errors: dict[str, np.ndarray], distance: np.n
     bottom.set_ylim(-0.05, 1.6 * max(1.0, float(np.max(distance, initial=0.0))))  # room for the legend
     bottom.legend(fontsize=7, loc="upper left", ncol=3)
     fig.subplots_adjust(left=0.10, right=0.97, bottom=0.10, top=0.93, hspace=0.10)  # fixed margins: tight_layout costs 0.3 s a figure
-    return fig
+    return fit_to_pixels(fig, best=(legend,))
 
 
 def identification_figure(identified, plant: dict | None = None, *, title: str = ""):

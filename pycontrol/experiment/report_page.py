@@ -61,8 +61,9 @@ def _stamp() -> str:
     return f"pycontrol {importlib.metadata.version('pycontrol')}, {when:%Y-%m-%d %H:%M %Z}"
 
 
-def run_page(summary: dict, folder: Path) -> str:
-    """The HTML of a run's page from its ``summary.json`` contents and the pictures in ``folder``."""
+def run_page(summary: dict, pictures: list[str]) -> str:
+    """The HTML of a run's page from its ``summary.json`` contents and the file names of
+    the pictures the run drew beside it, ``pictures`` (shown in ``RUN_PICTURES`` order)."""
     rows = []
     for name, result in summary["controllers"].items():
         coverage = result.get("coverage") or {}
@@ -70,7 +71,7 @@ def run_page(summary: dict, folder: Path) -> str:
                      "error": result.get("error"), "saturated": result.get("saturated"),
                      "values": [(result.get(key), _number(result.get(key))) for key in RUN_COLUMNS],
                      "inside": coverage.get("inside"), "worst": coverage.get("worst", "")})
-    pictures = [(file, caption) for file, caption in RUN_PICTURES.items() if (folder / file).is_file()]
+    pictures = [(file, caption) for file, caption in RUN_PICTURES.items() if file in pictures]
     training = {name: [_flat(record) for record in rounds] for name, rounds in summary["training"].items()}
     settings = [(key, _number(summary[key])) for key in ("path", "law", "duration_s", "hold_s", "tau_max")]
     from pycontrol.experiment.describe import source_text
@@ -97,10 +98,11 @@ def sweep_page(spec, columns: list[str], rows: list[dict], pictures: list[str], 
         spec=spec, columns=columns, table=table, pictures=pictures, failed=failed, stamp=_stamp())
 
 
-def write_run_page(summary: dict, folder: str | Path) -> Path:
-    """Write ``folder/index.html`` for a run; returns its path."""
+def write_run_page(summary: dict, folder: str | Path, pictures: list[str]) -> Path:
+    """Write ``folder/index.html`` for a run that drew ``pictures`` (file names in
+    ``folder``); returns its path."""
     path = Path(folder) / "index.html"
-    path.write_text(run_page(summary, Path(folder)), encoding="utf-8")
+    path.write_text(run_page(summary, pictures), encoding="utf-8")
     return path
 
 

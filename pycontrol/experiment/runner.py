@@ -34,9 +34,15 @@ from pycontrol.control.drive import Run, drive, torque_limits
 from pycontrol.errors import ContourError
 from pycontrol.experiment import builders, registry
 from pycontrol.control.metrics import TrackingMetrics, contour_errors, run_metrics
+from pycontrol.plant.table import write_number_csv
 
 #: A run counts as saturated when a torque reaches this fraction of its limit.
 SATURATION_FRACTION = 1.0 - 1e-9
+
+#: The pictures each ``plots`` choice of ``ScenarioResult.write`` draws (coverage.png only
+#: for a run with a gated network).
+PLOTS = {"none": (), "summary": ("contour.png", "error.png"),
+         "all": ("contour.png", "error.png", "torque.png", "coverage.png")}
 
 
 @dataclass
@@ -162,11 +168,29 @@ class ScenarioResult:
             **self.sources,
         }
 
-    def write(self, out_dir: str | Path) -> list[Path]:
-        """``summary.json``, ``timings.json``, one CSV per controller, PNG plots, the
-        networks and ``index.html``, the page that shows them; returns the files written."""
+    def write(self, out_dir: str | Path, *, plots: str = "all") -> list[Path]:
+        """Write ``summary.json``, ``timings.json``, one CSV per controller, the PNG
+        pictures, the networks and ``index.html``, the page that shows them.
+
+        Parameters
+        ----------
+        out_dir : str or Path
+            The folder (made if missing).
+        plots : str
+            The pictures to draw (``PLOTS``): ``"all"`` (the default: what the page is
+            for), ``"summary"`` (contour.png and error.png, the two the page leads
+            with) or ``"none"`` (matplotlib is not even imported). A picture of an
+            earlier run in the folder that this one does not draw is removed.
+
+        Returns
+        -------
+        list of Path
+            The files written.
+        """
         from pycontrol.experiment import report_page
 
+        if plots not in PLOTS:
+            raise ContourError(f"plots = {plots!r}: expected one of {', '.join(PLOTS)}")
         folder = Path(out_dir)
         folder.mkdir(parents=True, exist_ok=True)
         written = [folder / "summary.json", folder / "timings.json"]
@@ -179,14 +203,16 @@ class ScenarioResult:
             written.append(_write_csv(r.run, folder / f"{name}.csv"))
         for name, net in self.networks.items():
             written.append(net.save(folder / "networks" / f"{name}.json"))
-        if ok:
-            written.extend(self._write_pictures(folder, ok))
-        written.append(report_page.write_run_page(self.summary(), folder))
+        pictures = self._write_pictures(folder, ok, PLOTS[plots]) if ok and PLOTS[plots] else []
+        for stale in set(PLOTS["all"]) - {p.name for p in pictures}:
+            (folder / stale).unlink(missing_ok=True)
+        written += pictures
+        written.append(report_page.write_run_page(self.summary(), folder, [p.name for p in pictures]))
         return written
 
-    def _write_pictures(self, folder: Path, ok: dict) -> list[Path]:
-        """contour.png, error.png, torque.png and (with a gated network) coverage.png of
-        the controllers that ran, ``ok``: name -> result."""
+    def _write_pictures(self, folder: Path, ok: dict, names: tuple[str, ...]) -> list[Path]:
+        """The pictures ``names`` (of contour.png, error.png, torque.png and, with a gated
+        network, coverage.png) of the controllers that ran, ``ok``: name -> result."""
         from pycontrol.experiment import report
 
         written = []
@@ -196,17 +222,20 @@ class ScenarioResult:
         title = self.scenario.name
         path = self.trajectory.path
         errors = {k: contour_errors(path, r.result.xy) * 1e3 for k, r in runs.items()}
-        written.append(report.save(report.contour_figure(
-            first.desired.p, {k: r.result.xy for k, r in runs.items()}, title=title,
-            contour_max_mm={k: float(np.max(e)) for k, e in errors.items()}), folder / "contour.png"))
-        written.append(report.save(report.error_figure(first.result.t, errors, title=f"{title}: contour error"),
-                                   folder / "error.png"))
-        planned = self.scenario.limits.tau_max if self.scenario.timing.law in ("paper", "optimal") else None
-        written.append(report.save(report.torque_figure(first.result.t, {k: r.result.tau for k, r in runs.items()},
-                                                        self.tau_max, planned=planned, title=f"{title}: motor torque"),
-                                   folder / "torque.png"))
+        if "contour.png" in names:
+            written.append(report.save(report.contour_figure(
+                first.desired.p, {k: r.result.xy for k, r in runs.items()}, title=title,
+                contour_max_mm={k: float(np.max(e)) for k, e in errors.items()}), folder / "contour.png"))
+        if "error.png" in names:
+            written.append(report.save(report.error_figure(first.result.t, errors, title=f"{title}: contour error"),
+                                       folder / "error.png"))
+        if "torque.png" in names:
+            planned = self.scenario.limits.tau_max if self.scenario.timing.law in ("paper", "optimal") else None
+            written.append(report.save(report.torque_figure(
+                first.result.t, {k: r.result.tau for k, r in runs.items()}, self.tau_max, planned=planned,
+                title=f"{title}: motor torque"), folder / "torque.png"))
         gated = next((n for n in ok if n in self.networks and registry.kind(n).network.form == "gated"), None)
-        if gated is not None:  # the default learned controller: where it holds, along the motion
+        if gated is not None and "coverage.png" in names:  # the default learned controller: where it holds
             net, desired = self.networks[gated], ok[gated].run.desired
             distance = net.envelope.distance(net.features(desired.q, desired.qd, desired.qdd)).max(axis=(1, 2))
             shown = {shown_as[n]: errors[shown_as[n]] for n in ("nominal", gated) if n in ok}
@@ -240,10 +269,7 @@ def run_table(run: Run):
 
 def _write_csv(run: Run, path: Path) -> Path:
     """Objective and actual signals of one run, one row per hold instant, SI units."""
-    cols = _columns(run)
-    np.savetxt(path, np.column_stack(list(cols.values())), delimiter=",", header=",".join(cols),
-               comments="", fmt="%.17g")
-    return path
+    return write_number_csv(path, _columns(run))
 
 
 def _package_record(package) -> dict:

@@ -245,9 +245,9 @@ class TrajectorySample:
         for name, arr, unit in (("qd", self.qd, "rad/s"), ("qdd", self.qdd, "rad/s2")):
             if arr is not None:
                 cols |= {f"{name}1[{unit}]": arr[:, 0], f"{name}2[{unit}]": arr[:, 1]}
-        np.savetxt(path, np.column_stack(list(cols.values())), delimiter=",", header=",".join(cols),
-                   comments="", fmt="%.17g")
-        return path
+        from pycontrol.plant.table import write_number_csv
+
+        return write_number_csv(path, cols)
 
 
 @dataclass(frozen=True)

@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from pycontrol.plant.result import INPUTS, check_grid
+from pycontrol.plant.table import write_number_csv
 
 
 def write_held_input_csv(path: str | Path, u, *, t) -> Path:
@@ -28,7 +29,4 @@ def write_held_input_csv(path: str | Path, u, *, t) -> Path:
     u, t = check_grid(u, t)
     times = np.repeat(t, 2)[1:-1]
     values = np.repeat(u[:-1], 2, axis=0)
-    path = Path(path)
-    np.savetxt(path, np.column_stack([times, values]), delimiter=",", header="time," + ",".join(INPUTS),
-               comments="", fmt="%.17g")
-    return path
+    return write_number_csv(path, {"time": times, **{name: values[:, j] for j, name in enumerate(INPUTS)}})

@@ -241,7 +241,7 @@ def loop_entry_points(fmu, roles) -> tuple[bool, dict[str, int]]:
     fmu : Fmi2AsFmi3 or fmpy.fmi3.FMU3Model or fmpy.fmi3.FMU3Slave
         An instance from [`open_fmu`][pycontrol.plant.fmi_versions.open_fmu].
     roles : sequence of str
-        Keys of [`LOOP_FUNCTIONS`][pycontrol.plant.fmi_versions.LOOP_FUNCTIONS].
+        Keys of ``LOOP_FUNCTIONS``.
 
     Returns
     -------

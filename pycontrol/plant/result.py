@@ -30,6 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from pycontrol.errors import PlantError
+from pycontrol.plant.table import write_number_csv
 
 INPUTS = ("u1", "u2")
 #: the sampled signals, in the column order of a simulator's rows (see :func:`from_rows`)
@@ -82,9 +83,7 @@ class PlantResult:
                 "qdd1[rad/s2]": self.qdd[:, 0], "qdd2[rad/s2]": self.qdd[:, 1],
                 "tau1[N.m]": self.tau[:, 0], "tau2[N.m]": self.tau[:, 1],
                 "x[m]": self.x, "y[m]": self.y}
-        np.savetxt(path, np.column_stack(list(cols.values())), delimiter=",",
-                   header=",".join(cols), comments="", fmt="%.17g")
-        return path
+        return write_number_csv(path, cols)
 
     def plot(self, ax=None):
         """Joint angles and torques over time (on the two axes ``ax``, or a new figure made
