@@ -86,27 +86,52 @@ def test_far_outside_the_envelope_the_command_is_the_nominal_inverse(trained):
     assert np.abs(learned - nominal)[beyond].max() <= 1e-10
 
 
-def test_the_gate_holds_within_the_margin_and_fades_beyond(trained):
-    """A training sample moved in q1 only (joint 1's first input; its other inputs stay
-    where they were): joint 1's gate, from the network's CasADi function, is
-    exp(-(max(d - margin, 0) / fade)^2 / 2) of the distance d beyond the range, and joint
-    2's stays 1."""
+@pytest.mark.parametrize("joint", [0, 1], ids=["q1", "q2"])
+def test_the_gate_holds_within_the_margin_and_fades_beyond_for_both_joints(trained, joint):
+    """A training sample moved in one joint's angle only (its other inputs stay where they
+    were): the gate of both joints' corrections, from the network's CasADi function, is
+    exp(-(max(d - margin, 0) / fade)^2 / 2) of the distance d beyond the range (the plane's
+    distance, the other angle in range). A gate that ignored the other joint would keep
+    the other joint's correction at 1."""
     network, _ = trained
     env = network.envelope
     sample = MOTIONS[0].sample(1e-3)
-    k = int(np.argmax(sample.q[:, 0]))  # the sample at the top of q1's range
+    k = int(np.argmax(sample.q[:, joint]))  # the sample at the top of this angle's range
     excess = np.array([0.0, 0.3 * network.margin, network.margin, network.margin + network.fade,
                        network.margin + 5 * network.fade])
     q = np.repeat(sample.q[k:k + 1], len(excess), axis=0)
-    q[:, 0] = env.hi[0, 0] + excess * env.half_range()[0, 0]
+    q[:, joint] = env.hi[joint, 0] + excess * env.half_range()[joint, 0]
     qd, qdd = (np.repeat(a[k:k + 1], len(excess), axis=0) for a in (sample.qd, sample.qdd))
-    distance = env.distance(network.features(q, qd, qdd))
-    np.testing.assert_allclose(distance[:, 0, 0], excess, atol=1e-12)
-    assert np.all(distance[:, 0, 1:] == 0) and np.all(distance[:, 1] == 0)
+    z = network.features(q, qd, qdd)
+    distance = env.distance(z)
+    np.testing.assert_allclose(distance[:, joint, 0], excess, atol=1e-12)
+    np.testing.assert_allclose(env.plane_distance(z), excess, atol=1e-12)
     gate = network.evaluate(q, qd, qdd)["gate"]
     expected = np.exp(-0.5 * (np.maximum(excess - network.margin, 0) / network.fade) ** 2)
-    np.testing.assert_allclose(gate[:, 0], expected, rtol=1e-12, atol=1e-300)
-    np.testing.assert_array_equal(gate[:, 1], 1.0)
+    for j in range(2):
+        np.testing.assert_allclose(gate[:, j], expected, rtol=1e-12, atol=1e-300)
+
+
+def test_a_pair_of_angles_never_visited_together_is_outside_though_each_angle_was_seen():
+    """Two motions, one with both angles low, one with both high (hand-made inputs): each
+    angle alone covers its whole range, so per input every sample is inside; the pair
+    (low, high) is in no visited cell of the joint-angle plane. By hand: scaled angles
+    x = 2 z - 1, cells 0.25 wide; the low motion visits the diagonal cells 0 to 2 (z = 0.25
+    is cell 2's edge), the high one 6 and 7; the probe (-0.8, 0.8) lies max(0.3, 1.05) from
+    cell (2, 2), the nearest (cell (6, 6): max(1.3, 0.05))."""
+    t = np.arange(40) * 1e-3
+    t[20:] += 1.0  # two motions
+    z = np.empty((40, 2, 5))
+    z[:, :, 1:] = np.linspace(0.0, 1.0, 40)[:, None, None]  # the other inputs cover their ranges
+    ramp = np.linspace(0.0, 0.25, 20)
+    z[:20, :, 0] = ramp[:, None]  # both angles low ...
+    z[20:, :, 0] = 0.75 + ramp[:, None]  # ... then both high
+    env = Envelope.of(z, FEATURES, t=t, cells=4, plane_cells=8)
+    probe = np.full((2, 2, 5), 0.5)
+    probe[:, 0, 0], probe[:, 1, 0] = [0.1, 0.1], [0.1, 0.9]  # (low, low) visited; (low, high) never
+    assert np.all(env.distance(probe) == 0)  # each angle alone was seen
+    np.testing.assert_allclose(env.plane_distance(probe), [0.0, 1.05], atol=1e-12)
+    assert env.coverage(probe).inside == 0.5 and "pair of the joints' angles" in env.coverage(probe).worst
 
 
 def test_the_envelope_counts_the_cells_a_motion_passes_between_samples():

@@ -237,7 +237,7 @@ class ScenarioResult:
         gated = next((n for n in ok if n in self.networks and registry.kind(n).network.form == "gated"), None)
         if gated is not None and "coverage.png" in names:  # the default learned controller: where it holds
             net, desired = self.networks[gated], ok[gated].run.desired
-            distance = net.envelope.distance(net.features(desired.q, desired.qd, desired.qdd)).max(axis=(1, 2))
+            distance = net.envelope.sample_distance(net.features(desired.q, desired.qd, desired.qdd))
             shown = {shown_as[n]: errors[shown_as[n]] for n in ("nominal", gated) if n in ok}
             written.append(report.save(report.coverage_figure(
                 desired.t, shown, distance, gate=net.evaluate(desired.q, desired.qd, desired.qdd)["gate"],

@@ -7,12 +7,17 @@ cells, and a cell is *supported* when a pattern falls into it or the motion pass
 through it between two consecutive patterns (the patterns are samples of continuous
 motions: where the Coulomb friction input jumps at a velocity reversal, a few samples
 span the jump, and every value in between was visited).
-A sample of a motion is **inside** when, for both joints and every input, it lies in a
-supported cell; otherwise its **distance** is how far it lies from the nearest supported
-cell, in units of that input's half-range ``(hi - lo) / 2`` (0.1: a tenth of the training
-range beyond it). Per input, not in the joint input space: the learned corrections are
-sums of one-input terms (:mod:`pycontrol.learning.residual`), so what matters is that
-every input value was seen.
+The joints' angles are also recorded together: the plane of ``(q1, q2)``, scaled as
+above, is cut into ``plane_cells`` x ``plane_cells`` cells, supported where the patterns
+(and the motion between them) went. What the arm does depends on its configuration, both
+angles at once (the coupling of the links, and any torque the model lacks, such as
+gravity on a tilted base): a pair of angles the patterns never visited together is
+outside, even when each angle alone was seen.
+A sample of a motion is **inside** when its pair of angles lies in a supported plane cell
+and, for both joints and every other input, it lies in a supported cell; otherwise its
+**distance** is how far it lies from the nearest supported cell, in units of that input's
+half-range ``(hi - lo) / 2`` (0.1: a tenth of the training range beyond it), for the
+angles the larger of the two distances in the plane.
 
 :meth:`Envelope.coverage` gives the fraction of a motion inside and how far the rest lie;
 :meth:`Envelope.distance` is what the gated network fades with.
@@ -33,6 +38,15 @@ FEATURE_WORDS = {"q": "angle", "qd": "velocity", "qdd": "acceleration",
 
 #: Default number of cells per input.
 DEFAULT_CELLS = 32
+#: Default number of cells per angle of the joint-angle plane (4 x 4 cells, each half a
+#: half-range wide). Training motions are curves in the plane: on finer grids the
+#: configurations between two curves count as unvisited although the correction, fitted
+#: across them, holds there (with tests/test_learning.py's training curves, a circle
+#: between them is wholly inside on 4 x 4 cells, partly outside on finer grids); a
+#: configuration beyond them is outside on any grid.
+DEFAULT_PLANE_CELLS = 4
+#: The input whose two joints' values make the plane.
+ANGLE = "q"
 
 
 class EnvelopeError(ContourError):
@@ -76,15 +90,23 @@ class Envelope:
 
     Attributes
     ----------
-    inputs : the input names (columns of ``z``).
-    lo, hi : (2, n) the patterns' range per joint and input.
-    support : (2, n, cells) bool, cells holding at least :data:`MIN_COUNT` patterns.
+    inputs : tuple of str
+        The input names (columns of ``z``).
+    lo, hi : numpy.ndarray
+        (2, n) the patterns' range per joint and input.
+    support : numpy.ndarray
+        (2, n, cells) bool, the cells a pattern (or the motion between two) visited.
+    plane : numpy.ndarray or None
+        (plane_cells, plane_cells) bool, the cells of the joint-angle plane visited, rows
+        joint 1's angle, columns joint 2's (None: an envelope of a file written before the
+        plane was recorded, or of inputs without the angle; then the angles count one by one).
     """
 
     inputs: tuple[str, ...]
     lo: np.ndarray
     hi: np.ndarray
     support: np.ndarray
+    plane: np.ndarray | None = None
 
     def __post_init__(self):
         lo, hi = np.array(self.lo, float), np.array(self.hi, float)
@@ -95,24 +117,39 @@ class Envelope:
                                 f"{lo.shape}, {hi.shape}, {support.shape}")
         if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi)) and np.all(hi > lo)):
             raise EnvelopeError("envelope ranges must be finite with hi > lo")
-        for name, value in (("inputs", tuple(self.inputs)), ("lo", lo), ("hi", hi), ("support", support)):
+        plane = None if self.plane is None else np.array(self.plane, bool)
+        if plane is not None and (ANGLE not in self.inputs or plane.ndim != 2 or plane.shape[0] != plane.shape[1]
+                                  or not plane.any()):
+            raise EnvelopeError(f"the joint-angle plane must be a square of cells with one visited, over inputs "
+                                f"holding {ANGLE!r}; got {plane.shape} over {tuple(self.inputs)}")
+        for name, value in (("inputs", tuple(self.inputs)), ("lo", lo), ("hi", hi), ("support", support),
+                            ("plane", plane)):
             if isinstance(value, np.ndarray):
                 value.setflags(write=False)
             object.__setattr__(self, name, value)
 
     @classmethod
-    def of(cls, z, inputs, *, t=None, valid=None, cells: int = DEFAULT_CELLS) -> "Envelope":
+    def of(cls, z, inputs, *, t=None, valid=None, cells: int = DEFAULT_CELLS,
+           plane_cells: int = DEFAULT_PLANE_CELLS) -> "Envelope":
         """The envelope of network inputs ``z`` (N, 2, n).
 
         Parameters
         ----------
-        z : (N, 2, n) the patterns' network inputs.
-        inputs : their names.
-        t : (N,) [s] the patterns' times: consecutive patterns closer than 1.5 times the
+        z : numpy.ndarray
+            (N, 2, n) the patterns' network inputs.
+        inputs : sequence of str
+            Their names; with ``"q"`` among them the joint-angle plane is recorded.
+        t : numpy.ndarray or None
+            (N,) [s] the patterns' times: consecutive patterns closer than 1.5 times the
             median spacing are one motion, and the cells between them are visited. None:
             only the patterns' own cells.
-        valid : (N, 2) the samples each joint's fit uses (default all).
-        cells : cells per input.
+        valid : numpy.ndarray or None
+            (N, 2) the samples each joint's fit uses (default all); the plane takes the
+            samples valid for both.
+        cells : int
+            Cells per input.
+        plane_cells : int
+            Cells per angle of the joint-angle plane.
         """
         z = np.asarray(z, float)
         if z.ndim != 3 or z.shape[1] != 2 or z.shape[2] != len(inputs):
@@ -140,11 +177,34 @@ class Envelope:
                 a, b = np.minimum(cell[pairs, k], cell[pairs + 1, k]), np.maximum(cell[pairs, k], cell[pairs + 1, k])
                 for first, last in zip(a[b > a + 1], b[b > a + 1]):  # cells a motion passed between samples
                     support[j, k, first:last + 1] = True
-        return cls(tuple(inputs), lo, hi, support)
+        plane = None
+        if ANGLE in inputs:
+            angle = list(inputs).index(ANGLE)
+            both = valid[:, 0] & valid[:, 1]
+            # scaled to [0, plane_cells] over each angle's range (the ranges of each joint's valid samples)
+            x = (z[:, :, angle] - lo[:, angle]) / (hi[:, angle] - lo[:, angle]) * plane_cells
+            plane = np.zeros((plane_cells, plane_cells), bool)
+            pairs = np.flatnonzero(joined & both[:-1] & both[1:])
+            # the motion between joined samples, at steps of a quarter cell at most
+            steps = np.ceil(4 * np.abs(x[pairs + 1] - x[pairs]).max(axis=1, initial=0.0)).astype(int) + 1
+            fractions = np.concatenate([np.linspace(0.0, 1.0, s + 1) for s in steps]) if pairs.size else np.zeros(0)
+            starts = np.repeat(pairs, steps + 1)
+            between = x[starts] + fractions[:, None] * (x[starts + 1] - x[starts])
+            for points in (x[both], between):
+                cell = np.clip(points.astype(int), 0, plane_cells - 1)
+                plane[cell[:, 0], cell[:, 1]] = True
+            if not plane.any():
+                raise EnvelopeError("no pattern is valid for both joints: the joint-angle plane is empty")
+        return cls(tuple(inputs), lo, hi, support, plane)
 
     @property
     def cells(self) -> int:
         return self.support.shape[2]
+
+    @property
+    def plane_cells(self) -> int:
+        """Cells per angle of the joint-angle plane (0 without a plane)."""
+        return 0 if self.plane is None else self.plane.shape[0]
 
     def centre(self) -> np.ndarray:
         """(2, n) the middle of each range."""
@@ -175,28 +235,71 @@ class Envelope:
                 out[:, j, t] = np.min(below + above, axis=1)
         return out
 
+    def plane_distance(self, z) -> np.ndarray:
+        """(N,) distance of each sample's pair of angles from the nearest visited cell of
+        the joint-angle plane, in half-ranges (the larger of the two angles' distances);
+        zeros without a plane."""
+        x = self.scaled(z)
+        if self.plane is None:
+            return np.zeros(x.shape[0])
+        angle = self.inputs.index(ANGLE)
+        width = 2.0 / self.plane_cells
+        rows, cols = np.nonzero(self.plane)
+        d = [np.maximum(-1.0 + width * c[None, :] - x[:, j, angle, None], 0.0)
+             + np.maximum(x[:, j, angle, None] - (-1.0 + width * (c[None, :] + 1)), 0.0)
+             for j, c in enumerate((rows, cols))]
+        return np.min(np.maximum(d[0], d[1]), axis=1)
+
+    def gate_distances(self, z) -> np.ndarray:
+        """(N, m) the distances the gate of [`residual`][pycontrol.learning.residual] fades
+        with: the joint-angle plane's, then each joint's other inputs' (with no plane, each
+        joint's every input)."""
+        d = self.distance(z)
+        if self.plane is None:
+            return d.reshape(d.shape[0], -1)
+        others = [t for t, name in enumerate(self.inputs) if name != ANGLE]
+        return np.column_stack([self.plane_distance(z), d[:, :, others].reshape(d.shape[0], -1)])
+
+    def sample_distance(self, z) -> np.ndarray:
+        """(N,) each sample's largest distance from the envelope, in half-ranges (0: inside)."""
+        return self.gate_distances(z).max(axis=1)
+
     def coverage(self, z) -> Coverage:
         """How much of the motion with network inputs ``z`` (N, 2, n) lies inside."""
         d = self.distance(z)
-        per_sample = d.max(axis=(1, 2))
+        plane = self.plane_distance(z)
+        per_sample = np.maximum(self.sample_distance(z), 0.0)
         inside = float(np.mean(per_sample == 0.0))
         worst = None
         if np.any(per_sample > 0):
+            if self.plane is not None:
+                d = d.copy()
+                d[:, :, self.inputs.index(ANGLE)] = 0.0  # the angles count in the plane
             k, j, t = np.unravel_index(np.argmax(d), d.shape)
-            worst = f"the {FEATURE_WORDS.get(self.inputs[t], self.inputs[t])} of joint {j + 1}"
+            if plane.max() >= d.max():
+                worst = "the pair of the joints' angles (a configuration the patterns did not visit)"
+            else:
+                worst = f"the {FEATURE_WORDS.get(self.inputs[t], self.inputs[t])} of joint {j + 1}"
         return Coverage(inside=inside, distance_max=float(per_sample.max()),
                         distance_p95=float(np.percentile(per_sample, 95)), worst=worst, samples=int(len(d)))
 
     def to_dict(self) -> dict:
-        """JSON-ready (the support as 0/1 strings per input, one character per cell)."""
-        return {"inputs": list(self.inputs), "lo": self.lo.tolist(), "hi": self.hi.tolist(),
-                "support": [["".join("1" if s else "0" for s in row) for row in joint] for joint in self.support]}
+        """JSON-ready (the support as 0/1 strings per input, one character per cell; the
+        plane as one such string per row)."""
+        out = {"inputs": list(self.inputs), "lo": self.lo.tolist(), "hi": self.hi.tolist(),
+               "support": [["".join("1" if s else "0" for s in row) for row in joint] for joint in self.support]}
+        if self.plane is not None:
+            out["plane"] = ["".join("1" if s else "0" for s in row) for row in self.plane]
+        return out
 
     @classmethod
     def from_dict(cls, data: dict, *, where: str = "envelope") -> "Envelope":
         try:
             support = np.array([[[c == "1" for c in row] for row in joint] for joint in data["support"]], bool)
-            return cls(tuple(data["inputs"]), np.asarray(data["lo"], float), np.asarray(data["hi"], float), support)
+            plane = data.get("plane")
+            plane = None if plane is None else np.array([[c == "1" for c in row] for row in plane], bool)
+            return cls(tuple(data["inputs"]), np.asarray(data["lo"], float), np.asarray(data["hi"], float), support,
+                       plane)
         except EnvelopeError as exc:
             raise EnvelopeError(f"{where}: {exc}") from None
         except (KeyError, TypeError, ValueError) as exc:

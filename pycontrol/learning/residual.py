@@ -4,9 +4,9 @@ The project's default learned controller (scenario key ``gnn``) commands the nom
 inverse dynamics plus a learned correction, ``u = u_nominal(q_d, qd_d, qdd_d) + c``. Per
 joint j the correction has two parts, both linear in their weights, times a gate::
 
-    c_j = g_j * ( sum_i v[i] R_ji / r_i  +  sum_t sum_k w[t, k] exp(-(x_t - m_k)^2 / (2 s^2)) )
+    c_j = g * ( sum_i v[i] R_ji / r_i  +  sum_t sum_k w[t, k] exp(-(x_t - m_k)^2 / (2 s^2)) )
     x_t = clip((z_t - centre_t) / half_range_t, -1, 1)
-    g_j = prod_t exp(-(max(d_t - margin, 0) / fade)^2 / 2)
+    g   = prod_d exp(-(max(d - margin, 0) / fade)^2 / 2)
 
 * ``R_ji = d u_nominal,j / d p_i``: how the nominal inverse dynamics (eq. 12) change with
   each of the model's 20 parameters (masses, lengths, inertias, gains, friction), from the
@@ -19,9 +19,14 @@ joint j the correction has two parts, both linear in their weights, times a gate
   network inputs of eq. 16, ``s`` the spacing): what the model lacks in form, such as a
   Stribeck excess near zero speed (a function of ``qd``, resolved through the friction
   input ``f``, which spreads the velocity reversal over its Coulomb jump).
-* The gate: ``d_t`` is the distance of input t from the values the patterns covered
-  (:class:`pycontrol.learning.envelope.Envelope`, in half-ranges of the input). Inside,
-  the gate is 1; up to ``margin`` outside (:data:`DEFAULT_MARGIN`) the correction holds
+* The gate, one for both joints: the product runs over the distances ``d`` of the arm's
+  whole state from where the patterns went
+  ([`Envelope.gate_distances`][pycontrol.learning.envelope.Envelope.gate_distances], in
+  half-ranges): the pair of the joints' angles in the joint-angle plane, and each joint's
+  speed, acceleration, interference and friction inputs. So either joint's correction
+  fades where any of them leaves the data (joint 2's torque depends on joint 1's angle
+  through the coupling, and a torque the model lacks may depend on both). Inside, the
+  gate is 1; up to ``margin`` outside (:data:`DEFAULT_MARGIN`) the correction holds
   (the units at their edge value, the regressors linear); further out it falls to zero
   over ``fade`` (:data:`DEFAULT_FADE`) and the command is the nominal inverse's: the
   learned controller is never worse than the model it started from there.
@@ -75,7 +80,8 @@ N_PARAMETERS = len(PARAMETER_NAMES)
 #: (mu_s = 0) d u / d v_st vanishes, and what a Stribeck plant adds is the units' to learn.
 REGRESSORS = tuple(n for n in PARAMETER_NAMES if n not in ("mu_s1", "mu_s2", "v_st"))
 N_REGRESSORS = len(REGRESSORS)
-FILE_FORMAT = "pycontrol.residual/2"
+#: /3: one gate for both joints, over the joint-angle plane and the other inputs.
+FILE_FORMAT = "pycontrol.residual/3"
 
 
 class ResidualError(ContourError):
@@ -85,7 +91,13 @@ class ResidualError(ContourError):
 def joint_theta_size(units: int, cells: int) -> int:
     """Length of one joint's block in :func:`correction_function`'s parameters."""
     n = len(FEATURES)
-    return n * units + 2 * N_REGRESSORS + 2 * n + n * cells + 2
+    return n * units + 2 * N_REGRESSORS + 2 * n + n * cells
+
+
+def theta_size(units: int, cells: int, plane_cells: int) -> int:
+    """Length of :func:`correction_function`'s parameters: the model's, both joints'
+    blocks, then the joint-angle plane's cells, ``margin`` and ``fade``."""
+    return N_PARAMETERS + 2 * joint_theta_size(units, cells) + plane_cells ** 2 + 2
 
 
 def basis_size(units: int) -> int:
@@ -108,64 +120,85 @@ def _tag(value: float) -> str:
 
 
 @lru_cache(maxsize=None)
-def correction_function(units: int, cells: int, sign_smoothing: float) -> ca.Function:
+def correction_function(units: int, cells: int, plane_cells: int, sign_smoothing: float) -> ca.Function:
     """Both joints' correction as a CasADi function, the formula of the module docstring:
     ``(q, qd, qdd (2,) each, theta) -> (u_nominal (2,), c (2,), gate (2,), basis (2 B,))``
     with ``B`` = :func:`basis_size` (joint 1's columns, then joint 2's: the gated regressors
-    and units, what ``c`` weights). ``theta`` is the model's 20 parameters, then per joint
-    the weights ``v`` (20) and ``w`` (5 units, input by input), the regressor scales
-    ``r`` (20), the envelope's ``centre`` (5), ``half_range`` (5) and ``support`` (5 cells,
-    1 for a supported cell), ``margin`` and ``fade``."""
-    inputs, (u_nom, corrections, gates, bases) = _correction_graph(units, cells, sign_smoothing)
-    return ca.Function(f"gated_residual_{units}x{cells}_s{_tag(sign_smoothing)}", inputs,
+    and units, what ``c`` weights; ``gate`` the one gate, twice). ``theta`` is the model's
+    20 parameters, then per joint the weights ``v`` (20) and ``w`` (5 units, input by
+    input), the regressor scales ``r`` (20), the envelope's ``centre`` (5), ``half_range``
+    (5) and ``support`` (5 cells, 1 for a supported cell), then the joint-angle plane's
+    cells (``plane_cells`` squared, row by row, 1 for a visited cell), ``margin`` and
+    ``fade`` (:func:`theta_size`)."""
+    inputs, (u_nom, corrections, gates, bases) = _correction_graph(units, cells, plane_cells, sign_smoothing)
+    return ca.Function(f"gated_residual_{units}x{cells}x{plane_cells}_s{_tag(sign_smoothing)}", inputs,
                        [u_nom, ca.vertcat(*corrections), ca.vertcat(*gates), ca.vertcat(*bases)],
                        ["q", "qd", "qdd", "theta"], ["u_nominal", "c", "gate", "basis"])
 
 
 @lru_cache(maxsize=None)
-def gated_regressor_function(units: int, cells: int, sign_smoothing: float) -> ca.Function:
+def gated_regressor_function(units: int, cells: int, plane_cells: int, sign_smoothing: float) -> ca.Function:
     """The gated, scaled regressors alone, ``(q, qd, qdd, theta) -> (2 x 20,)``: the first
     20 columns of each joint's ``basis`` of :func:`correction_function`, from the same
     expressions (the same operations, so the same bits), without the units' Gaussians."""
-    inputs, (_, _, _, bases) = _correction_graph(units, cells, sign_smoothing)
-    return ca.Function(f"gated_regressors_{units}x{cells}_s{_tag(sign_smoothing)}", inputs,
+    inputs, (_, _, _, bases) = _correction_graph(units, cells, plane_cells, sign_smoothing)
+    return ca.Function(f"gated_regressors_{units}x{cells}x{plane_cells}_s{_tag(sign_smoothing)}", inputs,
                        [ca.vertcat(*[basis[:N_REGRESSORS] for basis in bases])], ["q", "qd", "qdd", "theta"],
                        ["regressors"])
 
 
-def _correction_graph(units: int, cells: int, sign_smoothing: float):
+def _correction_graph(units: int, cells: int, plane_cells: int, sign_smoothing: float):
     """The symbols ``[q, qd, qdd, theta]`` and the expressions ``(u_nominal, [c_j], [gate_j],
     [basis_j])`` of :func:`correction_function`."""
     n = len(FEATURES)
+    angle = FEATURES.index("q")
     q, qd, qdd = ca.SX.sym("q", 2), ca.SX.sym("qd", 2), ca.SX.sym("qdd", 2)
-    theta = ca.SX.sym("theta", N_PARAMETERS + 2 * joint_theta_size(units, cells))
+    theta = ca.SX.sym("theta", theta_size(units, cells, plane_cells))
     u_nom, interference, friction, regressors = _nominal_terms(sign_smoothing)(q, qd, qdd, theta[:N_PARAMETERS])
+    tail = N_PARAMETERS + 2 * joint_theta_size(units, cells)
+    plane = theta[tail:tail + plane_cells ** 2]
+    margin, fade = theta[tail + plane_cells ** 2], theta[tail + plane_cells ** 2 + 1]
     grid = np.linspace(-1.0, 1.0, units)
     spacing = grid[1] - grid[0]
-    width = 2.0 / cells
-    left = -1.0 + width * np.arange(cells)
-    corrections, gates, bases = [], [], []
+
+    def to_cells(x, count):
+        """Distance of ``x`` to each of ``count`` equal cells of [-1, 1]."""
+        width = 2.0 / count
+        return [ca.fmax(-1.0 + width * c - x, 0) + ca.fmax(x - (-1.0 + width * (c + 1)), 0) for c in range(count)]
+
+    def faded(d):
+        return -0.5 * (ca.fmax(d - margin, 0) / fade) ** 2
+
     offset = N_PARAMETERS
+    units_of, scale_of, weights_of, angles, log_gate = [], [], [], [], 0
     for j in range(2):
         parts = []
-        for size in (N_REGRESSORS, n * units, N_REGRESSORS, n, n, n * cells, 1, 1):
+        for size in (N_REGRESSORS, n * units, N_REGRESSORS, n, n, n * cells):
             parts.append(theta[offset:offset + size])
             offset += size
-        v, w, scale, centre, half, support, margin, fade = parts
+        v, w, scale, centre, half, support = parts
         z = ca.vertcat(q[j], qd[j], qdd[j], interference[j], friction[j])
         x = (z - centre) / half
-        phi, log_gate = [], 0
+        phi = []
         for t in range(n):
             held = ca.fmin(ca.fmax(x[t], -1.0), 1.0)
             phi += [ca.exp(-0.5 * ((held - m) / spacing) ** 2) for m in grid]
+            if t == angle:  # the angles count together, in the plane
+                angles.append(to_cells(x[t], plane_cells))
+                continue
             # distance to each cell, and a large one for the unsupported cells
-            to_cell = [ca.fmax(a - x[t], 0) + ca.fmax(x[t] - a - width, 0) + 1e3 * (1 - support[t * cells + c])
-                       for c, a in enumerate(left)]
-            d = ca.fmax(ca.mmin(ca.vertcat(*to_cell)) - margin, 0)
-            log_gate = log_gate - 0.5 * (d / fade) ** 2
-        gate = ca.exp(log_gate)
-        basis = gate * ca.vertcat(regressors[j, :].T / scale, *phi)
-        corrections.append(ca.dot(ca.vertcat(v, w), basis))
+            to_cell = [d + 1e3 * (1 - support[t * cells + c]) for c, d in enumerate(to_cells(x[t], cells))]
+            log_gate = log_gate + faded(ca.mmin(ca.vertcat(*to_cell)))
+        units_of.append(phi)
+        scale_of.append(scale)
+        weights_of.append(ca.vertcat(v, w))
+    to_plane = [ca.fmax(angles[0][r], angles[1][c]) + 1e3 * (1 - plane[r * plane_cells + c])
+                for r in range(plane_cells) for c in range(plane_cells)]
+    gate = ca.exp(log_gate + faded(ca.mmin(ca.vertcat(*to_plane))))
+    corrections, gates, bases = [], [], []
+    for j in range(2):
+        basis = gate * ca.vertcat(regressors[j, :].T / scale_of[j], *units_of[j])
+        corrections.append(ca.dot(weights_of[j], basis))
         gates.append(gate)
         bases.append(basis)
     return [q, qd, qdd, theta], (u_nom, corrections, gates, bases)
@@ -203,6 +236,8 @@ class GatedResidualNetwork(Artifact):
     def __post_init__(self):
         if tuple(self.envelope.inputs) != FEATURES:
             raise ResidualError(f"the inputs must be {FEATURES}, got {self.envelope.inputs}")
+        if self.envelope.plane is None:
+            raise ResidualError("the envelope has no joint-angle plane (an envelope written before it was recorded)")
         arrays = {}
         for name, shape in (("regressor_weights", (2, N_REGRESSORS)), ("regressor_scales", (2, N_REGRESSORS))):
             a = np.array(getattr(self, name), float)
@@ -240,7 +275,7 @@ class GatedResidualNetwork(Artifact):
 
     def function(self) -> ca.Function:
         """:func:`correction_function` for this network's sizes."""
-        return correction_function(self.units, self.envelope.cells, self.sign_smoothing)
+        return correction_function(self.units, self.envelope.cells, self.envelope.plane_cells, self.sign_smoothing)
 
     def theta(self) -> np.ndarray:
         """The parameter vector of :meth:`function`."""
@@ -248,8 +283,8 @@ class GatedResidualNetwork(Artifact):
         blocks = [self.nominal.p]
         for j in range(2):
             blocks += [self.regressor_weights[j], self.unit_weights[j].ravel(), self.regressor_scales[j],
-                       env.centre()[j], env.half_range()[j], env.support[j].ravel().astype(float),
-                       [self.margin, self.fade]]
+                       env.centre()[j], env.half_range()[j], env.support[j].ravel().astype(float)]
+        blocks += [env.plane.ravel().astype(float), [self.margin, self.fade]]
         return np.concatenate(blocks)
 
     def features(self, q, qd, qdd) -> np.ndarray:
@@ -332,7 +367,7 @@ def fit_residual(model: NominalModel, patterns, *, units: int = DEFAULT_UNITS, m
     # the regressors' scales: their RMS, gated, over the patterns (the unit scales' network)
     from pycontrol.kernels import evaluate_rows
 
-    (raw,) = evaluate_rows(gated_regressor_function(units, envelope.cells, model.sign_smoothing),
+    (raw,) = evaluate_rows(gated_regressor_function(units, envelope.cells, envelope.plane_cells, model.sign_smoothing),
                            [patterns.q, patterns.qd, patterns.qdd], network.theta())
     size = basis_size(units)
     scales = np.ones((2, N_REGRESSORS))
