@@ -164,3 +164,33 @@ def test_ilc_update_is_the_norm_optimal_step():
             g = scipy.linalg.toeplitz(lfilter(b, a, np.eye(n)[0]), np.zeros(n))
             dense = np.linalg.solve(g.T @ g + weight * np.eye(n), g.T @ error[:, j])
             assert np.abs(du[:, j] - dense).max() <= 1e-8 * np.abs(dense).max(), (n, j)
+
+
+def test_the_corrections_held_out_decision_judges_the_model_identified_without_the_held_out_motion():
+    """Both candidates of the correction's decision come from the training part: the base
+    it is judged against is the model identified without the held-out motion (stub
+    identifications: that part gives the plant's parameters with link 2's mass 5 % off;
+    all the data gives them exactly). Oracle: that model's command error on the held-out
+    motion, computed here. Judging the base identified on all the data (the held-out motion
+    included) would give the exact model's smaller error instead."""
+    from types import SimpleNamespace
+
+    from pycontrol.learning.grounded import command_error, fit_grounded, split_holdout
+
+    patterns = patterns_along(MOTIONS[0])
+    for motion in MOTIONS[1:]:
+        patterns = patterns.concatenate(patterns_along(motion))
+    exact = {k: PLANT[k] for k in MODEL.parameters}
+    parts = {"training": NominalModel({**exact, "m2": 1.05 * PLANT["m2"]}, sign_smoothing=MODEL.sign_smoothing),
+             "all": NominalModel(exact, sign_smoothing=MODEL.sign_smoothing)}
+
+    def identify_part(part, metadata=None):
+        return SimpleNamespace(model=parts[part], method="stub", held={}, base=(), to_dict=lambda: {})
+
+    _, record = fit_grounded(MODEL, patterns, motions=len(MOTIONS), units=8, identify_part=identify_part)
+    _, held = split_holdout(patterns, len(MOTIONS))
+    expected = command_error(parts["training"].inverse(held.q, held.qd, held.qdd)["u"], held)
+    exact_error = command_error(parts["all"].inverse(held.q, held.qd, held.qdd)["u"], held)
+    assert record["identification"]["chosen"]
+    assert record["correction"]["held_out_error"]["model"] == pytest.approx(expected, rel=1e-12)
+    assert expected > 2 * exact_error

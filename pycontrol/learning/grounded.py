@@ -167,7 +167,7 @@ def fit_grounded(model, patterns, *, motions: int, units: int, metadata: dict | 
                             "limits: nothing to judge the identification and the correction by; put last a motion "
                             "or log on which the arm does not saturate")
     judge = judge or _command_judge(held)
-    identified = None
+    identified, trial_base = None, model
     try:
         trial = identify_part("training")
         nominal_error, trial_error = judge.errors([model, trial.model])
@@ -177,6 +177,7 @@ def fit_grounded(model, patterns, *, motions: int, units: int, metadata: dict | 
         if log:
             log(_decision_line(use, [nominal_error, trial_error], judge))
         if use:
+            trial_base = trial.model
             identified = identify_part("all", dict(metadata or {}))
     except IdentificationError as exc:
         record["identification"] = {"chosen": False, "reason": str(exc)}
@@ -186,9 +187,11 @@ def fit_grounded(model, patterns, *, motions: int, units: int, metadata: dict | 
             for name, why in identified.held.items():
                 log(held_line(identified, name, why))
     base = identified.model if identified is not None else model
-    base_error = command_error(_model_command(base, held), held)
+    # both candidates from the training part alone, judged on the held-out part: the model
+    # identified without it, and that model with a correction fitted without it
+    base_error = command_error(_model_command(trial_base, held), held)
     try:
-        trial_net, _ = fit_residual(base, train, units=units)
+        trial_net, _ = fit_residual(trial_base, train, units=units)
         corrected_error = command_error(_network_command(trial_net, held), held)
         use = corrected_error <= MARGIN * base_error
     except ContourError as exc:  # too few patterns for the correction: the model alone
