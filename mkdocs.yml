@@ -25,6 +25,7 @@ nav:
       - Sweeps on a cluster: clusters.md
       - The cache and reproducibility: cache.md
       - Your own arm: own-arm.md
+      - Plants the model does not describe: unmodeled.md
       - The arm's parameters: arm-parameters.md
       - Tools: tools.md
   - API reference:

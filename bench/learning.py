@@ -23,6 +23,17 @@ It also draws ``mismatch.toml``'s identification (the identified parameters with
 error bars beside the nominal and the plant values) into ``--figure`` (default
 ``docs/identified_parameters.png``; none with ``--quick``).
 
+Then the plants the model does not describe (``scenarios/unmodeled/``: Modelica variants of
+the arm with a torque ripple, position-dependent friction or a tilted base, with and
+without mismatch plant A's parameter errors; a contour inside the region plan and one far
+outside): ``gnn`` against its base, the identified model, and against the floor, with the
+identification's coefficient error with and without the effect::
+
+    unmodeled_inside_gain_min=<g> unmodeled_far_worst=<w>
+
+(on the last line: the smallest ``identified / gnn`` inside, >= 20 the goal; the largest
+``gnn / identified`` far outside, <= 1.02 the goal).
+
 Then re-teaching on the job: ``--reteach`` (default ``mismatch_c_pentagon``) with the test
 motion added to its training plan (``training.motions``, ``test_motion = true``), after 1,
 2 and 3 collect/refit rounds, beside ILC after as many trials: what each gets from
@@ -115,6 +126,7 @@ def main() -> None:
     with Fmu() as fmu:
         from_logs = logs_section(names, loaded, floors, fmu=fmu, cache=Cache(args.cache), quick=args.quick,
                                  paper=not args.no_paper)
+    unmodeled = unmodeled_section(cache=Cache(args.cache), quick=args.quick)
     if args.reteach:
         reteach(args.reteach, Cache(args.cache))
     identify_s = identification_seconds()
@@ -135,13 +147,16 @@ def main() -> None:
           f"logs_off_coverage_gain_min={_g(figures['logs_off_coverage_gain_min'])} "
           f"logs_floor_ratio_max={_g(figures['logs_floor_ratio_max'])} "
           f"identify_logs_s={timing['identify_logs_s']:.3g} identify_600k_s={_g(timing['identify_600k_s'])} "
-          f"identify_600k_rss_mb={_g(timing['identify_600k_rss_mb'])}")
+          f"identify_600k_rss_mb={_g(timing['identify_600k_rss_mb'])} "
+          f"unmodeled_inside_gain_min={_g(unmodeled['unmodeled_inside_gain_min'])} "
+          f"unmodeled_far_worst={_g(unmodeled['unmodeled_far_worst'])}")
     written = _record.write("learning", {
             "scenarios": rows, "worst_vs_nominal": max(ratios),
             "median_gain_in_coverage": None if not gains else median,
             "off_coverage_gain_min": None if not off else off_min, "identify_s_10k": identify_s,
             "design_s": design_s, "gnn_cost_vs_nominal": max(costs), "floor_ratio_max": max(floor_ratios),
-            "logs": from_logs, **figures, **timing}, path=args.json, quick=args.quick)
+            "logs": from_logs, **figures, **timing, "unmodeled": unmodeled["scenarios"],
+            **{k: v for k, v in unmodeled.items() if k != "scenarios"}}, path=args.json, quick=args.quick)
     if written:
         print(f"wrote {written}", file=sys.stderr)
 
@@ -158,14 +173,109 @@ def floor_mm(result, scenario, fmu) -> float:
     from pycontrol.control.metrics import run_metrics
     from pycontrol.experiment import builders
 
-    model = builders.controller_model(scenario, fmu.parameters)
     params = builders.plant_parameters(scenario)
-    true = replace(model, parameters={**model.parameters,
-                                      **{k: v for k, v in params.items() if k in model.parameters}})
+    true = _true_model(scenario, fmu)
     sim = scenario.simulation
     run = drive(NominalInverse(true), result.trajectory, params=params, fmu=fmu, dt=sim.hold, hold=sim.hold_rule,
                 interface=sim.interface)
     return run_metrics(run, tau_max=result.tau_max, path=result.trajectory.path).e_rms_cart_mm
+
+
+#: The plants the model does not describe (scenarios/unmodeled/: a Modelica variant of the
+#: arm with one effect the controllers' model lacks, with and without mismatch plant A's
+#: parameter errors), each on a contour inside the region plan and one far outside.
+UNMODELED = "unmodeled"
+#: ``--quick``: the one unmodeled scenario run (a smoke run).
+QUICK_UNMODELED = ("tilt_inside",)
+
+
+def unmodeled_section(*, cache, quick: bool) -> dict:
+    """gnn against its base (the identified model) and the exact model's floor on the
+    unmodeled plants; the coefficients' error of the identification with the effect and,
+    for plant A, without it (the shipped ``mismatch_a_circle``, same plan and parameters).
+
+    Parameters
+    ----------
+    cache : pycontrol.cache.Cache
+        Where the networks are.
+    quick : bool
+        Only :data:`QUICK_UNMODELED`.
+
+    Returns
+    -------
+    dict
+        Per scenario its errors [mm], and ``unmodeled_inside_gain_min`` (the smallest
+        identified / gnn inside), ``unmodeled_far_worst`` (the largest gnn / identified far
+        outside), ``unmodeled_mismatch_far_floor_ratio_max`` (the largest gnn / floor far
+        outside on the plants with parameter errors).
+    """
+    from pycontrol.experiment import builders
+    from pycontrol.experiment.runner import run_scenario
+    from pycontrol.experiment.scenario import load
+    from pycontrol.learning.identify import coefficients
+    from pycontrol.plant import Fmu
+    from pycontrol.resources import scenario_dir, shipped_scenarios
+
+    folder = scenario_dir() / UNMODELED
+    names = QUICK_UNMODELED if quick else sorted(p.stem for p in folder.glob("*.toml"))
+    print(f"\nplants the model does not describe ({folder.relative_to(ROOT) if folder.is_relative_to(ROOT) else folder}; "
+          "E_rms [mm]; base: the identified model)")
+    print(f"{'scenario':28s}{'nominal':>10s}{'identified':>11s}{'gnn':>10s}{'floor':>10s}{'gnn/base':>10s}"
+          f"{'gnn/floor':>10s}{'inside':>8s}{'coef err':>10s}")
+    rows, inside_gains, far_ratios, far_floor = {}, [], [], []
+
+    def coefficient_error(identified, true) -> float:
+        """The largest relative error of the identified model's coefficients."""
+        c_id, c_true = coefficients(identified), coefficients(true)
+        return max(abs(c_id[k] - v) / abs(v) for k, v in c_true.items() if abs(v) > 0)
+
+    for name in names:
+        path = folder / f"{name}.toml"
+        scenario = load(path)
+        result = run_scenario(scenario, base_dir=folder, cache=cache)
+        with Fmu(builders.plant_fmu(scenario, cache=cache)) as plant:
+            floor = floor_mm(result, scenario, plant)
+            true = _true_model(scenario, plant)
+        e = {n: result.e_rms_cart_mm(n) for n in ("nominal", "identified", "gnn")}
+        coverage = result.controllers["gnn"].coverage.inside
+        error = coefficient_error(result.networks["identified"].model, true)
+        ratio = e["gnn"] / e["identified"]
+        if name.endswith("_inside"):
+            inside_gains.append(1 / ratio)
+        else:
+            far_ratios.append(ratio)
+            if "_mismatch_" in name:
+                far_floor.append(e["gnn"] / floor)
+        rows[name] = {"e_rms_cart_mm": e, "floor_mm": floor, "inside": coverage, "coefficient_error": error}
+        print(f"{name:28s}{e['nominal']:10.3g}{e['identified']:11.3g}{e['gnn']:10.3g}{floor:10.3g}{ratio:10.3g}"
+              f"{e['gnn'] / floor:10.3g}{100 * coverage:7.0f}%{error:10.2g}")
+    without = None
+    if not quick:  # plant A's identification on the same plan, without the effect
+        name = "mismatch_a_circle"
+        scenario = load(name)
+        scenario = scenario.model_copy(update={"controllers": scenario.controllers.model_copy(
+            update={"compare": ["nominal", "identified"]})})
+        result = run_scenario(scenario, base_dir=shipped_scenarios()[name].parent, cache=cache)
+        with Fmu(builders.plant_fmu(scenario, cache=cache)) as plant:
+            without = coefficient_error(result.networks["identified"].model, _true_model(scenario, plant))
+        print(f"plant A's coefficients without the unmodeled effect ({name}): largest relative error {without:.2g}")
+    figures = {"unmodeled_inside_gain_min": min(inside_gains) if inside_gains else None,
+               "unmodeled_far_worst": max(far_ratios) if far_ratios else None,
+               "unmodeled_mismatch_far_floor_ratio_max": max(far_floor) if far_floor else None,
+               "unmodeled_coefficient_error_without": without}
+    print("(gnn/base: gnn over its base model, inside at most 1/20 the goal, far at most 1.02; gnn/floor: over the "
+          "nominal inverse given the plant's true parameters, what the effect alone leaves, far at most 1.5 with "
+          "parameter errors; coef err: the identification's largest relative coefficient error)")
+    return {"scenarios": rows, **figures}
+
+
+def _true_model(scenario, plant):
+    """The controllers' model with the plant's true parameter values (those it has)."""
+    from pycontrol.experiment import builders
+
+    model = builders.controller_model(scenario, plant.parameters)
+    params = builders.plant_parameters(scenario)
+    return replace(model, parameters={**model.parameters, **{k: v for k, v in params.items() if k in model.parameters}})
 
 
 #: The logs' noise [rad] (white, on angles rounded to 1e-6 rad encoder steps).

@@ -32,7 +32,8 @@ KEYS = {
     "fresh_clone": ({"debian_s", "first_install_s"}, {"debian_s", "first_install_s"}),
     "learning": ({"scenarios", "worst_vs_nominal", "median_gain_in_coverage", "off_coverage_gain_min", "identify_s_10k",
                   "design_s", "gnn_cost_vs_nominal", "floor_ratio_max", "logs", "logs_off_coverage_gain_min",
-                  "logs_floor_ratio_max", "identify_logs_s", "identify_600k_s", "identify_600k_rss_mb"},
+                  "logs_floor_ratio_max", "identify_logs_s", "identify_600k_s", "identify_600k_rss_mb", "unmodeled",
+                  "unmodeled_inside_gain_min", "unmodeled_far_worst"},
                  {"worst_vs_nominal", "identify_s_10k", "design_s", "gnn_cost_vs_nominal", "floor_ratio_max",
                   "logs_floor_ratio_max", "identify_logs_s"}),
     "plant": ({"paths", "fmu_speedup_vs_scipy", "fmu_err_rad", "scipy_err_rad"},
@@ -88,6 +89,13 @@ def test_bench_script_runs_in_quick_mode_and_writes_its_json(name, tmp_path):
     assert keys <= set(data), keys - set(data)
     for key in numbers:
         assert isinstance(data[key], (int, float)) and math.isfinite(data[key]), (key, data[key])
+    for key, (low, high) in BOUNDS.get(name, {}).items():
+        assert low <= data[key] <= high, (key, data[key], (low, high))
+
+
+#: Figures a quick run must reach, not only print: learning's on mismatch.toml (gnn never
+#: worse than the nominal inverse, within 2x of the exact model's floor from teaching data).
+BOUNDS = {"learning": {"worst_vs_nominal": (0.0, 1.05), "floor_ratio_max": (0.0, 2.0)}}
 
 
 def test_the_benchmarks_page_is_the_rendering_of_what_the_benchmarks_wrote():

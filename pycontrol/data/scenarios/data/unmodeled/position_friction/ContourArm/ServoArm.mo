@@ -1,0 +1,87 @@
+within ContourArm;
+model ServoArm "Two-link servo arm whose dry friction varies with the joint angles, at the FMU boundary: position commands in, motion, torque and tool point out"
+  parameter Types.PositionGain Kp1(min=0) = 25 "Position loop gain, joint 1 (> 0)";
+  parameter Types.PositionGain Kp2(min=0) = 25 "Position loop gain, joint 2 (> 0)";
+  parameter Types.VelocityGain Kv1(min=0) = 150 "Velocity loop gain, joint 1 (> 0)";
+  parameter Types.VelocityGain Kv2(min=0) = 150 "Velocity loop gain, joint 2 (> 0)";
+  parameter Types.TorqueConstant Kt1(min=0) = 0.104 "Torque constant, joint 1 (> 0)";
+  parameter Types.TorqueConstant Kt2(min=0) = 0.061 "Torque constant, joint 2 (> 0)";
+  parameter Types.Torque tau_max1(min=0) = 2.0 "Motor torque limit, joint 1 (> 0)";
+  parameter Types.Torque tau_max2(min=0) = 1.0 "Motor torque limit, joint 2 (> 0)";
+  parameter Real k1(min=0) = 160 "Gear ratio, joint 1 (> 0)";
+  parameter Real k2(min=0) = 161 "Gear ratio, joint 2 (> 0)";
+  parameter Types.Inertia JM1(min=0) = 4.0e-7 "Motor inertia, joint 1";
+  parameter Types.Inertia JM2(min=0) = 2.7e-7 "Motor inertia, joint 2";
+  parameter Types.Mass m1(min=0) = 2.86 "Mass of link 1 (> 0)";
+  parameter Types.Mass m2(min=0) = 2.19 "Mass of link 2 (> 0)";
+  parameter Types.Length l1(min=0) = 0.25 "Length of link 1 (> 0)";
+  parameter Types.Length l2(min=0) = 0.215 "Length of link 2 (> 0)";
+  parameter Types.Length lg1(min=0) = 0.11 "Joint axis to centre of gravity, link 1";
+  parameter Types.Length lg2(min=0) = 0.105 "Joint axis to centre of gravity, link 2";
+  parameter Types.RotationalDampingConstant D1(min=0) = 0.008 "Viscous friction, joint 1";
+  parameter Types.RotationalDampingConstant D2(min=0) = 0.008 "Viscous friction, joint 2";
+  parameter Types.Torque mu1(min=0) = 0.0008 "Coulomb friction, joint 1";
+  parameter Types.Torque mu2(min=0) = 0.0008 "Coulomb friction, joint 2";
+  parameter Types.Torque mu_s1(min=0) = 0 "Stribeck excess of static over Coulomb friction, joint 1 (not in the paper)";
+  parameter Types.Torque mu_s2(min=0) = 0 "Stribeck excess of static over Coulomb friction, joint 2 (not in the paper)";
+  parameter Types.AngularVelocity v_st(min=0) = 0.01 "Stribeck velocity, where the excess has decayed to 1/e (> 0)";
+  parameter Real beta_mu1(min=0, max=1) = 0.1 "Relative variation of the dry friction with the joint angle, joint 1 (not in the paper)";
+  parameter Real beta_mu2(min=0, max=1) = 0.1 "Relative variation of the dry friction with the joint angle, joint 2 (not in the paper)";
+  parameter Real n_mu1(min=0) = 8 "Periods of the friction variation per revolution of joint 1";
+  parameter Real n_mu2(min=0) = 8 "Periods of the friction variation per revolution of joint 2";
+  parameter Types.Angle phi_mu1 = 0 "Phase of the friction variation at q1 = 0";
+  parameter Types.Angle phi_mu2 = 1.0 "Phase of the friction variation at q2 = 0";
+  parameter Types.AngularVelocity v_fric(min=0) = 1e-3 "Coulomb regularization velocity: sgn(qd) becomes tanh(qd/v_fric) (> 0)";
+  parameter Types.Angle q1_0 = 0 "Initial angle, joint 1";
+  parameter Types.Angle q2_0 = 0 "Initial angle, joint 2";
+  parameter Types.AngularVelocity qd1_0 = 0 "Initial angular velocity, joint 1";
+  parameter Types.AngularVelocity qd2_0 = 0 "Initial angular velocity, joint 2";
+  // pymoca 0.12 drops the input/output prefix of a component whose type is a
+  // derived type (Types.Angle), so the FMU boundary declares Real with unit here.
+  input Real u1(quantity="Angle", unit="rad") "Position command, joint 1 (held over each command period)";
+  input Real u2(quantity="Angle", unit="rad") "Position command, joint 2 (held over each command period)";
+  output Real q1(quantity="Angle", unit="rad") "Joint 1 angle";
+  output Real q2(quantity="Angle", unit="rad") "Joint 2 angle";
+  output Real qd1(quantity="AngularVelocity", unit="rad/s") "Joint 1 angular velocity";
+  output Real qd2(quantity="AngularVelocity", unit="rad/s") "Joint 2 angular velocity";
+  output Real qdd1(quantity="AngularAcceleration", unit="rad/s2") "Joint 1 angular acceleration";
+  output Real qdd2(quantity="AngularAcceleration", unit="rad/s2") "Joint 2 angular acceleration";
+  output Real tau1(quantity="Torque", unit="N.m") "Motor torque after saturation, joint 1";
+  output Real tau2(quantity="Torque", unit="N.m") "Motor torque after saturation, joint 2";
+  output Real x(quantity="Length", unit="m") "End-effector x (eq. 7)";
+  output Real y(quantity="Length", unit="m") "End-effector y (eq. 7)";
+  Components.ServoAxis axis1(Kp=Kp1, Kv=Kv1, Kt=Kt1, tau_max=tau_max1) "Servo of joint 1";
+  Components.ServoAxis axis2(Kp=Kp2, Kv=Kv2, Kt=Kt2, tau_max=tau_max2) "Servo of joint 2";
+  Components.Friction friction1(D=D1, mu=mu1, mu_s=mu_s1, v_stribeck=v_st, v_reg=v_fric, variation=beta_mu1,
+    periods=n_mu1, phase=phi_mu1) "Friction of joint 1";
+  Components.Friction friction2(D=D2, mu=mu2, mu_s=mu_s2, v_stribeck=v_st, v_reg=v_fric, variation=beta_mu2,
+    periods=n_mu2, phase=phi_mu2) "Friction of joint 2";
+  Components.TwoLinkMechanics arm(ratio1=k1, ratio2=k2, J_motor1=JM1, J_motor2=JM2, mass1=m1, mass2=m2,
+    length1=l1, length2=l2, cog1=lg1, cog2=lg2, q1_start=q1_0, q2_start=q2_0, qd1_start=qd1_0, qd2_start=qd2_0) "Links and motors";
+equation
+  axis1.u = u1;
+  axis2.u = u2;
+  axis1.q = arm.q1;
+  axis2.q = arm.q2;
+  axis1.qd = arm.qd1;
+  axis2.qd = arm.qd2;
+  friction1.q = arm.q1;
+  friction2.q = arm.q2;
+  friction1.qd = arm.qd1;
+  friction2.qd = arm.qd2;
+  arm.tau1 = axis1.tau;
+  arm.tau2 = axis2.tau;
+  arm.tau_f1 = friction1.tau_f;
+  arm.tau_f2 = friction2.tau_f;
+  q1 = arm.q1;
+  q2 = arm.q2;
+  qd1 = arm.qd1;
+  qd2 = arm.qd2;
+  qdd1 = arm.qdd1;
+  qdd2 = arm.qdd2;
+  tau1 = axis1.tau;
+  tau2 = axis2.tau;
+  x = l1*sin(q1) + l2*sin(q1 + q2);
+  y = l1*cos(q1) + l2*cos(q1 + q2);
+  annotation(experiment(StartTime=0, StopTime=2, Tolerance=1e-11, Interval=0.001));
+end ServoArm;

@@ -1,0 +1,2 @@
+within ContourArm.Types;
+type VelocityGain = Real(final unit="1/s") "Velocity loop gain";

@@ -1,0 +1,2 @@
+within ContourArm.Types;
+type Angle = Real(final quantity="Angle", final unit="rad", displayUnit="deg") "Joint angle";

@@ -1,0 +1,2 @@
+within ContourArm.Types;
+type Length = Real(final quantity="Length", final unit="m") "Length";

@@ -1,0 +1,2 @@
+within ContourArm.Types;
+type RotationalDampingConstant = Real(final quantity="RotationalDampingConstant", final unit="N.m.s/rad") "Viscous friction coefficient";

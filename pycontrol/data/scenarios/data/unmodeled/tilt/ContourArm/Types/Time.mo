@@ -1,0 +1,2 @@
+within ContourArm.Types;
+type Time = Real(final quantity="Time", final unit="s") "Time";
