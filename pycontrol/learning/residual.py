@@ -42,9 +42,10 @@ Why both parts, and why the margin (``bench/learning.py`` compares the variants)
 the nominal model lacks; on the shipped square of plant B, where the nominal model is
 wrong only in the centre of gravity of link 2 and the motor inertias, the units alone
 learn nothing that carries over to the test motion, while the regressors do. The margin
-must reach as far as the test motions go beyond the training ranges (the square's
-corners lie beyond a quarter of a range past the plan's largest accelerations, so a
-margin of 0.25 cuts the correction off there).
+was chosen on the shipped test motions (the square's corners lie beyond a quarter of a
+range past the plan's largest accelerations, so a margin of 0.25 cuts the correction off
+there): a choice made on test motions, not yet checked on others or made from the
+training data.
 """
 
 from __future__ import annotations
@@ -63,7 +64,12 @@ from pycontrol.learning.envelope import Envelope, EnvelopeError
 from pycontrol.learning.network import FEATURES, features
 from pycontrol.model.dynamics import PARAMETER_NAMES, NominalModel, check_parameters
 
-#: Units per input and joint (grid points over the training range).
+#: Units per input and joint (grid points over the training range). First chosen on the
+#: mismatch set's own test motions; checked since on plants and motions that are not
+#: those (``scenarios/unmodeled/``: ripple_inside, ripple_mismatch_inside, tilt_inside,
+#: ``--set training.units=N``): with 20 units the held-out motion dropped plant A's ripple
+#: correction, with 40 and 80 it kept every one (80 a few times closer on the ripple, the
+#: same on the tilt; its fit and command cost twice the columns).
 DEFAULT_UNITS = 40
 #: How far outside the covered values the correction holds, in half-ranges of the input.
 DEFAULT_MARGIN = 0.5
