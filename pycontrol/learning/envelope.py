@@ -187,8 +187,10 @@ class Envelope:
             pairs = np.flatnonzero(joined & both[:-1] & both[1:])
             # the motion between joined samples, at steps of a quarter cell at most
             steps = np.ceil(4 * np.abs(x[pairs + 1] - x[pairs]).max(axis=1, initial=0.0)).astype(int) + 1
-            fractions = np.concatenate([np.linspace(0.0, 1.0, s + 1) for s in steps]) if pairs.size else np.zeros(0)
-            starts = np.repeat(pairs, steps + 1)
+            counts = steps + 1  # points per pair: both ends and the steps between
+            first = np.repeat(np.cumsum(counts) - counts, counts)
+            fractions = (np.arange(counts.sum()) - first) / np.repeat(steps, counts)
+            starts = np.repeat(pairs, counts)
             between = x[starts] + fractions[:, None] * (x[starts + 1] - x[starts])
             for points in (x[both], between):
                 cell = np.clip(points.astype(int), 0, plane_cells - 1)
@@ -254,11 +256,13 @@ class Envelope:
         """(N, m) the distances the gate of [`residual`][pycontrol.learning.residual] fades
         with: the joint-angle plane's, then each joint's other inputs' (with no plane, each
         joint's every input)."""
-        d = self.distance(z)
+        return self._gate_distances(self.distance(z), self.plane_distance(z))
+
+    def _gate_distances(self, d: np.ndarray, plane: np.ndarray) -> np.ndarray:
         if self.plane is None:
             return d.reshape(d.shape[0], -1)
         others = [t for t, name in enumerate(self.inputs) if name != ANGLE]
-        return np.column_stack([self.plane_distance(z), d[:, :, others].reshape(d.shape[0], -1)])
+        return np.column_stack([plane, d[:, :, others].reshape(d.shape[0], -1)])
 
     def sample_distance(self, z) -> np.ndarray:
         """(N,) each sample's largest distance from the envelope, in half-ranges (0: inside)."""
@@ -268,7 +272,7 @@ class Envelope:
         """How much of the motion with network inputs ``z`` (N, 2, n) lies inside."""
         d = self.distance(z)
         plane = self.plane_distance(z)
-        per_sample = np.maximum(self.sample_distance(z), 0.0)
+        per_sample = self._gate_distances(d, plane).max(axis=1)
         inside = float(np.mean(per_sample == 0.0))
         worst = None
         if np.any(per_sample > 0):
