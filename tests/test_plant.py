@@ -186,3 +186,40 @@ def test_an_fmu_handle_reused_after_a_refused_instance_gives_a_fresh_handles_res
     assert np.array_equal(first.q, oracle[0].q)
     for run, reference in zip(again, oracle):
         assert np.array_equal(run.q, reference.q) and np.array_equal(run.tau, reference.tau)
+
+
+def test_a_solver_failure_in_the_compiled_model_exchange_loop_names_cvode_and_the_hold(fmu, commands):
+    """A derivative call that fails (status 3) beyond t = 0.2001 s (inside the hold from
+    0.2 s), planted in the compiled loop's record: CVODE's right-hand side fails, the loop
+    stops at that hold and the error names CVODE and the interval."""
+    import ctypes
+
+    from pycontrol.errors import PlantError
+    from pycontrol.plant.fmu_driver import _CompiledLoop, _HeldInputCVode
+
+    t, u = (a[:401] for a in commands)
+    time_type = ctypes.CFUNCTYPE(ctypes.c_int, ctypes.c_void_p, ctypes.c_double)
+    derivatives_type = ctypes.CFUNCTYPE(ctypes.c_int, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_size_t)
+    with fmu.instance("ModelExchange", u0=u[0]) as session:
+        session.fmu.updateDiscreteStates()
+        session.fmu.enterContinuousTimeMode()
+        loop = _CompiledLoop(session, u, t, "ModelExchange")
+        real_time = ctypes.cast(ctypes.c_void_p(loop.record.set_time), time_type)
+        real_derivatives = ctypes.cast(ctypes.c_void_p(loop.record.get_derivatives), derivatives_type)
+        clock = {"t": 0.0}
+
+        def set_time(instance, time):  # the FMU's, remembering the time
+            clock["t"] = time
+            return real_time(instance, time)
+
+        def failing(instance, dx, nx):
+            return 3 if clock["t"] > 0.2001 else real_derivatives(instance, dx, nx)
+
+        planted = time_type(set_time), derivatives_type(failing)
+        loop.record.set_time, loop.record.get_derivatives = (ctypes.cast(f, ctypes.c_void_p).value for f in planted)
+        solver = _HeldInputCVode(session.fmu, fmu, len(fmu.states), 1e-8, loop)
+        try:
+            with pytest.raises(PlantError, match=r"CVODE failed with flag -\d+ in \[0\.2, 0\.201\] s"):
+                loop.me(solver)
+        finally:
+            solver.free()
