@@ -194,3 +194,14 @@ def test_the_corrections_held_out_decision_judges_the_model_identified_without_t
     assert record["identification"]["chosen"]
     assert record["correction"]["held_out_error"]["model"] == pytest.approx(expected, rel=1e-12)
     assert expected > 2 * exact_error
+    # the margin: each candidate's held-out error is that of the correction fitted on the
+    # training part with that margin (recomputed here), and the chosen one the smallest
+    from pycontrol.learning.grounded import MARGINS, _network_command
+    from pycontrol.learning.residual import fit_residual
+
+    train, _ = split_holdout(patterns, len(MOTIONS))
+    by_margin = record["correction"]["held_out_error"]["by_margin"]
+    for margin in MARGINS:
+        net, _ = fit_residual(parts["training"], train, units=8, margin=margin)
+        assert by_margin[str(margin)] == pytest.approx(command_error(_network_command(net, held), held), rel=1e-12)
+    assert by_margin[str(record["correction"]["margin"])] == min(by_margin.values())

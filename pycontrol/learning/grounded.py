@@ -13,7 +13,9 @@ command minus the applied one, [command_error][pycontrol.learning.grounded.comma
 
 * identified or nominal parameters: the identified ones when they predict the held-out
   commands better (by ``MARGIN``);
-* correction or none: the correction when it improves on that model there.
+* correction or none, and how far beyond the training envelope it holds (``MARGINS``): the
+  correction with the margin that predicts the held-out commands best, when it improves
+  on that model there.
 
 The chosen parts are then fitted on all patterns. The test motion never decides anything.
 """
@@ -31,6 +33,10 @@ from pycontrol.learning.identify import IdentificationError, IdentifiedModel, id
 
 #: A part is taken when it cuts the held-out command error to this fraction or less.
 MARGIN = 0.95
+#: The correction's margins tried [half-ranges of the inputs]: how far outside the
+#: training part's envelope it holds before fading, chosen by the held-out motion (which
+#: goes where the others did not: its corners, its accelerations).
+MARGINS = (0.0, 0.25, 0.5)
 
 
 def motion_segments(patterns) -> np.ndarray:
@@ -190,23 +196,31 @@ def fit_grounded(model, patterns, *, motions: int, units: int, metadata: dict | 
     # both candidates from the training part alone, judged on the held-out part: the model
     # identified without it, and that model with a correction fitted without it
     base_error = command_error(_model_command(trial_base, held), held)
+    by_margin, margin = {}, MARGINS[-1]
     try:
-        trial_net, _ = fit_residual(trial_base, train, units=units)
-        corrected_error = command_error(_network_command(trial_net, held), held)
+        for candidate in MARGINS:  # fitted once: the margin only changes the gate
+            trial_net = trial_net if by_margin else fit_residual(trial_base, train, units=units, margin=candidate)[0]
+            trial_net = replace(trial_net, margin=candidate)
+            by_margin[candidate] = command_error(_network_command(trial_net, held), held)
+        margin = min(by_margin, key=lambda m: (by_margin[m], -m))
+        corrected_error = by_margin[margin]
         use = corrected_error <= MARGIN * base_error
     except ContourError as exc:  # too few patterns for the correction: the model alone
         corrected_error, use = None, False
         record["correction_error"] = str(exc)
-    record["correction"] = {"held_out_error": {"model": base_error, "corrected": corrected_error}, "chosen": bool(use)}
+    record["correction"] = {"held_out_error": {"model": base_error, "corrected": corrected_error,
+                                               "by_margin": {str(m): e for m, e in by_margin.items()}},
+                            "margin": margin, "chosen": bool(use)}
     if log:
         shown = "none fitted" if corrected_error is None else f"{corrected_error:.3g}"
         log(f"local correction {'kept' if use else 'not kept'}: command error on the held-out patterns {shown} "
+            f"(margin {margin:g} of a training range, the best on them of {', '.join(f'{m:g}' for m in MARGINS)}) "
             f"against {base_error:.3g} for the {'identified' if identified is not None else 'nominal'} model alone "
             f"(kept at {MARGIN:g} x or less)")
     meta = dict(metadata or {})
     if identified is not None:
         meta["identification"] = identified.to_dict()
-    network, fit_record = fit_residual(base, patterns, units=units, metadata=meta)
+    network, fit_record = fit_residual(base, patterns, units=units, margin=margin, metadata=meta)
     if not use:  # the correction dropped: what is left is the whole residual, not the dropped fit's
         network = replace(network, regressor_weights=np.zeros_like(network.regressor_weights),
                           unit_weights=np.zeros_like(network.unit_weights))

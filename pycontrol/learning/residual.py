@@ -42,10 +42,9 @@ Why both parts, and why the margin (``bench/learning.py`` compares the variants)
 the nominal model lacks; on the shipped square of plant B, where the nominal model is
 wrong only in the centre of gravity of link 2 and the motor inertias, the units alone
 learn nothing that carries over to the test motion, while the regressors do. The margin
-was chosen on the shipped test motions (the square's corners lie beyond a quarter of a
-range past the plan's largest accelerations, so a margin of 0.25 cuts the correction off
-there): a choice made on test motions, not yet checked on others or made from the
-training data.
+:data:`DEFAULT_MARGIN` was once chosen on the shipped test motions; ``gnn`` no longer uses
+it: its fit ([`fit_grounded`][pycontrol.learning.grounded.fit_grounded]) chooses the margin
+by the held-out training motion (``pycontrol.learning.grounded.MARGINS``).
 """
 
 from __future__ import annotations
