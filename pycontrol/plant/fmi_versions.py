@@ -20,29 +20,10 @@ from typing import Callable
 
 def open_fmu(description, unzip_dir: str, interface: str, log: Callable[[int, str], None],
              *, instance_name: str = "arm", logging_on: bool = False):
-    """Load and instantiate the FMU; returns an object with FMI 3.0 call names (fmpy's
-    own object for FMI 3.0, a [`Fmi2AsFmi3`][pycontrol.plant.fmi_versions.Fmi2AsFmi3] for
-    FMI 2.0). Its ``freeInstance`` also unloads the library.
-
-    Parameters
-    ----------
-    description : fmpy.model_description.ModelDescription
-        fmpy's model description of the archive.
-    unzip_dir : str
-        Folder the archive was extracted to.
-    interface : str
-        ``"ModelExchange"`` or ``"CoSimulation"``.
-    log : callable
-        Called with (status, message) for every message the FMU logs.
-    instance_name : str
-        The instance's name.
-    logging_on : bool
-        Whether the FMU logs its debug categories.
-
-    Notes
-    -----
-    When instantiation fails, the error is fmpy's (the FMU logged why).
-    """
+    """Load and instantiate the FMU: [`load_fmu`][pycontrol.plant.fmi_versions.load_fmu]
+    then [`instantiate`][pycontrol.plant.fmi_versions.instantiate] (their parameters); an
+    object with FMI 3.0 call names whose ``freeInstance`` also unloads the library. When
+    instantiation fails, the error is fmpy's (the FMU logged why)."""
     loaded = load_fmu(description, unzip_dir, interface, instance_name=instance_name)
     try:
         return instantiate(loaded, log, logging_on=logging_on)
